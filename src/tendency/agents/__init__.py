@@ -1,0 +1,9 @@
+"""Agents: the MPC baseline and the tendency-steered NMPC."""
+from __future__ import annotations
+
+from tendency.agents.base import Agent, Decision, TendencySource
+from tendency.agents.planner_agents import MpcAgent, TendencyAgent
+
+AGENTS = ("mpc", "tendency")
+
+__all__ = ["AGENTS", "Agent", "Decision", "MpcAgent", "TendencyAgent", "TendencySource"]

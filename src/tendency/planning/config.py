@@ -1,0 +1,48 @@
+"""Planner settings: horizons, limits, constraint margins and cost weights, with units."""
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from tendency.geometry import VehicleGeometry
+from tendency.prediction.idm import IdmParams
+
+
+@dataclass(frozen=True)
+class CostWeights:
+    """Weights of the NMPC cost (paper Eq. 18). Channels are normalised so the weights are comparable."""
+
+    terminal: float = 10.0  # q: total weight of the lane terminal targets (shared out by the tendency)
+    terminal_scale_s: float = 5.0  # [m] longitudinal error that costs as much as ...
+    terminal_scale_d: float = 0.7  # [m] ... this lateral error and ...
+    terminal_scale_heading: float = 0.1  # [rad] ... this heading error
+    obstacle: float = 50.0  # R: weight of sum (1 / dist^2)^2 over selected vehicles and horizon
+    input: float = 0.01  # R_u (paper Table), on [v / v_max, delta / delta_max]
+    input_rate: float = 0.2  # R_du (paper Table), on increments normalised by their limits
+    heading: float = 1.0  # small stage cost on (heading / 0.1 rad)^2 / N_p, damps lateral weaving
+    tendency_sigma: float = 0.3  # sigma [lanes] of the Gaussian that turns the tendency into lane weights
+    follow_slack: float = 1e4  # L1 penalty of the relaxed following constraint (failure ladder rung 3)
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    horizon: int = 30  # N_p [steps]
+    control_horizon: int = 15  # N_c [steps]; inputs after N_c are held
+    dt: float = 0.1  # [s]
+    geometry: VehicleGeometry = field(default_factory=VehicleGeometry)
+    max_speed: float = 20.0  # upper bound of the speed input [m/s]
+    max_steer: float = 0.5  # |delta_f| bound [rad]
+    max_heading: float = 0.6  # |heading| bound relative to the road [rad]
+    accel_rate: float = 3.0  # |dv/dt| limit [m/s^2]: the paper's +-3 read as a rate
+    steer_rate: float = 0.388  # |d delta_f / dt| limit [rad/s]: the paper's +-0.388 read as a rate
+    emergency_decel: float = 6.0  # braking of the emergency plan [m/s^2]
+    safety_distance: float = 5.0  # d_s [m], bumper to bumper, to the front vehicle of the ego's lane
+    lead_brake_decel: float = 6.0  # [m/s^2] braking the lead is assumed capable of (terminal stopping constraint)
+    collision_margin: float = 0.3  # [m] added to 2R in the two-circle constraint
+    road_margin: float = 0.1  # [m] between the ego's box and the road edge
+    desired_speed: float = 15.0  # v0 of the interaction model [m/s]
+    idm: IdmParams = field(default_factory=IdmParams)
+    weights: CostWeights = field(default_factory=CostWeights)
+    max_iter: int = 80  # IPOPT iteration cap per solve (an iteration cap, not a time cap, keeps runs reproducible)
+    tol: float = 1e-4
+    ahead_range: float = 200.0  # sensing range for the potential-impact selection [m]
+    behind_range: float = 100.0

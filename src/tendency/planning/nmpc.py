@@ -1,0 +1,425 @@
+"""Tendency-weighted nonlinear MPC (paper Sec. V.B), built once with CasADi and solved with parameters.
+
+Problem (multiple shooting, s measured from the ego so numbers stay small):
+
+    min  sum_j w_j ||zeta_N - tau_j||^2_Q  +  R sum_i sum_p (1 / dist_ip^2)^2
+         + R_u sum_k ||u_k||^2 + R_du sum_k ||u_k - u_{k-1}||^2 + heading damping
+    s.t. zeta_{k+1} = f(zeta_k, u_k)                        kinematic bicycle, Euler
+         |u_k - u_{k-1}| <= (accel_rate, steer_rate) * dt    control-increment limits (rates)
+         ||c_e^a(i) - c_p^b(i)||^2 >= (2R + margin)^2          two circles each, every selected vehicle, every step
+         s_i <= s_lead,i - gap                                safety following in the ego's lane
+         s_N + v_N^2 / (2 a) <= s_lead,N + v_lead^2 / (2 a_lead) - gap   can still stop behind the lead
+         box inside the road edges
+
+Inputs after ``N_c`` are held. The tendency only changes the weights ``w_j`` (parameters), so one
+compiled problem serves every tendency and the MPC baseline alike.
+
+Failure ladder (every rung is reported in :class:`PlanResult`):
+    0 nominal   solve from the better of the two hot starts (shifted previous plan, interaction model)
+    1 retry     solve from the other hot start
+    2 relaxed   following constraints softened with an L1-penalised slack (collision constraints stay hard)
+    3 emergency brake in lane toward the lane centre (no optimisation, cannot fail)
+"""
+from __future__ import annotations
+
+import time
+from dataclasses import dataclass
+from enum import IntEnum
+
+import casadi as ca
+import numpy as np
+
+from tendency.perception.scene import D, HEADING, S, SPEED, Scene
+from tendency.perception.selection import ImpactSet, select_potential_impact
+from tendency.planning.config import PlannerConfig
+from tendency.planning.model import bicycle_rollout, bicycle_step_casadi
+from tendency.prediction.idm import LaneTargets
+
+FAR_AWAY = 300.0  # [m] behind the ego: where unused obstacle slots are parked
+
+
+class Rung(IntEnum):
+    NOMINAL = 0
+    RETRY = 1
+    RELAXED = 2
+    EMERGENCY = 3
+
+
+@dataclass(frozen=True)
+class PlanResult:
+    """What one planner step returns."""
+
+    control: np.ndarray  # (2,) [v, delta_f] to apply now
+    states: np.ndarray  # (N_p + 1, 3) planned [s, d, heading], absolute s
+    controls: np.ndarray  # (N_p, 2) planned [v, delta_f]
+    rung: Rung  # which rung of the failure ladder produced the plan
+    status: str  # solver return status of the rung used (or "emergency")
+    solve_ms: float  # wall time of the whole step, all rungs [ms]
+    iterations: int  # solver iterations, summed over rungs
+    cost: float  # objective of the accepted plan (nan for emergency)
+    lane_weights: np.ndarray  # (m,) terminal weights used
+    targets: np.ndarray  # (m, 3) lane targets [s, d, heading]
+    failures: tuple[str, ...] = ()  # statuses of the rungs that failed before this one
+
+    @property
+    def fallback(self) -> bool:
+        return self.rung != Rung.NOMINAL
+
+
+@dataclass(frozen=True)
+class Objective:
+    """The local objective for one step: per-lane terminal targets and their weights."""
+
+    targets: np.ndarray  # (m, 3) [s, d, heading], absolute s
+    weights: np.ndarray  # (m,) sum 1
+
+
+class _Layout:
+    """Index bookkeeping of the decision vector and parameter vector."""
+
+    def __init__(self, cfg: PlannerConfig, n_lanes: int):
+        self.N, self.Nc, self.m = cfg.horizon, cfg.control_horizon, n_lanes
+        self.K = 2 * n_lanes  # obstacle slots: front and rear of each lane
+        self.nx = 3 * (self.N + 1) + 2 * self.Nc
+        # parameters: x0 (3), u_prev (2), obstacles (K * N * 3), lead s (N), lead speed (1),
+        # targets (m * 3), weights (m), road edges (2)
+        sizes = [("x0", 3), ("u_prev", 2), ("obst", self.K * self.N * 3), ("lead_s", self.N),
+                 ("lead_v", 1), ("targets", 3 * self.m), ("weights", self.m), ("edges", 2)]
+        self.p_slices: dict[str, slice] = {}
+        start = 0
+        for name, size in sizes:
+            self.p_slices[name] = slice(start, start + size)
+            start += size
+        self.np = start
+
+    def unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        n_state = 3 * (self.N + 1)
+        return z[:n_state].reshape(self.N + 1, 3), z[n_state:].reshape(self.Nc, 2)
+
+    def pack(self, states: np.ndarray, controls: np.ndarray) -> np.ndarray:
+        return np.concatenate([states.ravel(), controls[: self.Nc].ravel()])
+
+
+class TendencyPlanner:
+    """The NMPC of DESIGN.md. Build once (``__init__``), then call :meth:`plan` every control step."""
+
+    def __init__(self, config: PlannerConfig | None = None, n_lanes: int = 3):
+        self.config = cfg = config or PlannerConfig()
+        self.layout = _Layout(cfg, n_lanes)
+        self._nominal = self._build(relaxed=False)
+        self._relaxed = self._build(relaxed=True)
+        self.reset()
+
+    # ------------------------------------------------------------------ build (once)
+    def _build(self, relaxed: bool) -> dict:
+        cfg, L = self.config, self.layout
+        geo, w = cfg.geometry, cfg.weights
+        N, Nc, m, K = L.N, L.Nc, L.m, L.K
+        z = ca.SX.sym("z", L.nx)
+        p = ca.SX.sym("p", L.np)
+        X = ca.reshape(z[: 3 * (N + 1)], 3, N + 1)  # column k = state k
+        U = ca.reshape(z[3 * (N + 1):], 2, Nc)
+        slack = ca.SX.sym("slack", N + 1) if relaxed else None
+        P = {name: p[sl] for name, sl in L.p_slices.items()}
+        obst = ca.reshape(P["obst"], 3, K * N)  # column (p * N + i) = obstacle p at step i + 1
+        targets = ca.reshape(P["targets"], 3, m)
+        u_prev = P["u_prev"]
+
+        def u_at(k: int) -> ca.SX:
+            return U[:, min(k, Nc - 1)]
+
+        g, lbg, ubg = [], [], []
+
+        def add(expr, lo, hi):
+            g.append(expr)
+            n = expr.shape[0]
+            lbg.extend([lo] * n if np.isscalar(lo) else list(lo))
+            ubg.extend([hi] * n if np.isscalar(hi) else list(hi))
+
+        # dynamics (multiple shooting)
+        add(X[:, 0] - P["x0"], 0.0, 0.0)
+        for k in range(N):
+            add(X[:, k + 1] - bicycle_step_casadi(X[:, k], u_at(k), cfg.dt, geo.wheelbase), 0.0, 0.0)
+        # control-increment limits
+        du_max = np.array([cfg.accel_rate * cfg.dt, cfg.steer_rate * cfg.dt])
+        for k in range(Nc):
+            prev = u_prev if k == 0 else U[:, k - 1]
+            add(U[:, k] - prev, -du_max, du_max)
+
+        # collision: two circles per vehicle, every pair, every step
+        r_min2 = (2.0 * geo.circle_radius + cfg.collision_margin) ** 2
+        off = geo.circle_offset
+        cost_obstacle = 0
+        for i in range(1, N + 1):
+            s, d, h = X[0, i], X[1, i], X[2, i]
+            ego_c = [(s + sgn * off * ca.cos(h), d + sgn * off * ca.sin(h)) for sgn in (1, -1)]
+            for q in range(K):
+                o = obst[:, q * N + i - 1]
+                obs_c = [(o[0] + sgn * off * ca.cos(o[2]), o[1] + sgn * off * ca.sin(o[2])) for sgn in (1, -1)]
+                pairs = [(es - os_) ** 2 + (ed - od) ** 2 for es, ed in ego_c for os_, od in obs_c]
+                add(ca.vertcat(*pairs), r_min2, ca.inf)
+                centre2 = (s - o[0]) ** 2 + (d - o[1]) ** 2
+                cost_obstacle += (1.0 / (centre2 + 1.0)) ** 2
+
+        # safety following behind the lead of the ego's lane, and the terminal stopping condition
+        follow_gap = cfg.safety_distance + geo.length
+        for i in range(1, N + 1):
+            expr = X[0, i] - (P["lead_s"][i - 1] - follow_gap)
+            if relaxed:
+                expr = expr - slack[i - 1]
+            add(expr, -ca.inf, 0.0)
+        v_N = U[0, Nc - 1]
+        stop_expr = (X[0, N] + v_N**2 / (2 * cfg.accel_rate)
+                     - (P["lead_s"][N - 1] + P["lead_v"] ** 2 / (2 * cfg.lead_brake_decel) - follow_gap))
+        if relaxed:
+            stop_expr = stop_expr - slack[N]
+        add(stop_expr, -ca.inf, 0.0)
+
+        # road edges: both lateral extremes of the ego's box
+        for i in range(1, N + 1):
+            d, h = X[1, i], X[2, i]
+            half_extent = 0.5 * geo.length * ca.sqrt(ca.sin(h) ** 2 + 1e-6) + 0.5 * geo.width * ca.cos(h)
+            add(d - half_extent - (P["edges"][0] + cfg.road_margin), 0.0, ca.inf)
+            add((P["edges"][1] - cfg.road_margin) - (d + half_extent), 0.0, ca.inf)
+
+        # cost
+        zN = X[:, N]
+        scale = np.array([w.terminal_scale_s, w.terminal_scale_d, w.terminal_scale_heading])
+        cost_terminal = 0
+        for j in range(m):
+            err = (zN - targets[:, j]) / scale
+            cost_terminal += P["weights"][j] * ca.dot(err, err)
+        u_scale = np.array([cfg.max_speed, cfg.max_steer])
+        cost_input = sum(ca.sumsqr(U[:, k] / u_scale) for k in range(Nc))
+        cost_rate = sum(ca.sumsqr((U[:, k] - (u_prev if k == 0 else U[:, k - 1])) / du_max) for k in range(Nc))
+        cost_heading = ca.sumsqr(X[2, 1:] / 0.1) / N
+        J = (w.terminal * cost_terminal + w.obstacle * cost_obstacle + w.input * cost_input
+             + w.input_rate * cost_rate + w.heading * cost_heading)
+
+        lbx = np.full(L.nx, -np.inf)
+        ubx = np.full(L.nx, np.inf)
+        heading_idx = np.arange(N + 1) * 3 + 2
+        lbx[heading_idx], ubx[heading_idx] = -cfg.max_heading, cfg.max_heading
+        v_idx = 3 * (N + 1) + np.arange(Nc) * 2
+        lbx[v_idx], ubx[v_idx] = 0.0, cfg.max_speed
+        lbx[v_idx + 1], ubx[v_idx + 1] = -cfg.max_steer, cfg.max_steer
+
+        x_all = z
+        if relaxed:
+            J = J + w.follow_slack * ca.sum1(slack)
+            x_all = ca.vertcat(z, slack)
+            lbx = np.concatenate([lbx, np.zeros(N + 1)])
+            ubx = np.concatenate([ubx, np.full(N + 1, np.inf)])
+        gg = ca.vertcat(*g)
+        opts = {
+            "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+            "ipopt.max_iter": cfg.max_iter, "ipopt.tol": cfg.tol, "ipopt.acceptable_tol": 1e-3,
+            "ipopt.acceptable_iter": 5, "ipopt.warm_start_init_point": "yes",
+            "ipopt.warm_start_bound_push": 1e-6, "ipopt.warm_start_mult_bound_push": 1e-6,
+            "ipopt.mu_init": 1e-2, "ipopt.linear_solver": "mumps",
+        }
+        solver = ca.nlpsol("tendency_nmpc" + ("_relaxed" if relaxed else ""), "ipopt",
+                           {"x": x_all, "p": p, "f": J, "g": gg}, opts)
+        merit = ca.Function("merit", [x_all, p], [J, gg])
+        return {"solver": solver, "merit": merit, "lbg": np.array(lbg), "ubg": np.array(ubg),
+                "lbx": lbx, "ubx": ubx, "relaxed": relaxed, "n_slack": N + 1 if relaxed else 0}
+
+    # ------------------------------------------------------------------ per step
+    def reset(self) -> None:
+        """Forget the previous plan (call at the start of an episode)."""
+        self._prev_z: np.ndarray | None = None
+        self._prev_lam_g: np.ndarray | None = None
+        self._prev_lam_x: np.ndarray | None = None
+        self._prev_s0 = 0.0
+
+    def select(self, scene: Scene) -> ImpactSet:
+        cfg = self.config
+        return select_potential_impact(scene, vehicle_width=cfg.geometry.width,
+                                       ahead_range=cfg.ahead_range, behind_range=cfg.behind_range)
+
+    def plan(self, scene: Scene, objective: Objective, impact: ImpactSet,
+             lane_rollout: LaneTargets | None = None) -> PlanResult:
+        """One control step. Never raises for numerical trouble: the ladder ends in an emergency plan."""
+        t0 = time.perf_counter()
+        failures: list[str] = []
+        iterations = 0
+        try:
+            p = self._parameters(scene, objective, impact)
+            guesses = self._hot_starts(scene, objective, lane_rollout)
+            order = self._rank(guesses, p)
+            attempts = [(Rung.NOMINAL, self._nominal, guesses[order[0]], True)]
+            if len(order) > 1:
+                attempts.append((Rung.RETRY, self._nominal, guesses[order[1]], False))
+            attempts.append((Rung.RELAXED, self._relaxed, guesses[order[0]], False))
+            for rung, problem, z0, use_duals in attempts:
+                ok, z, status, iters, cost, lam_g, lam_x = self._solve(problem, z0, p, use_duals)
+                iterations += iters
+                if ok:
+                    self._remember(scene, z[: self.layout.nx], lam_g if problem is self._nominal else None,
+                                   lam_x[: self.layout.nx] if problem is self._nominal else None)
+                    return self._result(scene, z, rung, status, t0, iterations, cost, objective, failures)
+                failures.append(f"{rung.name.lower()}:{status}")
+        except Exception as exc:  # noqa: BLE001 - any numerical failure must end in the emergency plan
+            failures.append(f"exception:{type(exc).__name__}: {exc}")
+        return self._emergency(scene, objective, t0, iterations, failures)
+
+    # ------------------------------------------------------------------ helpers
+    def _parameters(self, scene: Scene, objective: Objective, impact: ImpactSet) -> np.ndarray:
+        cfg, L = self.config, self.layout
+        s0 = scene.ego[S]
+        lanes = scene.lane_map
+        ego_lane = scene.ego_lane
+        t = cfg.dt * np.arange(1, L.N + 1)
+        slots = []
+        seen: set[int] = set()
+        for kind, index, states in (("front", impact.front_index, impact.front_states),
+                                    ("rear", impact.rear_index, impact.rear_states)):
+            for j in range(L.m):
+                idx = int(index[j])
+                # The follower in the ego's own lane is left to brake for us (IDM does): constraining against its
+                # constant-velocity prediction would make the ego flee into its own leader.
+                if idx < 0 or idx in seen or (kind == "rear" and j == ego_lane):
+                    slots.append(None)
+                    continue
+                seen.add(idx)
+                slots.append(states[j])
+        obst = np.empty((L.K, L.N, 3))
+        for q, st in enumerate(slots):
+            if st is None:
+                obst[q] = (-FAR_AWAY, scene.ego[D], 0.0)
+                continue
+            vs, vd = st[SPEED] * np.cos(st[HEADING]), st[SPEED] * np.sin(st[HEADING])
+            obst[q, :, 0] = st[S] - s0 + vs * t
+            obst[q, :, 1] = np.clip(st[D] + vd * t, lanes.right_edge, lanes.left_edge)
+            obst[q, :, 2] = st[HEADING]
+        lead = int(impact.front_index[ego_lane])
+        if lead >= 0:
+            ls = impact.front_states[ego_lane]
+            lead_s = ls[S] - s0 + ls[SPEED] * np.cos(ls[HEADING]) * t
+            lead_v = max(ls[SPEED], 0.0)
+        else:
+            lead_s = np.full(L.N, 1e4)
+            lead_v = 0.0
+        x0 = np.array([0.0, scene.ego[D], scene.ego[HEADING]])
+        u_prev = np.array([max(scene.ego[SPEED], 0.0), scene.ego_control[1]])
+        targets = objective.targets.copy()
+        targets[:, 0] -= s0
+        p = np.concatenate([x0, u_prev, obst.ravel(),
+                            lead_s, [lead_v], targets.ravel(), objective.weights,
+                            [lanes.right_edge, lanes.left_edge]])
+        return p
+
+    def _hot_starts(self, scene: Scene, objective: Objective, lane_rollout: LaneTargets | None) -> list[np.ndarray]:
+        """Initial guesses: the shifted previous plan (if any) and the interaction model's roll-out."""
+        cfg, L = self.config, self.layout
+        guesses = []
+        x0 = np.array([0.0, scene.ego[D], scene.ego[HEADING]])
+        if self._prev_z is not None:
+            _, controls = L.unpack(self._prev_z)
+            controls = np.vstack([controls[1:], controls[-1:]])
+            held = np.vstack([controls, np.repeat(controls[-1:], L.N - L.Nc, axis=0)])
+            guesses.append(L.pack(bicycle_rollout(x0, held, cfg.dt, cfg.geometry.wheelbase), controls))
+        lane = int(np.argmax(objective.weights))
+        v0 = max(scene.ego[SPEED], 0.0)
+        if lane_rollout is not None:
+            v_plan = lane_rollout.v_rollout[lane, 1:]
+        else:
+            v_plan = np.full(L.N, v0)
+        # limit to what the increment constraint admits, so the guess is close to feasible
+        dv = cfg.accel_rate * cfg.dt
+        v_lim = np.empty(L.N)
+        prev = v0
+        for k in range(L.N):
+            prev = float(np.clip(v_plan[k], prev - dv, prev + dv))
+            v_lim[k] = max(prev, 0.0)
+        # steer toward the lane centre with a smooth lateral profile, then roll the model to stay consistent
+        d_target = objective.targets[lane, 1]
+        frac = np.linspace(0.0, 1.0, L.N + 1)
+        smooth = frac**3 * (10 - 15 * frac + 6 * frac**2)  # quintic 0 -> 1
+        d_path = scene.ego[D] + (d_target - scene.ego[D]) * smooth
+        s_path = np.concatenate([[0.0], np.cumsum(v_lim * cfg.dt)])
+        heading = np.arctan2(np.gradient(d_path), np.maximum(np.gradient(s_path), 1e-3))
+        heading[0] = scene.ego[HEADING]
+        steer = np.arctan(cfg.geometry.wheelbase * np.diff(heading) / np.maximum(v_lim * cfg.dt, 1e-3))
+        steer = np.clip(steer, -cfg.max_steer, cfg.max_steer)
+        controls = np.stack([v_lim, steer], axis=1)
+        states = bicycle_rollout(x0, controls, cfg.dt, cfg.geometry.wheelbase)
+        guesses.append(L.pack(states, controls))
+        return guesses
+
+    def _rank(self, guesses: list[np.ndarray], p: np.ndarray) -> list[int]:
+        """Order hot starts by merit: cost plus a heavy penalty on constraint violation."""
+        if len(guesses) == 1:
+            return [0]
+        prob = self._nominal
+        merits = []
+        for z in guesses:
+            f, g = prob["merit"](z, p)
+            g = np.asarray(g).ravel()
+            viol = np.maximum(prob["lbg"] - g, 0).sum() + np.maximum(g - prob["ubg"], 0).sum()
+            merits.append(float(f) + 1e3 * viol)
+        return list(np.argsort(merits))
+
+    def _solve(self, problem: dict, z0: np.ndarray, p: np.ndarray, use_duals: bool):
+        n_slack = problem["n_slack"]
+        x0 = np.concatenate([z0, np.zeros(n_slack)]) if n_slack else z0
+        kwargs = dict(x0=x0, p=p, lbx=problem["lbx"], ubx=problem["ubx"], lbg=problem["lbg"], ubg=problem["ubg"])
+        if use_duals and self._prev_lam_g is not None and not problem["relaxed"]:
+            kwargs["lam_g0"] = self._prev_lam_g
+            kwargs["lam_x0"] = self._prev_lam_x
+        sol = problem["solver"](**kwargs)
+        stats = problem["solver"].stats()
+        status = str(stats.get("return_status", "unknown"))
+        iters = int(stats.get("iter_count", 0))
+        z = np.asarray(sol["x"]).ravel()
+        g = np.asarray(sol["g"]).ravel()
+        cost = float(sol["f"])
+        viol = max(np.max(problem["lbg"] - g, initial=0.0), np.max(g - problem["ubg"], initial=0.0))
+        ok = (status in ("Solve_Succeeded", "Solved_To_Acceptable_Level") and np.all(np.isfinite(z))
+              and np.isfinite(cost) and viol < 1e-3)
+        if ok and problem["relaxed"]:
+            status = f"{status} (follow slack {float(np.sum(z[self.layout.nx:])):.2f} m)"
+        return ok, z, status, iters, cost, np.asarray(sol["lam_g"]).ravel(), np.asarray(sol["lam_x"]).ravel()
+
+    def _remember(self, scene: Scene, z: np.ndarray, lam_g: np.ndarray | None, lam_x: np.ndarray | None) -> None:
+        self._prev_z = z.copy()
+        self._prev_s0 = scene.ego[S]
+        self._prev_lam_g = lam_g
+        self._prev_lam_x = lam_x
+
+    def _result(self, scene, z, rung, status, t0, iterations, cost, objective, failures) -> PlanResult:
+        L = self.layout
+        states, controls = L.unpack(z[: L.nx])
+        held = np.vstack([controls, np.repeat(controls[-1:], L.N - L.Nc, axis=0)])
+        states = states.copy()
+        states[:, 0] += scene.ego[S]
+        return PlanResult(control=held[0].copy(), states=states, controls=held, rung=rung, status=status,
+                          solve_ms=(time.perf_counter() - t0) * 1e3, iterations=iterations, cost=cost,
+                          lane_weights=objective.weights, targets=objective.targets, failures=tuple(failures))
+
+    def _emergency(self, scene, objective, t0, iterations, failures) -> PlanResult:
+        """Brake at the emergency deceleration, steering gently toward the current lane's centre."""
+        cfg, L = self.config, self.layout
+        lane_d = scene.lane_map.centres[scene.ego_lane]
+        ego = np.nan_to_num(np.asarray(scene.ego, dtype=float))
+        state = np.array([ego[S], ego[D], ego[HEADING]])
+        v = max(ego[SPEED], 0.0)
+        steer = float(np.nan_to_num(scene.ego_control[1]))
+        dsteer = cfg.steer_rate * cfg.dt
+        controls = np.empty((L.N, 2))
+        states = np.empty((L.N + 1, 3))
+        states[0] = state
+        for k in range(L.N):
+            v = max(v - cfg.emergency_decel * cfg.dt, 0.0)
+            # PD on lateral offset and heading, converted to a front-wheel angle, rate-limited
+            desired_heading = np.clip(-0.3 * (states[k, 1] - lane_d), -0.1, 0.1)
+            wanted = np.clip(cfg.geometry.wheelbase * 1.5 * (desired_heading - states[k, 2]) / max(v, 1.0),
+                             -cfg.max_steer, cfg.max_steer)
+            steer = float(np.clip(wanted, steer - dsteer, steer + dsteer))
+            controls[k] = (v, steer)
+            states[k + 1] = bicycle_rollout(states[k], controls[k:k + 1], cfg.dt, cfg.geometry.wheelbase)[1]
+        self.reset()  # the next step starts from the interaction model again
+        return PlanResult(control=controls[0].copy(), states=states, controls=controls, rung=Rung.EMERGENCY,
+                          status="emergency", solve_ms=(time.perf_counter() - t0) * 1e3, iterations=iterations,
+                          cost=float("nan"), lane_weights=objective.weights, targets=objective.targets,
+                          failures=tuple(failures))

@@ -1,0 +1,99 @@
+"""Traffic interaction model (paper Algorithm 1): IDM roll-outs of the ego behind each lane's leader.
+
+For every lane ``j`` the ego is rolled forward ``N_p`` steps with the Intelligent Driver Model, following
+lane ``j``'s front vehicle, which is assumed to keep its speed. The terminal state gives that lane's
+target pose ``tau_j = [s_j(N_p), d_centre_j, 0]`` for the planner's terminal cost, and the whole roll-out
+serves as a hot start. All lanes are rolled out at once (numpy, vectorised over lanes).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from tendency.perception.scene import D, S, SPEED, Scene
+from tendency.perception.selection import ImpactSet
+
+
+@dataclass(frozen=True)
+class IdmParams:
+    """IDM parameters; defaults are the paper's Table (Table "IDM model parameters")."""
+
+    time_headway: float = 1.0  # T [s]
+    max_accel: float = 3.0  # a_max [m/s^2]
+    exponent: float = 10.0  # delta [-]
+    comfort_decel: float = 1.7  # b [m/s^2]
+    min_gap: float = 20.0  # s0 [m], bumper to bumper
+
+
+def idm_acceleration(
+    speed: np.ndarray | float,
+    desired_speed: float,
+    gap: np.ndarray | float,
+    approach_rate: np.ndarray | float,
+    params: IdmParams = IdmParams(),
+) -> np.ndarray:
+    """IDM acceleration [m/s^2] (Treiber et al. 2000).
+
+    Parameters
+    ----------
+    speed : ego speed ``v`` [m/s].
+    desired_speed : ``v0`` [m/s].
+    gap : bumper-to-bumper distance to the leader [m]; ``inf`` for free road.
+    approach_rate : ``v - v_lead`` [m/s], positive when closing in.
+    """
+    v = np.maximum(np.asarray(speed, dtype=float), 0.0)
+    gap = np.maximum(np.asarray(gap, dtype=float), 1e-3)
+    p = params
+    s_star = p.min_gap + np.maximum(
+        0.0, v * p.time_headway + v * np.asarray(approach_rate) / (2.0 * np.sqrt(p.max_accel * p.comfort_decel))
+    )
+    free = 1.0 - (v / max(desired_speed, 1e-3)) ** p.exponent
+    interaction = np.where(np.isfinite(gap), (s_star / gap) ** 2, 0.0)
+    return p.max_accel * (free - interaction)
+
+
+class LaneTargets(NamedTuple):
+    """Per-lane outcome of the interaction model, all relative to the scene's frame (absolute s)."""
+
+    target: np.ndarray  # (m, 3): terminal pose [s, d, heading] per lane
+    terminal_speed: np.ndarray  # (m,) [m/s]
+    s_rollout: np.ndarray  # (m, N_p + 1): ego s over the roll-out per lane
+    v_rollout: np.ndarray  # (m, N_p + 1): ego speed over the roll-out per lane
+
+
+def rollout_lane_targets(
+    scene: Scene,
+    impact: ImpactSet,
+    *,
+    horizon: int,
+    dt: float,
+    desired_speed: float,
+    params: IdmParams = IdmParams(),
+    vehicle_length: float = 5.0,
+) -> LaneTargets:
+    """Algorithm 1, vectorised over lanes: IDM roll-out of the ego behind each lane's front vehicle."""
+    lanes = scene.lane_map
+    m = lanes.n_lanes
+    ego = scene.ego
+    has_front = impact.front_index >= 0
+    front = impact.front_states  # (m, 4), rows of lanes without a front vehicle are zeros
+    lead_speed = np.where(has_front, np.maximum(front[:, SPEED], 0.0), 0.0)
+    gap = np.where(has_front, front[:, S] - ego[S] - vehicle_length, np.inf)
+
+    s = np.full(m, ego[S], dtype=float)
+    v = np.full(m, max(ego[SPEED], 0.0), dtype=float)
+    s_hist = np.empty((m, horizon + 1))
+    v_hist = np.empty((m, horizon + 1))
+    s_hist[:, 0], v_hist[:, 0] = s, v
+    for k in range(horizon):
+        accel = idm_acceleration(v, desired_speed, gap, v - lead_speed, params)
+        v_next = np.maximum(v + accel * dt, 0.0)
+        s = s + v * dt
+        gap = gap + (lead_speed - v) * dt  # inf stays inf on free lanes
+        v = v_next
+        s_hist[:, k + 1], v_hist[:, k + 1] = s, v
+
+    target = np.stack([s_hist[:, -1], lanes.centres, np.zeros(m)], axis=1)
+    return LaneTargets(target=target, terminal_speed=v_hist[:, -1], s_rollout=s_hist, v_rollout=v_hist)
