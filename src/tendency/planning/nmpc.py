@@ -423,3 +423,19 @@ class TendencyPlanner:
                           status="emergency", solve_ms=(time.perf_counter() - t0) * 1e3, iterations=iterations,
                           cost=float("nan"), lane_weights=objective.weights, targets=objective.targets,
                           failures=tuple(failures))
+
+
+def two_circle_clearance(ego: np.ndarray, other: np.ndarray, offset: float, radius: float) -> np.ndarray:
+    """Smallest circle-pair distance minus ``2R`` between two vehicles ``[s, d, heading]`` (broadcasts).
+
+    Negative means the two-circle model reports a conflict. Unlike the centre distance of paper Eq. 23,
+    this sees two cars overlapping lengthwise.
+    """
+    ego, other = np.asarray(ego, float), np.asarray(other, float)
+
+    def circles(v):
+        c, s_ = np.cos(v[..., 2]), np.sin(v[..., 2])
+        return [(v[..., 0] + k * offset * c, v[..., 1] + k * offset * s_) for k in (1.0, -1.0)]
+
+    dists = [np.hypot(es - os_, ed - od) for es, ed in circles(ego) for os_, od in circles(other)]
+    return np.min(np.stack(dists), axis=0) - 2.0 * radius

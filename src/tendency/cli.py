@@ -1,0 +1,173 @@
+"""Command-line interface: ``tendency scenarios | evaluate | train``.
+
+Bad input never produces a traceback: one line on stderr naming the problem and the allowed values,
+exit code 2, and nothing already on disk is touched.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import math
+import pathlib
+import sys
+
+from tendency.errors import ConfigError, TendencyError
+
+EXIT_BAD_INPUT = 2
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, but a usage error is one line (no usage dump) and exit code 2."""
+
+    def error(self, message: str) -> None:  # type: ignore[override]
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
+
+
+def _finite_float(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"expected a finite number, got '{text}'")
+    return value
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="tendency", description=__doc__.splitlines()[0])
+    parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    sub.add_parser("scenarios", help="list scenarios with one-line descriptions")
+
+    ev = sub.add_parser("evaluate", help="evaluate an agent in a scenario")
+    ev.add_argument("--agent", required=True, choices=["mpc", "tendency"])
+    ev.add_argument("--scenario", required=True, help="scenario name (see `tendency scenarios`)")
+    ev.add_argument("--variant", default="default", help="scenario variant (default: %(default)s)")
+    ev.add_argument("--episodes", type=int, required=True, help="number of episodes (>= 1)")
+    ev.add_argument("--seed", type=int, required=True, help="run seed; episode seeds derive from it")
+    ev.add_argument("--duration", type=_finite_float, default=None, help="episode length [s] (default: scenario's)")
+    ev.add_argument("--tendency", type=_finite_float, default=None,
+                    help="constant driving tendency E in [-1, 1] (-1 right, 0 middle, +1 left)")
+    ev.add_argument("--config", type=pathlib.Path, default=None,
+                    help="YAML with optional `planner:` and `scenario:` sections overriding defaults")
+    ev.add_argument("--out", type=pathlib.Path, required=True, help="new run directory")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    args = build_parser().parse_args(argv)
+    logging.basicConfig(level=logging.DEBUG if args.verbose else logging.WARNING,
+                        format="%(levelname)s %(name)s: %(message)s")
+    try:
+        if args.command == "scenarios":
+            return _scenarios()
+        if args.command == "evaluate":
+            return _evaluate(args)
+    except TendencyError as exc:
+        print(f"tendency: error: {exc}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("tendency: interrupted", file=sys.stderr)
+        return 130
+    return 0
+
+
+def _scenarios() -> int:
+    from tendency.scenarios import SCENARIOS
+
+    width = max(len(n) for n in SCENARIOS)
+    for name, spec in SCENARIOS.items():
+        variants = ", ".join(spec.variants)
+        print(f"{name:<{width}}  {spec.description}  [variants: {variants}]")
+    return 0
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    # --- validate everything before anything is written -------------------------------------------
+    from tendency.config import from_dict, read_yaml
+    from tendency.planning.config import PlannerConfig
+    from tendency.scenarios import SCENARIOS, ScenarioConfig, make_scenario
+
+    if args.scenario not in SCENARIOS:
+        raise ConfigError(f"--scenario: unknown scenario '{args.scenario}'; allowed: {', '.join(sorted(SCENARIOS))}")
+    variants = SCENARIOS[args.scenario].variants
+    if args.variant not in variants:
+        raise ConfigError(f"--variant: unknown variant '{args.variant}' of {args.scenario}; allowed: {', '.join(variants)}")
+    if args.episodes < 1:
+        raise ConfigError(f"--episodes: must be >= 1, got {args.episodes}")
+    if args.duration is not None and args.duration <= 0:
+        raise ConfigError(f"--duration: must be > 0 seconds, got {args.duration}")
+    if args.tendency is not None:
+        if args.agent != "tendency":
+            raise ConfigError("--tendency: only applies to --agent tendency")
+        if not -1.0 <= args.tendency <= 1.0:
+            raise ConfigError(f"--tendency: must be in [-1, 1], got {args.tendency}")
+
+    from tendency.evaluation.runner import check_out_dir, evaluate, make_agent, planner_config_for
+
+    check_out_dir(args.out)
+    overrides = read_yaml(args.config) if args.config else {}
+    unknown = sorted(set(overrides) - {"planner", "scenario"})
+    if unknown:
+        raise ConfigError(f"config: unknown section '{unknown[0]}'; allowed: planner, scenario")
+    env = make_scenario(args.scenario, args.variant, duration_s=args.duration)
+    scenario_config = env.unwrapped.config
+    if overrides.get("scenario"):
+        scenario_config = from_dict(ScenarioConfig, overrides["scenario"], where="scenario", base=scenario_config)
+        env = make_scenario(args.scenario, args.variant, config=scenario_config)
+    planner_config = planner_config_for(scenario_config)
+    if overrides.get("planner"):
+        planner_config = from_dict(PlannerConfig, overrides["planner"], where="planner", base=planner_config)
+    agent = make_agent(args.agent, planner_config, scenario_config.n_lanes, args.tendency)
+
+    # --- run ----------------------------------------------------------------------------------------
+    from tqdm import tqdm
+
+    extra = {"tendency": args.tendency if args.tendency is not None else (0.0 if args.agent == "tendency" else None),
+             "config_file": str(args.config) if args.config else None}
+    bar = tqdm(total=args.episodes, desc=f"{args.agent} on {args.scenario}", unit="ep", file=sys.stderr,
+               disable=None, leave=False)
+
+    def on_episode(k, ep):
+        s = ep.summary()
+        bar.set_postfix(collided=s["collided"], speed=f"{s['mean_speed_mps']:.2f}", fallbacks=s["fallbacks"])
+        bar.update()
+
+    metrics = evaluate(agent=agent, env=env, scenario_config=scenario_config, planner_config=planner_config,
+                       episodes=args.episodes, seed=args.seed, out=args.out, extra_config=extra,
+                       on_episode=on_episode)
+    bar.close()
+    _print_summary(metrics, args.out)
+    return 0
+
+
+def _print_summary(m: dict, out: pathlib.Path) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    p = m["planner"]
+    title = f"{m['agent']} on {m['scenario']}" + (f" ({m['variant']})" if m["variant"] != "default" else "")
+    table = Table(title=title, show_header=True)
+    table.add_column("metric")
+    table.add_column("value", justify="right")
+    rows = [
+        ("episodes", f"{m['episodes']}"),
+        ("collision rate", f"{100 * m['collision_rate']:.1f} %  ({m['collisions']})"),
+        ("completion rate", f"{100 * m['completion_rate']:.1f} %"),
+        ("mean speed", f"{m['mean_speed_mps']:.2f} ± {m['speed_std_mps']:.2f} m/s"),
+        ("min bumper gap", f"{m['min_distance_m']:.2f} m"),
+        ("time in lane (R→L)", " / ".join(f"{100 * x:.0f}%" for x in m["time_in_lane"])),
+        ("solve time median / p95 / max", f"{p['median_ms']:.1f} / {p['p95_ms']:.1f} / {p['max_ms']:.1f} ms"),
+        ("fallback steps", f"{p['fallbacks']} of {m['steps']}  {p['rungs']}"),
+        ("solver failures (handled)", f"{p['failures']}"),
+    ]
+    for k, v in rows:
+        table.add_row(k, v)
+    console = Console()
+    console.print(table)
+    console.print(f"run directory: {out}")
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,47 @@
+"""Aggregate metrics over episodes (the paper's Table: collision rate, speed, completion) plus timing."""
+from __future__ import annotations
+
+import numpy as np
+
+from tendency.evaluation.rollout import EpisodeLog
+from tendency.planning.nmpc import Rung
+
+
+def aggregate(logs: list[EpisodeLog]) -> dict:
+    """Metrics over all episodes. Speeds are per-episode means, then mean +- std across episodes (as the paper)."""
+    summaries = [log.summary() for log in logs]
+    n = len(logs)
+    ep_speed = np.array([s["mean_speed_mps"] for s in summaries])
+    solve = np.concatenate([np.asarray(log.solve_ms) for log in logs]) if logs else np.zeros(0)
+    rungs = np.concatenate([np.asarray(log.rung, dtype=int) for log in logs]) if logs else np.zeros(0, int)
+    lanes = np.concatenate([np.asarray(log.lane, dtype=int) for log in logs]) if logs else np.zeros(0, int)
+    tend = np.concatenate([np.asarray(log.tendency) for log in logs]) if logs else np.zeros(0)
+    n_lanes = logs[0].n_lanes if logs else 0
+    gaps = [s["min_distance_m"] for s in summaries if np.isfinite(s["min_distance_m"])]
+    pct = (lambda q: float(np.percentile(solve, q))) if solve.size else (lambda q: float("nan"))
+    return {
+        "episodes": n,
+        "collisions": int(sum(s["collided"] for s in summaries)),
+        "collision_rate": float(np.mean([s["collided"] for s in summaries])) if n else 0.0,
+        "off_road_rate": float(np.mean([s["off_road"] for s in summaries])) if n else 0.0,
+        "completion_rate": float(np.mean([s["completed"] for s in summaries])) if n else 0.0,
+        "mean_speed_mps": float(np.mean(ep_speed)) if n else 0.0,
+        "speed_std_mps": float(np.std(ep_speed)) if n else 0.0,
+        "min_distance_m": float(min(gaps)) if gaps else float("nan"),
+        "steps": int(sum(s["steps"] for s in summaries)),
+        "time_in_lane": [float(np.mean(lanes == j)) for j in range(n_lanes)] if lanes.size else [],
+        "mean_tendency": float(np.nanmean(tend)) if tend.size and np.isfinite(tend).any() else None,
+        "planner": {
+            "median_ms": pct(50),
+            "p95_ms": pct(95),
+            "p99_ms": pct(99),
+            "max_ms": float(solve.max()) if solve.size else float("nan"),
+            "failures": int(sum(log.failures for log in logs)),
+            "fallbacks": int(np.sum(rungs != Rung.NOMINAL)),
+            "rungs": {r.name.lower(): int(np.sum(rungs == r)) for r in Rung},
+            # controls that reached the vehicle non-finite: the ladder exists so that this stays 0
+            "unhandled_failures": int(sum(int(np.sum(~np.isfinite(np.asarray(log.control)).all(axis=1)))
+                                          for log in logs if log.control)),
+        },
+        "per_episode": summaries,
+    }

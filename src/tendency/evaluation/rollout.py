@@ -1,0 +1,128 @@
+"""Closed-loop roll-outs of an agent in a scenario, with per-step logs and safety accounting."""
+from __future__ import annotations
+
+import csv
+import pathlib
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from tendency.agents.base import Agent
+from tendency.perception.scene import SPEED
+from tendency.planning.nmpc import Rung
+
+
+def episode_seeds(seed: int, episodes: int) -> list[int]:
+    """Episode seeds derived from the run seed: the same ``seed`` gives every agent the same traffic."""
+    return [int(s) for s in np.random.SeedSequence(seed).generate_state(episodes, dtype=np.uint32)]
+
+
+@dataclass
+class EpisodeLog:
+    """Everything that happened in one episode, step by step (enough to redraw every figure)."""
+
+    seed: int
+    n_lanes: int = 3
+    time: list[float] = field(default_factory=list)
+    ego: list[np.ndarray] = field(default_factory=list)  # [s, d, heading, speed] before the step
+    control: list[np.ndarray] = field(default_factory=list)  # [v, delta_f] applied
+    tendency: list[float] = field(default_factory=list)
+    lane: list[int] = field(default_factory=list)
+    lane_weights: list[np.ndarray] = field(default_factory=list)
+    rung: list[int] = field(default_factory=list)
+    solve_ms: list[float] = field(default_factory=list)
+    iterations: list[int] = field(default_factory=list)
+    failures: int = 0  # failed solver attempts (each answered by the next rung)
+    min_gap_m: list[float] = field(default_factory=list)  # bumper-to-bumper gap to the nearest box after the step
+    plan: list[np.ndarray] = field(default_factory=list)  # planned states (N_p + 1, 3)
+    traffic: list[np.ndarray] = field(default_factory=list)  # (n, 4) before the step
+    traffic_ids: list[np.ndarray] = field(default_factory=list)
+    collided: bool = False
+    off_road: bool = False
+    completed: bool = False
+    end_reason: str = ""
+
+    @property
+    def steps(self) -> int:
+        return len(self.time)
+
+    def summary(self) -> dict:
+        speeds = np.array([e[SPEED] for e in self.ego]) if self.ego else np.zeros(1)
+        return {
+            "seed": self.seed,
+            "collided": bool(self.collided),
+            "off_road": bool(self.off_road),
+            "completed": bool(self.completed),
+            "end_reason": self.end_reason,
+            "mean_speed_mps": float(np.mean(speeds)),
+            "min_distance_m": float(np.min(self.min_gap_m)) if self.min_gap_m else float("nan"),
+            "steps": self.steps,
+            "distance_m": float(self.ego[-1][0] - self.ego[0][0]) if self.ego else 0.0,
+            "fallbacks": int(sum(r != Rung.NOMINAL for r in self.rung)),
+            "emergency_steps": int(sum(r == Rung.EMERGENCY for r in self.rung)),
+            "failures": int(self.failures),
+            "time_in_lane": [float(np.mean(np.array(self.lane) == j)) for j in range(self.n_lanes)] if self.lane else [],
+        }
+
+    def save(self, directory: pathlib.Path, index: int) -> None:
+        """``episode_XXX.npz`` with every array, and ``episode_XXX.csv`` with the ego's per-step record."""
+        stem = directory / f"episode_{index:03d}"
+        n_max = max((len(t) for t in self.traffic), default=0)
+        traffic = np.full((self.steps, n_max, 4), np.nan)
+        ids = np.full((self.steps, n_max), -1, dtype=int)
+        for k, (t, i) in enumerate(zip(self.traffic, self.traffic_ids)):
+            traffic[k, : len(t)] = t
+            ids[k, : len(i)] = i
+        np.savez_compressed(
+            stem.with_suffix(".npz"), seed=self.seed, time=np.array(self.time), ego=np.array(self.ego),
+            control=np.array(self.control), tendency=np.array(self.tendency), lane=np.array(self.lane),
+            lane_weights=np.array(self.lane_weights), rung=np.array(self.rung), solve_ms=np.array(self.solve_ms),
+            iterations=np.array(self.iterations), min_gap_m=np.array(self.min_gap_m), plan=np.array(self.plan),
+            traffic=traffic, traffic_ids=ids, collided=self.collided, off_road=self.off_road,
+            completed=self.completed, end_reason=self.end_reason,
+        )
+        with stem.with_suffix(".csv").open("w", newline="") as fh:
+            w = csv.writer(fh)
+            w.writerow(["time_s", "s_m", "d_m", "heading_rad", "speed_mps", "cmd_speed_mps", "cmd_steer_rad",
+                        "tendency", "lane", "rung", "solve_ms", "iterations", "min_gap_m"])
+            for k in range(self.steps):
+                e, c = self.ego[k], self.control[k]
+                w.writerow([f"{self.time[k]:.2f}", f"{e[0]:.3f}", f"{e[1]:.3f}", f"{e[2]:.5f}", f"{e[3]:.3f}",
+                            f"{c[0]:.3f}", f"{c[1]:.5f}", f"{self.tendency[k]:.4f}", self.lane[k], self.rung[k],
+                            f"{self.solve_ms[k]:.3f}", self.iterations[k], f"{self.min_gap_m[k]:.3f}"])
+
+
+def run_episode(env, agent: Agent, seed: int, *, keep_traffic: bool = True) -> EpisodeLog:
+    """Drive one episode. The agent sees only the scene; the simulator judges collisions exactly."""
+    env.reset(seed=seed)
+    agent.reset()
+    base = env.unwrapped
+    log = EpisodeLog(seed=seed, n_lanes=base.scene.lane_map.n_lanes)
+    while True:
+        scene = base.scene
+        decision = agent.act(scene)
+        plan = decision.plan
+        control = np.asarray(decision.control, dtype=np.float32)
+        _, _, terminated, truncated, info = env.step(control)
+        log.time.append(float(scene.time))
+        log.ego.append(np.array(scene.ego, dtype=float))
+        log.control.append(np.array(control, dtype=float))
+        log.tendency.append(float(decision.tendency))
+        log.lane.append(int(scene.ego_lane))
+        log.lane_weights.append(np.asarray(plan.lane_weights, dtype=float))
+        log.rung.append(int(plan.rung))
+        log.solve_ms.append(float(plan.solve_ms))
+        log.iterations.append(int(plan.iterations))
+        log.failures += len(plan.failures)
+        log.min_gap_m.append(float(info.get("min_gap_m", np.nan)))
+        log.plan.append(np.asarray(plan.states, dtype=np.float32))
+        if keep_traffic:
+            log.traffic.append(np.asarray(scene.traffic, dtype=np.float32))
+            log.traffic_ids.append(np.asarray(scene.traffic_ids))
+        if terminated or truncated:
+            log.collided = bool(info.get("collided", False))
+            log.off_road = bool(info.get("off_road", False))
+            log.completed = bool(info.get("completed", False))
+            log.end_reason = next((k for k in ("collided", "off_road", "route_end", "standstill") if info.get(k)),
+                                  "time_limit" if truncated else "terminated")
+            return log

@@ -1,0 +1,88 @@
+"""``tendency evaluate``: run an agent for N episodes, write the run directory, return the metrics."""
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import pathlib
+import platform
+import time
+from typing import Callable
+
+from tendency import __version__
+from tendency.agents import MpcAgent, TendencyAgent
+from tendency.agents.base import Agent, TendencySource
+from tendency.config import to_dict, write_yaml
+from tendency.errors import ConfigError
+from tendency.evaluation.metrics import aggregate
+from tendency.evaluation.rollout import EpisodeLog, episode_seeds, run_episode
+from tendency.planning.config import PlannerConfig
+
+log = logging.getLogger(__name__)
+
+
+def planner_config_for(scenario_config, base: PlannerConfig | None = None) -> PlannerConfig:
+    """The planner's limits follow the scenario's vehicle: desired speed, speed and steering bounds, dt."""
+    base = base or PlannerConfig()
+    return dataclasses.replace(
+        base, dt=scenario_config.dt, desired_speed=scenario_config.ego_desired_speed,
+        max_speed=scenario_config.v_max, max_steer=scenario_config.max_steer,
+        geometry=scenario_config.vehicle,
+    )
+
+
+def make_agent(name: str, planner_config: PlannerConfig, n_lanes: int,
+               tendency: TendencySource | None = None) -> Agent:
+    if name == "mpc":
+        return MpcAgent(planner_config, n_lanes=n_lanes)
+    if name == "tendency":
+        return TendencyAgent(0.0 if tendency is None else tendency, planner_config, n_lanes=n_lanes)
+    raise ConfigError(f"unknown agent '{name}'; allowed: mpc, tendency")
+
+
+def check_out_dir(out: pathlib.Path) -> None:
+    """Refuse an output directory that already holds files: a run never overwrites another's."""
+    if out.exists() and (not out.is_dir() or any(out.iterdir())):
+        raise ConfigError(f"--out '{out}' already exists and is not empty; choose a new directory")
+
+
+def evaluate(*, agent: Agent, env, scenario_config, planner_config: PlannerConfig, episodes: int, seed: int,
+             out: pathlib.Path, extra_config: dict | None = None,
+             on_episode: Callable[[int, EpisodeLog], None] | None = None) -> dict:
+    """Run ``episodes`` episodes with seeds derived from ``seed``; write config, logs and metrics under ``out``."""
+    seeds = episode_seeds(seed, episodes)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "episodes").mkdir(exist_ok=True)
+    resolved = {
+        "command": "evaluate",
+        "agent": agent.name,
+        "scenario": scenario_config.name,
+        "variant": scenario_config.variant,
+        "episodes": episodes,
+        "seed": seed,
+        "episode_seeds": seeds,
+        **(extra_config or {}),
+        "scenario_config": to_dict(scenario_config),
+        "planner_config": to_dict(planner_config),
+        "versions": {"tendency": __version__, "python": platform.python_version()},
+    }
+    write_yaml(out / "config.yaml", resolved)
+    logs = []
+    started = time.perf_counter()
+    for k, ep_seed in enumerate(seeds):
+        ep = run_episode(env, agent, ep_seed)
+        ep.save(out / "episodes", k)
+        logs.append(ep)
+        if on_episode:
+            on_episode(k, ep)
+    metrics = {
+        "agent": agent.name,
+        "scenario": scenario_config.name,
+        "variant": scenario_config.variant,
+        "seed": seed,
+        **({"tendency": extra_config["tendency"]} if extra_config and "tendency" in extra_config else {}),
+        **aggregate(logs),
+        "wall_time_s": time.perf_counter() - started,
+    }
+    (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
+    return metrics

@@ -1,0 +1,25 @@
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+
+os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
+
+from tendency.perception.scene import LaneMap, Scene  # noqa: E402
+
+
+def make_scene(ego, traffic=(), control=None, time=0.0, lane_map=None) -> Scene:
+    traffic = np.array(traffic, dtype=float).reshape(-1, 4)
+    ego = np.asarray(ego, dtype=float)
+    return Scene(time=time, ego=ego, traffic=traffic, lane_map=lane_map or LaneMap(),
+                 traffic_ids=np.arange(len(traffic)),
+                 ego_control=np.array([ego[3], 0.0]) if control is None else np.asarray(control, float))
+
+
+@pytest.fixture(scope="session")
+def planner():
+    from tendency.planning.nmpc import TendencyPlanner
+
+    return TendencyPlanner()

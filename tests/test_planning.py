@@ -1,0 +1,147 @@
+"""NMPC: geometry of the constraints, feasibility and clearance on hand-built scenes, the failure ladder."""
+from __future__ import annotations
+
+import pathlib
+
+import numpy as np
+import pytest
+from conftest import make_scene
+
+from tendency.geometry import VehicleGeometry
+from tendency.planning.model import bicycle_rollout
+from tendency.planning.nmpc import Objective, Rung, two_circle_clearance
+from tendency.planning.weights import lane_coordinate, tendency_lane_weights
+from tendency.prediction.idm import rollout_lane_targets
+
+GEO = VehicleGeometry()
+GOLDEN = pathlib.Path(__file__).parent / "data" / "golden_plan.npz"
+
+
+def plan_for(planner, scene, tendency):
+    impact = planner.select(scene)
+    cfg = planner.config
+    lt = rollout_lane_targets(scene, impact, horizon=cfg.horizon, dt=cfg.dt, desired_speed=cfg.desired_speed)
+    w = tendency_lane_weights(tendency, 3, cfg.weights.tendency_sigma)
+    return planner.plan(scene, Objective(lt.target, w), impact, lt), impact
+
+
+def predicted(state, steps, dt=0.1):
+    t = dt * np.arange(steps + 1)
+    return np.stack([state[0] + state[3] * np.cos(state[2]) * t, state[1] + state[3] * np.sin(state[2]) * t,
+                     np.full_like(t, state[2])], axis=1)
+
+
+# ------------------------------------------------------------------ geometry and model
+def test_two_circle__catches_lengthwise_overlap_that_centre_formula_misses():
+    ego, other = np.array([0.0, 0.0, 0.0]), np.array([4.5, 0.0, 0.0])  # 5 m cars, 4.5 m apart: overlapping
+    centre_only = np.hypot(4.5, 0.0) - 2 * GEO.circle_radius
+    assert centre_only > 0  # paper Eq. 23 on centres says "no conflict"
+    assert two_circle_clearance(ego, other, GEO.circle_offset, GEO.circle_radius) < 0
+
+
+def test_two_circle__covers_the_box_and_clears_adjacent_lane():
+    assert GEO.circle_radius == pytest.approx(np.hypot(1.25, 1.0))
+    side_by_side = two_circle_clearance([0, 0, 0], [0, 3.5, 0], GEO.circle_offset, GEO.circle_radius)
+    assert side_by_side > 0  # cars in adjacent 3.5 m lanes do not conflict
+    nose_to_tail = two_circle_clearance([0, 0, 0], [5.0 + 2.5, 0, 0], GEO.circle_offset, GEO.circle_radius)
+    assert nose_to_tail > 0  # 2.5 m bumper gap
+
+
+def test_bicycle__turn_radius_is_wheelbase_over_tan_delta():
+    delta, v = 0.1, 5.0
+    radius = GEO.wheelbase / np.tan(delta)
+    steps = 200
+    states = bicycle_rollout(np.zeros(3), np.tile([v, delta], (steps, 1)), 0.01, GEO.wheelbase)
+    assert states[-1, 2] == pytest.approx(v * steps * 0.01 / radius, rel=1e-9)
+    assert np.hypot(states[-1, 0], states[-1, 1] - radius) == pytest.approx(radius, rel=1e-2)
+
+
+@pytest.mark.parametrize("tendency,lane", [(-1.0, 0), (0.0, 1), (1.0, 2)])
+def test_tendency_weights__peak_at_the_tendency_lane(tendency, lane):
+    w = tendency_lane_weights(tendency, 3)
+    assert w.sum() == pytest.approx(1.0) and int(np.argmax(w)) == lane and w[lane] > 0.95
+
+
+def test_tendency_weights__slide_smoothly():
+    eps = np.linspace(-1, 1, 201)
+    w = np.array([tendency_lane_weights(e, 3) for e in eps])
+    assert np.max(np.abs(np.diff(w, axis=0))) < 0.1
+    assert lane_coordinate(0.5, 3) == pytest.approx(1.5)
+
+
+# ------------------------------------------------------------------ planner
+def test_plan__keeps_two_circle_clearance_and_limits(planner):
+    traffic = [[18, 3.5, 0, 6.0], [10, 7.0, 0, 10.0], [-12, 7.0, 0, 12.0], [25, 0.0, 0, 9.0]]
+    scene = make_scene([0, 3.5, 0, 10], traffic)
+    planner.reset()
+    result, impact = plan_for(planner, scene, 1.0)
+    assert result.rung == Rung.NOMINAL, result.failures
+    cfg = planner.config
+    for idx in impact.unique_indices:
+        other = predicted(np.array(traffic[idx], float), cfg.horizon)
+        clearance = two_circle_clearance(result.states[1:], other[1:], GEO.circle_offset, GEO.circle_radius)
+        assert clearance.min() >= cfg.collision_margin - 1e-3
+    dv = np.diff(np.concatenate([[10.0], result.controls[:, 0]]))
+    ds = np.diff(np.concatenate([[0.0], result.controls[:, 1]]))
+    assert np.all(np.abs(dv) <= cfg.accel_rate * cfg.dt + 1e-6)
+    assert np.all(np.abs(ds) <= cfg.steer_rate * cfg.dt + 1e-6)
+    # the front vehicle of the ego's lane (6 m/s, 13 m bumper gap) is never approached closer than d_s
+    lead = predicted(np.array(traffic[0], float), cfg.horizon)
+    in_lane = np.abs(result.states[:, 1] - 3.5) < 1.75
+    assert np.all(lead[in_lane, 0] - result.states[in_lane, 0] >= cfg.safety_distance + GEO.length - 1e-3)
+    lanes = scene.lane_map
+    half = GEO.width / 2
+    assert np.all((result.states[:, 1] - half >= lanes.right_edge) & (result.states[:, 1] + half <= lanes.left_edge))
+
+
+@pytest.mark.parametrize("tendency,lane_d", [(1.0, 7.0), (-1.0, 0.0), (0.0, 3.5)])
+def test_plan__terminal_lateral_position_follows_tendency(planner, tendency, lane_d):
+    scene = make_scene([0, 3.5, 0, 10], [[80, 3.5, 0, 10.0]])
+    planner.reset()
+    result, _ = plan_for(planner, scene, tendency)
+    assert result.rung == Rung.NOMINAL
+    assert abs(result.states[-1, 1] - lane_d) < abs(3.5 - lane_d) * 0.5 + 0.3  # at least halfway there in 3 s
+
+
+def test_plan__falls_back__when_infeasible(planner):
+    # a stopped car 3 m ahead at 12 m/s, cars alongside in both other lanes: no plan can keep d_s
+    scene = make_scene([0, 3.5, 0, 12], [[8.0, 3.5, 0, 0.0], [0.0, 0.0, 0, 12.0], [0.0, 7.0, 0, 12.0]])
+    planner.reset()
+    result, _ = plan_for(planner, scene, 0.0)
+    assert result.rung > Rung.NOMINAL and len(result.failures) >= 1
+    assert np.all(np.isfinite(result.control))
+    assert result.control[0] < 12.0  # braking
+
+
+def test_plan__nan_in_scene_never_reaches_the_vehicle(planner):
+    scene = make_scene([0, 3.5, 0, 10], [[np.nan, 3.5, 0, 8.0]])
+    planner.reset()
+    impact = planner.select(scene)
+    w = tendency_lane_weights(0.0, 3)
+    targets = np.array([[30, 0, 0], [np.nan, 3.5, 0], [30, 7, 0]], float)
+    result = planner.plan(scene, Objective(targets, w), impact, None)
+    assert np.all(np.isfinite(result.control))
+    assert result.rung in (Rung.RELAXED, Rung.EMERGENCY) or result.rung == Rung.NOMINAL
+    assert result.control[0] <= 10.0 + 1e-9
+
+
+def test_emergency_plan__brakes_at_the_emergency_rate(planner):
+    scene = make_scene([0, 3.9, 0.02, 10], [])
+    result = planner._emergency(scene, Objective(np.zeros((3, 3)), np.ones(3) / 3), 0.0, 0, ["test"])
+    assert result.rung == Rung.EMERGENCY
+    np.testing.assert_allclose(np.diff(np.concatenate([[10.0], result.controls[:16, 0]])), -0.6, atol=1e-9)
+    assert abs(result.states[-1, 1] - 3.5) < abs(3.9 - 3.5)  # heads back toward the lane centre
+
+
+def golden_scene():
+    return make_scene([100.0, 3.5, 0.0, 9.0], [[118, 3.5, 0, 7.0], [110, 7.0, 0, 11.0], [88, 0.0, 0, 10.0],
+                                                [135, 0.0, 0, 8.0]])
+
+
+def test_plan__matches_golden_solution(planner):
+    planner.reset()
+    result, _ = plan_for(planner, golden_scene(), 0.7)
+    golden = np.load(GOLDEN)
+    assert result.rung == Rung.NOMINAL
+    np.testing.assert_allclose(result.states, golden["states"], atol=2e-2)
+    np.testing.assert_allclose(result.controls, golden["controls"], atol=2e-3)

@@ -1,0 +1,77 @@
+"""Interaction model: IDM formula and Algorithm 1 roll-outs."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from conftest import make_scene
+
+from tendency.perception.selection import select_potential_impact
+from tendency.prediction.idm import IdmParams, idm_acceleration, rollout_lane_targets
+
+
+@pytest.mark.parametrize("speed,gap,lead_speed", [(10.0, 30.0, 8.0), (5.0, 12.0, 5.0), (14.0, 60.0, 14.0),
+                                                  (8.0, 25.0, 3.0)])
+def test_idm_acceleration__matches_highway_env(speed, gap, lead_speed):
+    """highway-env's IDMVehicle.acceleration, given the same parameters, is an independent implementation."""
+    from highway_env.road.lane import StraightLane
+    from highway_env.road.road import Road, RoadNetwork
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    net = RoadNetwork()
+    net.add_lane("a", "b", StraightLane([0, 0], [1000, 0]))
+    road = Road(net, np_random=np.random.default_rng(0))
+
+    class PaperIdm(IDMVehicle):
+        COMFORT_ACC_MAX, COMFORT_ACC_MIN, TIME_WANTED = 3.0, -1.7, 1.0
+        DELTA, DISTANCE_WANTED = 10.0, 20.0 + 5.0  # highway-env measures centre to centre
+        DELTA_RANGE = [10.0, 10.0]
+
+    ego = PaperIdm(road, [0, 0], speed=speed, target_speed=15.0)
+    ego.DELTA = 10.0
+    lead = PaperIdm(road, [gap + 5.0, 0], speed=lead_speed, target_speed=lead_speed)
+    road.vehicles = [ego, lead]
+    expected = ego.acceleration(ego, lead)
+    # highway-env measures the gap centre to centre with s0 including a length: feed ours the same quantities.
+    # It has no max(0, .) in s*; the cases above keep that term positive.
+    ours = idm_acceleration(speed, 15.0, gap + 5.0, speed - lead_speed, IdmParams(min_gap=25.0))
+    assert float(ours) == pytest.approx(expected, rel=1e-9, abs=1e-9)
+
+
+def test_idm__free_road_accelerates_to_desired_speed():
+    v = 5.0
+    for _ in range(400):
+        v += float(idm_acceleration(v, 12.0, np.inf, 0.0)) * 0.1
+    assert v == pytest.approx(12.0, abs=0.05)
+
+
+def test_idm__approach_term_clipped_at_zero():
+    p = IdmParams()
+    # opening gap fast: s* = s0 (not below), so the interaction term is (s0 / gap)^2
+    a = idm_acceleration(10.0, 15.0, 40.0, -20.0, p)
+    assert float(a) == pytest.approx(p.max_accel * (1 - (10 / 15) ** 10 - (20 / 40) ** 2))
+
+
+def test_rollout__one_target_per_lane_and_slow_lane_shorter():
+    scene = make_scene([0, 3.5, 0, 10], [[20, 3.5, 0, 6], [60, 7.0, 0, 12]])
+    impact = select_potential_impact(scene)
+    lt = rollout_lane_targets(scene, impact, horizon=30, dt=0.1, desired_speed=15.0)
+    assert lt.target.shape == (3, 3)
+    np.testing.assert_allclose(lt.target[:, 1], [0.0, 3.5, 7.0])
+    s_free, s_slow, s_fast = lt.target[:, 0]
+    assert s_slow < s_fast <= s_free + 1e-9
+    assert np.all(np.diff(lt.s_rollout, axis=1) >= 0)
+    assert lt.s_rollout.shape == (3, 31)
+
+
+def test_rollout__matches_explicit_loop():
+    """Vectorised roll-out equals Algorithm 1 written as a plain loop, lane by lane."""
+    scene = make_scene([5, 0.2, 0, 9], [[30, 0, 0, 7], [28, 3.5, 0, 11], [50, 7.0, 0, 4]])
+    impact = select_potential_impact(scene)
+    lt = rollout_lane_targets(scene, impact, horizon=30, dt=0.1, desired_speed=15.0)
+    for j in range(3):
+        lead = impact.front_states[j]
+        gap, v, s = lead[0] - 5 - 5.0, 9.0, 5.0
+        for _ in range(30):
+            a = float(idm_acceleration(v, 15.0, gap, v - lead[3]))
+            s, gap, v = s + v * 0.1, gap + (lead[3] - v) * 0.1, max(v + a * 0.1, 0.0)
+        assert lt.target[j, 0] == pytest.approx(s)
