@@ -42,7 +42,22 @@ class PlannerConfig:
     desired_speed: float = 15.0  # v0 of the interaction model [m/s]
     idm: IdmParams = field(default_factory=IdmParams)
     weights: CostWeights = field(default_factory=CostWeights)
+    transcription: str = "multiple"  # "multiple" shooting (states are variables) or "single" (inputs only)
+    hot_start: bool = True  # warm start from the shifted plan / interaction model with dual warm start
     max_iter: int = 80  # IPOPT iteration cap per solve (an iteration cap, not a time cap, keeps runs reproducible)
     tol: float = 1e-4
     ahead_range: float = 200.0  # sensing range for the potential-impact selection [m]
     behind_range: float = 100.0
+
+    def __post_init__(self) -> None:
+        from tendency.errors import ConfigError
+
+        if self.transcription not in ("multiple", "single"):
+            raise ConfigError(f"planner.transcription: '{self.transcription}'; allowed: multiple, single")
+        if not 1 <= self.control_horizon <= self.horizon:
+            raise ConfigError(f"planner.control_horizon: must be in [1, horizon={self.horizon}], got {self.control_horizon}")
+        for name in ("dt", "max_speed", "max_steer", "accel_rate", "steer_rate", "emergency_decel", "desired_speed"):
+            if not getattr(self, name) > 0:
+                raise ConfigError(f"planner.{name}: must be > 0, got {getattr(self, name)}")
+        if self.max_iter < 1:
+            raise ConfigError(f"planner.max_iter: must be >= 1, got {self.max_iter}")

@@ -80,7 +80,10 @@ class _Layout:
     def __init__(self, cfg: PlannerConfig, n_lanes: int):
         self.N, self.Nc, self.m = cfg.horizon, cfg.control_horizon, n_lanes
         self.K = 2 * n_lanes  # obstacle slots: front and rear of each lane
-        self.nx = 3 * (self.N + 1) + 2 * self.Nc
+        self.single = cfg.transcription == "single"
+        self.dt, self.wheelbase = cfg.dt, cfg.geometry.wheelbase
+        # multiple shooting: states and inputs are decision variables; single shooting: inputs only
+        self.nx = 2 * self.Nc if self.single else 3 * (self.N + 1) + 2 * self.Nc
         # parameters: x0 (3), u_prev (2), obstacles (K * N * 3), lead s (N), lead speed (1),
         # targets (m * 3), weights (m), road edges (2)
         sizes = [("x0", 3), ("u_prev", 2), ("obst", self.K * self.N * 3), ("lead_s", self.N),
@@ -92,12 +95,22 @@ class _Layout:
             start += size
         self.np = start
 
-    def unpack(self, z: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    def unpack(self, z: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """States (N + 1, 3) and inputs (N_c, 2) of decision vector ``z``."""
+        if self.single:
+            controls = z[: self.nx].reshape(self.Nc, 2)
+            return bicycle_rollout(x0, self.held(controls), self.dt, self.wheelbase), controls
         n_state = 3 * (self.N + 1)
-        return z[:n_state].reshape(self.N + 1, 3), z[n_state:].reshape(self.Nc, 2)
+        return z[:n_state].reshape(self.N + 1, 3), z[n_state: self.nx].reshape(self.Nc, 2)
 
     def pack(self, states: np.ndarray, controls: np.ndarray) -> np.ndarray:
+        if self.single:
+            return controls[: self.Nc].ravel().copy()
         return np.concatenate([states.ravel(), controls[: self.Nc].ravel()])
+
+    def held(self, controls: np.ndarray) -> np.ndarray:
+        """(N_c, 2) inputs -> (N_p, 2): the last input is held to the end of the horizon."""
+        return np.vstack([controls, np.repeat(controls[-1:], self.N - self.Nc, axis=0)])
 
 
 class TendencyPlanner:
@@ -117,10 +130,17 @@ class TendencyPlanner:
         N, Nc, m, K = L.N, L.Nc, L.m, L.K
         z = ca.SX.sym("z", L.nx)
         p = ca.SX.sym("p", L.np)
-        X = ca.reshape(z[: 3 * (N + 1)], 3, N + 1)  # column k = state k
-        U = ca.reshape(z[3 * (N + 1):], 2, Nc)
-        slack = ca.SX.sym("slack", N + 1) if relaxed else None
         P = {name: p[sl] for name, sl in L.p_slices.items()}
+        if L.single:
+            U = ca.reshape(z, 2, Nc)
+            cols = [P["x0"]]
+            for k in range(N):
+                cols.append(bicycle_step_casadi(cols[-1], U[:, min(k, Nc - 1)], cfg.dt, geo.wheelbase))
+            X = ca.horzcat(*cols)
+        else:
+            X = ca.reshape(z[: 3 * (N + 1)], 3, N + 1)  # column k = state k
+            U = ca.reshape(z[3 * (N + 1):], 2, Nc)
+        slack = ca.SX.sym("slack", N + 1) if relaxed else None
         obst = ca.reshape(P["obst"], 3, K * N)  # column (p * N + i) = obstacle p at step i + 1
         targets = ca.reshape(P["targets"], 3, m)
         u_prev = P["u_prev"]
@@ -136,10 +156,12 @@ class TendencyPlanner:
             lbg.extend([lo] * n if np.isscalar(lo) else list(lo))
             ubg.extend([hi] * n if np.isscalar(hi) else list(hi))
 
-        # dynamics (multiple shooting)
-        add(X[:, 0] - P["x0"], 0.0, 0.0)
-        for k in range(N):
-            add(X[:, k + 1] - bicycle_step_casadi(X[:, k], u_at(k), cfg.dt, geo.wheelbase), 0.0, 0.0)
+        if L.single:  # states are expressions: their heading bound becomes a constraint
+            add(X[2, 1:].T, -cfg.max_heading, cfg.max_heading)
+        else:  # dynamics (multiple shooting)
+            add(X[:, 0] - P["x0"], 0.0, 0.0)
+            for k in range(N):
+                add(X[:, k + 1] - bicycle_step_casadi(X[:, k], u_at(k), cfg.dt, geo.wheelbase), 0.0, 0.0)
         # control-increment limits
         du_max = np.array([cfg.accel_rate * cfg.dt, cfg.steer_rate * cfg.dt])
         for k in range(Nc):
@@ -198,9 +220,10 @@ class TendencyPlanner:
 
         lbx = np.full(L.nx, -np.inf)
         ubx = np.full(L.nx, np.inf)
-        heading_idx = np.arange(N + 1) * 3 + 2
-        lbx[heading_idx], ubx[heading_idx] = -cfg.max_heading, cfg.max_heading
-        v_idx = 3 * (N + 1) + np.arange(Nc) * 2
+        if not L.single:
+            heading_idx = np.arange(N + 1) * 3 + 2
+            lbx[heading_idx], ubx[heading_idx] = -cfg.max_heading, cfg.max_heading
+        v_idx = (0 if L.single else 3 * (N + 1)) + np.arange(Nc) * 2
         lbx[v_idx], ubx[v_idx] = 0.0, cfg.max_speed
         lbx[v_idx + 1], ubx[v_idx + 1] = -cfg.max_steer, cfg.max_steer
 
@@ -314,10 +337,13 @@ class TendencyPlanner:
         cfg, L = self.config, self.layout
         guesses = []
         x0 = np.array([0.0, scene.ego[D], scene.ego[HEADING]])
+        if not cfg.hot_start:  # reference configuration: hold the current speed, wheels straight
+            controls = np.tile([max(scene.ego[SPEED], 0.0), 0.0], (L.N, 1))
+            return [L.pack(bicycle_rollout(x0, controls, cfg.dt, cfg.geometry.wheelbase), controls)]
         if self._prev_z is not None:
-            _, controls = L.unpack(self._prev_z)
+            _, controls = L.unpack(self._prev_z, x0)
             controls = np.vstack([controls[1:], controls[-1:]])
-            held = np.vstack([controls, np.repeat(controls[-1:], L.N - L.Nc, axis=0)])
+            held = L.held(controls)
             guesses.append(L.pack(bicycle_rollout(x0, held, cfg.dt, cfg.geometry.wheelbase), controls))
         lane = int(np.argmax(objective.weights))
         v0 = max(scene.ego[SPEED], 0.0)
@@ -364,7 +390,7 @@ class TendencyPlanner:
         n_slack = problem["n_slack"]
         x0 = np.concatenate([z0, np.zeros(n_slack)]) if n_slack else z0
         kwargs = dict(x0=x0, p=p, lbx=problem["lbx"], ubx=problem["ubx"], lbg=problem["lbg"], ubg=problem["ubg"])
-        if use_duals and self._prev_lam_g is not None and not problem["relaxed"]:
+        if use_duals and self.config.hot_start and self._prev_lam_g is not None and not problem["relaxed"]:
             kwargs["lam_g0"] = self._prev_lam_g
             kwargs["lam_x0"] = self._prev_lam_x
         sol = problem["solver"](**kwargs)
@@ -389,8 +415,8 @@ class TendencyPlanner:
 
     def _result(self, scene, z, rung, status, t0, iterations, cost, objective, failures) -> PlanResult:
         L = self.layout
-        states, controls = L.unpack(z[: L.nx])
-        held = np.vstack([controls, np.repeat(controls[-1:], L.N - L.Nc, axis=0)])
+        states, controls = L.unpack(z, np.array([0.0, scene.ego[D], scene.ego[HEADING]]))
+        held = L.held(controls)
         states = states.copy()
         states[:, 0] += scene.ego[S]
         return PlanResult(control=held[0].copy(), states=states, controls=held, rung=rung, status=status,
