@@ -1,0 +1,171 @@
+"""Exact 2-D geometry of vehicle boxes: corners, overlap (separating axes) and minimum distance.
+
+A box is given by its centre ``(s, d)``, its heading [rad] and its length and width [m]. Functions
+named ``boxes_*`` compare one box against many and are vectorised with numpy; a cheap
+bounding-circle prefilter keeps the exact tests to the few boxes that can matter. Any consistent
+right-handed planar frame works (the simulator uses Frenet ``(s, d)`` with ``d`` to the left).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+def box_corners(centre: np.ndarray, heading: np.ndarray | float, length: np.ndarray | float,
+                width: np.ndarray | float) -> np.ndarray:
+    """Corners of oriented boxes, counter-clockwise from rear-right.
+
+    Parameters
+    ----------
+    centre : (..., 2) box centres
+    heading, length, width : broadcastable to ``centre.shape[:-1]``
+
+    Returns
+    -------
+    (..., 4, 2) corners
+    """
+    centre = np.asarray(centre, dtype=float)
+    c, s = np.cos(heading), np.sin(heading)
+    half_l = np.asarray(length, dtype=float) / 2.0
+    half_w = np.asarray(width, dtype=float) / 2.0
+    along = np.stack([c * half_l, s * half_l], axis=-1)  # (..., 2): half-length along the heading
+    across = np.stack([-s * half_w, c * half_w], axis=-1)  # (..., 2): half-width to the left
+    signs_l = np.array([-1.0, 1.0, 1.0, -1.0])[:, None]
+    signs_w = np.array([-1.0, -1.0, 1.0, 1.0])[:, None]
+    return centre[..., None, :] + signs_l * along[..., None, :] + signs_w * across[..., None, :]
+
+
+def polygons_overlap(p: np.ndarray, q: np.ndarray) -> bool:
+    """Whether two convex polygons (vertices in order, shape (k, 2) and (m, 2)) overlap.
+
+    Separating-axis test over both polygons' edge normals; touching counts as overlap.
+    """
+    for poly in (p, q):
+        edges = np.roll(poly, -1, axis=0) - poly
+        normals = np.stack([-edges[:, 1], edges[:, 0]], axis=1)
+        proj_p = p @ normals.T
+        proj_q = q @ normals.T
+        if np.any((proj_p.max(axis=0) < proj_q.min(axis=0)) | (proj_q.max(axis=0) < proj_p.min(axis=0))):
+            return False
+    return True
+
+
+def _point_segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Distances from points (..., P, 1, 2) to segments a->b (..., 1, S, 2); result (..., P, S)."""
+    ab = b - a
+    ap = points - a
+    t = np.clip(np.sum(ap * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-12), 0.0, 1.0)
+    closest = a + t[..., None] * ab
+    return np.linalg.norm(points - closest, axis=-1)
+
+
+def polygon_distance(p: np.ndarray, q: np.ndarray) -> float:
+    """Exact minimum distance [m] between two convex polygons; 0 when they overlap.
+
+    For disjoint convex polygons the minimum is reached between a vertex of one and an edge of the
+    other, so the vertex-to-edge distances both ways give it exactly.
+    """
+    if polygons_overlap(p, q):
+        return 0.0
+    p_next, q_next = np.roll(p, -1, axis=0), np.roll(q, -1, axis=0)
+    d_pq = _point_segment_distance(p[:, None, :], q[None, :, :], q_next[None, :, :])
+    d_qp = _point_segment_distance(q[:, None, :], p[None, :, :], p_next[None, :, :])
+    return float(min(d_pq.min(), d_qp.min()))
+
+
+def boxes_overlap(box: np.ndarray, boxes: np.ndarray, length: float, width: float,
+                  lengths: np.ndarray | float | None = None,
+                  widths: np.ndarray | float | None = None) -> np.ndarray:
+    """Which of many oriented boxes overlap one box (exact separating-axis test; touching overlaps).
+
+    Parameters
+    ----------
+    box : (3,) ``[s, d, heading]`` of the box (e.g. the ego) with ``length`` x ``width``
+    boxes : (n, 3) ``[s, d, heading]`` of the others, sized ``lengths`` x ``widths`` (default: same)
+
+    Returns
+    -------
+    (n,) bool
+    """
+    boxes = np.asarray(boxes, dtype=float).reshape(-1, 3)
+    lengths = length if lengths is None else lengths
+    widths = width if widths is None else widths
+    half_l = np.broadcast_to(np.asarray(lengths, dtype=float) / 2.0, boxes.shape[:1])
+    half_w = np.broadcast_to(np.asarray(widths, dtype=float) / 2.0, boxes.shape[:1])
+    a_hl, a_hw = length / 2.0, width / 2.0
+    offset = boxes[:, :2] - box[:2]
+    # Bounding-circle prefilter: farther apart than the half diagonals cannot overlap.
+    reach = np.hypot(a_hl, a_hw) + np.hypot(half_l, half_w)
+    result = np.zeros(boxes.shape[0], dtype=bool)
+    near = np.einsum("ij,ij->i", offset, offset) <= reach * reach
+    if not near.any():
+        return result
+    offset, half_l, half_w = offset[near], half_l[near], half_w[near]
+    ca, sa = np.cos(box[2]), np.sin(box[2])
+    cb, sb = np.cos(boxes[near, 2]), np.sin(boxes[near, 2])
+    # Axes: the box's own two (shared by all) and each other box's two.
+    a_axes = np.array([[ca, sa], [-sa, ca]])  # (2, 2)
+    b_along = np.stack([cb, sb], axis=1)  # (m, 2)
+    b_across = np.stack([-sb, cb], axis=1)  # (m, 2)
+    separated = np.zeros(offset.shape[0], dtype=bool)
+    for axis_i in range(2):
+        u = a_axes[axis_i]
+        r_a = a_hl if axis_i == 0 else a_hw
+        r_b = half_l * np.abs(b_along @ u) + half_w * np.abs(b_across @ u)
+        separated |= np.abs(offset @ u) > r_a + r_b
+    for u, own in ((b_along, half_l), (b_across, half_w)):
+        r_a = a_hl * np.abs(u @ a_axes[0]) + a_hw * np.abs(u @ a_axes[1])
+        separated |= np.abs(np.einsum("ij,ij->i", offset, u)) > r_a + own
+    result[near] = ~separated
+    return result
+
+
+def boxes_distance(box: np.ndarray, boxes: np.ndarray, length: float, width: float,
+                   lengths: np.ndarray | float | None = None,
+                   widths: np.ndarray | float | None = None) -> np.ndarray:
+    """Exact minimum distance [m] from one oriented box to each of many (0 where they overlap).
+
+    Same arguments as :func:`boxes_overlap`; returns (n,) distances.
+    """
+    boxes = np.asarray(boxes, dtype=float).reshape(-1, 3)
+    lengths = np.broadcast_to(np.asarray(length if lengths is None else lengths, dtype=float), boxes.shape[:1])
+    widths = np.broadcast_to(np.asarray(width if widths is None else widths, dtype=float), boxes.shape[:1])
+    if boxes.shape[0] == 0:
+        return np.zeros(0)
+    overlap = boxes_overlap(box, boxes, length, width, lengths, widths)
+    a = box_corners(np.asarray(box[:2], dtype=float), box[2], length, width)  # (4, 2)
+    b = box_corners(boxes[:, :2], boxes[:, 2], lengths, widths)  # (n, 4, 2)
+    a_next, b_next = np.roll(a, -1, axis=0), np.roll(b, -1, axis=1)
+    # a's corners to b's edges, and b's corners to a's edges: (n, 4, 4) each.
+    d_ab = _point_segment_distance(a[None, :, None, :], b[:, None, :, :], b_next[:, None, :, :])
+    d_ba = _point_segment_distance(b[:, :, None, :], a[None, None, :, :], a_next[None, None, :, :])
+    dist = np.minimum(d_ab.min(axis=(1, 2)), d_ba.min(axis=(1, 2)))
+    dist[overlap] = 0.0
+    return dist
+
+
+def min_box_distance(box: np.ndarray, boxes: np.ndarray, length: float, width: float,
+                     lengths: np.ndarray | float | None = None,
+                     widths: np.ndarray | float | None = None) -> float:
+    """Exact minimum distance [m] from one box to the nearest of many (``inf`` if there are none).
+
+    Bounding circles bound every distance from below and above, so only the boxes whose lower bound
+    is below the smallest upper bound get the exact test.
+    """
+    boxes = np.asarray(boxes, dtype=float).reshape(-1, 3)
+    if boxes.shape[0] == 0:
+        return float("inf")
+    lengths = np.broadcast_to(np.asarray(length if lengths is None else lengths, dtype=float), boxes.shape[:1])
+    widths = np.broadcast_to(np.asarray(width if widths is None else widths, dtype=float), boxes.shape[:1])
+    centre_dist = np.hypot(boxes[:, 0] - box[0], boxes[:, 1] - box[1])
+    # Each box lies inside its circumscribed circle and contains its inscribed one, so the circles'
+    # gaps bound the boxes' distance from below and from above.
+    lower = centre_dist - np.hypot(length, width) / 2.0 - np.hypot(lengths, widths) / 2.0
+    upper = np.maximum(centre_dist - min(length, width) / 2.0 - np.minimum(lengths, widths) / 2.0, 0.0)
+    keep = lower <= upper.min()
+    return float(boxes_distance(box, boxes[keep], length, width, lengths[keep], widths[keep]).min())
+
+
+def corners_outside_band(corners: np.ndarray, low: float, high: float) -> bool:
+    """Whether any corner (..., 2) lies outside ``low <= d <= high`` (d = second coordinate)."""
+    d = np.asarray(corners)[..., 1]
+    return bool(np.any(d < low) or np.any(d > high))

@@ -1,0 +1,182 @@
+"""Scenario configuration: one frozen, validated, serialisable record per episode family.
+
+Every number that shapes the simulated world lives here with its unit, so that a run can be traced
+back to (and rebuilt from) the ``to_dict()`` saved next to it.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+from tendency.errors import ConfigError
+from tendency.geometry import VehicleGeometry
+
+# An obstacle row: (s [m] of the obstacles' centres, lanes it closes).
+ObstacleRow = tuple[float, tuple[int, ...]]
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    """Everything that defines a scenario's world, its ego vehicle and its episode.
+
+    Frenet coordinates: ``s`` along the road, ``d`` lateral, positive to the left; lane 0 is the
+    rightmost lane and its centre line is at ``d = 0`` (lane ``j``'s centre at ``j * lane_width``).
+    The ego starts at ``s = 0``.
+    """
+
+    name: str = "dense-highway"
+    variant: str = "default"
+
+    # --- episode -----------------------------------------------------------------------------------
+    duration_s: float = 80.0  # [s] time limit (truncation)
+    dt: float = 0.1  # [s] policy step
+    sim_frequency: int = 10  # [Hz] physics substeps per second; sim_frequency * dt must be an integer
+
+    # --- road --------------------------------------------------------------------------------------
+    n_lanes: int = 3  # [-]
+    lane_width: float = 3.5  # [m]
+    route_length: float = 2000.0  # [m] the episode ends when the ego's s reaches it
+
+    # --- ego ---------------------------------------------------------------------------------------
+    ego_start_lane: int = 1  # [-] 1 = middle of three
+    ego_initial_speed: float = 8.0  # [m/s]
+    ego_desired_speed: float = 15.0  # v0 [m/s]: the planner's desired speed; traffic's MOBIL assumes it too
+    v_max: float = 20.0  # [m/s] upper bound of the speed command
+    max_steer: float = 0.5  # [rad] bound of the kinematic-bicycle front-wheel angle command
+    max_accel: float = 3.0  # [m/s^2] plant acceleration limit
+    max_decel: float = 6.0  # [m/s^2] plant braking limit (emergency braking)
+    vehicle: VehicleGeometry = field(default_factory=VehicleGeometry)  # every vehicle's box and wheelbase
+
+    # --- traffic -----------------------------------------------------------------------------------
+    n_traffic: int = 20  # [-] moving traffic vehicles spawned around the ego (fewer if they do not fit)
+    traffic_ahead_m: float = 180.0  # [m] spawn window ahead of the ego
+    traffic_behind_m: float = 40.0  # [m] spawn window behind the ego
+    traffic_speed_range: tuple[float, float] = (6.0, 12.0)  # [m/s] desired speeds, uniform
+    spawn_gap_factor: float = 1.2  # [-] spawn gaps are at least this times IDM's desired gap
+    ego_free_gap_m: float = 30.0  # [m] bumper gap kept free in front of the ego at spawn
+    recycle: bool = True  # move vehicles left far behind (or far ahead) to the front of the window
+    recycle_behind_m: float = 60.0  # [m] recycle a vehicle when it is this far behind the ego
+    recycle_ahead_m: float = 250.0  # [m] ... or this far ahead
+    recycle_slot_m: tuple[float, float] = (150.0, 180.0)  # [m] where ahead of the ego it reappears
+
+    # --- static obstacles --------------------------------------------------------------------------
+    obstacle_rows: tuple[ObstacleRow, ...] = ()  # rows of stationary vehicle-sized obstacles
+    obstacle_jitter_m: float = 0.0  # [m] seed-dependent +/- shift of each row along s
+    standstill_speed: float = 0.1  # [m/s] below this the ego counts as stopped
+    standstill_time_s: float = 2.0  # [s] stopped this long before a full block ends the episode
+    standstill_block_range_m: float = 50.0  # [m] the full block must be within this bumper gap
+
+    # --- scripted cut-in ---------------------------------------------------------------------------
+    cut_in_time_s: float | None = None  # [s] when the scripted vehicle changes lane; None = no such vehicle
+    cut_in_lane: int = 2  # [-] the scripted vehicle's start lane (left of the ego's)
+    cut_in_gap_m: float = 10.0  # [m] bumper gap ahead of the ego it keeps until the cut-in
+    cut_in_speed_ratio: float = 0.9  # [-] after the cut-in it settles at this times its speed
+    cut_in_lateral_time_s: float = 0.4  # [s] lateral time constant of the lane change (sharp)
+
+    # --- episode ends and observation --------------------------------------------------------------
+    end_on_collision: bool = True  # False: keep going through collisions (diagnostics, "ghost" ego)
+    max_observed: int = 24  # [-] traffic rows in the observation array
+
+    def __post_init__(self) -> None:
+        _validate(self)
+
+    # --- derived -----------------------------------------------------------------------------------
+    @property
+    def substeps(self) -> int:
+        """Physics substeps per policy step."""
+        return int(round(self.sim_frequency * self.dt))
+
+    @property
+    def max_steps(self) -> int:
+        """Policy steps until truncation."""
+        return int(math.ceil(self.duration_s / self.dt - 1e-9))
+
+    # --- serialisation -----------------------------------------------------------------------------
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON/YAML-friendly dict (tuples become lists)."""
+        return _plain(dataclasses.asdict(self))
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> ScenarioConfig:
+        """Inverse of ``to_dict``; an unknown key raises ``ConfigError``."""
+        return cls(**coerce_fields(dict(data)))
+
+
+def coerce_fields(values: dict[str, Any]) -> dict[str, Any]:
+    """Turn YAML/JSON values (lists, dicts) into the field types; unknown keys raise ``ConfigError``."""
+    names = {f.name for f in dataclasses.fields(ScenarioConfig)}
+    out: dict[str, Any] = {}
+    for key, value in values.items():
+        if key not in names:
+            raise ConfigError(f"unknown scenario setting {key!r}; allowed: {', '.join(sorted(names))}")
+        if key == "vehicle" and isinstance(value, dict):
+            value = VehicleGeometry(**value)
+        elif key in ("traffic_speed_range", "recycle_slot_m") and value is not None:
+            value = tuple(float(v) for v in value)
+        elif key == "obstacle_rows" and value is not None:
+            value = tuple((float(s), tuple(int(j) for j in lanes)) for s, lanes in value)
+        out[key] = value
+    return out
+
+
+def _plain(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _plain(v) for k, v in value.items()}
+    if isinstance(value, (list, tuple)):
+        return [_plain(v) for v in value]
+    return value
+
+
+def _validate(c: ScenarioConfig) -> None:
+    def bad(name: str, why: str) -> ConfigError:
+        return ConfigError(f"scenario setting {name!r} = {getattr(c, name)!r}: {why}")
+
+    for name in ("duration_s", "dt", "lane_width", "route_length", "v_max", "max_steer", "max_accel",
+                 "max_decel", "traffic_ahead_m", "spawn_gap_factor", "standstill_time_s",
+                 "cut_in_lateral_time_s"):
+        value = getattr(c, name)
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+            raise bad(name, "must be a positive number")
+    for name in ("traffic_behind_m", "ego_free_gap_m", "obstacle_jitter_m", "standstill_speed",
+                 "standstill_block_range_m", "cut_in_gap_m", "ego_initial_speed", "ego_desired_speed"):
+        value = getattr(c, name)
+        if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
+            raise bad(name, "must be a non-negative number")
+    if not isinstance(c.sim_frequency, int) or c.sim_frequency < 1:
+        raise bad("sim_frequency", "must be a positive integer [Hz]")
+    steps = c.sim_frequency * c.dt
+    if steps < 1 - 1e-9 or abs(steps - round(steps)) > 1e-6:
+        raise bad("sim_frequency", f"must be a multiple of 1/dt = {1 / c.dt:g} Hz")
+    if not isinstance(c.n_lanes, int) or c.n_lanes < 1:
+        raise bad("n_lanes", "must be a positive integer")
+    if not (isinstance(c.ego_start_lane, int) and 0 <= c.ego_start_lane < c.n_lanes):
+        raise bad("ego_start_lane", f"must be a lane id in 0..{c.n_lanes - 1}")
+    if c.ego_initial_speed > c.v_max:
+        raise bad("ego_initial_speed", f"must not exceed v_max = {c.v_max}")
+    if not isinstance(c.n_traffic, int) or c.n_traffic < 0:
+        raise bad("n_traffic", "must be a non-negative integer")
+    if not isinstance(c.max_observed, int) or c.max_observed < 0:
+        raise bad("max_observed", "must be a non-negative integer")
+    lo, hi = c.traffic_speed_range
+    if not (0 < lo <= hi):
+        raise bad("traffic_speed_range", "must be (low, high) with 0 < low <= high [m/s]")
+    lo, hi = c.recycle_slot_m
+    if not (0 <= lo <= hi):
+        raise bad("recycle_slot_m", "must be (near, far) with 0 <= near <= far [m]")
+    if not (c.recycle_ahead_m > hi and c.recycle_behind_m > 0):
+        raise bad("recycle_ahead_m", "must exceed the far end of recycle_slot_m; recycle_behind_m must be > 0")
+    if not (0 < c.cut_in_speed_ratio <= 1.5):
+        raise bad("cut_in_speed_ratio", "must be in (0, 1.5]")
+    if c.cut_in_time_s is not None:
+        if not c.cut_in_time_s > 0:
+            raise bad("cut_in_time_s", "must be positive or None")
+        if not (isinstance(c.cut_in_lane, int) and 0 <= c.cut_in_lane < c.n_lanes
+                and abs(c.cut_in_lane - c.ego_start_lane) == 1):
+            raise bad("cut_in_lane", "must be a lane next to ego_start_lane")
+    for s, lanes in c.obstacle_rows:
+        if not all(isinstance(j, int) and 0 <= j < c.n_lanes for j in lanes) or not lanes:
+            raise bad("obstacle_rows", f"each row's lanes must be lane ids in 0..{c.n_lanes - 1}")
+        if not math.isfinite(s):
+            raise bad("obstacle_rows", "each row's s must be finite")

@@ -1,0 +1,185 @@
+"""``DrivingEnv``: the raw gymnasium environment of every scenario (action = the planner's ``[v, delta_f]``).
+
+The env owns what is backend-independent: action/observation spaces, the structured
+:class:`~tendency.perception.scene.Scene`, exact collision and road-departure checks, episode ends and
+``info``. The simulated world itself is a :class:`~tendency.scenarios.highway.HighwaySimulator`.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from tendency.errors import ConfigError
+from tendency.perception.scene import D, HEADING, SPEED, LaneMap, Scene
+from tendency.scenarios.collision import box_corners, boxes_overlap, min_box_distance
+from tendency.scenarios.config import ScenarioConfig
+from tendency.scenarios.highway import HighwaySimulator
+
+OBS_FEATURES = ("present", "s", "d", "heading", "speed")  # columns of each observation row
+_OBS_SPEED_BOUND = 50.0  # [m/s]
+_OBS_LATERAL_MARGIN = 50.0  # [m] beyond the road edges
+
+
+class DrivingEnv(gym.Env):
+    """A 3-lane straight-road driving scenario (highway-env world, Frenet interface).
+
+    Action ``[v, delta_f]`` (float32): the speed [m/s] the ego should have at the end of the step and
+    the front-wheel angle [rad] of the planner's kinematic bicycle (wheelbase ``config.vehicle.wheelbase``).
+    The plant gets ``a = clip((v - v_now) / dt, -max_decel, max_accel)`` and the steering angle with the
+    same yaw rate (:func:`~tendency.scenarios.control.plant_steering_for_bicycle`).
+
+    Observation (float32, shape ``(1 + max_observed, 5)``): row 0 the ego ``[1, s, d, heading, speed]``,
+    then the ``max_observed`` traffic vehicles nearest to the ego in the same layout, zero rows padded;
+    absolute Frenet coordinates. The full structured scene is :attr:`scene`.
+
+    Reward (placeholder): ego speed / ``v_max``.
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
+
+    def __init__(self, config: ScenarioConfig | None = None, render_mode: str | None = None) -> None:
+        self.config = config = config if config is not None else ScenarioConfig()
+        if render_mode not in (None, "rgb_array"):
+            raise ConfigError(f"unknown render_mode {render_mode!r}; allowed: None, rgb_array")
+        self.render_mode = render_mode
+        self.metadata = {**self.metadata, "render_fps": round(1.0 / config.dt)}
+        self.lane_map = LaneMap(n_lanes=config.n_lanes, lane_width=config.lane_width,
+                                right_edge=-config.lane_width / 2.0, route_length=config.route_length)
+        self._sim = HighwaySimulator(config)
+        self.action_space = spaces.Box(low=np.array([0.0, -config.max_steer], dtype=np.float32),
+                                       high=np.array([config.v_max, config.max_steer], dtype=np.float32),
+                                       dtype=np.float32)
+        row_low = np.array([0.0, self._sim.x_start, self.lane_map.right_edge - _OBS_LATERAL_MARGIN,
+                            -np.pi, -_OBS_SPEED_BOUND], dtype=np.float32)
+        row_high = np.array([1.0, self._sim.x_end, self.lane_map.left_edge + _OBS_LATERAL_MARGIN,
+                             np.pi, _OBS_SPEED_BOUND], dtype=np.float32)
+        rows = 1 + config.max_observed
+        self._obs_low, self._obs_high = np.tile(row_low, (rows, 1)), np.tile(row_high, (rows, 1))
+        self.observation_space = spaces.Box(low=self._obs_low, high=self._obs_high, dtype=np.float32)
+        self._scene: Scene | None = None
+        self._steps = 0
+        self._stopped_s = 0.0
+        self._collided_ever = False
+
+    # --- gymnasium API -----------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        self._sim.reset(self.np_random)
+        self._steps, self._stopped_s, self._collided_ever = 0, 0.0, False
+        control = np.array([self.config.ego_initial_speed, 0.0])
+        self._scene = self._build_scene(control)
+        collided, min_gap = self._contact(self._scene)
+        info = self._info(collided=collided, off_road=self._off_road(self._scene), route_end=False,
+                          standstill=False, completed=False, min_gap=min_gap)
+        return self._observe(self._scene), info
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if self._scene is None:
+            raise RuntimeError("call reset() before step()")
+        command = np.asarray(action, dtype=float).reshape(2)
+        if not np.all(np.isfinite(command)):
+            raise ValueError(f"non-finite action {command!r}")
+        command = np.clip(command, self.action_space.low, self.action_space.high)
+        self._sim.apply_control(float(command[0]), float(command[1]))
+        self._sim.advance()
+        self._steps += 1
+        c = self.config
+        scene = self._scene = self._build_scene(command)
+
+        collided, min_gap = self._contact(scene)
+        self._collided_ever |= collided
+        off_road = self._off_road(scene)
+        route_end = bool(scene.ego[0] >= c.route_length)
+        self._stopped_s = self._stopped_s + c.dt if scene.ego[SPEED] < c.standstill_speed else 0.0
+        standstill = bool(self._stopped_s >= c.standstill_time_s - 1e-9 and self._road_blocked_ahead(scene))
+        terminated = bool((collided and c.end_on_collision) or off_road or route_end or standstill)
+        truncated = bool(not terminated and self._steps >= c.max_steps)
+        completed = bool((truncated or route_end or standstill) and not self._collided_ever and not off_road)
+        info = self._info(collided=collided, off_road=off_road, route_end=route_end, standstill=standstill,
+                          completed=completed, min_gap=min_gap)
+        reward = float(scene.ego[SPEED] / c.v_max)
+        return self._observe(scene), reward, terminated, truncated, info
+
+    def render(self) -> np.ndarray | None:
+        if self.render_mode != "rgb_array" or self._scene is None:
+            return None
+        from tendency.scenarios.render import render_top_down
+
+        return render_top_down(self._scene, self.config, self._sim.traffic_static)
+
+    # --- structured access -------------------------------------------------------------------------
+    @property
+    def scene(self) -> Scene:
+        """The current scene ``s^f`` (all traffic, stable ids, lane map, last applied control)."""
+        if self._scene is None:
+            raise RuntimeError("call reset() before reading the scene")
+        return self._scene
+
+    @property
+    def traffic_static(self) -> np.ndarray:
+        """(n,) bool, aligned with ``scene.traffic``: which rows are stationary obstacles."""
+        return self._sim.traffic_static
+
+    # --- internals ---------------------------------------------------------------------------------
+    def _build_scene(self, control: np.ndarray) -> Scene:
+        return Scene(time=self._sim.time, ego=self._sim.ego_state(), traffic=self._sim.traffic_states(),
+                     lane_map=self.lane_map, traffic_ids=self._sim.traffic_ids.copy(),
+                     ego_control=np.asarray(control, dtype=float).copy())
+
+    def _contact(self, scene: Scene) -> tuple[bool, float]:
+        """(ego overlaps any traffic box, exact bumper-to-bumper distance to the nearest box [m])."""
+        geo = self.config.vehicle
+        if scene.traffic.shape[0] == 0:
+            return False, float("inf")
+        ego_box, boxes = scene.ego[:3], scene.traffic[:, :3]
+        collided = bool(boxes_overlap(ego_box, boxes, geo.length, geo.width).any())
+        gap = 0.0 if collided else min_box_distance(ego_box, boxes, geo.length, geo.width)
+        return collided, gap
+
+    def _off_road(self, scene: Scene) -> bool:
+        geo, lanes = self.config.vehicle, self.lane_map
+        corners = box_corners(scene.ego[:2], scene.ego[HEADING], geo.length, geo.width)
+        d = corners[:, 1]
+        return bool(d.min() < lanes.right_edge or d.max() > lanes.left_edge)
+
+    def _road_blocked_ahead(self, scene: Scene) -> bool:
+        """Whether stationary obstacles close every lane within ``standstill_block_range_m`` ahead."""
+        static = self._sim.traffic_static
+        if not static.any():
+            return False
+        obstacles = scene.traffic[static]
+        gap = obstacles[:, 0] - scene.ego[0] - self.config.vehicle.length
+        ahead = obstacles[(gap >= -self.config.vehicle.length / 2.0) & (gap <= self.config.standstill_block_range_m)]
+        closed = set(np.atleast_1d(self.lane_map.lane_of(ahead[:, D])).tolist()) if len(ahead) else set()
+        return len(closed) == self.lane_map.n_lanes
+
+    def _observe(self, scene: Scene) -> np.ndarray:
+        n_obs = self.config.max_observed
+        obs = np.zeros((1 + n_obs, 5), dtype=np.float32)
+        obs[0, 0], obs[0, 1:] = 1.0, scene.ego
+        if n_obs and scene.traffic.shape[0]:
+            rel = scene.traffic[:, :2] - scene.ego[:2]
+            nearest = np.argsort(np.einsum("ij,ij->i", rel, rel), kind="stable")[:n_obs]
+            obs[1:1 + len(nearest), 0] = 1.0
+            obs[1:1 + len(nearest), 1:] = scene.traffic[nearest]
+        return np.clip(obs, self._obs_low, self._obs_high)
+
+    def _info(self, *, collided: bool, off_road: bool, route_end: bool, standstill: bool, completed: bool,
+              min_gap: float) -> dict[str, Any]:
+        scene = self._scene
+        return {
+            "time": float(scene.time),
+            "collided": bool(collided),
+            "off_road": bool(off_road),
+            "route_end": bool(route_end),
+            "standstill": bool(standstill),
+            "completed": bool(completed),
+            "min_gap_m": float(min_gap),
+            "ego_speed": float(scene.ego[SPEED]),
+            "ego_lane": int(scene.ego_lane),
+            "traffic_crashes": int(self._sim.traffic_crashes),
+        }

@@ -1,0 +1,103 @@
+"""The named scenarios, their variants, and ``make_scenario``."""
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Any
+
+from tendency.errors import ConfigError
+from tendency.scenarios.config import ScenarioConfig, coerce_fields
+from tendency.scenarios.env import DrivingEnv
+
+
+@dataclass(frozen=True)
+class ScenarioSpec:
+    """A named scenario: what it is, its variants (the first is ``"default"``) and its gymnasium id.
+
+    ``settings[variant]`` are the ``ScenarioConfig`` fields that differ from the dataclass defaults.
+    """
+
+    name: str
+    description: str
+    variants: tuple[str, ...]
+    env_id: str
+    settings: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+
+    def config(self, variant: str = "default", **overrides: Any) -> ScenarioConfig:
+        """The resolved config of one variant, with ``overrides`` applied."""
+        if variant not in self.variants:
+            raise ConfigError(f"unknown variant {variant!r} of scenario {self.name!r}; "
+                              f"allowed: {', '.join(self.variants)}")
+        values = {**self.settings.get(variant, {}), **coerce_fields(overrides), "name": self.name, "variant": variant}
+        return ScenarioConfig(**values)
+
+
+# Static obstacles: rows (s [m], closed lanes). Every row leaves a lane open and rows are >= 50 m apart,
+# so a car at 10 m/s has ~5 s to change lane between rows; the blocked variant closes all three lanes.
+_WEAVE_ROWS = ((60.0, (1,)), (110.0, (1, 2)), (165.0, (0,)))
+_BLOCKED_ROWS = ((60.0, (1,)), (120.0, (0, 1, 2)))
+_STATIC = dict(route_length=250.0, n_traffic=0, recycle=False, obstacle_jitter_m=2.0)
+
+SCENARIOS: Mapping[str, ScenarioSpec] = MappingProxyType({
+    spec.name: spec
+    for spec in (
+        ScenarioSpec(
+            name="dense-highway",
+            description="Straight 3-lane road in dense IDM/MOBIL traffic (desired speeds 6-12 m/s), 80 s.",
+            variants=("default",),
+            env_id="tendency/DenseHighway-v0",
+            settings={"default": {}},
+        ),
+        ScenarioSpec(
+            name="static-obstacles",
+            description="Weave through stationary obstacles to the route end (blocked: stop before a full block).",
+            variants=("default", "blocked"),
+            env_id="tendency/StaticObstacles-v0",
+            settings={"default": {**_STATIC, "obstacle_rows": _WEAVE_ROWS},
+                      "blocked": {**_STATIC, "obstacle_rows": _BLOCKED_ROWS}},
+        ),
+        ScenarioSpec(
+            name="cut-in",
+            description="A car in the left lane cuts in sharply 10 m ahead of the ego at t = 5.6 s; light traffic.",
+            variants=("default",),
+            env_id="tendency/CutIn-v0",
+            settings={"default": {"n_traffic": 8, "cut_in_time_s": 5.6}},
+        ),
+    )
+})
+
+
+def scenario_spec(name: str) -> ScenarioSpec:
+    """The spec of a named scenario; unknown names raise ``ConfigError``."""
+    try:
+        return SCENARIOS[name]
+    except KeyError:
+        raise ConfigError(f"unknown scenario {name!r}; allowed: {', '.join(sorted(SCENARIOS))}") from None
+
+
+def make_scenario(name: str, variant: str = "default", *, duration_s: float | None = None,
+                  config: ScenarioConfig | None = None, render_mode: str | None = None,
+                  **overrides: Any) -> DrivingEnv:
+    """Build the environment of a named scenario.
+
+    Parameters
+    ----------
+    name, variant : the scenario (see ``SCENARIOS``) and one of its variants
+    duration_s : time limit [s]; default the scenario's (80 s)
+    config : a complete config to use instead of the variant's defaults (its ``name`` and ``variant``
+        are replaced by the arguments)
+    render_mode : ``None`` or ``"rgb_array"``
+    overrides : any other ``ScenarioConfig`` field, e.g. ``n_traffic=10``
+    """
+    spec = scenario_spec(name)
+    if duration_s is not None:
+        overrides["duration_s"] = duration_s
+    if config is None:
+        resolved = spec.config(variant, **overrides)
+    else:
+        if variant not in spec.variants:
+            spec.config(variant)  # raises the one-line ConfigError
+        resolved = dataclasses.replace(config, name=name, variant=variant, **coerce_fields(overrides))
+    return DrivingEnv(resolved, render_mode=render_mode)
