@@ -61,7 +61,7 @@ class DrivingEnv(gym.Env):
         self.observation_space = spaces.Box(low=self._obs_low, high=self._obs_high, dtype=np.float32)
         self._scene: Scene | None = None
         self._steps = 0
-        self._stopped_s = 0.0
+        self._stopped_s: float | None = None
         self._collided_ever = False
 
     # --- gymnasium API -----------------------------------------------------------------------------
@@ -69,7 +69,7 @@ class DrivingEnv(gym.Env):
               ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         self._sim.reset(self.np_random)
-        self._steps, self._stopped_s, self._collided_ever = 0, 0.0, False
+        self._steps, self._stopped_s, self._collided_ever = 0, None, False
         control = np.array([self.config.ego_initial_speed, 0.0])
         self._scene = self._build_scene(control)
         collided, min_gap = self._contact(self._scene)
@@ -94,8 +94,13 @@ class DrivingEnv(gym.Env):
         self._collided_ever |= collided
         off_road = self._off_road(scene)
         route_end = bool(scene.ego[0] >= c.route_length)
-        self._stopped_s = self._stopped_s + c.dt if scene.ego[SPEED] < c.standstill_speed else 0.0
-        standstill = bool(self._stopped_s >= c.standstill_time_s - 1e-9 and self._road_blocked_ahead(scene))
+        # Time since the ego came to a stop (None while moving).
+        if scene.ego[SPEED] < c.standstill_speed:
+            self._stopped_s = 0.0 if self._stopped_s is None else self._stopped_s + c.dt
+        else:
+            self._stopped_s = None
+        standstill = bool(self._stopped_s is not None and self._stopped_s >= c.standstill_time_s - 1e-9
+                          and self._road_blocked_ahead(scene))
         terminated = bool((collided and c.end_on_collision) or off_road or route_end or standstill)
         truncated = bool(not terminated and self._steps >= c.max_steps)
         completed = bool((truncated or route_end or standstill) and not self._collided_ever and not off_road)
