@@ -21,7 +21,6 @@ from tendency.evaluation.rollout import episode_seeds
 from tendency.evaluation.runner import planner_config_for
 from tendency.planning.nmpc import Objective, Rung, TendencyPlanner
 from tendency.planning.weights import tendency_lane_weights
-from tendency.prediction.idm import rollout_lane_targets
 from tendency.scenarios import make_scenario
 
 
@@ -46,15 +45,14 @@ def main() -> int:
     naive = TendencyPlanner(dataclasses.replace(cfg, transcription="single", hot_start=False))
 
     fast_ms, fast_paired, naive_ms = [], [], []
-    fast_fail = naive_fail = fast_fallback = naive_fallback = 0
+    fast_fail = naive_fail = fast_fallback = naive_fallback = non_finite = 0
     for ep_seed in episode_seeds(args.seed, args.episodes):
         env.reset(seed=ep_seed)
         fast.reset()
         for k in range(args.steps):
             scene = env.unwrapped.scene
             impact = fast.select(scene)
-            lt = rollout_lane_targets(scene, impact, horizon=cfg.horizon, dt=cfg.dt,
-                                      desired_speed=cfg.desired_speed, params=cfg.idm)
+            lt = fast.lane_targets(scene, impact)
             objective = Objective(lt.target, tendency_lane_weights(args.tendency, 3, cfg.weights.tendency_sigma))
             t0 = time.perf_counter()
             result = fast.plan(scene, objective, impact, lt)
@@ -62,6 +60,7 @@ def main() -> int:
             fast_ms.append(elapsed)
             fast_fail += len(result.failures)
             fast_fallback += result.rung != Rung.NOMINAL
+            non_finite += not np.all(np.isfinite(result.control))
             if k % args.reference_every == 0:
                 naive.reset()
                 t0 = time.perf_counter()
@@ -85,7 +84,7 @@ def main() -> int:
           f"{n['p99_ms']:9.2f}{n['max_ms']:9.2f}  {naive_fail:8d}  {naive_fallback:9d}")
     print(f"speed-up (naive / ours, same steps): median {n['median_ms'] / fp['median_ms']:.1f}x, "
           f"p95 {n['p95_ms'] / fp['p95_ms']:.1f}x")
-    print("real-time budget 100 ms per step; unhandled failures: 0 (every step ended on a ladder rung)")
+    print(f"real-time budget 100 ms per step; non-finite controls reaching the vehicle: {non_finite}")
     if args.json:
         print(json.dumps({"ours": f, "ours_paired": fp, "naive": n, "failures": fast_fail, "fallbacks": fast_fallback}))
     return 0

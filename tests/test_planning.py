@@ -11,7 +11,6 @@ from tendency.geometry import VehicleGeometry
 from tendency.planning.model import bicycle_rollout
 from tendency.planning.nmpc import Objective, Rung, two_circle_clearance
 from tendency.planning.weights import lane_coordinate, tendency_lane_weights
-from tendency.prediction.idm import rollout_lane_targets
 
 GEO = VehicleGeometry()
 GOLDEN = pathlib.Path(__file__).parent / "data" / "golden_plan.npz"
@@ -19,9 +18,8 @@ GOLDEN = pathlib.Path(__file__).parent / "data" / "golden_plan.npz"
 
 def plan_for(planner, scene, tendency):
     impact = planner.select(scene)
-    cfg = planner.config
-    lt = rollout_lane_targets(scene, impact, horizon=cfg.horizon, dt=cfg.dt, desired_speed=cfg.desired_speed)
-    w = tendency_lane_weights(tendency, 3, cfg.weights.tendency_sigma)
+    lt = planner.lane_targets(scene, impact)
+    w = tendency_lane_weights(tendency, 3, planner.config.weights.tendency_sigma)
     return planner.plan(scene, Objective(lt.target, w), impact, lt), impact
 
 

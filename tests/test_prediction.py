@@ -72,6 +72,24 @@ def test_rollout__matches_explicit_loop():
         lead = impact.front_states[j]
         gap, v, s = lead[0] - 5 - 5.0, 9.0, 5.0
         for _ in range(30):
-            a = float(idm_acceleration(v, 15.0, gap, v - lead[3]))
+            a = max(float(idm_acceleration(v, 15.0, gap, v - lead[3])), -3.0)
             s, gap, v = s + v * 0.1, gap + (lead[3] - v) * 0.1, max(v + a * 0.1, 0.0)
         assert lt.target[j, 0] == pytest.approx(s)
+
+
+def test_rollout__car_alongside_leads_the_other_lane():
+    """A car alongside in the left lane (nose ahead of the ego's tail) is the one to slot in behind."""
+    scene = make_scene([0, 3.5, 0, 10], [[-2.0, 7.0, 0, 10.0], [60, 7.0, 0, 10.0]])
+    impact = select_potential_impact(scene)
+    assert impact.rear_index[2] == 0 and impact.front_index[2] == 1
+    lt = rollout_lane_targets(scene, impact, horizon=30, dt=0.1, desired_speed=15.0)
+    # behind the alongside car: it reaches -2 + 30 = 28 m; the ego's target stays a car length and more behind
+    assert lt.target[2, 0] < 28.0 - 5.0
+    assert lt.target[1, 0] > lt.target[2, 0]  # the free middle lane lets it go further
+
+
+def test_rollout__braking_bounded_by_max_decel():
+    scene = make_scene([0, 3.5, 0, 10], [[6.0, 3.5, 0, 0.0]])  # stopped car 1 m ahead
+    impact = select_potential_impact(scene)
+    lt = rollout_lane_targets(scene, impact, horizon=30, dt=0.1, desired_speed=15.0, max_decel=3.0)
+    assert np.all(np.diff(lt.v_rollout[1]) >= -0.3 - 1e-9)

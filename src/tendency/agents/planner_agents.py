@@ -10,7 +10,6 @@ from tendency.perception.scene import S, SPEED, Scene
 from tendency.planning.config import PlannerConfig
 from tendency.planning.nmpc import Objective, TendencyPlanner
 from tendency.planning.weights import tendency_lane_weights
-from tendency.prediction.idm import rollout_lane_targets
 
 
 class TendencyAgent:
@@ -36,9 +35,7 @@ class TendencyAgent:
         planner = self.planner
         impact = planner.select(scene)
         cfg = planner.config
-        lane_targets = rollout_lane_targets(scene, impact, horizon=cfg.horizon, dt=cfg.dt,
-                                            desired_speed=cfg.desired_speed, params=cfg.idm,
-                                            vehicle_length=cfg.geometry.length)
+        lane_targets = planner.lane_targets(scene, impact)
         tendency = self.tendency_for(scene, impact, lane_targets)
         weights = tendency_lane_weights(tendency, scene.lane_map.n_lanes, cfg.weights.tendency_sigma)
         plan = planner.plan(scene, Objective(lane_targets.target, weights), impact, lane_targets)

@@ -20,7 +20,8 @@ class CostWeights:
     input_rate: float = 0.2  # R_du (paper Table), on increments normalised by their limits
     heading: float = 1.0  # small stage cost on (heading / 0.1 rad)^2 / N_p, damps lateral weaving
     tendency_sigma: float = 0.3  # sigma [lanes] of the Gaussian that turns the tendency into lane weights
-    follow_slack: float = 1e4  # L1 penalty of the relaxed following constraint (failure ladder rung 3)
+    follow_slack: float = 1e4  # L1 penalty [1/m] of the relaxed following constraint (failure ladder rung 2)
+    collision_slack: float = 1e5  # L1 penalty [1/m^2] of relaxed circle constraints (rung 2)
 
 
 @dataclass(frozen=True)
@@ -37,7 +38,8 @@ class PlannerConfig:
     emergency_decel: float = 6.0  # braking of the emergency plan [m/s^2]
     safety_distance: float = 5.0  # d_s [m], bumper to bumper, to the front vehicle of the ego's lane
     lead_brake_decel: float = 6.0  # [m/s^2] braking the lead is assumed capable of (terminal stopping constraint)
-    collision_margin: float = 0.3  # [m] added to 2R in the two-circle constraint
+    collision_margin: float = 0.1  # [m] added to 2R in the two-circle constraint
+    relaxed_min_clearance: float = 0.3  # [m] exact box distance a relaxed (rung 2) plan must keep
     road_margin: float = 0.1  # [m] between the ego's box and the road edge
     desired_speed: float = 15.0  # v0 of the interaction model [m/s]
     idm: IdmParams = field(default_factory=IdmParams)

@@ -17,7 +17,8 @@ compiled problem serves every tendency and the MPC baseline alike.
 Failure ladder (every rung is reported in :class:`PlanResult`):
     0 nominal   solve from the better of the two hot starts (shifted previous plan, interaction model)
     1 retry     solve from the other hot start
-    2 relaxed   following constraints softened with an L1-penalised slack (collision constraints stay hard)
+    2 relaxed   following constraints softened with an L1-penalised slack; the circle constraints too, with a
+                10x heavier penalty, and such a plan is accepted only if the exact boxes stay apart
     3 emergency brake in lane toward the lane centre (no optimisation, cannot fail)
 """
 from __future__ import annotations
@@ -33,7 +34,8 @@ from tendency.perception.scene import D, HEADING, S, SPEED, Scene
 from tendency.perception.selection import ImpactSet, select_potential_impact
 from tendency.planning.config import PlannerConfig
 from tendency.planning.model import bicycle_rollout, bicycle_step_casadi
-from tendency.prediction.idm import LaneTargets
+from tendency.prediction.idm import LaneTargets, rollout_lane_targets
+from tendency.scenarios.collision import min_box_distance
 
 FAR_AWAY = 300.0  # [m] behind the ego: where unused obstacle slots are parked
 
@@ -140,7 +142,9 @@ class TendencyPlanner:
         else:
             X = ca.reshape(z[: 3 * (N + 1)], 3, N + 1)  # column k = state k
             U = ca.reshape(z[3 * (N + 1):], 2, Nc)
-        slack = ca.SX.sym("slack", N + 1) if relaxed else None
+        # relaxed problem: slack on the following rows (N + 1) and on each (vehicle, step) collision block (K * N)
+        n_slack = (N + 1 + K * N) if relaxed else 0
+        slack = ca.SX.sym("slack", n_slack) if relaxed else None
         obst = ca.reshape(P["obst"], 3, K * N)  # column (p * N + i) = obstacle p at step i + 1
         targets = ca.reshape(P["targets"], 3, m)
         u_prev = P["u_prev"]
@@ -178,8 +182,10 @@ class TendencyPlanner:
             for q in range(K):
                 o = obst[:, q * N + i - 1]
                 obs_c = [(o[0] + sgn * off * ca.cos(o[2]), o[1] + sgn * off * ca.sin(o[2])) for sgn in (1, -1)]
-                pairs = [(es - os_) ** 2 + (ed - od) ** 2 for es, ed in ego_c for os_, od in obs_c]
-                add(ca.vertcat(*pairs), r_min2, ca.inf)
+                pairs = ca.vertcat(*[(es - os_) ** 2 + (ed - od) ** 2 for es, ed in ego_c for os_, od in obs_c])
+                if relaxed:
+                    pairs = pairs + slack[N + 1 + q * N + i - 1]
+                add(pairs, r_min2, ca.inf)
                 centre2 = (s - o[0]) ** 2 + (d - o[1]) ** 2
                 cost_obstacle += (1.0 / (centre2 + 1.0)) ** 2
 
@@ -229,10 +235,10 @@ class TendencyPlanner:
 
         x_all = z
         if relaxed:
-            J = J + w.follow_slack * ca.sum1(slack)
+            J = J + w.follow_slack * ca.sum1(slack[: N + 1]) + w.collision_slack * ca.sum1(slack[N + 1:])
             x_all = ca.vertcat(z, slack)
-            lbx = np.concatenate([lbx, np.zeros(N + 1)])
-            ubx = np.concatenate([ubx, np.full(N + 1, np.inf)])
+            lbx = np.concatenate([lbx, np.zeros(n_slack)])
+            ubx = np.concatenate([ubx, np.full(n_slack, np.inf)])
         gg = ca.vertcat(*g)
         opts = {
             "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
@@ -245,7 +251,7 @@ class TendencyPlanner:
                            {"x": x_all, "p": p, "f": J, "g": gg}, opts)
         merit = ca.Function("merit", [x_all, p], [J, gg])
         return {"solver": solver, "merit": merit, "lbg": np.array(lbg), "ubg": np.array(ubg),
-                "lbx": lbx, "ubx": ubx, "relaxed": relaxed, "n_slack": N + 1 if relaxed else 0}
+                "lbx": lbx, "ubx": ubx, "relaxed": relaxed, "n_slack": n_slack}
 
     # ------------------------------------------------------------------ per step
     def reset(self) -> None:
@@ -254,6 +260,12 @@ class TendencyPlanner:
         self._prev_lam_g: np.ndarray | None = None
         self._prev_lam_x: np.ndarray | None = None
         self._prev_s0 = 0.0
+
+    def lane_targets(self, scene: Scene, impact: ImpactSet) -> LaneTargets:
+        """The interaction model (Algorithm 1) with this planner's horizon, desired speed and braking limit."""
+        cfg = self.config
+        return rollout_lane_targets(scene, impact, horizon=cfg.horizon, dt=cfg.dt, desired_speed=cfg.desired_speed,
+                                    params=cfg.idm, vehicle_length=cfg.geometry.length, max_decel=cfg.accel_rate)
 
     def select(self, scene: Scene) -> ImpactSet:
         cfg = self.config
@@ -270,9 +282,15 @@ class TendencyPlanner:
             p = self._parameters(scene, objective, impact)
             guesses = self._hot_starts(scene, objective, lane_rollout)
             order = self._rank(guesses, p)
-            attempts = [(Rung.NOMINAL, self._nominal, guesses[order[0]], True)]
-            if len(order) > 1:
-                attempts.append((Rung.RETRY, self._nominal, guesses[order[1]], False))
+            attempts = []
+            if self._following_reachable(p):
+                attempts.append((Rung.NOMINAL, self._nominal, guesses[order[0]], True))
+                if len(order) > 1:
+                    attempts.append((Rung.RETRY, self._nominal, guesses[order[1]], False))
+            else:
+                # Even braking at the rate limit from now on breaks the following distance: the hard problem is
+                # infeasible, and IPOPT may take its whole iteration budget to say so. Go straight to rung 2.
+                failures.append("nominal:following distance unreachable (pre-check)")
             attempts.append((Rung.RELAXED, self._relaxed, guesses[order[0]], False))
             for rung, problem, z0, use_duals in attempts:
                 ok, z, status, iters, cost, lam_g, lam_x = self._solve(problem, z0, p, use_duals)
@@ -332,6 +350,18 @@ class TendencyPlanner:
                             [lanes.right_edge, lanes.left_edge]])
         return p
 
+    def _following_reachable(self, p: np.ndarray) -> bool:
+        """Can the ego keep the following distance at all? Brake at the rate limit vs the predicted leader."""
+        cfg, L = self.config, self.layout
+        lead_s = p[L.p_slices["lead_s"]]
+        v = float(p[L.p_slices["u_prev"]][0])
+        s, worst = 0.0, np.inf
+        for i in range(L.N):
+            v = max(v - cfg.accel_rate * cfg.dt, 0.0)
+            s += v * cfg.dt * np.cos(float(p[2]))
+            worst = min(worst, lead_s[i] - (cfg.safety_distance + cfg.geometry.length) - s)
+        return worst >= -1e-3
+
     def _hot_starts(self, scene: Scene, objective: Objective, lane_rollout: LaneTargets | None) -> list[np.ndarray]:
         """Initial guesses: the shifted previous plan (if any) and the interaction model's roll-out."""
         cfg, L = self.config, self.layout
@@ -358,19 +388,21 @@ class TendencyPlanner:
         for k in range(L.N):
             prev = float(np.clip(v_plan[k], prev - dv, prev + dv))
             v_lim[k] = max(prev, 0.0)
-        # steer toward the lane centre with a smooth lateral profile, then roll the model to stay consistent
+        # steer toward the lane centre with a smooth lateral profile, then roll the model to stay consistent;
+        # a second profile moves only in the horizon's second half (first pass or drop behind, then merge)
         d_target = objective.targets[lane, 1]
-        frac = np.linspace(0.0, 1.0, L.N + 1)
-        smooth = frac**3 * (10 - 15 * frac + 6 * frac**2)  # quintic 0 -> 1
-        d_path = scene.ego[D] + (d_target - scene.ego[D]) * smooth
         s_path = np.concatenate([[0.0], np.cumsum(v_lim * cfg.dt)])
-        heading = np.arctan2(np.gradient(d_path), np.maximum(np.gradient(s_path), 1e-3))
-        heading[0] = scene.ego[HEADING]
-        steer = np.arctan(cfg.geometry.wheelbase * np.diff(heading) / np.maximum(v_lim * cfg.dt, 1e-3))
-        steer = np.clip(steer, -cfg.max_steer, cfg.max_steer)
-        controls = np.stack([v_lim, steer], axis=1)
-        states = bicycle_rollout(x0, controls, cfg.dt, cfg.geometry.wheelbase)
-        guesses.append(L.pack(states, controls))
+        for start in (0.0, 0.5) if abs(d_target - scene.ego[D]) > 0.5 else (0.0,):
+            frac = np.clip((np.linspace(0.0, 1.0, L.N + 1) - start) / (1.0 - start), 0.0, 1.0)
+            smooth = frac**3 * (10 - 15 * frac + 6 * frac**2)  # quintic 0 -> 1
+            d_path = scene.ego[D] + (d_target - scene.ego[D]) * smooth
+            heading = np.arctan2(np.gradient(d_path), np.maximum(np.gradient(s_path), 1e-3))
+            heading[0] = scene.ego[HEADING]
+            steer = np.arctan(cfg.geometry.wheelbase * np.diff(heading) / np.maximum(v_lim * cfg.dt, 1e-3))
+            steer = np.clip(steer, -cfg.max_steer, cfg.max_steer)
+            controls = np.stack([v_lim, steer], axis=1)
+            states = bicycle_rollout(x0, controls, cfg.dt, cfg.geometry.wheelbase)
+            guesses.append(L.pack(states, controls))
         return guesses
 
     def _rank(self, guesses: list[np.ndarray], p: np.ndarray) -> list[int]:
@@ -404,8 +436,24 @@ class TendencyPlanner:
         ok = (status in ("Solve_Succeeded", "Solved_To_Acceptable_Level") and np.all(np.isfinite(z))
               and np.isfinite(cost) and viol < 1e-3)
         if ok and problem["relaxed"]:
-            status = f"{status} (follow slack {float(np.sum(z[self.layout.nx:])):.2f} m)"
+            L = self.layout
+            follow = float(np.sum(z[L.nx: L.nx + L.N + 1]))
+            collision = float(np.sum(z[L.nx + L.N + 1:]))
+            status = f"{status} (follow slack {follow:.2f} m, circle slack {collision:.2f} m^2)"
+            if collision > 1e-4:
+                # circles were given up somewhere: accept only if the exact boxes keep their distance
+                clearance = self._box_clearance(z, p)
+                if clearance < self.config.relaxed_min_clearance:
+                    ok, status = False, f"{status}: box clearance {clearance:.2f} m below the minimum"
         return ok, z, status, iters, cost, np.asarray(sol["lam_g"]).ravel(), np.asarray(sol["lam_x"]).ravel()
+
+    def _box_clearance(self, z: np.ndarray, p: np.ndarray) -> float:
+        """Smallest exact box-to-box distance [m] between the plan and the predicted selected vehicles."""
+        L, geo = self.layout, self.config.geometry
+        x0 = p[L.p_slices["x0"]]
+        states, _ = L.unpack(z, x0)
+        obst = p[L.p_slices["obst"]].reshape(L.K, L.N, 3)
+        return min(min_box_distance(states[i + 1], obst[:, i], geo.length, geo.width) for i in range(L.N))
 
     def _remember(self, scene: Scene, z: np.ndarray, lam_g: np.ndarray | None, lam_x: np.ndarray | None) -> None:
         self._prev_z = z.copy()

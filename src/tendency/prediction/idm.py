@@ -72,13 +72,23 @@ def rollout_lane_targets(
     desired_speed: float,
     params: IdmParams = IdmParams(),
     vehicle_length: float = 5.0,
+    max_decel: float = 3.0,
 ) -> LaneTargets:
-    """Algorithm 1, vectorised over lanes: IDM roll-out of the ego behind each lane's front vehicle."""
+    """Algorithm 1, vectorised over lanes: IDM roll-out of the ego behind each lane's front vehicle.
+
+    ``max_decel`` [m/s^2] bounds the roll-out's braking (the planner's own rate limit).
+    """
     lanes = scene.lane_map
     m = lanes.n_lanes
     ego = scene.ego
+    front = impact.front_states.copy()  # (m, 4), rows of lanes without a front vehicle are zeros
     has_front = impact.front_index >= 0
-    front = impact.front_states  # (m, 4), rows of lanes without a front vehicle are zeros
+    # In another lane, a car alongside (centre behind the ego's, nose ahead of the ego's tail) is the one the
+    # ego would have to slot in behind: it leads that lane's roll-out, not the car further ahead.
+    alongside = ((impact.rear_index >= 0) & (np.arange(m) != scene.ego_lane)
+                 & (impact.rear_states[:, S] > ego[S] - vehicle_length))
+    front[alongside] = impact.rear_states[alongside]
+    has_front = has_front | alongside
     lead_speed = np.where(has_front, np.maximum(front[:, SPEED], 0.0), 0.0)
     gap = np.where(has_front, front[:, S] - ego[S] - vehicle_length, np.inf)
 
@@ -88,7 +98,9 @@ def rollout_lane_targets(
     v_hist = np.empty((m, horizon + 1))
     s_hist[:, 0], v_hist[:, 0] = s, v
     for k in range(horizon):
-        accel = idm_acceleration(v, desired_speed, gap, v - lead_speed, params)
+        # IDM alone would demand any deceleration behind a close leader; the ego cannot brake harder than
+        # ``max_decel`` within the planner's limits, so the roll-out (and its target) respects that.
+        accel = np.maximum(idm_acceleration(v, desired_speed, gap, v - lead_speed, params), -max_decel)
         v_next = np.maximum(v + accel * dt, 0.0)
         s = s + v * dt
         gap = gap + (lead_speed - v) * dt  # inf stays inf on free lanes
