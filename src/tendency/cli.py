@@ -33,6 +33,15 @@ def _finite_float(text: str) -> float:
     return value
 
 
+def _tendency_value(text: str) -> float | str:
+    if text == "greedy":
+        return text
+    try:
+        return _finite_float(text)
+    except argparse.ArgumentTypeError:
+        raise argparse.ArgumentTypeError(f"expected a number in [-1, 1] or 'greedy', got '{text}'") from None
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="tendency", description=__doc__.splitlines()[0])
     parser.add_argument("-v", "--verbose", action="store_true", help="log debug messages")
@@ -47,8 +56,9 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--episodes", type=int, required=True, help="number of episodes (>= 1)")
     ev.add_argument("--seed", type=int, required=True, help="run seed; episode seeds derive from it")
     ev.add_argument("--duration", type=_finite_float, default=None, help="episode length [s] (default: scenario's)")
-    ev.add_argument("--tendency", type=_finite_float, default=None,
-                    help="constant driving tendency E in [-1, 1] (-1 right, 0 middle, +1 left)")
+    ev.add_argument("--tendency", type=_tendency_value, default=None,
+                    help="driving tendency: a constant E in [-1, 1] (-1 right, 0 middle, +1 left), or 'greedy' "
+                         "(the lane whose interaction-model target lies furthest ahead)")
     ev.add_argument("--config", type=pathlib.Path, default=None,
                     help="YAML with optional `planner:` and `scenario:` sections overriding defaults")
     ev.add_argument("--out", type=pathlib.Path, required=True, help="new run directory")
@@ -101,8 +111,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.tendency is not None:
         if args.agent != "tendency":
             raise ConfigError("--tendency: only applies to --agent tendency")
-        if not -1.0 <= args.tendency <= 1.0:
-            raise ConfigError(f"--tendency: must be in [-1, 1], got {args.tendency}")
+        if args.tendency != "greedy" and not -1.0 <= args.tendency <= 1.0:
+            raise ConfigError(f"--tendency: must be in [-1, 1] or 'greedy', got {args.tendency}")
 
     from tendency.evaluation.runner import check_out_dir, evaluate, make_agent, planner_config_for
 

@@ -2,8 +2,9 @@
 from __future__ import annotations
 
 from tendency.agents.base import Agent, Decision, TendencySource
-from tendency.agents.planner_agents import MpcAgent, TendencyAgent
+from tendency.agents.planner_agents import GreedyTendency, MpcAgent, TendencyAgent, lane_tendency
 
 AGENTS = ("mpc", "tendency")
 
-__all__ = ["AGENTS", "Agent", "Decision", "MpcAgent", "TendencyAgent", "TendencySource"]
+__all__ = ["AGENTS", "Agent", "Decision", "GreedyTendency", "MpcAgent", "TendencyAgent", "TendencySource",
+           "lane_tendency"]

@@ -24,6 +24,8 @@ class TendencyAgent:
 
     def reset(self) -> None:
         self.planner.reset()
+        if hasattr(self.tendency_source, "reset"):
+            self.tendency_source.reset()
 
     def tendency_for(self, scene: Scene, impact, lane_targets) -> float:
         src = self.tendency_source
@@ -75,3 +77,36 @@ class MpcAgent:
         plan = planner.plan(scene, Objective(targets, weights), impact, None)
         return Decision(plan.control, plan, float("nan"))
 
+
+
+def lane_tendency(lane: int, n_lanes: int) -> float:
+    """The tendency whose weights peak on ``lane`` (inverse of ``lane_coordinate``)."""
+    return 2.0 * lane / max(n_lanes - 1, 1) - 1.0
+
+
+class GreedyTendency:
+    """A rule-based tendency: the lane whose interaction-model target lies furthest ahead.
+
+    Only the ego's lane and its neighbours compete (one lane change at a time), and another lane must
+    beat the current choice by ``switch_gain_m`` to be taken (hysteresis against dithering). This is the
+    interaction model's own best guess: a reference the learned tendency should at least match.
+    """
+
+    def __init__(self, switch_gain_m: float = 5.0):
+        self.switch_gain_m = switch_gain_m
+        self._lane: int | None = None
+
+    def reset(self) -> None:
+        self._lane = None
+
+    def __call__(self, scene: Scene, impact, lane_targets) -> float:
+        m = scene.lane_map.n_lanes
+        ego_lane = scene.ego_lane
+        progress = lane_targets.target[:, 0]
+        candidates = [j for j in (ego_lane - 1, ego_lane, ego_lane + 1) if 0 <= j < m]
+        best = max(candidates, key=lambda j: progress[j])
+        current = self._lane if self._lane in candidates else ego_lane
+        if progress[best] > progress[current] + self.switch_gain_m:
+            current = best
+        self._lane = current
+        return lane_tendency(current, m)

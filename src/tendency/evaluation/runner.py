@@ -10,7 +10,7 @@ import time
 from typing import Callable
 
 from tendency import __version__
-from tendency.agents import MpcAgent, TendencyAgent
+from tendency.agents import GreedyTendency, MpcAgent, TendencyAgent
 from tendency.agents.base import Agent, TendencySource
 from tendency.config import to_dict, write_yaml
 from tendency.errors import ConfigError
@@ -32,11 +32,12 @@ def planner_config_for(scenario_config, base: PlannerConfig | None = None) -> Pl
 
 
 def make_agent(name: str, planner_config: PlannerConfig, n_lanes: int,
-               tendency: TendencySource | None = None) -> Agent:
+               tendency: TendencySource | str | None = None) -> Agent:
     if name == "mpc":
         return MpcAgent(planner_config, n_lanes=n_lanes)
     if name == "tendency":
-        return TendencyAgent(0.0 if tendency is None else tendency, planner_config, n_lanes=n_lanes)
+        source = GreedyTendency() if tendency == "greedy" else (0.0 if tendency is None else tendency)
+        return TendencyAgent(source, planner_config, n_lanes=n_lanes)
     raise ConfigError(f"unknown agent '{name}'; allowed: mpc, tendency")
 
 
