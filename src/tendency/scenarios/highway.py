@@ -64,7 +64,8 @@ class StraightRoadNetwork(RoadNetwork):
     def get_closest_lane_index(self, position: np.ndarray, heading: float | None = None) -> LaneIndex:
         # Parallel straight lanes share the longitudinal and heading terms of highway-env's
         # lane distance, so the closest lane is the one with the nearest centre line.
-        j = int(round(-float(position[1]) / self.lane_width))
+        # (ceil(x - 1/2) rounds ties down, like argmin picking the first of equal distances.)
+        j = math.ceil(-float(position[1]) / self.lane_width - 0.5)
         return (ROAD_START, ROAD_END, min(max(j, 0), self.n_lanes - 1))
 
 
@@ -127,16 +128,19 @@ class StraightRoad(Road):
         reach = np.array([v.diagonal / 2.0 + abs(v.speed) * dt for v in vehicles])
         # handle_collisions rejects a pair when centres are farther apart than the half diagonals plus
         # one vehicle's travel; the symmetric margin below keeps a superset of the pairs it accepts.
-        dist = np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)
-        close = np.argwhere(np.triu(dist <= reach[:, None] + reach[None, :], 1))
-        for i, j in close:
-            vehicles[i].handle_collisions(vehicles[j], dt)
+        close = np.triu(np.linalg.norm(pos[:, None, :] - pos[None, :, :], axis=-1)
+                        <= reach[:, None] + reach[None, :], 1)
         if objects:
             opos = np.array([o.position for o in objects])
             oreach = np.array([o.diagonal / 2.0 for o in objects])
-            odist = np.linalg.norm(pos[:, None, :] - opos[None, :, :], axis=-1)
-            for i, j in np.argwhere(odist <= reach[:, None] + oreach[None, :]):
-                vehicles[i].handle_collisions(objects[j], dt)
+            close_objects = np.linalg.norm(pos[:, None, :] - opos[None, :, :], axis=-1) <= reach[:, None] + oreach[None, :]
+        # Same order as Road.step (impacts are overwritten, so order matters in multi-body contacts).
+        for i in np.flatnonzero(close.any(axis=1) | (close_objects.any(axis=1) if objects else False)):
+            for j in np.flatnonzero(close[i]):
+                vehicles[i].handle_collisions(vehicles[j], dt)
+            if objects:
+                for j in np.flatnonzero(close_objects[i]):
+                    vehicles[i].handle_collisions(objects[j], dt)
 
 
 # --------------------------------------------------------------------------------------------------
