@@ -1,0 +1,95 @@
+"""The `tendency` command: outputs of an evaluation run and one-line errors on bad input."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+import yaml
+
+from tendency.cli import main
+
+METRIC_KEYS = {"agent", "scenario", "variant", "episodes", "seed", "collision_rate", "completion_rate",
+               "mean_speed_mps", "speed_std_mps", "min_distance_m", "planner", "per_episode"}
+
+
+def run_cli(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "tendency.cli", *args], capture_output=True, text=True, timeout=300)
+
+
+def test_scenarios_lists_every_scenario(capsys):
+    assert main(["scenarios"]) == 0
+    out = capsys.readouterr().out
+    for name in ("dense-highway", "static-obstacles", "cut-in"):
+        assert name in out
+    assert "blocked" in out
+
+
+def test_evaluate__writes_config_metrics_and_episode_logs(tmp_path, capsys):
+    out = tmp_path / "run"
+    code = main(["evaluate", "--agent", "tendency", "--tendency", "0.5", "--scenario", "dense-highway",
+                 "--episodes", "2", "--duration", "3", "--seed", "7", "--out", str(out)])
+    assert code == 0
+    m = json.loads((out / "metrics.json").read_text())
+    assert METRIC_KEYS <= m.keys()
+    assert {"median_ms", "p95_ms", "max_ms", "failures", "fallbacks"} <= m["planner"].keys()
+    assert m["episodes"] == 2 and len(m["per_episode"]) == 2 and m["collision_rate"] == 0.0
+    assert m["per_episode"][0]["steps"] == 30
+    cfg = yaml.safe_load((out / "config.yaml").read_text())
+    assert cfg["seed"] == 7 and cfg["tendency"] == 0.5 and cfg["scenario_config"]["duration_s"] == 3.0
+    assert sorted(p.name for p in (out / "episodes").iterdir()) == [
+        "episode_000.csv", "episode_000.npz", "episode_001.csv", "episode_001.npz"]
+    assert "collision rate" in capsys.readouterr().out
+
+
+def test_evaluate__same_seed_same_numbers(tmp_path):
+    args = ["evaluate", "--agent", "mpc", "--scenario", "dense-highway", "--episodes", "1", "--duration", "2",
+            "--seed", "3"]
+    assert main([*args, "--out", str(tmp_path / "a")]) == 0
+    assert main([*args, "--out", str(tmp_path / "b")]) == 0
+    a = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    b = json.loads((tmp_path / "b" / "metrics.json").read_text())
+    assert a["per_episode"] == b["per_episode"]
+
+
+@pytest.mark.parametrize("args,needle", [
+    (["--agent", "mpc", "--scenario", "nowhere"], "allowed: cut-in, dense-highway, static-obstacles"),
+    (["--agent", "nobody", "--scenario", "dense-highway"], "choose from"),
+    (["--agent", "mpc", "--scenario", "static-obstacles", "--variant", "x"], "allowed: default, blocked"),
+    (["--agent", "tendency", "--tendency", "2", "--scenario", "dense-highway"], "[-1, 1]"),
+    (["--agent", "tendency", "--tendency", "left", "--scenario", "dense-highway"], "greedy"),
+    (["--agent", "mpc", "--scenario", "dense-highway", "--episodes", "0"], "--episodes"),
+    (["--agent", "mpc", "--scenario", "dense-highway", "--config", "/nonexistent/c.yaml"], "cannot read"),
+])
+def test_evaluate__bad_input_is_one_line_exit_2(tmp_path, args, needle):
+    full = ["evaluate", "--episodes", "1", "--seed", "0", *args, "--out", str(tmp_path / "out")]
+    if "--episodes" in args:
+        full = ["evaluate", "--seed", "0", *args, "--out", str(tmp_path / "out")]
+    p = run_cli(*full)
+    lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
+    assert p.returncode == 2, p.stderr
+    assert len(lines) == 1 and needle in lines[0] and "Traceback" not in p.stderr
+    assert not (tmp_path / "out").exists()
+
+
+def test_evaluate__bad_config_key_named(tmp_path):
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text("planner:\n  horizon_steps: 10\n")
+    p = run_cli("evaluate", "--agent", "mpc", "--scenario", "dense-highway", "--episodes", "1", "--seed", "0",
+                "--config", str(cfg), "--out", str(tmp_path / "out"))
+    assert p.returncode == 2 and "planner.horizon_steps" in p.stderr and not (tmp_path / "out").exists()
+    cfg.write_text("planner: [unclosed\n")
+    p = run_cli("evaluate", "--agent", "mpc", "--scenario", "dense-highway", "--episodes", "1", "--seed", "0",
+                "--config", str(cfg), "--out", str(tmp_path / "out"))
+    assert p.returncode == 2 and "not valid YAML" in p.stderr
+
+
+def test_evaluate__refuses_existing_run_and_leaves_it_intact(tmp_path):
+    out = tmp_path / "run"
+    out.mkdir()
+    (out / "metrics.json").write_text('{"keep": true}')
+    p = run_cli("evaluate", "--agent", "mpc", "--scenario", "dense-highway", "--episodes", "1", "--seed", "0",
+                "--out", str(out))
+    assert p.returncode == 2 and "not empty" in p.stderr
+    assert (out / "metrics.json").read_text() == '{"keep": true}' and sorted(out.iterdir()) == [out / "metrics.json"]
