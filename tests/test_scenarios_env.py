@@ -11,6 +11,7 @@ from gymnasium.utils.env_checker import check_env
 from tendency.geometry import VehicleGeometry
 from tendency.perception.scene import Scene
 from tendency.scenarios import SCENARIOS, make_scenario
+from tendency.scenarios.benchmark import lane_following_speed
 from tendency.scenarios.collision import boxes_overlap
 from tendency.scenarios.control import (
     acceleration_for_speed,
@@ -318,3 +319,31 @@ def test_obstacles__are_highway_env_obstacles_seen_by_traffic():
     env.reset(seed=0)
     sim = env.unwrapped._sim
     assert all(isinstance(o, StaticObstacle) for o in sim.road.objects) and env.unwrapped.traffic_static.all()
+
+
+def test_cut_in__shadows_an_accelerating_ego_and_stays_avoidable():
+    env = make_scenario("cut-in", duration_s=10.0)
+    for seed in range(3):
+        env.reset(seed=seed)
+        gaps = []
+        for _ in range(100):
+            v = lane_following_speed(env.unwrapped.scene, 15.0)  # speeds up, brakes for its lane's leader
+            _, _, term, _, info = env.step(np.array([v, 0.0], dtype=np.float32))
+            scene = env.unwrapped.scene
+            gaps.append(scene.traffic[0, 0] - scene.ego[0] - GEO.length)
+            assert not info["collided"]
+        assert 5.0 <= gaps[54] <= 12.0  # still just ahead when it cuts in at 5.6 s
+        assert abs(env.unwrapped.scene.traffic[0, 1] - 3.5) < 0.3  # and it did cut in
+
+
+def test_cut_in__waits_while_the_target_lane_is_occupied_alongside():
+    # Shadowing at a 0 m gap keeps it alongside the ego's front bumper: it must not merge into the ego.
+    env = make_scenario("cut-in", n_traffic=0, cut_in_gap_m=0.0, duration_s=12.0)
+    env.reset(seed=0)
+    d = []
+    for k in range(120):
+        v = 8.0 if k < 70 else 4.0  # the ego drops back from t = 7 s
+        _, _, _, _, info = env.step(np.array([v, 0.0], dtype=np.float32))
+        d.append(env.unwrapped.scene.traffic[0, 1])
+        assert not info["collided"]
+    assert np.all(np.abs(np.array(d[:70]) - 7.0) < 0.05) and abs(d[-1] - 3.5) < 0.3

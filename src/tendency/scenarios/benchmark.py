@@ -30,7 +30,7 @@ def steps_per_second(name: str = "dense-highway", variant: str = "default", step
     return done / (time.perf_counter() - start)
 
 
-def _following_speed(scene: Any, desired: float) -> float:
+def lane_following_speed(scene: Any, desired: float) -> float:
     """A reasonable lane-keeping ego: IDM-like speed command behind its lane's leader."""
     ego, traffic = scene.ego, scene.traffic
     same_lane = np.abs(traffic[:, 1] - ego[1]) < 2.75
@@ -57,7 +57,7 @@ def traffic_safety(episodes: int = 20, ego: str = "constant", speed: float = 12.
         env.reset(seed=seed)
         lanes = env.scene.lane_map.lane_of(env.scene.traffic[:, 1])
         while True:
-            v = speed if ego == "constant" else _following_speed(env.scene, speed)
+            v = speed if ego == "constant" else lane_following_speed(env.scene, speed)
             _, _, term, trunc, info = env.step(np.array([v, 0.0], dtype=np.float32))
             steps += 1
             now = env.scene.lane_map.lane_of(env.scene.traffic[:, 1])

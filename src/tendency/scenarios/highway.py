@@ -31,7 +31,8 @@ from tendency.scenarios.control import acceleration_for_speed, plant_steering_fo
 
 ROAD_START, ROAD_END = "start", "end"  # the single road's nodes in the highway-env network
 _SPEED_LIMIT = 40.0  # [m/s] lanes' speed limit: above every desired speed, so IDM never clips them
-_CUT_IN_FREE_GAP = 40.0  # [m] bumper gap kept free ahead of the scripted cut-in vehicle at spawn
+_CUT_IN_FREE_GAP = 80.0  # [m] bumper gap kept free ahead of the scripted cut-in vehicle at spawn (room to
+# shadow an ego that speeds up to ~15 m/s before the cut-in)
 _CUT_IN_GAP_GAIN = 0.5  # [1/s] speed correction per metre of gap error while it shadows the ego
 _SIDE_CLEARANCE = 1.0  # [m] bumper gap a side lane needs, fore and aft, before traffic merges into it
 
@@ -191,9 +192,11 @@ class CutInVehicle(TrafficVehicle):
     """A scripted vehicle that shadows the ego in the next lane, then cuts in sharply at a set time.
 
     Before ``cut_in_time`` it keeps ``cut_in_gap`` metres (bumper to bumper) ahead of the ego in its
-    own lane (never closer to its own leader than IDM allows). At ``cut_in_time`` it targets the ego's
-    lane with a short lateral time constant and from then on drives as IDM at ``speed_ratio`` times
-    its speed at that moment, without further lane changes.
+    own lane (feed-forward of the ego's acceleration plus a gap correction; never closer to its own
+    leader than IDM allows). At ``cut_in_time`` it targets the ego's lane with a short lateral time
+    constant and from then on drives as IDM at ``speed_ratio`` times its speed at that moment, without
+    further lane changes. It never merges into a car: if the target lane is occupied alongside at
+    ``cut_in_time`` (e.g. the ego drew level), it holds its speed and cuts in as soon as it is clear.
     """
 
     def __init__(self, road: Road, position: np.ndarray, speed: float, lane: int, uid: int,
@@ -210,10 +213,17 @@ class CutInVehicle(TrafficVehicle):
         self.substeps = 0
         self.has_cut_in = False
 
-    def _start_cut_in(self) -> None:
+    def _cut_in_lane(self) -> int:
         own, ego_lane = self.lane_index[2], self.ego.lane_index[2]
-        target = ego_lane if abs(ego_lane - own) == 1 else self.fallback_lane
-        self.target_lane_index = (ROAD_START, ROAD_END, target)
+        return ego_lane if abs(ego_lane - own) == 1 else self.fallback_lane
+
+    def _lane_clear_alongside(self, lane: int) -> bool:
+        front, rear = self.road.neighbour_vehicles(self, (ROAD_START, ROAD_END, lane))
+        clear = self.LENGTH + _SIDE_CLEARANCE
+        return all(o is None or abs(float(o.position[0] - self.position[0])) >= clear for o in (front, rear))
+
+    def _start_cut_in(self) -> None:
+        self.target_lane_index = (ROAD_START, ROAD_END, self._cut_in_lane())
         self.target_speed = self.speed_ratio * max(self.speed, 0.0)
         self.KP_LATERAL = 1.0 / self.lateral_time
         self.has_cut_in = True
@@ -221,7 +231,8 @@ class CutInVehicle(TrafficVehicle):
     def act(self, action: dict | str | None = None) -> None:
         if self.crashed:
             return
-        if not self.has_cut_in and self.substeps / self.frequency >= self.cut_in_time - 1e-9:
+        due = self.substeps / self.frequency >= self.cut_in_time - 1e-9
+        if due and not self.has_cut_in and self._lane_clear_alongside(self._cut_in_lane()):
             self._start_cut_in()
         if self.has_cut_in:
             super().act()
@@ -230,7 +241,8 @@ class CutInVehicle(TrafficVehicle):
                                  -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE))
         gap = float(self.position[0] - self.ego.position[0]) - (self.LENGTH + self.ego.LENGTH) / 2.0
         v_ref = max(self.ego.speed + _CUT_IN_GAP_GAIN * (gap - self.cut_in_gap), 0.0)
-        accel = float(np.clip(self.KP_A * (v_ref - self.speed), -self.COMFORT_ACC_MAX, self.COMFORT_ACC_MAX))
+        # Shadow the ego until the cut-in is due; after that hold speed while waiting for a clear lane.
+        accel = 0.0 if due else float(self.ego.action["acceleration"]) + self.KP_A * (v_ref - self.speed)
         front, _ = self.road.neighbour_vehicles(self, self.lane_index)
         if front is not None:
             # IDM's interaction term only (no desired-speed cap: it is matching the ego's speed).
