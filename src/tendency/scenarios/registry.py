@@ -4,7 +4,6 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from types import MappingProxyType
 from typing import Any
 
 from tendency.errors import ConfigError
@@ -40,7 +39,7 @@ _WEAVE_ROWS = ((60.0, (1,)), (110.0, (1, 2)), (165.0, (0,)))
 _BLOCKED_ROWS = ((60.0, (1,)), (120.0, (0, 1, 2)))
 _STATIC = dict(route_length=250.0, n_traffic=0, recycle=False, obstacle_jitter_m=2.0)
 
-SCENARIOS: Mapping[str, ScenarioSpec] = MappingProxyType({
+SCENARIOS: dict[str, ScenarioSpec] = {
     spec.name: spec
     for spec in (
         ScenarioSpec(
@@ -66,7 +65,7 @@ SCENARIOS: Mapping[str, ScenarioSpec] = MappingProxyType({
             settings={"default": {"n_traffic": 8, "cut_in_time_s": 5.6}},
         ),
     )
-})
+}
 
 
 def scenario_spec(name: str) -> ScenarioSpec:
