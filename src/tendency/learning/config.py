@@ -1,0 +1,163 @@
+"""Settings of the tendency learner: features, reward, SAC and the training loop, with units.
+
+A training config file is YAML with optional sections ``features``, ``reward``, ``sac``, ``training``
+(this module) and ``planner``, ``scenario`` (the planner's and the scenario's own settings). Every key is
+a field below; an unknown key or an out-of-range value is a one-line :class:`~tendency.errors.ConfigError`
+naming the dotted key.
+"""
+from __future__ import annotations
+
+import math
+import pathlib
+from dataclasses import dataclass, field
+from typing import Any
+
+from tendency.config import from_dict, read_yaml
+from tendency.errors import ConfigError
+
+LEARNING_SECTIONS = ("features", "reward", "sac", "training")
+OTHER_SECTIONS = ("planner", "scenario")
+
+
+@dataclass(frozen=True)
+class FeatureConfig:
+    """What the tendency network sees (DESIGN.md: ``s^eps = [D_1, L_1, ..., D_m, L_m]`` plus optional extras)."""
+
+    max_distance_m: float = 100.0  # D_max [m]: a front gap of D_max or more reads D = 1
+    ego_speed: bool = False  # append v_ego / v_max
+    relative_speeds: bool = False  # append, per lane, (v_front - v_ego) / v_max clipped to [-1, 1]
+
+
+@dataclass(frozen=True)
+class RewardConfig:
+    """``r = r_s + r_n + r_dt`` (paper Eqs. 28-31, coefficients of its Table). See ``docs/reward.md``."""
+
+    speed_weight: float = 1.3  # rho_s [-]
+    proximity_weight: float = -0.08  # rho_n [m^2]
+    proximity_min_distance_m: float = 1.0  # [m] centre distances below this count as this (no blow-up)
+    tendency_weight: float = 20.0  # rho_dt [-]
+    tendency_scale: float = 0.025  # [-] r_dt = rho_dt * scale * (1/2 - lane error / (m - 1)); see docs/reward.md
+    lane_change_margin_m: float = 10.0  # [m] another lane is "freer" only if its gap is this much larger
+    enter_gap_m: float = 5.0  # [m] an adjacent lane whose front gap is below this cannot be entered (nor crossed)
+
+
+@dataclass(frozen=True)
+class SacSettings:
+    """Soft Actor-Critic (stable-baselines3). Defaults: the paper's Table and DESIGN.md."""
+
+    learning_rate: float = 3e-4  # [-] Adam, actor, critics and temperature
+    buffer_size: int = 100_000  # [transitions]
+    learning_starts: int = 500  # [steps] uniform-random tendencies before the first update
+    batch_size: int = 256  # n_b
+    tau: float = 0.005  # [-] Polyak factor of the target critics
+    gamma: float = 0.99  # discount
+    train_freq: int = 1  # [steps] between updates
+    gradient_steps: int = 1  # updates per train_freq
+    actor_layers: tuple[int, ...] = (256, 256)  # hidden widths of the tendency network
+    critic_layers: tuple[int, ...] = (256,)  # hidden widths of each of the twin Q networks
+    ent_coef: str | float = "auto"  # "auto" (learned temperature, init 1), "auto_<init>", or a fixed number
+    target_entropy: float | None = None  # None = SB3's "auto" = -dim(action) = -1
+
+
+@dataclass(frozen=True)
+class TrainingSettings:
+    """The training loop."""
+
+    total_steps: int = 10_000  # [steps] per seed (the paper's T_total)
+    episode_duration_s: float = 30.0  # [s] training episodes (evaluation uses the scenario's own length)
+    checkpoint_every: int = 1_000  # [steps]
+    log_every: int = 100  # [steps] between rows of progress.csv / TensorBoard points
+    torch_threads: int = 1  # [-] torch.set_num_threads in the training process
+    deterministic: bool = True  # torch deterministic algorithms (needed for bit-exact resume)
+    moving_average_episodes: int = 5  # [episodes] window of the moving-average return
+    plateau_fraction: float = 0.2  # [-] the plateau is the mean moving average over this last part of the steps
+    converge_tolerance: float = 0.05  # [-] "converged" = moving average within this fraction of the plateau
+
+
+@dataclass(frozen=True)
+class LearningConfig:
+    features: FeatureConfig = field(default_factory=FeatureConfig)
+    reward: RewardConfig = field(default_factory=RewardConfig)
+    sac: SacSettings = field(default_factory=SacSettings)
+    training: TrainingSettings = field(default_factory=TrainingSettings)
+
+
+def learning_config_from(data: dict[str, Any] | None) -> LearningConfig:
+    """Build and validate a :class:`LearningConfig` from a mapping of the learning sections."""
+    cfg = from_dict(LearningConfig, data or {})
+    validate(cfg)
+    return cfg
+
+
+def read_training_file(path: str | pathlib.Path) -> dict[str, Any]:
+    """Read a training config file; refuse unknown sections (one line naming the section)."""
+    data = read_yaml(path)
+    allowed = LEARNING_SECTIONS + OTHER_SECTIONS
+    unknown = sorted(set(data) - set(allowed))
+    if unknown:
+        raise ConfigError(f"config: unknown section '{unknown[0]}'; allowed: {', '.join(allowed)}")
+    for name, value in data.items():
+        if value is not None and not isinstance(value, dict):
+            raise ConfigError(f"config: section '{name}' must be a mapping of keys")
+    return data
+
+
+def _check(ok: bool, key: str, value: Any, why: str) -> None:
+    if not ok:
+        raise ConfigError(f"config key '{key}' = {value!r}: {why}")
+
+
+def validate(cfg: LearningConfig) -> None:
+    """Range checks; the first violation raises a ConfigError naming the dotted key."""
+
+    def positive(section: str, obj: Any, *names: str) -> None:
+        for n in names:
+            v = getattr(obj, n)
+            _check(math.isfinite(v) and v > 0, f"{section}.{n}", v, "must be > 0")
+
+    def finite(section: str, obj: Any, *names: str) -> None:
+        for n in names:
+            v = getattr(obj, n)
+            _check(math.isfinite(v), f"{section}.{n}", v, "must be a finite number")
+
+    f, r, s, t = cfg.features, cfg.reward, cfg.sac, cfg.training
+    positive("features", f, "max_distance_m")
+    finite("reward", r, "speed_weight", "proximity_weight", "tendency_weight")
+    positive("reward", r, "proximity_min_distance_m")
+    _check(math.isfinite(r.tendency_scale) and r.tendency_scale >= 0, "reward.tendency_scale", r.tendency_scale,
+           "must be >= 0")
+    for n in ("lane_change_margin_m", "enter_gap_m"):
+        v = getattr(r, n)
+        _check(math.isfinite(v) and v >= 0, f"reward.{n}", v, "must be >= 0")
+    positive("sac", s, "learning_rate", "buffer_size", "batch_size", "train_freq", "gradient_steps")
+    _check(0 < s.tau <= 1, "sac.tau", s.tau, "must be in (0, 1]")
+    _check(0 <= s.gamma < 1, "sac.gamma", s.gamma, "must be in [0, 1)")
+    _check(s.learning_starts >= 0, "sac.learning_starts", s.learning_starts, "must be >= 0")
+    for n in ("actor_layers", "critic_layers"):
+        v = getattr(s, n)
+        _check(len(v) > 0 and all(w > 0 for w in v), f"sac.{n}", v, "must be a non-empty list of positive widths")
+    _check(_valid_ent_coef(s.ent_coef), "sac.ent_coef", s.ent_coef, "must be 'auto', 'auto_<init>' or a number > 0")
+    if s.target_entropy is not None:
+        finite("sac", s, "target_entropy")
+    positive("training", t, "total_steps", "episode_duration_s", "checkpoint_every", "log_every", "torch_threads",
+             "moving_average_episodes")
+    _check(0 < t.plateau_fraction <= 1, "training.plateau_fraction", t.plateau_fraction, "must be in (0, 1]")
+    _check(0 < t.converge_tolerance < 1, "training.converge_tolerance", t.converge_tolerance, "must be in (0, 1)")
+    _check(s.batch_size <= s.buffer_size, "sac.batch_size", s.batch_size, "must not exceed sac.buffer_size")
+
+
+def _valid_ent_coef(value: str | float) -> bool:
+    if value == "auto":
+        return True
+    if isinstance(value, str) and value.startswith("auto_"):
+        value = value[len("auto_"):]
+    try:
+        v = float(value)
+    except ValueError:
+        return False
+    return math.isfinite(v) and v > 0
+
+
+def sb3_ent_coef(value: str | float) -> str | float:
+    """The ``ent_coef`` argument of SB3's SAC for our setting."""
+    return value if isinstance(value, str) and value.startswith("auto") else float(value)

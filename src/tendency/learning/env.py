@@ -1,0 +1,260 @@
+"""The tendency environment: SAC's view of the world, with the planner inside it (DESIGN.md).
+
+Observation ``s^eps`` (:mod:`tendency.learning.features`), action the tendency ``eps`` in ``[-1, 1]``
+(``Box`` of shape ``(1,)``). One step: the wrapped :class:`~tendency.agents.TendencyAgent` selects the
+potential-impact set, rolls out the IDM lane targets, turns ``eps`` into lane weights and solves the NMPC;
+its first control ``[v, delta_f]`` drives the scenario env. Every executed control therefore comes out of the
+constrained planner, which is what makes exploration safe.
+
+Episode seeds: ``reset(seed=k)`` restarts a schedule of episode seeds derived from ``k``
+(``SeedSequence([k, 1, episode])``, a stream disjoint from the evaluation seeds of
+:func:`tendency.evaluation.rollout.episode_seeds`); ``reset()`` takes the next one. ``seed_schedule`` fixes
+them explicitly instead.
+"""
+from __future__ import annotations
+
+import math
+import pickle
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+from tendency.evaluation.rollout import EpisodeLog
+from tendency.learning.config import FeatureConfig, RewardConfig
+from tendency.learning.features import feature_bounds, feature_names, front_gaps, tendency_features
+from tendency.learning.reward import preferred_lane, reward_terms
+from tendency.perception.scene import SPEED
+
+TRAINING_SEED_STREAM = 1  # second word of the training episodes' SeedSequence
+
+
+def lane_tendency(lane: int, n_lanes: int) -> float:
+    """The tendency whose lane coordinate is ``lane`` (inverse of the planner's ``c(eps)``)."""
+    return 0.0 if n_lanes < 2 else 2.0 * lane / (n_lanes - 1) - 1.0
+
+
+@dataclass
+class _Episode:
+    """Running totals of the current episode."""
+
+    seed: int
+    started: float = field(default_factory=time.perf_counter)
+    steps: int = 0
+    ret: float = 0.0
+    speed_sum: float = 0.0
+    tendency_sum: float = 0.0
+    terms: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    fallbacks: int = 0
+    emergency_steps: int = 0
+    min_gap_m: float = math.inf
+    collided: bool = False
+
+
+class TendencyEnv(gym.Env):
+    """Gymnasium env whose action is the driving tendency; the planner is part of the environment.
+
+    Parameters
+    ----------
+    driving_env : a scenario env (:func:`tendency.scenarios.make_scenario`); ``.unwrapped.scene`` is read.
+    agent : a :class:`~tendency.agents.TendencyAgent`; this env sets its tendency source.
+    features, reward : settings of ``s^eps`` and of ``r``.
+    seed_schedule : explicit episode seeds (episode ``k`` uses ``seed_schedule[k]``, cycling).
+    record : keep an :class:`~tendency.evaluation.rollout.EpisodeLog` of every finished episode in
+        :attr:`episode_logs` (same content as :func:`~tendency.evaluation.rollout.run_episode` writes).
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, driving_env: gym.Env, agent, *, features: FeatureConfig | None = None,
+                 reward: RewardConfig | None = None, seed_schedule: list[int] | None = None,
+                 record: bool = False, keep_traffic: bool = True) -> None:
+        self.driving_env = driving_env
+        self.agent = agent
+        self.features = features or FeatureConfig()
+        self.reward_config = reward or RewardConfig()
+        self.seed_schedule = list(seed_schedule) if seed_schedule is not None else None
+        self.record, self.keep_traffic = record, keep_traffic
+        scenario = driving_env.unwrapped.config
+        self.n_lanes = scenario.n_lanes
+        self.v_max = scenario.v_max
+        self.vehicle_length = scenario.vehicle.length
+        self.feature_names = feature_names(self.n_lanes, self.features)
+        low, high = feature_bounds(self.n_lanes, self.features)
+        self.observation_space = spaces.Box(low=low, high=high, dtype=np.float32)
+        self.action_space = spaces.Box(low=-1.0, high=1.0, shape=(1,), dtype=np.float32)
+        agent.tendency_source = self._commanded_tendency
+        self.episode_logs: list[EpisodeLog] = []
+        self._base_seed: int | None = None
+        self._episode_index = 0
+        self._ep: _Episode | None = None
+        self._log: EpisodeLog | None = None
+        self._obs: np.ndarray | None = None
+        self._target_lane = 0
+        self._command = 0.0
+
+    # --- gymnasium API -----------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        if seed is not None:
+            self._base_seed, self._episode_index = int(seed), 0
+        elif self._base_seed is None:
+            self._base_seed = int(self.np_random.integers(2**31 - 1))
+        ep_seed = self.episode_seed(self._episode_index)
+        self._episode_index += 1
+        self.driving_env.reset(seed=ep_seed)
+        self.agent.reset()
+        self._ep = _Episode(seed=ep_seed)
+        self._log = EpisodeLog(seed=ep_seed, n_lanes=self.n_lanes) if self.record else None
+        self._observe()
+        return self._obs.copy(), {"episode_seed": ep_seed, "target_lane": self._target_lane}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if self._ep is None:
+            raise RuntimeError("call reset() before step()")
+        base = self.driving_env.unwrapped
+        scene = base.scene
+        target = self._target_lane
+        self._command = float(np.asarray(action, dtype=float).reshape(-1)[0])
+        decision = self.agent.act(scene)  # calls _commanded_tendency; the agent clips it and maps NaN to 0
+        plan = decision.plan
+        control = np.asarray(decision.control, dtype=np.float32)
+        _, _, terminated, truncated, env_info = self.driving_env.step(control)
+        impact = self._observe()
+        new = base.scene
+        terms = reward_terms(speed=float(new.ego[SPEED]), v_max=self.v_max, ego=new.ego,
+                             neighbours=new.traffic[impact.unique_indices], tendency=decision.tendency,
+                             target_lane=target, n_lanes=self.n_lanes, config=self.reward_config)
+        reward = terms.total
+        ep = self._ep
+        ep.steps += 1
+        ep.ret += reward
+        ep.speed_sum += float(scene.ego[SPEED])
+        ep.tendency_sum += decision.tendency
+        ep.terms = [a + b for a, b in zip(ep.terms, terms)]
+        ep.fallbacks += int(plan.fallback)
+        ep.emergency_steps += int(plan.rung == 3)
+        gap = float(env_info.get("min_gap_m", math.inf))
+        ep.min_gap_m = min(ep.min_gap_m, gap)
+        ep.collided |= bool(env_info.get("collided", False))
+        if self._log is not None:
+            self._record(scene, decision, control, env_info)
+        info: dict[str, Any] = {
+            **env_info,
+            "tendency": decision.tendency,
+            "target_lane": target,
+            "target_tendency": lane_tendency(target, self.n_lanes),
+            "reward_speed": terms.speed,
+            "reward_proximity": terms.proximity,
+            "reward_tendency": terms.tendency,
+            "planner_rung": int(plan.rung),
+            "planner_status": plan.status,
+            "planner_solve_ms": float(plan.solve_ms),
+            "planner_iterations": int(plan.iterations),
+            "fallback": bool(plan.fallback),
+            "emergency": bool(plan.rung == 3),
+            "lane": int(new.ego_lane),
+        }
+        if terminated or truncated:
+            summary = self._finish(env_info, truncated)
+            info["episode"] = {"r": ep.ret, "l": ep.steps, "t": round(time.perf_counter() - ep.started, 6)}
+            info["episode_summary"] = summary
+        return self._obs.copy(), float(reward), bool(terminated), bool(truncated), info
+
+    # --- seeds and state ---------------------------------------------------------------------------
+    def episode_seed(self, index: int) -> int:
+        if self.seed_schedule:
+            return int(self.seed_schedule[index % len(self.seed_schedule)])
+        seq = np.random.SeedSequence([self._base_seed or 0, TRAINING_SEED_STREAM, index])
+        return int(seq.generate_state(1, dtype=np.uint32)[0])
+
+    def get_state(self) -> bytes:
+        """Everything that evolves during an episode, pickled: the simulator (traffic, its RNG), the planner's
+        warm start, and this wrapper's bookkeeping. Restoring it mid-episode continues bit-exactly."""
+        planner = self.agent.planner
+        warm = {k: v for k, v in vars(planner).items() if _plain_data(v)}
+        wrapper = {k: getattr(self, k) for k in ("_base_seed", "_episode_index", "_ep", "_log", "_obs",
+                                                  "_target_lane", "_command", "episode_logs")}
+        wrapper["_np_random"] = self._np_random
+        return pickle.dumps({"driving_env": self.driving_env, "planner": warm, "wrapper": wrapper},
+                            protocol=pickle.HIGHEST_PROTOCOL)
+
+    def set_state(self, blob: bytes) -> None:
+        state = pickle.loads(blob)
+        self.driving_env = state["driving_env"]
+        for k, v in state["planner"].items():
+            setattr(self.agent.planner, k, v)
+        for k, v in state["wrapper"].items():
+            setattr(self, k, v)
+
+    # --- internals ---------------------------------------------------------------------------------
+    def _commanded_tendency(self, scene, impact, lane_targets) -> float:
+        return self._command
+
+    def _observe(self):
+        """Features of the current scene (and the lane ``r_dt`` will ask the next tendency to point at)."""
+        scene = self.driving_env.unwrapped.scene
+        impact = self.agent.planner.select(scene)
+        gaps = front_gaps(scene, impact, self.vehicle_length)
+        self._obs = tendency_features(scene, impact, self.features, vehicle_length=self.vehicle_length,
+                                      v_max=self.v_max)
+        r = self.reward_config
+        self._target_lane = preferred_lane(gaps, scene.ego_lane, max_distance=self.features.max_distance_m,
+                                           margin=r.lane_change_margin_m, enter_gap=r.enter_gap_m)
+        return impact
+
+    def _record(self, scene, decision, control, info) -> None:
+        log, plan = self._log, decision.plan
+        log.time.append(float(scene.time))
+        log.ego.append(np.array(scene.ego, dtype=float))
+        log.control.append(np.array(control, dtype=float))
+        log.tendency.append(float(decision.tendency))
+        log.lane.append(int(scene.ego_lane))
+        log.lane_weights.append(np.asarray(plan.lane_weights, dtype=float))
+        log.rung.append(int(plan.rung))
+        log.solve_ms.append(float(plan.solve_ms))
+        log.iterations.append(int(plan.iterations))
+        log.failures += len(plan.failures)
+        log.min_gap_m.append(float(info.get("min_gap_m", np.nan)))
+        log.plan.append(np.asarray(plan.states, dtype=np.float32))
+        if self.keep_traffic:
+            log.traffic.append(np.asarray(scene.traffic, dtype=np.float32))
+            log.traffic_ids.append(np.asarray(scene.traffic_ids))
+
+    def _finish(self, info: dict[str, Any], truncated: bool) -> dict[str, Any]:
+        ep = self._ep
+        end_reason = next((k for k in ("collided", "off_road", "route_end", "standstill") if info.get(k)),
+                          "time_limit" if truncated else "terminated")
+        if self._log is not None:
+            self._log.collided = ep.collided
+            self._log.off_road = bool(info.get("off_road", False))
+            self._log.completed = bool(info.get("completed", False))
+            self._log.end_reason = end_reason
+            self.episode_logs.append(self._log)
+        n = max(ep.steps, 1)
+        return {
+            "seed": ep.seed,
+            "steps": ep.steps,
+            "return": ep.ret,
+            "reward_speed": ep.terms[0],
+            "reward_proximity": ep.terms[1],
+            "reward_tendency": ep.terms[2],
+            "mean_speed_mps": ep.speed_sum / n,
+            "mean_tendency": ep.tendency_sum / n,
+            "collided": ep.collided,
+            "off_road": bool(info.get("off_road", False)),
+            "completed": bool(info.get("completed", False)),
+            "end_reason": end_reason,
+            "fallbacks": ep.fallbacks,
+            "emergency_steps": ep.emergency_steps,
+            "min_gap_m": ep.min_gap_m,
+        }
+
+
+def _plain_data(value: Any) -> bool:
+    """Warm-start data of the planner (arrays and numbers), as opposed to its compiled problems and config."""
+    return value is None or isinstance(value, (np.ndarray, float, int, bool, np.floating, np.integer))
