@@ -6,7 +6,7 @@ import pytest
 from highway_env import utils as he_utils
 
 from tendency.geometry import VehicleGeometry
-from tendency.scenarios.collision import (
+from tendency.collision import (
     box_corners,
     boxes_distance,
     boxes_overlap,

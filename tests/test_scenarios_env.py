@@ -12,7 +12,7 @@ from tendency.geometry import VehicleGeometry
 from tendency.perception.scene import Scene
 from tendency.scenarios import SCENARIOS, make_scenario
 from tendency.scenarios.benchmark import lane_following_speed
-from tendency.scenarios.collision import boxes_overlap
+from tendency.collision import boxes_overlap
 from tendency.scenarios.control import (
     acceleration_for_speed,
     bicycle_steering_for_plant,

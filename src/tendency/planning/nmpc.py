@@ -35,7 +35,7 @@ from tendency.perception.selection import ImpactSet, select_potential_impact
 from tendency.planning.config import PlannerConfig
 from tendency.planning.model import bicycle_rollout, bicycle_step_casadi
 from tendency.prediction.idm import LaneTargets, rollout_lane_targets
-from tendency.scenarios.collision import min_box_distance
+from tendency.collision import min_box_distance
 
 FAR_AWAY = 300.0  # [m] behind the ego: where unused obstacle slots are parked
 

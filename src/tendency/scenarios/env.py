@@ -14,7 +14,7 @@ from gymnasium import spaces
 
 from tendency.errors import ConfigError
 from tendency.perception.scene import D, HEADING, SPEED, LaneMap, Scene
-from tendency.scenarios.collision import box_corners, boxes_overlap, min_box_distance
+from tendency.collision import box_corners, boxes_overlap, min_box_distance
 from tendency.scenarios.config import ScenarioConfig
 from tendency.scenarios.highway import HighwaySimulator
 

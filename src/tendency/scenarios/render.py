@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 
 from tendency.perception.scene import Scene
-from tendency.scenarios.collision import box_corners
+from tendency.collision import box_corners
 from tendency.scenarios.config import ScenarioConfig
 
 PIXELS_PER_M = 5.0
