@@ -61,7 +61,23 @@ def build_parser() -> argparse.ArgumentParser:
                          "(the lane whose interaction-model target lies furthest ahead)")
     ev.add_argument("--config", type=pathlib.Path, default=None,
                     help="YAML with optional `planner:` and `scenario:` sections overriding defaults")
+    ev.add_argument("--checkpoint", type=pathlib.Path, default=None,
+                    help="learned tendency (--agent tendency): a training run DIR (best seed) or DIR/seed_K")
+    ev.add_argument("--online", action="store_true",
+                    help="with --checkpoint: keep training the tendency network (SAC) while it drives")
     ev.add_argument("--out", type=pathlib.Path, required=True, help="new run directory")
+
+    tr = sub.add_parser("train", help="train the driving tendency network with SAC through the planner")
+    tr.add_argument("--scenario", default=None, help="scenario name (see `tendency scenarios`)")
+    tr.add_argument("--variant", default="default", help="scenario variant (default: %(default)s)")
+    tr.add_argument("--steps", type=int, default=None, help="training steps per seed (default: 10000)")
+    tr.add_argument("--seeds", type=int, nargs="+", default=None, help="seeds, trained one after another (default: 0)")
+    tr.add_argument("--config", type=pathlib.Path, default=None,
+                    help="YAML with optional features/reward/sac/training/planner/scenario sections")
+    tr.add_argument("--jobs", type=int, default=1, help="seeds trained in parallel processes (default: 1)")
+    tr.add_argument("--out", type=pathlib.Path, default=None, help="new run directory")
+    tr.add_argument("--resume", type=pathlib.Path, default=None, metavar="DIR",
+                    help="continue the run in DIR from its last checkpoints")
     return parser
 
 
@@ -74,6 +90,8 @@ def main(argv: list[str] | None = None) -> int:
             return _scenarios()
         if args.command == "evaluate":
             return _evaluate(args)
+        if args.command == "train":
+            return _train(args)
     except TendencyError as exc:
         print(f"tendency: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -113,6 +131,13 @@ def _evaluate(args: argparse.Namespace) -> int:
             raise ConfigError("--tendency: only applies to --agent tendency")
         if args.tendency != "greedy" and not -1.0 <= args.tendency <= 1.0:
             raise ConfigError(f"--tendency: must be in [-1, 1] or 'greedy', got {args.tendency}")
+    if args.checkpoint is not None:
+        if args.agent != "tendency":
+            raise ConfigError("--checkpoint: only applies to --agent tendency")
+        if args.tendency is not None:
+            raise ConfigError("--checkpoint: give either --tendency or --checkpoint, not both")
+    if args.online and args.checkpoint is None:
+        raise ConfigError("--online: needs --checkpoint (the network to keep training)")
 
     from tendency.evaluation.runner import check_out_dir, evaluate, make_agent, planner_config_for
 
@@ -127,15 +152,27 @@ def _evaluate(args: argparse.Namespace) -> int:
         scenario_config = from_dict(ScenarioConfig, overrides["scenario"], where="scenario", base=scenario_config)
         env = make_scenario(args.scenario, args.variant, config=scenario_config)
     planner_config = planner_config_for(scenario_config)
+    learned = None
+    if args.checkpoint is not None:
+        from tendency.learning.policy import learned_tendency
+
+        # The policy was trained through the checkpoint's planner: its settings are the base here.
+        learned = learned_tendency(args.checkpoint, scenario_config, online=args.online, seed=args.seed)
+        planner_config = from_dict(PlannerConfig, learned.planner_config, where="checkpoint planner_config",
+                                   base=planner_config)
     if overrides.get("planner"):
         planner_config = from_dict(PlannerConfig, overrides["planner"], where="planner", base=planner_config)
-    agent = make_agent(args.agent, planner_config, scenario_config.n_lanes, args.tendency)
+    agent = make_agent(args.agent, planner_config, scenario_config.n_lanes,
+                       learned.source if learned is not None else args.tendency)
 
     # --- run ----------------------------------------------------------------------------------------
     from tqdm import tqdm
 
     extra = {"tendency": args.tendency if args.tendency is not None else (0.0 if args.agent == "tendency" else None),
              "config_file": str(args.config) if args.config else None}
+    if learned is not None:
+        extra["tendency"] = "learned (online)" if args.online else "learned"
+        extra["checkpoint"] = learned.record()
     bar = tqdm(total=args.episodes, desc=f"{args.agent} on {args.scenario}", unit="ep", file=sys.stderr,
                disable=None, leave=False)
 
@@ -148,8 +185,69 @@ def _evaluate(args: argparse.Namespace) -> int:
                        episodes=args.episodes, seed=args.seed, out=args.out, extra_config=extra,
                        on_episode=on_episode)
     bar.close()
+    if learned is not None:
+        import json
+
+        metrics["checkpoint"] = learned.record()
+        (args.out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     _print_summary(metrics, args.out)
     return 0
+
+
+def _train(args: argparse.Namespace) -> int:
+    # --- validate everything before anything is written -------------------------------------------
+    from tendency.learning import train as training
+
+    if args.jobs < 1:
+        raise ConfigError(f"--jobs: must be >= 1, got {args.jobs}")
+    if args.resume is not None:
+        given = [f"--{n}" for n in ("scenario", "steps", "seeds", "config", "out") if getattr(args, n) is not None]
+        if given:
+            raise ConfigError(f"--resume: continues with the run's own settings; drop {given[0]}")
+        out = args.resume
+        spec = training.load_run(out)
+        training.validate_resume(out, spec)
+    else:
+        if args.scenario is None:
+            raise ConfigError("--scenario: required (or --resume DIR)")
+        if args.out is None:
+            raise ConfigError("--out: required (or --resume DIR)")
+        from tendency.evaluation.runner import check_out_dir
+        from tendency.learning.config import read_training_file
+
+        check_out_dir(args.out)
+        overrides = read_training_file(args.config) if args.config else {}
+        spec = training.resolve_run(scenario=args.scenario, variant=args.variant, steps=args.steps,
+                                    seeds=tuple(args.seeds) if args.seeds is not None else (0,),
+                                    overrides=overrides, config_file=str(args.config) if args.config else None)
+        out = args.out
+        training.start_run(out, spec)
+
+    # --- run ----------------------------------------------------------------------------------------
+    result = training.run_seeds(out, spec, jobs=args.jobs)
+    if result["interrupted"]:
+        print(f"tendency: interrupted; checkpoints saved. Continue with: tendency train --resume {out}",
+              file=sys.stderr)
+        return 130
+    _print_training(result["summaries"], out)
+    return 0
+
+
+def _print_training(summaries: dict, out: pathlib.Path) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title="training", show_header=True)
+    for col in ("seed", "steps", "wall time", "episodes", "collisions", "fallbacks", "converged at", "plateau return"):
+        table.add_column(col, justify="right")
+    for seed, s in sorted(summaries.items()):
+        conv = s["steps_to_converge"]
+        table.add_row(str(seed), str(s["steps"]), f"{s['wall_time_s'] / 60:.1f} min", str(s["episodes"]),
+                      str(s["collisions"]), str(s["fallbacks"]), "-" if conv is None else str(conv),
+                      "-" if s["plateau_return"] is None else f"{s['plateau_return']:.1f}")
+    console = Console()
+    console.print(table)
+    console.print(f"run directory: {out}")
 
 
 def _print_summary(m: dict, out: pathlib.Path) -> None:

@@ -138,6 +138,10 @@ class OnlineTendencyLearner(LearnedTendency):
         self.transitions = 0
         model.set_logger(Logger(folder=None, output_formats=[]))
 
+    def reset(self) -> None:
+        """New episode (``TendencyAgent.reset`` calls this): the last transition has no successor."""
+        self._prev = None
+
     def __call__(self, scene: Scene, impact, lane_targets) -> float:
         model = self.model
         obs = self.observe(scene, impact)
@@ -161,3 +165,42 @@ class OnlineTendencyLearner(LearnedTendency):
                                 margin=self.reward.lane_change_margin_m, enter_gap=self.reward.enter_gap_m)
         self._prev = (obs, eps, target, float(scene.time))
         return eps
+
+
+@dataclass
+class LearnedSource:
+    """What ``tendency evaluate --checkpoint`` needs: the tendency source and where it came from."""
+
+    source: LearnedTendency
+    resolved: ResolvedCheckpoint
+    planner_config: dict[str, Any]  # the planner settings the policy was trained through
+    online: bool
+
+    def record(self) -> dict[str, Any]:
+        meta = self.resolved.meta
+        rec = {"path": str(self.resolved.path), "seed": self.resolved.seed, "selection": self.resolved.selection,
+               "trained_steps": meta.get("step"), "scenario": meta.get("scenario"),
+               "feature_names": meta.get("feature_names"), "online": self.online}
+        if isinstance(self.source, OnlineTendencyLearner):
+            rec.update(online_transitions=self.source.transitions, online_updates=self.source.updates)
+        return rec
+
+
+def learned_tendency(path: pathlib.Path, scenario_config, *, online: bool = False, seed: int = 0) -> LearnedSource:
+    """Resolve and load ``--checkpoint`` for ``scenario_config``; refuse other scenarios and feature sets."""
+    resolved = resolve_checkpoint(path)
+    model, features = load_model(resolved, scenario=scenario_config.name, n_lanes=scenario_config.n_lanes,
+                                 with_replay_buffer=online)
+    geometry = dict(vehicle_length=scenario_config.vehicle.length, v_max=scenario_config.v_max)
+    if online:
+        import torch
+
+        learning = learning_config_from(resolved.meta.get("learning"))
+        torch.set_num_threads(learning.training.torch_threads)
+        torch.manual_seed(seed)
+        model.set_random_seed(seed)
+        source: LearnedTendency = OnlineTendencyLearner(model, features, learning.reward, **geometry)
+    else:
+        source = LearnedTendency(model, features, **geometry)
+    return LearnedSource(source=source, resolved=resolved, planner_config=resolved.meta.get("planner_config", {}),
+                         online=online)

@@ -1,0 +1,74 @@
+"""The tendency env: gymnasium/SB3 conformance, info content, seeding, and state save/restore."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from stable_baselines3.common.env_checker import check_env
+
+from tendency.agents import TendencyAgent
+from tendency.evaluation.runner import planner_config_for
+from tendency.learning.env import TendencyEnv, lane_tendency
+from tendency.scenarios import make_scenario
+
+
+@pytest.fixture(scope="module")
+def env():
+    driving = make_scenario("dense-highway", duration_s=2.0)
+    agent = TendencyAgent(0.0, planner_config_for(driving.unwrapped.config))
+    return TendencyEnv(driving, agent, record=True)
+
+
+def test_tendency_env__passes_check_env(env):
+    check_env(env, warn=True)
+
+
+def test_tendency_env__spaces_and_info(env):
+    assert env.action_space.shape == (1,) and env.action_space.low[0] == -1 and env.action_space.high[0] == 1
+    assert env.observation_space.shape == (6,)
+    obs, info = env.reset(seed=3)
+    assert env.observation_space.contains(obs) and "episode_seed" in info
+    obs, reward, terminated, truncated, info = env.step(np.array([0.5], dtype=np.float32))
+    for key in ("planner_rung", "planner_status", "planner_solve_ms", "reward_speed", "reward_proximity",
+                "reward_tendency", "collided", "completed", "ego_speed", "lane", "tendency", "target_lane"):
+        assert key in info, key
+    assert reward == pytest.approx(info["reward_speed"] + info["reward_proximity"] + info["reward_tendency"])
+    assert info["tendency"] == pytest.approx(0.5) and not info["collided"]
+
+
+def test_tendency_env__episode_end_reports_summary_and_log(env):
+    env.reset(seed=4)
+    n_logs = len(env.episode_logs)
+    done, steps = False, 0
+    while not done:
+        _, _, terminated, truncated, info = env.step(np.array([np.sin(steps / 5)], dtype=np.float32))
+        done, steps = terminated or truncated, steps + 1
+    assert steps == 20 and info["episode"]["l"] == 20
+    s = info["episode_summary"]
+    assert s["completed"] and not s["collided"] and s["steps"] == 20
+    assert s["return"] == pytest.approx(s["reward_speed"] + s["reward_proximity"] + s["reward_tendency"])
+    assert len(env.episode_logs) == n_logs + 1 and env.episode_logs[-1].steps == 20
+
+
+def test_tendency_env__seeded_reset_repeats_and_next_episode_differs(env):
+    a, _ = env.reset(seed=11)
+    _, info_next = env.reset()
+    b, info_b = env.reset(seed=11)
+    np.testing.assert_array_equal(a, b)
+    assert info_next["episode_seed"] != info_b["episode_seed"]
+
+
+def test_tendency_env__state_restore_continues_identically(env):
+    env.reset(seed=5)
+    for k in range(5):
+        env.step(np.array([0.8], dtype=np.float32))
+    state = env.get_state()
+    first = [env.step(np.array([-0.3], dtype=np.float32))[:2] for _ in range(5)]
+    env.set_state(state)
+    again = [env.step(np.array([-0.3], dtype=np.float32))[:2] for _ in range(5)]
+    for (o1, r1), (o2, r2) in zip(first, again):
+        np.testing.assert_array_equal(o1, o2)
+        assert r1 == r2
+
+
+def test_lane_tendency__inverts_the_lane_coordinate():
+    assert [lane_tendency(j, 3) for j in range(3)] == [-1.0, 0.0, 1.0]
