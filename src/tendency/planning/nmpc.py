@@ -246,6 +246,9 @@ class TendencyPlanner:
             "ipopt.acceptable_iter": 5, "ipopt.warm_start_init_point": "yes",
             "ipopt.warm_start_bound_push": 1e-6, "ipopt.warm_start_mult_bound_push": 1e-6,
             "ipopt.mu_init": 1e-2, "ipopt.linear_solver": "mumps",
+            # measured on closed-loop dense traffic: adaptive barrier updates halve the iterations of a
+            # hot-started solve, and MUMPS' own scaling/permutation costs more than it saves on this KKT size
+            "ipopt.mu_strategy": "adaptive", "ipopt.mumps_permuting_scaling": 0, "ipopt.mumps_scaling": 0,
         }
         solver = ca.nlpsol("tendency_nmpc" + ("_relaxed" if relaxed else ""), "ipopt",
                            {"x": x_all, "p": p, "f": J, "g": gg}, opts)
