@@ -93,3 +93,15 @@ def test_evaluate__refuses_existing_run_and_leaves_it_intact(tmp_path):
                 "--out", str(out))
     assert p.returncode == 2 and "not empty" in p.stderr
     assert (out / "metrics.json").read_text() == '{"keep": true}' and sorted(out.iterdir()) == [out / "metrics.json"]
+
+
+def test_plot__redraws_figures_from_a_run(tmp_path):
+    run = tmp_path / "run"
+    assert main(["evaluate", "--agent", "tendency", "--tendency", "greedy", "--scenario", "cut-in", "--episodes", "1",
+                 "--duration", "2", "--seed", "0", "--out", str(run)]) == 0
+    assert main(["plot", str(run)]) == 0
+    names = sorted(p.name for p in (run / "figures").iterdir())
+    assert names == ["episode_000_controls.png", "episode_000_distance.png", "episode_000_spatio_temporal.png",
+                     "episode_000_trajectory.png"]
+    p = run_cli("plot", str(tmp_path / "nothing"))
+    assert p.returncode == 2 and "not a run directory" in p.stderr

@@ -78,6 +78,10 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--out", type=pathlib.Path, default=None, help="new run directory")
     tr.add_argument("--resume", type=pathlib.Path, default=None, metavar="DIR",
                     help="continue the run in DIR from its last checkpoints")
+    pl = sub.add_parser("plot", help="redraw the paper's figures from a run directory's episode logs")
+    pl.add_argument("run", type=pathlib.Path, help="a run directory written by `tendency evaluate`")
+    pl.add_argument("--episode", type=int, nargs="+", default=None, help="episode indices (default: all)")
+    pl.add_argument("--out", type=pathlib.Path, default=None, help="figure directory (default: RUN/figures)")
     return parser
 
 
@@ -92,12 +96,22 @@ def main(argv: list[str] | None = None) -> int:
             return _evaluate(args)
         if args.command == "train":
             return _train(args)
+        if args.command == "plot":
+            return _plot(args)
     except TendencyError as exc:
         print(f"tendency: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
         print("tendency: interrupted", file=sys.stderr)
         return 130
+    return 0
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from tendency.reporting.figures import draw_run
+
+    written = draw_run(args.run, args.out or args.run / "figures", args.episode)
+    print(f"{len(written)} figures in {written[0].parent}")
     return 0
 
 

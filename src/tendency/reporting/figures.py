@@ -1,0 +1,149 @@
+"""The paper's figures, redrawn from a run directory's episode logs (``episodes/episode_XXX.npz``).
+
+- ``trajectory``: the s-d plane, ego box every ``box_every`` steps coloured by time, traffic and obstacle
+  boxes, and the tendency (the lane coordinate it points at) over the ego's path.
+- ``controls``: speed, front-wheel angle and tendency against time.
+- ``distance``: bumper-to-bumper distance to the nearest vehicle against time.
+- ``spatio_temporal``: s against t for the ego and every traffic vehicle, one panel per lane.
+"""
+from __future__ import annotations
+
+import pathlib
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.patches import Polygon  # noqa: E402
+
+from tendency.collision import box_corners  # noqa: E402
+from tendency.errors import ConfigError  # noqa: E402
+
+LANE_WIDTH = 3.5  # [m] drawing default; the run's config.yaml holds the actual value
+
+
+def load_episode(path: pathlib.Path) -> dict:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            return {k: z[k] for k in z.files}
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"episode log '{path}' is unreadable: {exc}") from None
+
+
+def _lanes(ax, n_lanes: int, s_lo: float, s_hi: float, lane_width: float) -> None:
+    right = -lane_width / 2
+    for j in range(n_lanes + 1):
+        style = "-" if j in (0, n_lanes) else "--"
+        ax.plot([s_lo, s_hi], [right + j * lane_width] * 2, style, color="0.5", lw=0.8)
+
+
+def trajectory(ep: dict, ax=None, *, box_every: int = 10, window: tuple[float, float] | None = None,
+               n_lanes: int = 3, lane_width: float = LANE_WIDTH, length: float = 5.0, width: float = 2.0):
+    """Ego boxes in the s-d plane coloured by time, traffic boxes at the same instants, the tendency's lane."""
+    ego, time = ep["ego"], ep["time"]
+    ax = ax or plt.subplots(figsize=(12, 3))[1]
+    lo, hi = window or (float(ego[:, 0].min()) - 10, float(ego[:, 0].max()) + 30)
+    _lanes(ax, n_lanes, lo, hi, lane_width)
+    cmap = plt.get_cmap("viridis")
+    steps = np.arange(0, len(time), box_every)
+    for k in steps:
+        colour = cmap(k / max(len(time) - 1, 1))
+        ax.add_patch(Polygon(box_corners(ego[k, :2], ego[k, 2], length, width), closed=True, fc=colour,
+                             ec="k", lw=0.3, alpha=0.8))
+        traffic = ep["traffic"][k]
+        ok = np.isfinite(traffic[:, 0]) & (traffic[:, 0] > lo - 10) & (traffic[:, 0] < hi + 10)
+        for t in traffic[ok]:
+            ax.add_patch(Polygon(box_corners(t[:2], t[2], length, width), closed=True, fc="none",
+                                 ec=colour, lw=0.4, alpha=0.5))
+    tendency = ep["tendency"]
+    if np.isfinite(tendency).any():
+        lane_coord = (np.clip(tendency, -1, 1) + 1) / 2 * (n_lanes - 1)
+        ax.plot(ego[:, 0], -lane_width / 2 + (lane_coord + 0.5) * lane_width, color="tab:blue", lw=1.2,
+                label="tendency (lane it points at)")
+        ax.legend(loc="upper right", fontsize=7)
+    ax.plot(ego[:, 0], ego[:, 1], color="tab:orange", lw=1.0)
+    ax.set_xlim(lo, hi)
+    ax.set_ylim(-lane_width / 2 - 0.5, -lane_width / 2 + n_lanes * lane_width + 0.5)
+    ax.set_xlabel("Frenet s [m]")
+    ax.set_ylabel("Frenet d [m]")
+    ax.set_aspect("auto")
+    return ax
+
+
+def controls(ep: dict, axes=None):
+    t, ego, ctrl = ep["time"], ep["ego"], ep["control"]
+    axes = axes if axes is not None else plt.subplots(3, 1, figsize=(8, 6), sharex=True)[1]
+    axes[0].plot(t, ego[:, 3])
+    axes[0].set_ylabel("speed [m/s]")
+    axes[1].plot(t, np.degrees(ctrl[:, 1]))
+    axes[1].set_ylabel("front wheel [deg]")
+    axes[2].plot(t, ep["tendency"])
+    axes[2].set_ylabel("tendency")
+    axes[2].set_ylim(-1.05, 1.05)
+    axes[2].set_xlabel("time [s]")
+    return axes
+
+
+def distance(ep: dict, ax=None):
+    ax = ax or plt.subplots(figsize=(8, 2.5))[1]
+    gap = np.where(np.isfinite(ep["min_gap_m"]), ep["min_gap_m"], np.nan)
+    ax.plot(ep["time"], gap)
+    ax.axhline(0.0, color="r", lw=0.8)
+    ax.set_ylabel("min bumper gap [m]")
+    ax.set_xlabel("time [s]")
+    return ax
+
+
+def spatio_temporal(ep: dict, axes=None, *, n_lanes: int = 3, lane_width: float = LANE_WIDTH):
+    """s against t per lane: traffic in grey, the ego in colour while it is in that lane."""
+    t, ego, traffic, ids = ep["time"], ep["ego"], ep["traffic"], ep["traffic_ids"]
+    axes = axes if axes is not None else plt.subplots(n_lanes, 1, figsize=(8, 2.2 * n_lanes), sharex=True)[1]
+    lane_of = lambda d: np.clip(np.floor((d + lane_width / 2) / lane_width), 0, n_lanes - 1)  # noqa: E731
+    for row, j in enumerate(reversed(range(n_lanes))):  # leftmost lane on top
+        ax = axes[row]
+        for vid in np.unique(ids[ids >= 0]):
+            mask = ids == vid
+            k, col = np.nonzero(mask)
+            s = traffic[k, col, 0]
+            in_lane = lane_of(traffic[k, col, 1]) == j
+            s = np.where(in_lane, s, np.nan)
+            # a recycled vehicle jumps ahead: break its line there instead of drawing the jump
+            s[1:][np.abs(np.diff(traffic[k, col, 0])) > 20.0] = np.nan
+            ax.plot(t[k], s, color="0.6", lw=0.6)
+        ax.plot(t, np.where(lane_of(ego[:, 1]) == j, ego[:, 0], np.nan), color="tab:red", lw=1.6)
+        ax.set_ylabel(f"lane {j}\ns [m]")
+    axes[-1].set_xlabel("time [s]")
+    return axes
+
+
+def draw_run(run_dir: pathlib.Path, out_dir: pathlib.Path, episodes: list[int] | None = None) -> list[pathlib.Path]:
+    """Write the four figures for each chosen episode of ``run_dir`` into ``out_dir``; return the files."""
+    logs = sorted((run_dir / "episodes").glob("episode_*.npz"))
+    if not logs:
+        raise ConfigError(f"'{run_dir}' holds no episodes/episode_XXX.npz: not a run directory")
+    chosen = logs if episodes is None else [p for p in logs if int(p.stem.split("_")[1]) in episodes]
+    if not chosen:
+        raise ConfigError(f"--episode: none of {episodes} in '{run_dir}' (it has 0..{len(logs) - 1})")
+    out_dir.mkdir(parents=True, exist_ok=True)
+    written = []
+    for path in chosen:
+        ep = load_episode(path)
+        stem = path.stem
+        for name, draw, size in (("trajectory", trajectory, (12, 3)), ("distance", distance, (8, 2.5))):
+            fig, ax = plt.subplots(figsize=size)
+            draw(ep, ax)
+            ax.set_title(f"{run_dir.name} {stem}: {name}")
+            fig.tight_layout()
+            written.append(out_dir / f"{stem}_{name}.png")
+            fig.savefig(written[-1], dpi=120)
+            plt.close(fig)
+        for name, draw, shape in (("controls", controls, (3, 1)), ("spatio_temporal", spatio_temporal, (3, 1))):
+            fig, axes = plt.subplots(*shape, figsize=(8, 6.5), sharex=True)
+            draw(ep, axes)
+            axes[0].set_title(f"{run_dir.name} {stem}: {name.replace('_', '-')}")
+            fig.tight_layout()
+            written.append(out_dir / f"{stem}_{name}.png")
+            fig.savefig(written[-1], dpi=120)
+            plt.close(fig)
+    return written
