@@ -22,6 +22,7 @@ class CostWeights:
     tendency_sigma: float = 0.3  # sigma [lanes] of the Gaussian that turns the tendency into lane weights
     follow_slack: float = 1e4  # L1 penalty [1/m] of the relaxed following constraint (failure ladder rung 2)
     collision_slack: float = 1e5  # L1 penalty [1/m^2] of relaxed circle constraints (rung 2)
+    relaxed_lane_keeping: float = 10.0  # rung 2 only: pull toward the ego's lane centre (yield rather than swerve)
 
 
 @dataclass(frozen=True)
@@ -46,7 +47,10 @@ class PlannerConfig:
     weights: CostWeights = field(default_factory=CostWeights)
     transcription: str = "multiple"  # "multiple" shooting (states are variables) or "single" (inputs only)
     hot_start: bool = True  # warm start from the shifted plan / interaction model with dual warm start
-    max_iter: int = 80  # IPOPT iteration cap per solve (an iteration cap, not a time cap, keeps runs reproducible)
+    # IPOPT iteration caps per rung (caps on iterations, not on time, keep runs reproducible)
+    max_iter: int = 50  # nominal: a hot-started solve takes ~2-5
+    max_iter_retry: int = 25  # retry from the other hot start
+    max_iter_relaxed: int = 40  # relaxed problem
     tol: float = 1e-4
     ahead_range: float = 200.0  # sensing range for the potential-impact selection [m]
     behind_range: float = 100.0
@@ -61,5 +65,6 @@ class PlannerConfig:
         for name in ("dt", "max_speed", "max_steer", "accel_rate", "steer_rate", "emergency_decel", "desired_speed"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"planner.{name}: must be > 0, got {getattr(self, name)}")
-        if self.max_iter < 1:
-            raise ConfigError(f"planner.max_iter: must be >= 1, got {self.max_iter}")
+        for name in ("max_iter", "max_iter_retry", "max_iter_relaxed"):
+            if getattr(self, name) < 1:
+                raise ConfigError(f"planner.{name}: must be >= 1, got {getattr(self, name)}")

@@ -87,9 +87,10 @@ class _Layout:
         # multiple shooting: states and inputs are decision variables; single shooting: inputs only
         self.nx = 2 * self.Nc if self.single else 3 * (self.N + 1) + 2 * self.Nc
         # parameters: x0 (3), u_prev (2), obstacles (K * N * 3), lead s (N), lead speed (1),
-        # targets (m * 3), weights (m), road edges (2)
+        # targets (m * 3), weights (m), road edges (2), centre of the ego's lane (1)
         sizes = [("x0", 3), ("u_prev", 2), ("obst", self.K * self.N * 3), ("lead_s", self.N),
-                 ("lead_v", 1), ("targets", 3 * self.m), ("weights", self.m), ("edges", 2)]
+                 ("lead_v", 1), ("targets", 3 * self.m), ("weights", self.m), ("edges", 2),
+                 ("lane_d", 1)]
         self.p_slices: dict[str, slice] = {}
         start = 0
         for name, size in sizes:
@@ -121,12 +122,13 @@ class TendencyPlanner:
     def __init__(self, config: PlannerConfig | None = None, n_lanes: int = 3):
         self.config = cfg = config or PlannerConfig()
         self.layout = _Layout(cfg, n_lanes)
-        self._nominal = self._build(relaxed=False)
-        self._relaxed = self._build(relaxed=True)
+        self._nominal = self._build(relaxed=False, max_iter=cfg.max_iter)
+        self._retry = self._build(relaxed=False, max_iter=cfg.max_iter_retry)
+        self._relaxed = self._build(relaxed=True, max_iter=cfg.max_iter_relaxed)
         self.reset()
 
     # ------------------------------------------------------------------ build (once)
-    def _build(self, relaxed: bool) -> dict:
+    def _build(self, relaxed: bool, max_iter: int) -> dict:
         cfg, L = self.config, self.layout
         geo, w = cfg.geometry, cfg.weights
         N, Nc, m, K = L.N, L.Nc, L.m, L.K
@@ -235,6 +237,8 @@ class TendencyPlanner:
 
         x_all = z
         if relaxed:
+            # resolve the conflict in lane (yield), as a driver would: swerving does not shorten the gap
+            J = J + w.relaxed_lane_keeping * ca.sumsqr((X[1, 1:] - P["lane_d"]) / 0.7) / N
             J = J + w.follow_slack * ca.sum1(slack[: N + 1]) + w.collision_slack * ca.sum1(slack[N + 1:])
             x_all = ca.vertcat(z, slack)
             lbx = np.concatenate([lbx, np.zeros(n_slack)])
@@ -242,7 +246,7 @@ class TendencyPlanner:
         gg = ca.vertcat(*g)
         opts = {
             "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
-            "ipopt.max_iter": cfg.max_iter, "ipopt.tol": cfg.tol, "ipopt.acceptable_tol": 1e-3,
+            "ipopt.max_iter": max_iter, "ipopt.tol": cfg.tol, "ipopt.acceptable_tol": 1e-3,
             "ipopt.acceptable_iter": 5, "ipopt.warm_start_init_point": "yes",
             "ipopt.warm_start_bound_push": 1e-6, "ipopt.warm_start_mult_bound_push": 1e-6,
             "ipopt.mu_init": 1e-2, "ipopt.linear_solver": "mumps",
@@ -289,7 +293,7 @@ class TendencyPlanner:
             if self._following_reachable(p):
                 attempts.append((Rung.NOMINAL, self._nominal, guesses[order[0]], True))
                 if len(order) > 1:
-                    attempts.append((Rung.RETRY, self._nominal, guesses[order[1]], False))
+                    attempts.append((Rung.RETRY, self._retry, guesses[order[1]], False))
             else:
                 # Even braking at the rate limit from now on breaks the following distance: the hard problem is
                 # infeasible, and IPOPT may take its whole iteration budget to say so. Go straight to rung 2.
@@ -299,8 +303,9 @@ class TendencyPlanner:
                 ok, z, status, iters, cost, lam_g, lam_x = self._solve(problem, z0, p, use_duals)
                 iterations += iters
                 if ok:
-                    self._remember(scene, z[: self.layout.nx], lam_g if problem is self._nominal else None,
-                                   lam_x[: self.layout.nx] if problem is self._nominal else None)
+                    hard = not problem["relaxed"]  # only a hard solution's duals fit the next nominal solve
+                    self._remember(scene, z[: self.layout.nx], lam_g if hard else None,
+                                   lam_x[: self.layout.nx] if hard else None)
                     return self._result(scene, z, rung, status, t0, iterations, cost, objective, failures)
                 failures.append(f"{rung.name.lower()}:{status}")
         except Exception as exc:  # noqa: BLE001 - any numerical failure must end in the emergency plan
@@ -350,7 +355,7 @@ class TendencyPlanner:
         targets[:, 0] -= s0
         p = np.concatenate([x0, u_prev, obst.ravel(),
                             lead_s, [lead_v], targets.ravel(), objective.weights,
-                            [lanes.right_edge, lanes.left_edge]])
+                            [lanes.right_edge, lanes.left_edge], [lanes.centres[ego_lane]]])
         return p
 
     def _following_reachable(self, p: np.ndarray) -> bool:
