@@ -129,6 +129,11 @@ def test_cli_evaluate__learned_tendency_records_its_checkpoint(smoke, tmp_path, 
     assert m["checkpoint"]["seed"] == 0 and m["tendency"] == "learned" and m["collisions"] == 0
     assert yaml.safe_load((out / "config.yaml").read_text())["checkpoint"]["trained_steps"] == STEPS
     assert np.isfinite(np.load(out / "episodes" / "episode_000.npz")["tendency"]).all()
+    from tendency.learning.analysis import main as analyse
+
+    capsys.readouterr()
+    assert analyse([str(out)]) == 0
+    assert json.loads(capsys.readouterr().out)["steps"] == 10
 
 
 def test_cli_evaluate__online_keeps_training(smoke, tmp_path):

@@ -252,11 +252,11 @@ def _print_training(summaries: dict, out: pathlib.Path) -> None:
     from rich.table import Table
 
     table = Table(title="training", show_header=True)
-    for col in ("seed", "steps", "wall time", "episodes", "collisions", "fallbacks", "converged at", "plateau return"):
+    for col in ("seed", "steps", "min", "episodes", "coll.", "fallb.", "converged", "plateau"):
         table.add_column(col, justify="right")
     for seed, s in sorted(summaries.items()):
         conv = s["steps_to_converge"]
-        table.add_row(str(seed), str(s["steps"]), f"{s['wall_time_s'] / 60:.1f} min", str(s["episodes"]),
+        table.add_row(str(seed), str(s["steps"]), f"{s['wall_time_s'] / 60:.1f}", str(s["episodes"]),
                       str(s["collisions"]), str(s["fallbacks"]), "-" if conv is None else str(conv),
                       "-" if s["plateau_return"] is None else f"{s['plateau_return']:.1f}")
     console = Console()

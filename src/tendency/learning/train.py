@@ -137,7 +137,22 @@ def _versions() -> dict[str, str]:
     import torch
 
     return {"tendency": __version__, "python": platform.python_version(), "torch": str(torch.__version__),
-            "stable_baselines3": str(stable_baselines3.__version__)}
+            "stable_baselines3": str(stable_baselines3.__version__), "git": _git_revision()}
+
+
+def _git_revision() -> str | None:
+    """``<commit>[+dirty]`` of the source tree, if it is a git checkout (a run must be traceable to code)."""
+    import subprocess
+
+    root = pathlib.Path(__file__).resolve().parents[3]
+    try:
+        rev = subprocess.run(["git", "-C", str(root), "rev-parse", "--short", "HEAD"], capture_output=True,
+                             text=True, timeout=5).stdout.strip()
+        dirty = subprocess.run(["git", "-C", str(root), "status", "--porcelain", "--untracked-files=no"],
+                               capture_output=True, text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return None
+    return (rev + ("+dirty" if dirty else "")) if rev else None
 
 
 # ----------------------------------------------------------------------------------------------------
@@ -239,11 +254,10 @@ def _make_logger(seed_dir: pathlib.Path, resume_step: int | None):
     class ResumableTensorBoard(TensorBoardOutputFormat):
         """SB3's TensorBoard writer; on resume, TensorBoard discards events logged after the checkpoint."""
 
-        def __init__(self, folder: pathlib.Path, purge_step: int | None) -> None:
-            super().__init__(str(folder))
-            if purge_step is not None:
-                self.writer.close()
-                self.writer = SummaryWriter(log_dir=str(folder), purge_step=purge_step + 1)
+        def __init__(self, folder: pathlib.Path, purge_step: int | None) -> None:  # noqa: D107 - SB3's, plus purge
+            self.writer = SummaryWriter(log_dir=str(folder),
+                                        purge_step=None if purge_step is None else purge_step + 1)
+            self._is_closed = False
 
     (seed_dir / "tb").mkdir(parents=True, exist_ok=True)
     formats = [ResumableCSV(seed_dir / "progress.csv", resume_step),
