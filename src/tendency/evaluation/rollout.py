@@ -12,6 +12,12 @@ from tendency.perception.scene import SPEED
 from tendency.planning.nmpc import Rung
 
 
+def end_reason(info: dict, truncated: bool) -> str:
+    """Why an episode ended, from the simulator's final ``info``."""
+    return next((k for k in ("collided", "off_road", "route_end", "standstill") if info.get(k)),
+                "time_limit" if truncated else "terminated")
+
+
 def episode_seeds(seed: int, episodes: int) -> list[int]:
     """Episode seeds derived from the run seed: the same ``seed`` gives every agent the same traffic."""
     return [int(s) for s in np.random.SeedSequence(seed).generate_state(episodes, dtype=np.uint32)]
@@ -45,6 +51,32 @@ class EpisodeLog:
     @property
     def steps(self) -> int:
         return len(self.time)
+
+    def record(self, scene, decision, control: np.ndarray, info: dict, *, keep_traffic: bool = True) -> None:
+        """Append one step: the scene before it, the decision taken, and what the simulator reported."""
+        plan = decision.plan
+        self.time.append(float(scene.time))
+        self.ego.append(np.array(scene.ego, dtype=float))
+        self.control.append(np.array(control, dtype=float))
+        self.tendency.append(float(decision.tendency))
+        self.lane.append(int(scene.ego_lane))
+        self.lane_weights.append(np.asarray(plan.lane_weights, dtype=float))
+        self.rung.append(int(plan.rung))
+        self.solve_ms.append(float(plan.solve_ms))
+        self.iterations.append(int(plan.iterations))
+        self.failures += len(plan.failures)
+        self.min_gap_m.append(float(info.get("min_gap_m", np.nan)))
+        self.plan.append(np.asarray(plan.states, dtype=np.float32))
+        if keep_traffic:
+            self.traffic.append(np.asarray(scene.traffic, dtype=np.float32))
+            self.traffic_ids.append(np.asarray(scene.traffic_ids))
+
+    def finish(self, info: dict, truncated: bool) -> None:
+        """Close the episode with the simulator's final flags."""
+        self.collided = bool(info.get("collided", False))
+        self.off_road = bool(info.get("off_road", False))
+        self.completed = bool(info.get("completed", False))
+        self.end_reason = end_reason(info, truncated)
 
     def summary(self) -> dict:
         speeds = np.array([e[SPEED] for e in self.ego]) if self.ego else np.zeros(1)
@@ -101,28 +133,9 @@ def run_episode(env, agent: Agent, seed: int, *, keep_traffic: bool = True) -> E
     while True:
         scene = base.scene
         decision = agent.act(scene)
-        plan = decision.plan
         control = np.asarray(decision.control, dtype=np.float32)
         _, _, terminated, truncated, info = env.step(control)
-        log.time.append(float(scene.time))
-        log.ego.append(np.array(scene.ego, dtype=float))
-        log.control.append(np.array(control, dtype=float))
-        log.tendency.append(float(decision.tendency))
-        log.lane.append(int(scene.ego_lane))
-        log.lane_weights.append(np.asarray(plan.lane_weights, dtype=float))
-        log.rung.append(int(plan.rung))
-        log.solve_ms.append(float(plan.solve_ms))
-        log.iterations.append(int(plan.iterations))
-        log.failures += len(plan.failures)
-        log.min_gap_m.append(float(info.get("min_gap_m", np.nan)))
-        log.plan.append(np.asarray(plan.states, dtype=np.float32))
-        if keep_traffic:
-            log.traffic.append(np.asarray(scene.traffic, dtype=np.float32))
-            log.traffic_ids.append(np.asarray(scene.traffic_ids))
+        log.record(scene, decision, control, info, keep_traffic=keep_traffic)
         if terminated or truncated:
-            log.collided = bool(info.get("collided", False))
-            log.off_road = bool(info.get("off_road", False))
-            log.completed = bool(info.get("completed", False))
-            log.end_reason = next((k for k in ("collided", "off_road", "route_end", "standstill") if info.get(k)),
-                                  "time_limit" if truncated else "terminated")
+            log.finish(info, truncated)
             return log

@@ -23,7 +23,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from tendency.evaluation.rollout import EpisodeLog
+from tendency.evaluation.rollout import EpisodeLog, end_reason
 from tendency.learning.config import FeatureConfig, RewardConfig
 from tendency.learning.features import feature_bounds, feature_names, front_gaps, tendency_features
 from tendency.learning.reward import preferred_lane, reward_terms
@@ -142,7 +142,7 @@ class TendencyEnv(gym.Env):
         ep.min_gap_m = min(ep.min_gap_m, gap)
         ep.collided |= bool(env_info.get("collided", False))
         if self._log is not None:
-            self._record(scene, decision, control, env_info)
+            self._log.record(scene, decision, control, env_info, keep_traffic=self.keep_traffic)
         info: dict[str, Any] = {
             **env_info,
             "tendency": decision.tendency,
@@ -207,33 +207,12 @@ class TendencyEnv(gym.Env):
                                            margin=r.lane_change_margin_m, enter_gap=r.enter_gap_m)
         return impact
 
-    def _record(self, scene, decision, control, info) -> None:
-        log, plan = self._log, decision.plan
-        log.time.append(float(scene.time))
-        log.ego.append(np.array(scene.ego, dtype=float))
-        log.control.append(np.array(control, dtype=float))
-        log.tendency.append(float(decision.tendency))
-        log.lane.append(int(scene.ego_lane))
-        log.lane_weights.append(np.asarray(plan.lane_weights, dtype=float))
-        log.rung.append(int(plan.rung))
-        log.solve_ms.append(float(plan.solve_ms))
-        log.iterations.append(int(plan.iterations))
-        log.failures += len(plan.failures)
-        log.min_gap_m.append(float(info.get("min_gap_m", np.nan)))
-        log.plan.append(np.asarray(plan.states, dtype=np.float32))
-        if self.keep_traffic:
-            log.traffic.append(np.asarray(scene.traffic, dtype=np.float32))
-            log.traffic_ids.append(np.asarray(scene.traffic_ids))
-
     def _finish(self, info: dict[str, Any], truncated: bool) -> dict[str, Any]:
         ep = self._ep
-        end_reason = next((k for k in ("collided", "off_road", "route_end", "standstill") if info.get(k)),
-                          "time_limit" if truncated else "terminated")
+        reason = end_reason(info, truncated)
         if self._log is not None:
+            self._log.finish(info, truncated)
             self._log.collided = ep.collided
-            self._log.off_road = bool(info.get("off_road", False))
-            self._log.completed = bool(info.get("completed", False))
-            self._log.end_reason = end_reason
             self.episode_logs.append(self._log)
         n = max(ep.steps, 1)
         return {
@@ -248,7 +227,7 @@ class TendencyEnv(gym.Env):
             "collided": ep.collided,
             "off_road": bool(info.get("off_road", False)),
             "completed": bool(info.get("completed", False)),
-            "end_reason": end_reason,
+            "end_reason": reason,
             "fallbacks": ep.fallbacks,
             "emergency_steps": ep.emergency_steps,
             "min_gap_m": ep.min_gap_m,
