@@ -143,3 +143,12 @@ def test_plan__matches_golden_solution(planner):
     assert result.rung == Rung.NOMINAL
     np.testing.assert_allclose(result.states, golden["states"], atol=2e-2)
     np.testing.assert_allclose(result.controls, golden["controls"], atol=2e-3)
+
+
+def test_emergency_plan__straightens_up_before_leaving_the_road(planner):
+    """Taken over mid-swerve (heading 0.25 rad, wheels 0.18 rad left, near the left lane), it stays on the road."""
+    scene = make_scene([0, 5.6, 0.25, 9.5], [], control=[9.5, 0.18])
+    result = planner._emergency(scene, Objective(np.zeros((3, 3)), np.ones(3) / 3), 0.0, 0, ["test"])
+    half_extent = 0.5 * GEO.length * np.abs(np.sin(result.states[:, 2])) + 0.5 * GEO.width * np.cos(result.states[:, 2])
+    assert np.all(result.states[:, 1] + half_extent <= scene.lane_map.left_edge)
+    assert abs(result.states[-1, 2]) < 0.05

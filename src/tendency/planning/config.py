@@ -37,6 +37,7 @@ class PlannerConfig:
     accel_rate: float = 3.0  # |dv/dt| limit [m/s^2]: the paper's +-3 read as a rate
     steer_rate: float = 0.388  # |d delta_f / dt| limit [rad/s]: the paper's +-0.388 read as a rate
     emergency_decel: float = 6.0  # braking of the emergency plan [m/s^2]
+    emergency_steer_rate: float = 0.776  # steering rate the emergency plan may use [rad/s] (twice the normal)
     safety_distance: float = 5.0  # d_s [m], bumper to bumper, to the front vehicle of the ego's lane
     lead_brake_decel: float = 6.0  # [m/s^2] braking the lead is assumed capable of (terminal stopping constraint)
     collision_margin: float = 0.1  # [m] added to 2R in the two-circle constraint

@@ -480,22 +480,27 @@ class TendencyPlanner:
                           lane_weights=objective.weights, targets=objective.targets, failures=tuple(failures))
 
     def _emergency(self, scene, objective, t0, iterations, failures) -> PlanResult:
-        """Brake at the emergency deceleration, steering gently toward the current lane's centre."""
+        """Brake at the emergency deceleration and straighten up toward the current lane's centre.
+
+        Heading first: a car that brakes hard while still pointing out of its lane drifts sideways, so the
+        lateral loop asks for at most 0.08 rad toward the centre and the heading loop closes in about 0.5 s,
+        with the steering allowed to move at ``emergency_steer_rate``.
+        """
         cfg, L = self.config, self.layout
         lane_d = scene.lane_map.centres[scene.ego_lane]
         ego = np.nan_to_num(np.asarray(scene.ego, dtype=float))
         state = np.array([ego[S], ego[D], ego[HEADING]])
         v = max(ego[SPEED], 0.0)
         steer = float(np.nan_to_num(scene.ego_control[1]))
-        dsteer = cfg.steer_rate * cfg.dt
+        dsteer = cfg.emergency_steer_rate * cfg.dt
         controls = np.empty((L.N, 2))
         states = np.empty((L.N + 1, 3))
         states[0] = state
         for k in range(L.N):
             v = max(v - cfg.emergency_decel * cfg.dt, 0.0)
-            # PD on lateral offset and heading, converted to a front-wheel angle, rate-limited
-            desired_heading = np.clip(-0.3 * (states[k, 1] - lane_d), -0.1, 0.1)
-            wanted = np.clip(cfg.geometry.wheelbase * 1.5 * (desired_heading - states[k, 2]) / max(v, 1.0),
+            desired_heading = np.clip(-0.25 * (states[k, 1] - lane_d), -0.08, 0.08)
+            yaw_rate = 2.0 * (desired_heading - states[k, 2])  # [rad/s]
+            wanted = np.clip(np.arctan(cfg.geometry.wheelbase * yaw_rate / max(v, 1.0)),
                              -cfg.max_steer, cfg.max_steer)
             steer = float(np.clip(wanted, steer - dsteer, steer + dsteer))
             controls[k] = (v, steer)
