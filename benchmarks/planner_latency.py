@@ -53,7 +53,7 @@ def main() -> int:
             scene = env.unwrapped.scene
             impact = fast.select(scene)
             lt = fast.lane_targets(scene, impact)
-            objective = Objective(lt.target, tendency_lane_weights(args.tendency, 3, cfg.weights.tendency_sigma))
+            objective = Objective(lt.target, tendency_lane_weights(args.tendency, scene.lane_map.n_lanes, cfg.weights.tendency_sigma))
             t0 = time.perf_counter()
             result = fast.plan(scene, objective, impact, lt)
             elapsed = (time.perf_counter() - t0) * 1e3

@@ -24,6 +24,7 @@ import numpy as np
 from gymnasium import spaces
 
 from tendency.evaluation.rollout import EpisodeLog, end_reason
+from tendency.planning.nmpc import Rung
 from tendency.learning.config import FeatureConfig, RewardConfig
 from tendency.learning.features import feature_bounds, feature_names, front_gaps, tendency_features
 from tendency.learning.reward import preferred_lane, reward_terms
@@ -137,7 +138,7 @@ class TendencyEnv(gym.Env):
         ep.tendency_sum += decision.tendency
         ep.terms = [a + b for a, b in zip(ep.terms, terms)]
         ep.fallbacks += int(plan.fallback)
-        ep.emergency_steps += int(plan.rung == 3)
+        ep.emergency_steps += int(plan.rung == Rung.EMERGENCY)
         gap = float(env_info.get("min_gap_m", math.inf))
         ep.min_gap_m = min(ep.min_gap_m, gap)
         ep.collided |= bool(env_info.get("collided", False))
@@ -156,7 +157,7 @@ class TendencyEnv(gym.Env):
             "planner_solve_ms": float(plan.solve_ms),
             "planner_iterations": int(plan.iterations),
             "fallback": bool(plan.fallback),
-            "emergency": bool(plan.rung == 3),
+            "emergency": bool(plan.rung == Rung.EMERGENCY),
             "lane": int(new.ego_lane),
         }
         if terminated or truncated:

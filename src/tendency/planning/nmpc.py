@@ -266,7 +266,6 @@ class TendencyPlanner:
         self._prev_z: np.ndarray | None = None
         self._prev_lam_g: np.ndarray | None = None
         self._prev_lam_x: np.ndarray | None = None
-        self._prev_s0 = 0.0
 
     def lane_targets(self, scene: Scene, impact: ImpactSet) -> LaneTargets:
         """The interaction model (Algorithm 1) with this planner's horizon, desired speed and braking limit."""
@@ -465,7 +464,6 @@ class TendencyPlanner:
 
     def _remember(self, scene: Scene, z: np.ndarray, lam_g: np.ndarray | None, lam_x: np.ndarray | None) -> None:
         self._prev_z = z.copy()
-        self._prev_s0 = scene.ego[S]
         self._prev_lam_g = lam_g
         self._prev_lam_x = lam_x
 
