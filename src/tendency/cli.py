@@ -160,11 +160,11 @@ def _evaluate(args: argparse.Namespace) -> int:
     unknown = sorted(set(overrides) - {"planner", "scenario"})
     if unknown:
         raise ConfigError(f"config: unknown section '{unknown[0]}'; allowed: planner, scenario")
-    env = make_scenario(args.scenario, args.variant, duration_s=args.duration)
-    scenario_config = env.unwrapped.config
+    duration = {} if args.duration is None else {"duration_s": args.duration}
+    scenario_config = SCENARIOS[args.scenario].config(args.variant, **duration)
     if overrides.get("scenario"):
         scenario_config = from_dict(ScenarioConfig, overrides["scenario"], where="scenario", base=scenario_config)
-        env = make_scenario(args.scenario, args.variant, config=scenario_config)
+    env = make_scenario(args.scenario, args.variant, config=scenario_config)
     planner_config = planner_config_for(scenario_config)
     learned = None
     if args.checkpoint is not None:
