@@ -7,7 +7,8 @@ from stable_baselines3.common.env_checker import check_env
 
 from tendency.agents import TendencyAgent
 from tendency.evaluation.runner import planner_config_for
-from tendency.learning.env import TendencyEnv, lane_tendency
+from tendency.learning.env import TendencyEnv
+from tendency.planning.weights import lane_tendency
 from tendency.scenarios import make_scenario
 
 
@@ -24,7 +25,7 @@ def test_tendency_env__passes_check_env(env):
 
 def test_tendency_env__spaces_and_info(env):
     assert env.action_space.shape == (1,) and env.action_space.low[0] == -1 and env.action_space.high[0] == 1
-    assert env.observation_space.shape == (6,)
+    assert env.observation_space.shape == (10,)  # D, L per lane + relative speeds per lane + ego speed
     obs, info = env.reset(seed=3)
     assert env.observation_space.contains(obs) and "episode_seed" in info
     obs, reward, terminated, truncated, info = env.step(np.array([0.5], dtype=np.float32))
@@ -72,3 +73,20 @@ def test_tendency_env__state_restore_continues_identically(env):
 
 def test_lane_tendency__inverts_the_lane_coordinate():
     assert [lane_tendency(j, 3) for j in range(3)] == [-1.0, 0.0, 1.0]
+
+
+def test_open_lane__progress_rule_weighs_speed_gap_rule_only_distance():
+    """Right: gap 25 m, leader at 12 m/s; left: gap 55 m, leader at 3 m/s. Over 8 s the right lane gets the ego
+    further, so the default rule points there; the front-gap rule would send it left, behind the crawling car."""
+    from conftest import make_scene
+
+    from tendency.learning.config import RewardConfig
+    from tendency.learning.env import open_lane
+    from tendency.perception.selection import select_potential_impact
+    from tendency.planning.config import PlannerConfig
+
+    scene = make_scene([0, 3.5, 0, 8], [[30, 0.0, 0, 12], [60, 7.0, 0, 3], [20, 3.5, 0, 6]])
+    impact = select_potential_impact(scene)
+    kw = dict(planner_config=PlannerConfig(), max_distance=100.0)
+    assert open_lane(scene, impact, RewardConfig(), **kw) == 0
+    assert open_lane(scene, impact, RewardConfig(open_lane_rule="gap"), **kw) == 2

@@ -16,7 +16,10 @@ from tendency.perception.selection import select_potential_impact
 L_VEH, V_MAX = 5.0, 20.0
 
 
-def features_of(scene, config=FeatureConfig()):
+PAPER_STATE = FeatureConfig(ego_speed=False, relative_speeds=False)  # s^eps = [D_1, L_1, ..., D_m, L_m]
+
+
+def features_of(scene, config=PAPER_STATE):
     impact = select_potential_impact(scene)
     return tendency_features(scene, impact, config, vehicle_length=L_VEH, v_max=V_MAX), impact
 
@@ -155,6 +158,8 @@ def test_learning_config__defaults_are_the_papers():
     ({"reward": {"tendency_scale": -1.0}}, "'reward.tendency_scale'"),
     ({"features": {"max_distance_m": 0}}, "'features.max_distance_m'"),
     ({"features": {"ego_speed": "yes"}}, "'features.ego_speed'"),
+    ({"reward": {"open_lane_rule": "widest"}}, "'reward.open_lane_rule' = 'widest': allowed: progress, gap"),
+    ({"reward": {"lookahead_s": 0}}, "'reward.lookahead_s'"),
 ])
 def test_learning_config__bad_values_name_the_key(data, needle):
     with pytest.raises(ConfigError, match=needle.replace(".", r"\.")):

@@ -65,7 +65,7 @@ def test_train__smoke_run_writes_logs_checkpoint_and_summary(smoke):
     with zipfile.ZipFile(seed_dir / ckpt.FILENAME) as zf:
         assert set(zf.namelist()) >= {"meta.json", "model.zip", "replay_buffer.pkl", "env_state.pkl", "rng.pkl"}
     meta = ckpt.read_meta(seed_dir / ckpt.FILENAME)
-    assert meta["step"] == STEPS and meta["scenario"] == "dense-highway" and len(meta["feature_names"]) == 6
+    assert meta["step"] == STEPS and meta["scenario"] == "dense-highway" and len(meta["feature_names"]) == 10
     assert not list(seed_dir.glob("*.tmp"))
     assert len(_rows(seed_dir / "episodes.csv")) == 4
 
@@ -75,7 +75,7 @@ def test_train__save_load_gives_the_same_actions(smoke):
     resolved = resolve_checkpoint(out)
     assert resolved.seed == 0
     model, _ = load_model(resolved, scenario="dense-highway", n_lanes=3)
-    obs = np.random.default_rng(0).uniform(0, 1, size=(32, 6)).astype(np.float32)
+    obs = np.random.default_rng(0).uniform(0, 1, size=(32, model.observation_space.shape[0])).astype(np.float32)
     a1, _ = model.predict(obs, deterministic=True)
     again, _ = load_model(resolve_checkpoint(out / "seed_0"), scenario="dense-highway", n_lanes=3)
     a2, _ = again.predict(obs, deterministic=True)

@@ -93,3 +93,30 @@ def test_rollout__braking_bounded_by_max_decel():
     impact = select_potential_impact(scene)
     lt = rollout_lane_targets(scene, impact, horizon=30, dt=0.1, desired_speed=15.0, max_decel=3.0)
     assert np.all(np.diff(lt.v_rollout[1]) >= -0.3 - 1e-9)
+
+
+# --- the most open lane (shared by the greedy rule and the reward's r_dt) ------------------------------
+def test_most_open_lane__neighbour_must_beat_own_lane_by_the_margin():
+    from tendency.prediction.lane_choice import most_open_lane
+
+    assert most_open_lane(np.array([30.0, 20.0, 25.0]), 1, margin=2.0) == 0  # right promises most
+    assert most_open_lane(np.array([21.0, 20.0, 21.5]), 1, margin=2.0) == 1  # nothing 2 m better: stay
+    assert most_open_lane(np.array([30.0, 20.0, 30.0]), 1, margin=2.0) == 2  # tie: overtake on the left
+    assert most_open_lane(np.array([10.0, 11.0, 90.0]), 0, margin=2.0) == 0  # one lane change at a time
+    assert most_open_lane(np.array([5.0]), 0) == 0  # one-lane road
+
+
+def test_lane_progress__weighs_the_leaders_speed_not_only_its_gap():
+    """A close but fast leader (right) beats a far but slow one (left) over 8 s, though its gap is smaller."""
+    from tendency.prediction.lane_choice import lane_progress, most_open_lane
+
+    scene = make_scene([0, 3.5, 0, 8], [[30, 0.0, 0, 12], [60, 7.0, 0, 3], [20, 3.5, 0, 6]])
+    impact = select_potential_impact(scene)
+    kw = dict(dt=0.1, desired_speed=15.0, vehicle_length=5.0, max_decel=3.0)
+    long = lane_progress(scene, impact, lookahead_s=8.0, **kw)
+    short = lane_progress(scene, impact, lookahead_s=1.0, **kw)
+    assert long[0] > long[2] > long[1]  # fast right lane, then the far slow left lane, then the own slow lane
+    assert short[2] > short[0] - 1.0  # over 1 s the far gap alone would look as good
+    assert most_open_lane(long, scene.ego_lane) == 0
+    np.testing.assert_allclose(lane_progress(scene, impact, lookahead_s=3.0, **kw),
+                               rollout_lane_targets(scene, impact, horizon=30, **kw).target[:, 0], atol=1e-9)

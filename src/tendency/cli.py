@@ -58,7 +58,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--duration", type=_finite_float, default=None, help="episode length [s] (default: scenario's)")
     ev.add_argument("--tendency", type=_tendency_value, default=None,
                     help="driving tendency: a constant E in [-1, 1] (-1 right, 0 middle, +1 left), or 'greedy' "
-                         "(the lane whose interaction-model target lies furthest ahead)")
+                         "(toward the neighbour lane where the interaction model gets furthest in 8 s)")
     ev.add_argument("--config", type=pathlib.Path, default=None,
                     help="YAML with optional `planner:` and `scenario:` sections overriding defaults")
     ev.add_argument("--checkpoint", type=pathlib.Path, default=None,

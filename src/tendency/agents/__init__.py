@@ -2,7 +2,8 @@
 from __future__ import annotations
 
 from tendency.agents.base import Agent, Decision, TendencySource
-from tendency.agents.planner_agents import GreedyTendency, MpcAgent, TendencyAgent, lane_tendency
+from tendency.agents.planner_agents import GreedyTendency, MpcAgent, TendencyAgent
+from tendency.planning.weights import lane_tendency
 
 AGENTS = ("mpc", "tendency")
 

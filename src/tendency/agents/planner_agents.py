@@ -9,7 +9,8 @@ from tendency.agents.base import Decision, TendencySource
 from tendency.perception.scene import S, SPEED, Scene
 from tendency.planning.config import PlannerConfig
 from tendency.planning.nmpc import Objective, TendencyPlanner
-from tendency.planning.weights import tendency_lane_weights
+from tendency.planning.weights import lane_tendency, tendency_lane_weights
+from tendency.prediction.lane_choice import most_open_lane
 
 
 class TendencyAgent:
@@ -21,6 +22,8 @@ class TendencyAgent:
                  planner: TendencyPlanner | None = None, n_lanes: int = 3):
         self.planner = planner or TendencyPlanner(config, n_lanes)
         self.tendency_source = tendency
+        if getattr(tendency, "planner", False) is None:  # a rule that reads the interaction model: share ours
+            tendency.planner = self.planner
 
     def reset(self) -> None:
         self.planner.reset()
@@ -78,35 +81,21 @@ class MpcAgent:
         return Decision(plan.control, plan, float("nan"))
 
 
-
-def lane_tendency(lane: int, n_lanes: int) -> float:
-    """The tendency whose weights peak on ``lane`` (inverse of ``lane_coordinate``)."""
-    return 2.0 * lane / max(n_lanes - 1, 1) - 1.0
-
-
 class GreedyTendency:
-    """A rule-based tendency: the lane whose interaction-model target lies furthest ahead.
+    """A rule-based tendency: drive toward the lane the interaction model calls most open.
 
-    Only the ego's lane and its neighbours compete (one lane change at a time), and another lane must
-    beat the current choice by ``switch_gain_m`` to be taken (hysteresis against dithering). This is the
-    interaction model's own best guess: a reference the learned tendency should at least match.
+    Each step the IDM roll-out of every lane over ``lookahead_s`` (8 s, longer than the planner's 3 s so the
+    leaders' speeds count, not only their gaps) says how far the ego would get; a neighbour lane is taken when
+    it promises ``margin_m`` more than the ego's own (:func:`tendency.prediction.lane_choice.most_open_lane`,
+    the same rule the learner's ``r_dt`` rewards). Stateless, so it needs no reset. It is the reference the
+    learned tendency should at least match.
     """
 
-    def __init__(self, switch_gain_m: float = 5.0):
-        self.switch_gain_m = switch_gain_m
-        self._lane: int | None = None
-
-    def reset(self) -> None:
-        self._lane = None
+    def __init__(self, lookahead_s: float = 8.0, margin_m: float = 2.0, planner: TendencyPlanner | None = None):
+        self.lookahead_s, self.margin_m = lookahead_s, margin_m
+        self.planner = planner  # set by TendencyAgent when left out: the IDM settings are the planner's
 
     def __call__(self, scene: Scene, impact, lane_targets) -> float:
-        m = scene.lane_map.n_lanes
-        ego_lane = scene.ego_lane
-        progress = lane_targets.target[:, 0]
-        candidates = [j for j in (ego_lane - 1, ego_lane, ego_lane + 1) if 0 <= j < m]
-        best = max(candidates, key=lambda j: progress[j])
-        current = self._lane if self._lane in candidates else ego_lane
-        if progress[best] > progress[current] + self.switch_gain_m:
-            current = best
-        self._lane = current
-        return lane_tendency(current, m)
+        progress = self.planner.lane_progress(scene, impact, self.lookahead_s)
+        lane = most_open_lane(progress, scene.ego_lane, self.margin_m)
+        return lane_tendency(lane, scene.lane_map.n_lanes)

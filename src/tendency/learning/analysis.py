@@ -1,8 +1,9 @@
 """Does the learned tendency point toward the freer lane? Read an evaluation run's episode logs and tabulate.
 
-For every logged step the scene is rebuilt from the log (ego and traffic before the step), the freest
-reachable lane is computed exactly as the reward does (:func:`tendency.learning.reward.preferred_lane`),
-and the tendency the agent used is binned by where that lane lies relative to the ego.
+For every logged step the scene is rebuilt from the log (ego and traffic before the step), the most open
+lane is computed exactly as the training reward did (:func:`tendency.learning.env.open_lane`, with the
+checkpoint's reward settings and the run's interaction model), and the tendency the agent used is binned by
+where that lane lies relative to the ego.
 
     python -m tendency.learning.analysis runs/eval_learned [--figure docs/figures/tendency_vs_open_lane.png]
 """
@@ -16,10 +17,12 @@ import sys
 import numpy as np
 import yaml
 
+from tendency.config import from_dict
+from tendency.learning import checkpoint as ckpt
 from tendency.learning.config import FeatureConfig, RewardConfig
-from tendency.learning.env import lane_tendency
-from tendency.learning.features import front_gaps
-from tendency.learning.reward import preferred_lane
+from tendency.learning.env import open_lane
+from tendency.planning.config import PlannerConfig
+from tendency.planning.weights import lane_tendency
 from tendency.perception.scene import LaneMap, Scene
 from tendency.perception.selection import select_potential_impact
 
@@ -32,8 +35,10 @@ def step_table(run_dir: pathlib.Path) -> dict[str, np.ndarray]:
     sc = cfg["scenario_config"]
     lanes = LaneMap(n_lanes=sc["n_lanes"], lane_width=sc["lane_width"], right_edge=-sc["lane_width"] / 2,
                     route_length=sc["route_length"])
-    length, width = sc["vehicle"]["length"], sc["vehicle"]["width"]
-    features, reward = FeatureConfig(), RewardConfig()  # "freest lane" as the default training reward defines it
+    width = sc["vehicle"]["width"]
+    # the "most open lane" as the training reward defines it, with the run's own interaction model
+    features, reward = _learning_configs(cfg)
+    planner = from_dict(PlannerConfig, cfg["planner_config"], where="planner_config")
     rows = {"ego_lane": [], "target_lane": [], "tendency": [], "target_tendency": [], "own_tendency": []}
     for f in sorted((run_dir / "episodes").glob("episode_*.npz")):
         z = np.load(f)
@@ -42,15 +47,23 @@ def step_table(run_dir: pathlib.Path) -> dict[str, np.ndarray]:
             traffic = traffic[np.isfinite(traffic[:, 0])]
             scene = Scene(time=float(z["time"][k]), ego=z["ego"][k], traffic=traffic.astype(float), lane_map=lanes)
             impact = select_potential_impact(scene, vehicle_width=width)
-            target = preferred_lane(front_gaps(scene, impact, length), scene.ego_lane,
-                                    max_distance=features.max_distance_m, margin=reward.lane_change_margin_m,
-                                    enter_gap=reward.enter_gap_m)
+            target = open_lane(scene, impact, reward, planner_config=planner, max_distance=features.max_distance_m)
             rows["ego_lane"].append(scene.ego_lane)
             rows["target_lane"].append(target)
             rows["tendency"].append(float(z["tendency"][k]))
             rows["target_tendency"].append(lane_tendency(target, lanes.n_lanes))
             rows["own_tendency"].append(lane_tendency(scene.ego_lane, lanes.n_lanes))
     return {k: np.asarray(v) for k, v in rows.items()}
+
+
+def _learning_configs(cfg: dict) -> tuple[FeatureConfig, RewardConfig]:
+    """The features and reward settings the evaluated checkpoint was trained with (defaults otherwise)."""
+    learning = {}
+    path = (cfg.get("checkpoint") or {}).get("path")
+    if path and pathlib.Path(path).is_file():
+        learning = ckpt.read_meta(pathlib.Path(path)).get("learning") or {}
+    return (from_dict(FeatureConfig, learning.get("features") or {}, where="features"),
+            from_dict(RewardConfig, learning.get("reward") or {}, where="reward"))
 
 
 def summarise(t: dict[str, np.ndarray]) -> dict:

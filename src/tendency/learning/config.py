@@ -17,6 +17,7 @@ from tendency.errors import ConfigError
 
 LEARNING_SECTIONS = ("features", "reward", "sac", "training")
 OTHER_SECTIONS = ("planner", "scenario")
+OPEN_LANE_RULES = ("progress", "gap")
 
 
 @dataclass(frozen=True)
@@ -24,8 +25,8 @@ class FeatureConfig:
     """What the tendency network sees (DESIGN.md: ``s^eps = [D_1, L_1, ..., D_m, L_m]`` plus optional extras)."""
 
     max_distance_m: float = 100.0  # D_max [m]: a front gap of D_max or more reads D = 1
-    ego_speed: bool = False  # append v_ego / v_max
-    relative_speeds: bool = False  # append, per lane, (v_front - v_ego) / v_max clipped to [-1, 1]
+    ego_speed: bool = True  # append v_ego / v_max (the "progress" rule of r_dt depends on it)
+    relative_speeds: bool = True  # append, per lane, (v_front - v_ego) / v_max clipped to [-1, 1]
 
 
 @dataclass(frozen=True)
@@ -37,15 +38,19 @@ class RewardConfig:
     proximity_min_distance_m: float = 1.0  # [m] centre distances below this count as this (no blow-up)
     tendency_weight: float = 20.0  # rho_dt [-]
     tendency_scale: float = 0.025  # [-] r_dt = rho_dt * scale * (1/2 - lane error / (m - 1)); see docs/reward.md
-    lane_change_margin_m: float = 10.0  # [m] another lane is "freer" only if its gap is this much larger
-    enter_gap_m: float = 5.0  # [m] an adjacent lane whose front gap is below this cannot be entered (nor crossed)
+    # which lane is "the more wide-open direction" r_dt points at (docs/reward.md):
+    open_lane_rule: str = "progress"  # "progress": the interaction model's look-ahead; "gap": the front gaps
+    lookahead_s: float = 8.0  # [s] "progress": IDM roll-out length per lane
+    progress_margin_m: float = 2.0  # [m] "progress": a neighbour must promise this much more than the ego's lane
+    lane_change_margin_m: float = 10.0  # [m] "gap": another lane is "freer" only if its gap is this much larger
+    enter_gap_m: float = 5.0  # [m] "gap": a lane whose front gap is below this cannot be entered (nor crossed)
 
 
 @dataclass(frozen=True)
 class SacSettings:
     """Soft Actor-Critic (stable-baselines3). Defaults: the paper's Table and DESIGN.md."""
 
-    learning_rate: float = 3e-4  # [-] Adam, actor, critics and temperature
+    learning_rate: float = 1e-3  # [-] Adam, actor, critics and temperature (SB3 default 3e-4 learns slower here; docs/learning.md)
     buffer_size: int = 100_000  # [transitions]
     learning_starts: int = 500  # [steps] uniform-random tendencies before the first update
     batch_size: int = 256  # n_b
@@ -69,7 +74,7 @@ class TrainingSettings:
     log_every: int = 100  # [steps] between rows of progress.csv / TensorBoard points
     torch_threads: int = 1  # [-] torch.set_num_threads in the training process
     deterministic: bool = True  # torch deterministic algorithms (needed for bit-exact resume)
-    moving_average_episodes: int = 5  # [episodes] window of the moving-average return
+    moving_average_episodes: int = 10  # [episodes] window of the moving-average return (its noise < the 5 % band)
     plateau_fraction: float = 0.2  # [-] the plateau is the mean moving average over this last part of the steps
     converge_tolerance: float = 0.05  # [-] "converged" = moving average within this fraction of the plateau
 
@@ -126,7 +131,10 @@ def validate(cfg: LearningConfig) -> None:
     positive("reward", r, "proximity_min_distance_m")
     _check(math.isfinite(r.tendency_scale) and r.tendency_scale >= 0, "reward.tendency_scale", r.tendency_scale,
            "must be >= 0")
-    for n in ("lane_change_margin_m", "enter_gap_m"):
+    _check(r.open_lane_rule in OPEN_LANE_RULES, "reward.open_lane_rule", r.open_lane_rule,
+           f"allowed: {', '.join(OPEN_LANE_RULES)}")
+    positive("reward", r, "lookahead_s")
+    for n in ("lane_change_margin_m", "enter_gap_m", "progress_margin_m"):
         v = getattr(r, n)
         _check(math.isfinite(v) and v >= 0, f"reward.{n}", v, "must be >= 0")
     positive("sac", s, "learning_rate", "buffer_size", "batch_size", "train_freq", "gradient_steps")

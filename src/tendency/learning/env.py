@@ -24,18 +24,26 @@ import numpy as np
 from gymnasium import spaces
 
 from tendency.evaluation.rollout import EpisodeLog, end_reason
-from tendency.planning.nmpc import Rung
+from tendency.planning.nmpc import Rung, interaction_progress
 from tendency.learning.config import FeatureConfig, RewardConfig
 from tendency.learning.features import feature_bounds, feature_names, front_gaps, tendency_features
 from tendency.learning.reward import preferred_lane, reward_terms
 from tendency.perception.scene import SPEED
+from tendency.prediction.lane_choice import most_open_lane
+from tendency.planning.weights import lane_tendency
 
 TRAINING_SEED_STREAM = 1  # second word of the training episodes' SeedSequence
 
 
-def lane_tendency(lane: int, n_lanes: int) -> float:
-    """The tendency whose lane coordinate is ``lane`` (inverse of the planner's ``c(eps)``)."""
-    return 0.0 if n_lanes < 2 else 2.0 * lane / (n_lanes - 1) - 1.0
+def open_lane(scene, impact, reward: RewardConfig, *, planner_config, max_distance: float) -> int:
+    """The lane ``r_dt`` asks the tendency to point at in ``scene`` ("the more wide-open direction"), by the
+    rule ``reward.open_lane_rule``: the interaction model's look-ahead progress (default) or the front gaps."""
+    if reward.open_lane_rule == "progress":
+        progress = interaction_progress(planner_config, scene, impact, reward.lookahead_s)
+        return most_open_lane(progress, scene.ego_lane, reward.progress_margin_m)
+    gaps = front_gaps(scene, impact, planner_config.geometry.length)
+    return preferred_lane(gaps, scene.ego_lane, max_distance=max_distance, margin=reward.lane_change_margin_m,
+                          enter_gap=reward.enter_gap_m)
 
 
 @dataclass
@@ -200,12 +208,10 @@ class TendencyEnv(gym.Env):
         """Features of the current scene (and the lane ``r_dt`` will ask the next tendency to point at)."""
         scene = self.driving_env.unwrapped.scene
         impact = self.agent.planner.select(scene)
-        gaps = front_gaps(scene, impact, self.vehicle_length)
         self._obs = tendency_features(scene, impact, self.features, vehicle_length=self.vehicle_length,
                                       v_max=self.v_max)
-        r = self.reward_config
-        self._target_lane = preferred_lane(gaps, scene.ego_lane, max_distance=self.features.max_distance_m,
-                                           margin=r.lane_change_margin_m, enter_gap=r.enter_gap_m)
+        self._target_lane = open_lane(scene, impact, self.reward_config, planner_config=self.agent.planner.config,
+                                      max_distance=self.features.max_distance_m)
         return impact
 
     def _finish(self, info: dict[str, Any], truncated: bool) -> dict[str, Any]:

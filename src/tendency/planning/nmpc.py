@@ -35,6 +35,7 @@ from tendency.perception.selection import ImpactSet, select_potential_impact
 from tendency.planning.config import PlannerConfig
 from tendency.planning.model import bicycle_rollout, bicycle_step_casadi
 from tendency.prediction.idm import LaneTargets, rollout_lane_targets
+from tendency.prediction.lane_choice import lane_progress
 from tendency.collision import min_box_distance
 
 FAR_AWAY = 300.0  # [m] behind the ego: where unused obstacle slots are parked
@@ -114,6 +115,13 @@ class _Layout:
     def held(self, controls: np.ndarray) -> np.ndarray:
         """(N_c, 2) inputs -> (N_p, 2): the last input is held to the end of the horizon."""
         return np.vstack([controls, np.repeat(controls[-1:], self.N - self.Nc, axis=0)])
+
+
+def interaction_progress(config: PlannerConfig, scene: Scene, impact: ImpactSet, lookahead_s: float) -> np.ndarray:
+    """(m,) distance [m] the interaction model (this planner's IDM, desired speed and braking limit) lets the
+    ego cover in ``lookahead_s`` behind each lane's leader."""
+    return lane_progress(scene, impact, lookahead_s=lookahead_s, dt=config.dt, desired_speed=config.desired_speed,
+                         params=config.idm, vehicle_length=config.geometry.length, max_decel=config.accel_rate)
 
 
 class TendencyPlanner:
@@ -272,6 +280,10 @@ class TendencyPlanner:
         cfg = self.config
         return rollout_lane_targets(scene, impact, horizon=cfg.horizon, dt=cfg.dt, desired_speed=cfg.desired_speed,
                                     params=cfg.idm, vehicle_length=cfg.geometry.length, max_decel=cfg.accel_rate)
+
+    def lane_progress(self, scene: Scene, impact: ImpactSet, lookahead_s: float) -> np.ndarray:
+        """(m,) the interaction model's progress per lane over ``lookahead_s`` (same IDM as the targets)."""
+        return interaction_progress(self.config, scene, impact, lookahead_s)
 
     def select(self, scene: Scene) -> ImpactSet:
         cfg = self.config
