@@ -1,4 +1,4 @@
-"""Command-line interface: ``tendency scenarios | evaluate | train``.
+"""Command-line interface: ``tendency scenarios | evaluate | train | compare | plot``.
 
 Bad input never produces a traceback: one line on stderr naming the problem and the allowed values,
 exit code 2, and nothing already on disk is touched.
@@ -78,6 +78,10 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--out", type=pathlib.Path, default=None, help="new run directory")
     tr.add_argument("--resume", type=pathlib.Path, default=None, metavar="DIR",
                     help="continue the run in DIR from its last checkpoints")
+    cp = sub.add_parser("compare", help="evaluation runs against a baseline, paired episode by episode")
+    cp.add_argument("runs", type=pathlib.Path, nargs="+", help="`tendency evaluate` run directories")
+    cp.add_argument("--baseline", type=pathlib.Path, required=True, help="the run the others are compared with")
+    cp.add_argument("--json", action="store_true", help="print JSON instead of a Markdown table")
     pl = sub.add_parser("plot", help="redraw the paper's figures from a run directory's episode logs")
     pl.add_argument("run", type=pathlib.Path, help="a run directory written by `tendency evaluate`")
     pl.add_argument("--episode", type=int, nargs="+", default=None, help="episode indices (default: all)")
@@ -98,6 +102,8 @@ def main(argv: list[str] | None = None) -> int:
             return _train(args)
         if args.command == "plot":
             return _plot(args)
+        if args.command == "compare":
+            return _compare(args)
     except TendencyError as exc:
         print(f"tendency: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -112,6 +118,16 @@ def _plot(args: argparse.Namespace) -> int:
 
     written = draw_run(args.run, args.out or args.run / "figures", args.episode)
     print(f"{len(written)} figures in {written[0].parent}")
+    return 0
+
+
+def _compare(args: argparse.Namespace) -> int:
+    import json
+
+    from tendency.evaluation.compare import compare, format_table
+
+    rows = compare(args.runs, args.baseline)
+    print(json.dumps(rows, indent=2) if args.json else format_table(rows))
     return 0
 
 
