@@ -152,3 +152,41 @@ def test_emergency_plan__straightens_up_before_leaving_the_road(planner):
     half_extent = 0.5 * GEO.length * np.abs(np.sin(result.states[:, 2])) + 0.5 * GEO.width * np.cos(result.states[:, 2])
     assert np.all(result.states[:, 1] + half_extent <= scene.lane_map.left_edge)
     assert abs(result.states[-1, 2]) < 0.05
+
+
+def test_greedy_tendency__points_at_the_interaction_models_most_open_neighbour(planner):
+    """Right lane: a close but fast leader; left: a far but crawling one; own lane: slow. Greedy goes right."""
+    from tendency.agents import GreedyTendency, TendencyAgent
+
+    scene = make_scene([0, 3.5, 0, 8], [[30, 0.0, 0, 12], [60, 7.0, 0, 3], [20, 3.5, 0, 6]])
+    agent = TendencyAgent(GreedyTendency(), planner=planner)
+    impact = planner.select(scene)
+    assert agent.tendency_for(scene, impact, planner.lane_targets(scene, impact)) == -1.0
+    decision = agent.act(scene)
+    assert decision.tendency == -1.0 and np.all(np.isfinite(decision.control))
+
+
+def _emergency_for(planner, scene):
+    impact = planner.select(scene)
+    lt = planner.lane_targets(scene, impact)
+    objective = Objective(lt.target, tendency_lane_weights(0.0, 3))
+    p = planner._parameters(scene, objective, impact)
+    return planner._emergency(scene, objective, 0.0, 0, ["test"], p)
+
+
+def test_emergency_plan__does_not_brake_into_a_car_closing_in_from_behind(planner):
+    """A car behind-right steering sharply into the ego's lane (as highway-env traffic does): braking would
+    put the ego's tail in its path; holding the speed keeps clear."""
+    scene = make_scene([0, 7.0, 0, 8], [[-5.0, 4.0, 0.6, 7.0]])
+    result = _emergency_for(planner, scene)
+    assert result.status in ("emergency (hold)", "emergency (accelerate)")
+    assert result.controls[0, 0] >= 8.0
+
+
+def test_emergency_plan__brakes_for_a_threat_ahead(planner):
+    scene = make_scene([0, 3.5, 0, 10], [[9.0, 3.5, 0.0, 0.0]])  # stopped car 4 m ahead (bumper gap)
+    result = _emergency_for(planner, scene)
+    assert result.status == "emergency (brake)" and result.controls[0, 0] < 10.0
+    # without a usable prediction (e.g. the exception path) it brakes too
+    assert planner._emergency(scene, Objective(np.zeros((3, 3)), np.ones(3) / 3), 0.0, 0, [], None).status \
+        == "emergency (brake)"

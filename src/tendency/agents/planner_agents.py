@@ -22,8 +22,8 @@ class TendencyAgent:
                  planner: TendencyPlanner | None = None, n_lanes: int = 3):
         self.planner = planner or TendencyPlanner(config, n_lanes)
         self.tendency_source = tendency
-        if getattr(tendency, "planner", False) is None:  # a rule that reads the interaction model: share ours
-            tendency.planner = self.planner
+        if isinstance(tendency, GreedyTendency) and tendency.planner is None:
+            tendency.planner = self.planner  # the rule reads the interaction model: this agent's own
 
     def reset(self) -> None:
         self.planner.reset()

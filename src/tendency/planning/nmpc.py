@@ -38,6 +38,7 @@ from tendency.prediction.idm import LaneTargets, rollout_lane_targets
 from tendency.prediction.lane_choice import lane_progress
 from tendency.collision import min_box_distance
 
+EMERGENCY_SWITCH_GAIN_M = 0.3  # [m] clearance another emergency candidate must add to replace braking
 FAR_AWAY = 300.0  # [m] behind the ego: where unused obstacle slots are parked
 
 
@@ -56,7 +57,7 @@ class PlanResult:
     states: np.ndarray  # (N_p + 1, 3) planned [s, d, heading], absolute s
     controls: np.ndarray  # (N_p, 2) planned [v, delta_f]
     rung: Rung  # which rung of the failure ladder produced the plan
-    status: str  # solver return status of the rung used (or "emergency")
+    status: str  # solver return status of the rung used (or "emergency (brake|hold|accelerate)")
     solve_ms: float  # wall time of the whole step, all rungs [ms]
     iterations: int  # solver iterations, summed over rungs
     cost: float  # objective of the accepted plan (nan for emergency)
@@ -296,6 +297,7 @@ class TendencyPlanner:
         t0 = time.perf_counter()
         failures: list[str] = []
         iterations = 0
+        p = None
         try:
             p = self._parameters(scene, objective, impact)
             guesses = self._hot_starts(scene, objective, lane_rollout)
@@ -321,7 +323,7 @@ class TendencyPlanner:
                 failures.append(f"{rung.name.lower()}:{status}")
         except Exception as exc:  # noqa: BLE001 - any numerical failure must end in the emergency plan
             failures.append(f"exception:{type(exc).__name__}: {exc}")
-        return self._emergency(scene, objective, t0, iterations, failures)
+        return self._emergency(scene, objective, t0, iterations, failures, p)
 
     # ------------------------------------------------------------------ helpers
     def _parameters(self, scene: Scene, objective: Objective, impact: ImpactSet) -> np.ndarray:
@@ -489,8 +491,35 @@ class TendencyPlanner:
                           solve_ms=(time.perf_counter() - t0) * 1e3, iterations=iterations, cost=cost,
                           lane_weights=objective.weights, targets=objective.targets, failures=tuple(failures))
 
-    def _emergency(self, scene, objective, t0, iterations, failures) -> PlanResult:
-        """Brake at the emergency deceleration and straighten up toward the current lane's centre.
+    def _emergency(self, scene, objective, t0, iterations, failures, p: np.ndarray | None = None) -> PlanResult:
+        """The last rung: no optimisation, a fixed manoeuvre toward the current lane's centre.
+
+        Three longitudinal candidates share one lateral law: brake at ``emergency_decel`` (the default),
+        hold the speed, or speed up at ``accel_rate``. Braking is right for a threat ahead and wrong for one
+        closing in from behind or the side (a car cutting in diagonally behind the ego's rear); so when the
+        predicted traffic of this step is at hand, each candidate is rolled out against it and another one
+        replaces braking only if its exact box clearance over the horizon is larger by more than
+        ``EMERGENCY_SWITCH_GAIN_M``. The chosen candidate's name is appended to ``failures``.
+        """
+        candidates = [("brake", -self.config.emergency_decel), ("hold", 0.0), ("accelerate", self.config.accel_rate)]
+        rollouts = [self._emergency_rollout(scene, accel) for _, accel in candidates]
+        choice = 0
+        clearances = self._emergency_clearances(scene, rollouts, p)
+        if clearances is not None:
+            best = int(np.argmax(clearances))
+            if clearances[best] > clearances[0] + EMERGENCY_SWITCH_GAIN_M:
+                choice = best
+        controls, states = rollouts[choice]
+        self.reset()  # the next step starts from the interaction model again
+        return PlanResult(control=controls[0].copy(), states=states, controls=controls, rung=Rung.EMERGENCY,
+                          status=f"emergency ({candidates[choice][0]})",
+                          solve_ms=(time.perf_counter() - t0) * 1e3, iterations=iterations,
+                          cost=float("nan"), lane_weights=objective.weights, targets=objective.targets,
+                          failures=tuple(failures))
+
+    def _emergency_rollout(self, scene: Scene, accel: float) -> tuple[np.ndarray, np.ndarray]:
+        """Controls and states of one emergency candidate: speed changing at ``accel`` [m/s^2] (within
+        ``[0, max_speed]``), steering heading first toward the lane centre.
 
         Heading first: a car that brakes hard while still pointing out of its lane drifts sideways, so the
         lateral loop asks for at most 0.08 rad toward the centre and the heading loop closes in about 0.5 s,
@@ -507,7 +536,7 @@ class TendencyPlanner:
         states = np.empty((L.N + 1, 3))
         states[0] = state
         for k in range(L.N):
-            v = max(v - cfg.emergency_decel * cfg.dt, 0.0)
+            v = float(np.clip(v + accel * cfg.dt, 0.0, cfg.max_speed))
             desired_heading = np.clip(-0.25 * (states[k, 1] - lane_d), -0.08, 0.08)
             yaw_rate = 2.0 * (desired_heading - states[k, 2])  # [rad/s]
             wanted = np.clip(np.arctan(cfg.geometry.wheelbase * yaw_rate / max(v, 1.0)),
@@ -515,11 +544,25 @@ class TendencyPlanner:
             steer = float(np.clip(wanted, steer - dsteer, steer + dsteer))
             controls[k] = (v, steer)
             states[k + 1] = bicycle_rollout(states[k], controls[k:k + 1], cfg.dt, cfg.geometry.wheelbase)[1]
-        self.reset()  # the next step starts from the interaction model again
-        return PlanResult(control=controls[0].copy(), states=states, controls=controls, rung=Rung.EMERGENCY,
-                          status="emergency", solve_ms=(time.perf_counter() - t0) * 1e3, iterations=iterations,
-                          cost=float("nan"), lane_weights=objective.weights, targets=objective.targets,
-                          failures=tuple(failures))
+        return controls, states
+
+    def _emergency_clearances(self, scene: Scene, rollouts, p: np.ndarray | None) -> np.ndarray | None:
+        """Exact box clearance [m] of each candidate against this step's predicted selected vehicles, or
+        ``None`` when there is no usable prediction (then the emergency plan brakes)."""
+        if p is None or not np.all(np.isfinite(p)):
+            return None
+        L, geo = self.layout, self.config.geometry
+        try:
+            obst = p[L.p_slices["obst"]].reshape(L.K, L.N, 3)
+            out = []
+            for _, states in rollouts:
+                rel = states.copy()
+                rel[:, 0] -= scene.ego[S]
+                out.append(min(min_box_distance(rel[i + 1], obst[:, i], geo.length, geo.width) for i in range(L.N)))
+            clear = np.asarray(out, dtype=float)
+            return clear if np.all(np.isfinite(clear)) else None
+        except Exception:  # noqa: BLE001 - choosing a candidate must never stop the emergency plan
+            return None
 
 
 def two_circle_clearance(ego: np.ndarray, other: np.ndarray, offset: float, radius: float) -> np.ndarray:
