@@ -22,8 +22,10 @@ class TendencyAgent:
                  planner: TendencyPlanner | None = None, n_lanes: int = 3):
         self.planner = planner or TendencyPlanner(config, n_lanes)
         self.tendency_source = tendency
-        if isinstance(tendency, GreedyTendency) and tendency.planner is None:
-            tendency.planner = self.planner  # the rule reads the interaction model: this agent's own
+        # A source that reads the interaction model (the greedy rule; the online learner's reward) declares
+        # ``planner = None`` and gets this agent's planner, so it sees the same IDM settings as the targets.
+        if getattr(tendency, "planner", False) is None:
+            tendency.planner = self.planner
 
     def reset(self) -> None:
         self.planner.reset()

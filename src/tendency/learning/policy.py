@@ -21,8 +21,9 @@ import numpy as np
 from tendency.errors import ConfigError
 from tendency.learning import checkpoint as ckpt
 from tendency.learning.config import FeatureConfig, RewardConfig, learning_config_from
-from tendency.learning.features import feature_names, front_gaps, tendency_features
-from tendency.learning.reward import preferred_lane, reward_terms
+from tendency.learning.features import feature_names, tendency_features
+from tendency.learning.env import open_lane
+from tendency.learning.reward import reward_terms
 from tendency.perception.scene import SPEED, Scene
 
 
@@ -136,6 +137,7 @@ class OnlineTendencyLearner(LearnedTendency):
         self._prev: tuple[np.ndarray, float, int, float] | None = None  # obs, tendency, target lane, time
         self.updates = 0
         self.transitions = 0
+        self.planner = None  # set by TendencyAgent: the reward's most open lane uses its interaction model
         model.set_logger(Logger(folder=None, output_formats=[]))
 
     def reset(self) -> None:
@@ -160,9 +162,8 @@ class OnlineTendencyLearner(LearnedTendency):
                 self.updates += model.gradient_steps
         action, _ = model.predict(obs, deterministic=False)
         eps = float(np.clip(np.asarray(action).reshape(-1)[0], -1.0, 1.0))
-        gaps = front_gaps(scene, impact, self.vehicle_length)
-        target = preferred_lane(gaps, scene.ego_lane, max_distance=self.features.max_distance_m,
-                                margin=self.reward.lane_change_margin_m, enter_gap=self.reward.enter_gap_m)
+        target = open_lane(scene, impact, self.reward, planner_config=self.planner.config,
+                           max_distance=self.features.max_distance_m)  # the lane r_dt of training points at
         self._prev = (obs, eps, target, float(scene.time))
         return eps
 
