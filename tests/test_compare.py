@@ -11,7 +11,8 @@ from tendency.cli import main
 
 def _run(dir_, agent, seeds, speeds, tendency=None):
     dir_.mkdir()
-    per = [{"seed": s, "mean_speed_mps": v} for s, v in zip(seeds, speeds)]
+    per = [{"seed": s, "mean_speed_mps": v, "time_in_lane": [0.0, 1.0 - 0.1 * (k % 2), 0.1 * (k % 2)]}
+           for k, (s, v) in enumerate(zip(seeds, speeds))]
     metrics = {"agent": agent, "collisions": 0, "completion_rate": 1.0, "mean_speed_mps": sum(speeds) / len(speeds),
                "speed_std_mps": 0.1, "min_distance_m": 0.5, "planner": {"fallbacks": 3}, "per_episode": per}
     (dir_ / "metrics.json").write_text(json.dumps(metrics))
@@ -29,8 +30,9 @@ def test_compare__paired_difference_standard_error_and_wins(tmp_path, capsys):
     assert vs["mean_diff_mps"] == pytest.approx(0.25)  # diffs 0.5, 0.1, 0.0, 0.4
     assert vs["se_mps"] == pytest.approx(0.238047614 / 2, rel=1e-6)
     assert (vs["faster_episodes"], vs["slower_episodes"], vs["episodes"]) == (3, 0, 4)
+    assert rows[1]["left_start_lane_episodes"] == 2  # episodes 1 and 3 spent 10 % in the left lane
     assert main(["compare", str(run), "--baseline", str(base)]) == 0
-    assert "+0.25 ± 0.12 | 3/4" in capsys.readouterr().out
+    assert "| 2/4 | +0.25 ± 0.12 | 3/4 |" in capsys.readouterr().out
 
 
 def test_compare__runs_on_other_episodes_are_refused_with_one_line(tmp_path, capsys):

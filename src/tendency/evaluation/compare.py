@@ -2,7 +2,8 @@
 
 Runs evaluated with the same ``--seed`` and ``--episodes`` drive the same traffic episode for episode, so the
 per-episode difference in mean speed removes most of the traffic's variance (one episode's traffic moves
-every agent's speed by ± 1 m/s). The table reports, per run, the usual totals and the paired difference
+every agent's speed by ± 1 m/s). The table reports, per run, the usual totals, in how many episodes the
+ego left its start lane (e.g. changed lane rather than yield in ``cut-in``), and the paired difference
 against the baseline: mean ± standard error over episodes, and in how many episodes the run was faster.
 Runs whose episode seeds differ are refused: an unpaired difference would look paired.
 """
@@ -26,6 +27,7 @@ class RunSummary:
     seeds: tuple[int, ...]
     speeds: np.ndarray  # (episodes,) mean speed per episode [m/s]
     metrics: dict
+    left_start_lane: int  # episodes in which the ego spent time outside its start lane
 
 
 def load_run(path: pathlib.Path) -> RunSummary:
@@ -44,7 +46,9 @@ def load_run(path: pathlib.Path) -> RunSummary:
     agent = config.get("agent", metrics.get("agent", "?"))
     tendency = config.get("tendency")
     label = agent if tendency is None or agent == "mpc" else f"{agent} ({tendency})"
-    return RunSummary(path, label, seeds, speeds, metrics)
+    start = int((config.get("scenario_config") or {}).get("ego_start_lane", 1))
+    left = sum(1 for e in per_episode if len(e.get("time_in_lane") or []) > start and e["time_in_lane"][start] < 1.0)
+    return RunSummary(path, label, seeds, speeds, metrics, left)
 
 
 def paired(run: RunSummary, baseline: RunSummary) -> dict:
@@ -68,7 +72,8 @@ def compare(runs: list[pathlib.Path], baseline: pathlib.Path) -> list[dict]:
                "collisions": m.get("collisions"), "completion_rate": m.get("completion_rate"),
                "mean_speed_mps": m.get("mean_speed_mps"), "speed_std_mps": m.get("speed_std_mps"),
                "min_distance_m": m.get("min_distance_m"),
-               "fallback_steps": (m.get("planner") or {}).get("fallbacks")}
+               "fallback_steps": (m.get("planner") or {}).get("fallbacks"),
+               "left_start_lane_episodes": r.left_start_lane}
         row["vs_baseline"] = None if r is base else paired(r, base)
         rows.append(row)
     return rows
@@ -77,7 +82,7 @@ def compare(runs: list[pathlib.Path], baseline: pathlib.Path) -> list[dict]:
 def format_table(rows: list[dict]) -> str:
     """A Markdown table (also readable in a terminal)."""
     head = ("| run | agent | collisions | completion | mean speed [m/s] | min gap [m] | fallback steps "
-            "| vs baseline [m/s] | faster in |\n|---|---|---|---|---|---|---|---|---|")
+            "| left start lane | vs baseline [m/s] | faster in |\n|---|---|---|---|---|---|---|---|---|---|")
     lines = [head]
     for row in rows:
         vs = row["vs_baseline"]
@@ -88,7 +93,8 @@ def format_table(rows: list[dict]) -> str:
             f"| {pathlib.Path(row['run']).name} | {row['label']} | {row['collisions']} "
             f"| {'' if completion is None else f'{100 * completion:.0f} %'} "
             f"| {row['mean_speed_mps']:.2f} ± {row['speed_std_mps']:.2f} | {_num(row['min_distance_m'])} "
-            f"| {'' if row['fallback_steps'] is None else row['fallback_steps']} | {diff} | {wins} |")
+            f"| {'' if row['fallback_steps'] is None else row['fallback_steps']} "
+            f"| {row['left_start_lane_episodes']}/{row['episodes']} | {diff} | {wins} |")
     return "\n".join(lines)
 
 
