@@ -190,3 +190,11 @@ def test_emergency_plan__brakes_for_a_threat_ahead(planner):
     # without a usable prediction (e.g. the exception path) it brakes too
     assert planner._emergency(scene, Objective(np.zeros((3, 3)), np.ones(3) / 3), 0.0, 0, [], None).status \
         == "emergency (brake)"
+
+
+def test_planner_config__along_road_margin_must_not_undercut_the_sideways_one():
+    from tendency.errors import ConfigError
+    from tendency.planning.config import PlannerConfig
+
+    with pytest.raises(ConfigError, match="planner.collision_margin_along"):
+        PlannerConfig(collision_margin=0.5, collision_margin_along=0.2)

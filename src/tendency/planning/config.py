@@ -40,7 +40,8 @@ class PlannerConfig:
     emergency_steer_rate: float = 0.776  # steering rate the emergency plan may use [rad/s] (twice the normal)
     safety_distance: float = 5.0  # d_s [m], bumper to bumper, to the front vehicle of the ego's lane
     lead_brake_decel: float = 6.0  # [m/s^2] braking the lead is assumed capable of (terminal stopping constraint)
-    collision_margin: float = 0.1  # [m] added to 2R in the two-circle constraint
+    collision_margin: float = 0.1  # [m] added to 2R in the two-circle constraint, sideways
+    collision_margin_along: float = 0.8  # [m] added to 2R along the road (anisotropic margin, see nmpc.py)
     relaxed_min_clearance: float = 0.3  # [m] exact box distance a relaxed (rung 2) plan must keep
     road_margin: float = 0.1  # [m] between the ego's box and the road edge
     desired_speed: float = 15.0  # v0 of the interaction model [m/s]
@@ -66,6 +67,9 @@ class PlannerConfig:
         for name in ("dt", "max_speed", "max_steer", "accel_rate", "steer_rate", "emergency_decel", "desired_speed"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"planner.{name}: must be > 0, got {getattr(self, name)}")
+        if not 0 <= self.collision_margin <= self.collision_margin_along:
+            raise ConfigError(f"planner.collision_margin_along: must be >= collision_margin={self.collision_margin} "
+                              f">= 0, got {self.collision_margin_along}")
         for name in ("max_iter", "max_iter_retry", "max_iter_relaxed"):
             if getattr(self, name) < 1:
                 raise ConfigError(f"planner.{name}: must be >= 1, got {getattr(self, name)}")

@@ -38,7 +38,8 @@ from tendency.prediction.idm import LaneTargets, rollout_lane_targets
 from tendency.prediction.lane_choice import lane_progress
 from tendency.collision import min_box_distance
 
-EMERGENCY_SWITCH_GAIN_M = 0.3  # [m] clearance another emergency candidate must add to replace braking
+EMERGENCY_SWITCH_STEPS = 3  # [steps] how much later another emergency candidate must meet the traffic to replace braking
+EMERGENCY_SWITCH_GAIN_M = 0.3  # [m] ... or, when no candidate meets it, how much more clearance it must keep
 FAR_AWAY = 300.0  # [m] behind the ego: where unused obstacle slots are parked
 
 
@@ -183,8 +184,13 @@ class TendencyPlanner:
             prev = u_prev if k == 0 else U[:, k - 1]
             add(U[:, k] - prev, -du_max, du_max)
 
-        # collision: two circles per vehicle, every pair, every step
-        r_min2 = (2.0 * geo.circle_radius + cfg.collision_margin) ** 2
+        # collision: two circles per vehicle, every pair, every step. The margin is anisotropic: the along-road
+        # distance of a circle pair counts `along` times, so pairs must be 2R + collision_margin apart sideways
+        # (cars in adjacent 3.5 m lanes leave the circles only 0.3 m) but 2R + collision_margin_along along the
+        # road (a lane change must not end a few centimetres from the bumper of the car it slots in beside).
+        r_min = 2.0 * geo.circle_radius + cfg.collision_margin
+        r_min2 = r_min**2
+        along = r_min / (2.0 * geo.circle_radius + cfg.collision_margin_along)
         off = geo.circle_offset
         cost_obstacle = 0
         for i in range(1, N + 1):
@@ -193,7 +199,7 @@ class TendencyPlanner:
             for q in range(K):
                 o = obst[:, q * N + i - 1]
                 obs_c = [(o[0] + sgn * off * ca.cos(o[2]), o[1] + sgn * off * ca.sin(o[2])) for sgn in (1, -1)]
-                pairs = ca.vertcat(*[(es - os_) ** 2 + (ed - od) ** 2 for es, ed in ego_c for os_, od in obs_c])
+                pairs = ca.vertcat(*[(along * (es - os_)) ** 2 + (ed - od) ** 2 for es, ed in ego_c for os_, od in obs_c])
                 if relaxed:
                     pairs = pairs + slack[N + 1 + q * N + i - 1]
                 add(pairs, r_min2, ca.inf)
@@ -496,19 +502,25 @@ class TendencyPlanner:
 
         Three longitudinal candidates share one lateral law: brake at ``emergency_decel`` (the default),
         hold the speed, or speed up at ``accel_rate``. Braking is right for a threat ahead and wrong for one
-        closing in from behind or the side (a car cutting in diagonally behind the ego's rear); so when the
-        predicted traffic of this step is at hand, each candidate is rolled out against it and another one
-        replaces braking only if its exact box clearance over the horizon is larger by more than
-        ``EMERGENCY_SWITCH_GAIN_M``. The chosen candidate's name is appended to ``failures``.
+        closing in from behind or the side (a car cutting in diagonally alongside the ego); so when the
+        predicted traffic of this step is at hand, each candidate is rolled out against it, and another one
+        replaces braking only if it meets the predicted traffic at least ``EMERGENCY_SWITCH_STEPS`` steps
+        later (a predicted contact is pessimistic: traffic brakes too, and the next step plans again), or,
+        when none meets it, keeps ``EMERGENCY_SWITCH_GAIN_M`` more exact box clearance. The status names
+        the choice.
         """
         candidates = [("brake", -self.config.emergency_decel), ("hold", 0.0), ("accelerate", self.config.accel_rate)]
         rollouts = [self._emergency_rollout(scene, accel) for _, accel in candidates]
         choice = 0
         clearances = self._emergency_clearances(scene, rollouts, p)
         if clearances is not None:
-            best = int(np.argmax(clearances))
-            if clearances[best] > clearances[0] + EMERGENCY_SWITCH_GAIN_M:
-                choice = best
+            contact = [_first_contact(c) for c in clearances]
+            lowest = [float(np.min(c)) for c in clearances]
+            better = [k for k in range(1, len(candidates))
+                      if contact[k] >= contact[0] + EMERGENCY_SWITCH_STEPS
+                      or (contact[k] == contact[0] == len(clearances[0]) and lowest[k] > lowest[0] + EMERGENCY_SWITCH_GAIN_M)]
+            if better:
+                choice = max(better, key=lambda k: (contact[k], lowest[k]))
         controls, states = rollouts[choice]
         self.reset()  # the next step starts from the interaction model again
         return PlanResult(control=controls[0].copy(), states=states, controls=controls, rung=Rung.EMERGENCY,
@@ -547,8 +559,8 @@ class TendencyPlanner:
         return controls, states
 
     def _emergency_clearances(self, scene: Scene, rollouts, p: np.ndarray | None) -> np.ndarray | None:
-        """Exact box clearance [m] of each candidate against this step's predicted selected vehicles, or
-        ``None`` when there is no usable prediction (then the emergency plan brakes)."""
+        """Per candidate, the exact box clearance [m] at every horizon step against this step's predicted
+        selected vehicles, or ``None`` when there is no usable prediction (then the emergency plan brakes)."""
         if p is None or not np.all(np.isfinite(p)):
             return None
         L, geo = self.layout, self.config.geometry
@@ -558,11 +570,17 @@ class TendencyPlanner:
             for _, states in rollouts:
                 rel = states.copy()
                 rel[:, 0] -= scene.ego[S]
-                out.append(min(min_box_distance(rel[i + 1], obst[:, i], geo.length, geo.width) for i in range(L.N)))
+                out.append([min_box_distance(rel[i + 1], obst[:, i], geo.length, geo.width) for i in range(L.N)])
             clear = np.asarray(out, dtype=float)
             return clear if np.all(np.isfinite(clear)) else None
         except Exception:  # noqa: BLE001 - choosing a candidate must never stop the emergency plan
             return None
+
+
+def _first_contact(clearance: np.ndarray, touching: float = 0.05) -> int:
+    """Index of the first horizon step whose clearance is below ``touching`` [m]; ``len`` if none."""
+    hit = np.flatnonzero(np.asarray(clearance) < touching)
+    return int(hit[0]) if hit.size else len(clearance)
 
 
 def two_circle_clearance(ego: np.ndarray, other: np.ndarray, offset: float, radius: float) -> np.ndarray:
