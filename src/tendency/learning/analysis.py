@@ -1,4 +1,4 @@
-"""Does the learned tendency point toward the freer lane? Read an evaluation run's episode logs and tabulate.
+"""Does the learned tendency point toward the most open lane? Read an evaluation run's episode logs and tabulate.
 
 For every logged step the scene is rebuilt from the log (ego and traffic before the step), the most open
 lane is computed exactly as the training reward did (:func:`tendency.learning.env.open_lane`, with the
@@ -67,7 +67,7 @@ def _learning_configs(cfg: dict) -> tuple[FeatureConfig, RewardConfig]:
 
 
 def summarise(t: dict[str, np.ndarray]) -> dict:
-    """Mean tendency by side of the freest lane, and by (ego lane, freest lane).
+    """Mean tendency by side of the most open lane, and by (ego lane, most open lane).
 
     ``relative`` is the tendency minus the tendency of the ego's own lane: < 0 points right of it, > 0 left.
     """
@@ -86,7 +86,7 @@ def summarise(t: dict[str, np.ndarray]) -> dict:
         for j in np.unique(t["target_lane"]):
             sel = (t["ego_lane"] == e) & (t["target_lane"] == j)
             if sel.any():
-                out["by_lane"].append({"ego_lane": int(e), "freest_lane": int(j), "steps": int(sel.sum()),
+                out["by_lane"].append({"ego_lane": int(e), "most_open_lane": int(j), "steps": int(sel.sum()),
                                        "mean_tendency": float(np.mean(t["tendency"][sel])),
                                        "tendency_pointing_there": float(t["target_tendency"][sel][0])})
     err = np.abs(t["tendency"] - t["target_tendency"])
@@ -108,7 +108,7 @@ def figure(t: dict[str, np.ndarray], path: pathlib.Path, title: str) -> None:
     ax.boxplot([data[k] for k in present], positions=present, widths=0.5, showfliers=False)
     ax.set_xticks(range(3), [f"{SIDES[k]}\n(n={len(data[k])})" for k in range(3)])
     ax.axhline(0.0, color="grey", lw=0.7)
-    ax.set_xlabel("freest reachable lane, relative to the ego")
+    ax.set_xlabel("most open lane (the target of r_dt), relative to the ego")
     ax.set_ylabel("ε − ε(own lane)   (< 0 right, > 0 left)")
     ax.set_ylim(-2.05, 2.05)
     ax.set_title(title, fontsize=9)
@@ -131,7 +131,7 @@ def main(argv: list[str] | None = None) -> int:
     summary = summarise(t)
     print(json.dumps(summary, indent=2))
     if args.figure:
-        figure(t, args.figure, f"{args.run_dir.name}: tendency vs freest lane ({summary['steps']} steps)")
+        figure(t, args.figure, f"{args.run_dir.name}: tendency vs most open lane ({summary['steps']} steps)")
     return 0
 
 
