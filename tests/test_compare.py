@@ -9,11 +9,11 @@ import yaml
 from tendency.cli import main
 
 
-def _run(dir_, agent, seeds, speeds, tendency=None):
+def _run(dir_, agent, seeds, speeds, tendency=None, scenario="dense-highway"):
     dir_.mkdir()
     per = [{"seed": s, "mean_speed_mps": v, "time_in_lane": [0.0, 1.0 - 0.1 * (k % 2), 0.1 * (k % 2)]}
            for k, (s, v) in enumerate(zip(seeds, speeds))]
-    metrics = {"agent": agent, "collisions": 0, "completion_rate": 1.0, "mean_speed_mps": sum(speeds) / len(speeds),
+    metrics = {"agent": agent, "scenario": scenario, "variant": "default", "collisions": 0, "completion_rate": 1.0, "mean_speed_mps": sum(speeds) / len(speeds),
                "speed_std_mps": 0.1, "min_distance_m": 0.5, "planner": {"fallbacks": 3}, "per_episode": per}
     (dir_ / "metrics.json").write_text(json.dumps(metrics))
     (dir_ / "config.yaml").write_text(yaml.safe_dump({"agent": agent, "tendency": tendency}))
@@ -43,3 +43,10 @@ def test_compare__runs_on_other_episodes_are_refused_with_one_line(tmp_path, cap
     assert len(err.splitlines()) == 1 and "different episodes" in err
     assert main(["compare", str(other), "--baseline", str(tmp_path / "missing")]) == 2
     assert "not a finished evaluation run" in capsys.readouterr().err
+
+
+def test_compare__runs_of_another_scenario_are_refused(tmp_path, capsys):
+    base = _run(tmp_path / "mpc", "mpc", [1, 2], [7.0, 8.0])
+    other = _run(tmp_path / "cutin", "mpc", [1, 2], [9.0, 9.0], scenario="cut-in")
+    assert main(["compare", str(other), "--baseline", str(base)]) == 2
+    assert "compare like with like" in capsys.readouterr().err

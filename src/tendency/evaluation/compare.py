@@ -53,6 +53,10 @@ def load_run(path: pathlib.Path) -> RunSummary:
 
 def paired(run: RunSummary, baseline: RunSummary) -> dict:
     """Paired speed difference ``run - baseline`` over their common episodes (same seeds, same order)."""
+    scenario = (run.metrics.get("scenario"), run.metrics.get("variant"))
+    if scenario != (baseline.metrics.get("scenario"), baseline.metrics.get("variant")):
+        raise ConfigError(f"compare: '{run.path}' drove {scenario[0]}/{scenario[1]}, the baseline '{baseline.path}' "
+                          f"{baseline.metrics.get('scenario')}/{baseline.metrics.get('variant')}: compare like with like")
     if run.seeds != baseline.seeds:
         raise ConfigError(f"compare: '{run.path}' and the baseline '{baseline.path}' drove different episodes "
                           "(evaluate both with the same --seed and --episodes)")

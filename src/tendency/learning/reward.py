@@ -6,8 +6,10 @@ Every term is a pure function of plain numbers so it can be tested on hand-made 
 - :func:`proximity_penalty` ``r_n = sum_i rho_n / (ds_i^2 + dd_i^2)`` over the distinct selected vehicles,
   centre distances floored at ``proximity_min_distance_m``;
 - :func:`tendency_reward` ``r_dt``: "tend toward the more wide-open direction". The lane the tendency should
-  point at is :func:`preferred_lane` (the freest lane the ego can reach); ``r_dt`` is largest when the
-  tendency's lane coordinate ``c(eps)`` is that lane and falls linearly with the distance in lanes.
+  point at is chosen by ``reward.open_lane_rule`` (:func:`tendency.learning.env.open_lane`): by default the
+  interaction model's most open lane (:func:`tendency.prediction.lane_choice.most_open_lane`), or
+  :func:`preferred_lane` here (the freest lane by front gap); ``r_dt`` is largest when the tendency's lane
+  coordinate ``c(eps)`` is that lane and falls linearly with the distance in lanes.
 """
 from __future__ import annotations
 
