@@ -8,7 +8,7 @@ import numpy as np
 from tendency.agents.base import Decision, TendencySource
 from tendency.perception.scene import S, SPEED, Scene
 from tendency.planning.config import PlannerConfig
-from tendency.planning.nmpc import Objective, TendencyPlanner
+from tendency.planning.nmpc import Objective, TendencyPlanner, interaction_progress
 from tendency.planning.weights import lane_tendency, tendency_lane_weights
 from tendency.prediction.lane_choice import most_open_lane
 
@@ -98,6 +98,6 @@ class GreedyTendency:
         self.planner = planner  # set by TendencyAgent when left out: the IDM settings are the planner's
 
     def __call__(self, scene: Scene, impact, lane_targets) -> float:
-        progress = self.planner.lane_progress(scene, impact, self.lookahead_s)
+        progress = interaction_progress(self.planner.config, scene, impact, self.lookahead_s)
         lane = most_open_lane(progress, scene.ego_lane, self.margin_m)
         return lane_tendency(lane, scene.lane_map.n_lanes)

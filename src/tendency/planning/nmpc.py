@@ -288,10 +288,6 @@ class TendencyPlanner:
         return rollout_lane_targets(scene, impact, horizon=cfg.horizon, dt=cfg.dt, desired_speed=cfg.desired_speed,
                                     params=cfg.idm, vehicle_length=cfg.geometry.length, max_decel=cfg.accel_rate)
 
-    def lane_progress(self, scene: Scene, impact: ImpactSet, lookahead_s: float) -> np.ndarray:
-        """(m,) the interaction model's progress per lane over ``lookahead_s`` (same IDM as the targets)."""
-        return interaction_progress(self.config, scene, impact, lookahead_s)
-
     def select(self, scene: Scene) -> ImpactSet:
         cfg = self.config
         return select_potential_impact(scene, vehicle_width=cfg.geometry.width,
@@ -476,11 +472,15 @@ class TendencyPlanner:
 
     def _box_clearance(self, z: np.ndarray, p: np.ndarray) -> float:
         """Smallest exact box-to-box distance [m] between the plan and the predicted selected vehicles."""
+        states, _ = self.layout.unpack(z, p[self.layout.p_slices["x0"]])
+        return float(np.min(self._clearance_profile(states, p)))
+
+    def _clearance_profile(self, states: np.ndarray, p: np.ndarray) -> np.ndarray:
+        """(N_p,) exact box distance [m] at every horizon step between ``states`` (s relative to the ego's, as
+        in the NLP) and the step's predicted selected vehicles."""
         L, geo = self.layout, self.config.geometry
-        x0 = p[L.p_slices["x0"]]
-        states, _ = L.unpack(z, x0)
         obst = p[L.p_slices["obst"]].reshape(L.K, L.N, 3)
-        return min(min_box_distance(states[i + 1], obst[:, i], geo.length, geo.width) for i in range(L.N))
+        return np.array([min_box_distance(states[i + 1], obst[:, i], geo.length, geo.width) for i in range(L.N)])
 
     def _remember(self, scene: Scene, z: np.ndarray, lam_g: np.ndarray | None, lam_x: np.ndarray | None) -> None:
         self._prev_z = z.copy()
@@ -563,14 +563,12 @@ class TendencyPlanner:
         selected vehicles, or ``None`` when there is no usable prediction (then the emergency plan brakes)."""
         if p is None or not np.all(np.isfinite(p)):
             return None
-        L, geo = self.layout, self.config.geometry
         try:
-            obst = p[L.p_slices["obst"]].reshape(L.K, L.N, 3)
             out = []
             for _, states in rollouts:
                 rel = states.copy()
                 rel[:, 0] -= scene.ego[S]
-                out.append([min_box_distance(rel[i + 1], obst[:, i], geo.length, geo.width) for i in range(L.N)])
+                out.append(self._clearance_profile(rel, p))
             clear = np.asarray(out, dtype=float)
             return clear if np.all(np.isfinite(clear)) else None
         except Exception:  # noqa: BLE001 - choosing a candidate must never stop the emergency plan
