@@ -9,12 +9,43 @@ from tendency.agents.base import Decision, TendencySource
 from tendency.perception.scene import S, SPEED, Scene
 from tendency.planning.config import PlannerConfig
 from tendency.planning.nmpc import Objective, TendencyPlanner, interaction_progress
-from tendency.planning.weights import lane_tendency, tendency_lane_weights
+from tendency.planning.weights import committed_lane, lane_tendency, tendency_lane_weights
+from tendency.prediction.idm import LaneTargets
 from tendency.prediction.lane_choice import most_open_lane
 
 
+def free_road_progress(speed: float, cfg: PlannerConfig) -> float:
+    """[m] covered over the horizon accelerating at the rate limit up to the desired speed, then holding it."""
+    v, progress = max(speed, 0.0), 0.0
+    for _ in range(cfg.horizon):
+        v = min(v + cfg.accel_rate * cfg.dt, cfg.desired_speed)
+        progress += v * cfg.dt
+    return progress
+
+
+def lane_goals(scene: Scene, lane_targets: LaneTargets, cfg: PlannerConfig) -> np.ndarray:
+    """(m, 3) terminal targets ``[s, d, heading]`` per lane, by ``cfg.lane_goal``.
+
+    ``"interaction"``: the IDM roll-out's terminal pose (paper Algorithm 1). ``"reach"``: as far along the lane
+    as the free road allows and the following constraint behind the leader's predicted position permits
+    (``d_s`` plus a car length), never short of the IDM roll-out -- the same aim as the MPC baseline's, so
+    the two differ in lane choice only, not in how closely they follow (docs/design.md, "Lane goals").
+    """
+    targets = lane_targets.target.copy()
+    if cfg.lane_goal == "reach" and lane_targets.leader_s is not None:
+        free = scene.ego[S] + free_road_progress(scene.ego[SPEED], cfg)
+        behind_leader = lane_targets.leader_s - (cfg.safety_distance + cfg.geometry.length)
+        targets[:, 0] = np.maximum(targets[:, 0], np.minimum(free, behind_leader))
+    return targets
+
+
 class TendencyAgent:
-    """The proposed policy: interaction model -> tendency -> lane weights -> NMPC."""
+    """The proposed policy: interaction model -> tendency -> lane weights -> NMPC.
+
+    With ``weights.lane_commitment > 0`` the tendency's lane coordinate moves a *committed* lane with
+    hysteresis and the terminal weights are those of that lane (see :func:`committed_lane`); with 0 they are
+    the paper's continuous Gaussian weights of the tendency itself.
+    """
 
     name = "tendency"
 
@@ -27,10 +58,22 @@ class TendencyAgent:
         if getattr(tendency, "planner", False) is None:
             tendency.planner = self.planner
 
+        self._committed: int | None = None
+
     def reset(self) -> None:
         self.planner.reset()
+        self._committed = None
         if hasattr(self.tendency_source, "reset"):
             self.tendency_source.reset()
+
+    def lane_weights(self, tendency: float, scene: Scene) -> np.ndarray:
+        """Terminal weights per lane for ``tendency`` (committed lane with hysteresis, or continuous)."""
+        w_cfg, m = self.planner.config.weights, scene.lane_map.n_lanes
+        if w_cfg.lane_commitment <= 0:
+            return tendency_lane_weights(tendency, m, w_cfg.tendency_sigma)
+        current = scene.ego_lane if self._committed is None else self._committed
+        self._committed = committed_lane(tendency, m, current, w_cfg.lane_commitment)
+        return tendency_lane_weights(lane_tendency(self._committed, m), m, w_cfg.tendency_sigma)
 
     def tendency_for(self, scene: Scene, impact, lane_targets) -> float:
         src = self.tendency_source
@@ -44,8 +87,8 @@ class TendencyAgent:
         cfg = planner.config
         lane_targets = planner.lane_targets(scene, impact)
         tendency = self.tendency_for(scene, impact, lane_targets)
-        weights = tendency_lane_weights(tendency, scene.lane_map.n_lanes, cfg.weights.tendency_sigma)
-        plan = planner.plan(scene, Objective(lane_targets.target, weights), impact, lane_targets)
+        weights = self.lane_weights(tendency, scene)
+        plan = planner.plan(scene, Objective(lane_goals(scene, lane_targets, cfg), weights), impact, lane_targets)
         return Decision(plan.control, plan, tendency)
 
 
@@ -68,14 +111,8 @@ class MpcAgent:
         impact = planner.select(scene)
         m = scene.lane_map.n_lanes
         middle = (m - 1) // 2
-        # free-road progress: accelerate at the rate limit up to the desired speed, then hold it
-        v = max(scene.ego[SPEED], 0.0)
-        progress = 0.0
-        for _ in range(cfg.horizon):
-            v = min(v + cfg.accel_rate * cfg.dt, cfg.desired_speed)
-            progress += v * cfg.dt
         targets = np.zeros((m, 3))
-        targets[:, 0] = scene.ego[S] + progress
+        targets[:, 0] = scene.ego[S] + free_road_progress(scene.ego[SPEED], cfg)
         targets[:, 1] = scene.lane_map.centres
         weights = np.zeros(m)
         weights[middle] = 1.0

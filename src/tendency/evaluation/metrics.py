@@ -30,6 +30,9 @@ def aggregate(logs: list[EpisodeLog]) -> dict:
         "min_distance_m": float(min(gaps)) if gaps else float("nan"),
         "steps": int(sum(s["steps"] for s in summaries)),
         "time_in_lane": [float(np.mean(lanes == j)) for j in range(n_lanes)] if lanes.size else [],
+        # fraction of the steps outside lane changes within 1 m of a lane centre (EpisodeLog.lane_discipline)
+        "lane_keeping": _weighted(summaries, "lane_keeping", "lane_keeping_steps"),
+        "lane_changes": int(sum(s["lane_changes"] for s in summaries)),
         "mean_tendency": float(np.nanmean(tend)) if tend.size and np.isfinite(tend).any() else None,
         "planner": {
             "median_ms": pct(50),
@@ -45,3 +48,9 @@ def aggregate(logs: list[EpisodeLog]) -> dict:
         },
         "per_episode": summaries,
     }
+
+
+def _weighted(summaries: list[dict], key: str, weight: str) -> float:
+    pairs = [(s[key], s[weight]) for s in summaries if np.isfinite(s.get(key, np.nan))]
+    total = sum(n for _, n in pairs)
+    return float(sum(v * n for v, n in pairs) / total) if total else float("nan")

@@ -6,6 +6,8 @@ from dataclasses import dataclass, field
 from tendency.geometry import VehicleGeometry
 from tendency.prediction.idm import IdmParams
 
+LANE_GOALS = ("reach", "interaction")
+
 
 @dataclass(frozen=True)
 class CostWeights:
@@ -15,11 +17,12 @@ class CostWeights:
     terminal_scale_s: float = 5.0  # [m] longitudinal error that costs as much as ...
     terminal_scale_d: float = 0.7  # [m] ... this lateral error and ...
     terminal_scale_heading: float = 0.1  # [rad] ... this heading error
-    obstacle: float = 50.0  # R: weight of sum (1 / dist^2)^2 over selected vehicles and horizon
+    obstacle: float = 10.0  # R: weight of sum (1 / dist^2)^2 over selected vehicles and horizon (50 pushed the ego off its lane centre when passing; docs/design.md)
     input: float = 0.01  # R_u (paper Table), on [v / v_max, delta / delta_max]
     input_rate: float = 0.2  # R_du (paper Table), on increments normalised by their limits
     heading: float = 1.0  # small stage cost on (heading / 0.1 rad)^2 / N_p, damps lateral weaving
     tendency_sigma: float = 0.3  # sigma [lanes] of the Gaussian that turns the tendency into lane weights
+    lane_commitment: float = 0.2  # [lanes] hysteresis of the committed lane (0: the paper's continuous weights; docs/design.md)
     follow_slack: float = 1e4  # L1 penalty [1/m] of the relaxed following constraint (failure ladder rung 2)
     collision_slack: float = 1e5  # L1 penalty [1/m^2] of relaxed circle constraints (rung 2)
     relaxed_lane_keeping: float = 10.0  # rung 2 only: pull toward the ego's lane centre (yield rather than swerve)
@@ -46,6 +49,10 @@ class PlannerConfig:
     road_margin: float = 0.1  # [m] between the ego's box and the road edge
     desired_speed: float = 15.0  # v0 of the interaction model [m/s]
     idm: IdmParams = field(default_factory=IdmParams)
+    # How far ahead each lane's terminal target lies (docs/design.md, "Lane goals"): "interaction" = the IDM
+    # roll-out's end (paper Algorithm 1, s0 + v T behind the leader); "reach" = as far as the free road and the
+    # following constraint behind the leader's predicted position allow, never short of the IDM roll-out.
+    lane_goal: str = "reach"
     weights: CostWeights = field(default_factory=CostWeights)
     transcription: str = "multiple"  # "multiple" shooting (states are variables) or "single" (inputs only)
     hot_start: bool = True  # warm start from the shifted plan / interaction model with dual warm start
@@ -60,6 +67,10 @@ class PlannerConfig:
     def __post_init__(self) -> None:
         from tendency.errors import ConfigError
 
+        if self.lane_goal not in LANE_GOALS:
+            raise ConfigError(f"planner.lane_goal: '{self.lane_goal}'; allowed: {', '.join(LANE_GOALS)}")
+        if not 0 <= self.weights.lane_commitment < 0.5:
+            raise ConfigError(f"planner.weights.lane_commitment: must be in [0, 0.5) lanes, got {self.weights.lane_commitment}")
         if self.transcription not in ("multiple", "single"):
             raise ConfigError(f"planner.transcription: '{self.transcription}'; allowed: multiple, single")
         if not 1 <= self.control_horizon <= self.horizon:

@@ -24,3 +24,17 @@ def tendency_lane_weights(tendency: float, n_lanes: int, sigma: float = 0.3) -> 
     c = lane_coordinate(tendency, n_lanes)
     w = np.exp(-((c - np.arange(n_lanes)) ** 2) / (2.0 * sigma**2))
     return w / w.sum()
+
+
+def committed_lane(tendency: float, n_lanes: int, current: int, hysteresis: float) -> int:
+    """The lane a tendency commits the ego to, with hysteresis against ``current`` (the committed lane so far).
+
+    The lane coordinate ``c(eps)`` must pass the half-way point between lanes by ``hysteresis`` [lanes] before
+    the commitment moves to the nearest lane. Without it (``hysteresis = 0`` and the continuous weights of
+    :func:`tendency_lane_weights`) a tendency near a half-way point splits the terminal weight between two lanes
+    and the weighted terminal cost parks the car on the lane line between them (docs/design.md).
+    """
+    c = lane_coordinate(tendency, n_lanes)
+    if abs(c - current) <= 0.5 + hysteresis:
+        return int(current)
+    return int(np.clip(np.round(c), 0, n_lanes - 1))

@@ -61,6 +61,7 @@ class LaneTargets(NamedTuple):
     terminal_speed: np.ndarray  # (m,) [m/s]
     s_rollout: np.ndarray  # (m, N_p + 1): ego s over the roll-out per lane
     v_rollout: np.ndarray  # (m, N_p + 1): ego speed over the roll-out per lane
+    leader_s: np.ndarray | None = None  # (m,) the lane leader's predicted s at the end of the roll-out (inf: none)
 
 
 def rollout_lane_targets(
@@ -108,4 +109,6 @@ def rollout_lane_targets(
         s_hist[:, k + 1], v_hist[:, k + 1] = s, v
 
     target = np.stack([s_hist[:, -1], lanes.centres, np.zeros(m)], axis=1)
-    return LaneTargets(target=target, terminal_speed=v_hist[:, -1], s_rollout=s_hist, v_rollout=v_hist)
+    leader_s = np.where(has_front, front[:, S] + lead_speed * horizon * dt, np.inf)
+    return LaneTargets(target=target, terminal_speed=v_hist[:, -1], s_rollout=s_hist, v_rollout=v_hist,
+                       leader_s=leader_s)

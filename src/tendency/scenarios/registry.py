@@ -10,12 +10,16 @@ from tendency.errors import ConfigError
 from tendency.scenarios.config import ScenarioConfig, coerce_fields
 from tendency.scenarios.env import DrivingEnv
 
+PAPER_N_TRAFFIC = 20  # vehicles of the `paper` variant of dense-highway (calibration: docs/scenarios.md)
+
 
 @dataclass(frozen=True)
 class ScenarioSpec:
-    """A named scenario: what it is, its variants (the first is ``"default"``) and its gymnasium id.
+    """A named scenario: what it is, its variants and its gymnasium id.
 
-    ``settings[variant]`` are the ``ScenarioConfig`` fields that differ from the dataclass defaults.
+    The first variant is the one used when none is named: ``"default"`` (what a run asks for when it gives
+    no ``--variant``) stands for it. ``settings[variant]`` are the ``ScenarioConfig`` fields that differ
+    from the dataclass defaults.
     """
 
     name: str
@@ -24,11 +28,18 @@ class ScenarioSpec:
     env_id: str
     settings: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
 
-    def config(self, variant: str = "default", **overrides: Any) -> ScenarioConfig:
-        """The resolved config of one variant, with ``overrides`` applied."""
+    def resolve_variant(self, variant: str = "default") -> str:
+        """The variant's own name (``"default"`` is the first variant); an unknown one raises ``ConfigError``."""
+        if variant == "default" and variant not in self.variants:
+            return self.variants[0]
         if variant not in self.variants:
             raise ConfigError(f"unknown variant {variant!r} of scenario {self.name!r}; "
                               f"allowed: {', '.join(self.variants)}")
+        return variant
+
+    def config(self, variant: str = "default", **overrides: Any) -> ScenarioConfig:
+        """The resolved config of one variant, with ``overrides`` applied."""
+        variant = self.resolve_variant(variant)
         values = {**self.settings.get(variant, {}), **coerce_fields(overrides), "name": self.name, "variant": variant}
         return ScenarioConfig(**values)
 
@@ -37,6 +48,10 @@ class ScenarioSpec:
 # so a car at 10 m/s has ~5 s to change lane between rows; the blocked variant closes all three lanes.
 _WEAVE_ROWS = ((60.0, (1,)), (110.0, (1, 2)), (165.0, (0,)))
 _BLOCKED_ROWS = ((60.0, (1,)), (120.0, (0, 1, 2)))
+# The paper's traffic (Section VI): generated within 180 m ahead of the ego (and a little behind), desired
+# speeds 6-12 m/s, never re-spawned, so a good driver overtakes all of it. The vehicle count is calibrated on
+# the MPC baseline against the paper's 8.93 +- 1.74 m/s (docs/scenarios.md, "Calibration").
+_PAPER_TRAFFIC = dict(recycle=False, n_traffic=PAPER_N_TRAFFIC)
 _STATIC = dict(route_length=250.0, n_traffic=0, recycle=False, obstacle_jitter_m=2.0)
 
 SCENARIOS: dict[str, ScenarioSpec] = {
@@ -44,10 +59,11 @@ SCENARIOS: dict[str, ScenarioSpec] = {
     for spec in (
         ScenarioSpec(
             name="dense-highway",
-            description="Straight 3-lane road in dense IDM/MOBIL traffic (desired speeds 6-12 m/s), 80 s.",
-            variants=("default",),
+            description="Straight 3-lane road in dense IDM/MOBIL traffic (desired speeds 6-12 m/s), 80 s "
+                        "(paper: a finite flow spawned within 180 m ahead; congested: a pack re-spawned ahead).",
+            variants=("paper", "congested"),
             env_id="tendency/DenseHighway-v0",
-            settings={"default": {}},
+            settings={"paper": _PAPER_TRAFFIC, "congested": {}},
         ),
         ScenarioSpec(
             name="static-obstacles",
@@ -93,10 +109,9 @@ def make_scenario(name: str, variant: str = "default", *, duration_s: float | No
     spec = scenario_spec(name)
     if duration_s is not None:
         overrides["duration_s"] = duration_s
+    variant = spec.resolve_variant(variant)
     if config is None:
         resolved = spec.config(variant, **overrides)
     else:
-        if variant not in spec.variants:
-            spec.config(variant)  # raises the one-line ConfigError
         resolved = dataclasses.replace(config, name=name, variant=variant, **coerce_fields(overrides))
     return DrivingEnv(resolved, render_mode=render_mode)
