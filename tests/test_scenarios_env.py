@@ -279,7 +279,7 @@ def test_traffic__mobil_changes_lanes_both_ways():
 
 def test_recycling__keeps_traffic_ahead_dense_for_80_s_with_constant_speed_ego():
     # end_on_collision=False: a constant-speed ego would soon hit slower traffic; here it drives through.
-    env = make_scenario("dense-highway", end_on_collision=False)
+    env = make_scenario("dense-highway", "congested", end_on_collision=False)
     env.reset(seed=0)
     ids = env.unwrapped.scene.traffic_ids.copy()
 
@@ -298,6 +298,32 @@ def test_recycling__keeps_traffic_ahead_dense_for_80_s_with_constant_speed_ego()
     assert counts.min() >= 0.6 * start and abs(counts[400:].mean() - start) <= 0.25 * start
     np.testing.assert_array_equal(env.unwrapped.scene.traffic_ids, ids)  # ids stable through recycling
     assert info["traffic_crashes"] == 0
+
+
+def test_paper_variant__finite_flow_is_deterministic_and_never_respawned_ahead():
+    """`paper`: traffic spawned within 180 m ahead (40 m behind), never moved; same seed, same traffic."""
+    runs = []
+    for _ in range(2):
+        env = make_scenario("dense-highway", "paper", end_on_collision=False)
+        env.reset(seed=3)
+        scene = env.unwrapped.scene
+        rel = scene.traffic[:, 0] - scene.ego[0]
+        assert scene.traffic.shape[0] > 0 and rel.max() <= 180.0 and rel.min() >= -40.0
+        s_prev, jumps, track = scene.traffic[:, 0].copy(), 0, []
+        for _ in range(300):
+            env.step(np.array([14.0, 0.0], dtype=np.float32))
+            s_now = env.unwrapped.scene.traffic[:, 0]
+            jumps += int(np.sum(np.abs(s_now - s_prev) > 3.0))  # a re-spawn moves a car tens of metres at once
+            s_prev = s_now.copy()
+            track.append(s_now.copy())
+        assert jumps == 0
+        runs.append(np.array(track))
+    np.testing.assert_array_equal(runs[0], runs[1])
+
+
+def test_dense_highway__default_variant_is_paper():
+    assert make_scenario("dense-highway").config.variant == "paper"
+    assert make_scenario("dense-highway", "congested").config.recycle is True
 
 
 @pytest.mark.slow

@@ -17,6 +17,9 @@ class Decision:
     control: np.ndarray  # (2,) [v, delta_f] for the vehicle
     plan: PlanResult
     tendency: float  # nan for agents without one
+    # (2,) raw plant inputs [accel m/s^2, steering rad (left > 0)]: when set, run_episode drives the env with
+    # ``step_plant`` instead of ``step(control)`` (the end-to-end baseline; ``control`` is then its equivalent)
+    plant_input: np.ndarray | None = None
 
 
 class Agent(Protocol):

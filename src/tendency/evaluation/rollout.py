@@ -12,6 +12,10 @@ from tendency.perception.scene import SPEED
 from tendency.planning.nmpc import Rung
 
 
+LANE_CENTRE_TOLERANCE_M = 1.0  # [m] "on a lane centre" (the lane-discipline requirement)
+LANE_CHANGE_WINDOW_S = 3.0  # [s] either side of a lane crossing counts as "changing lane"
+
+
 def end_reason(info: dict, truncated: bool) -> str:
     """Why an episode ended, from the simulator's final ``info``."""
     return next((k for k in ("collided", "off_road", "route_end", "standstill") if info.get(k)),
@@ -29,6 +33,7 @@ class EpisodeLog:
 
     seed: int
     n_lanes: int = 3
+    lane_width: float = 3.5  # [m]; lane j's centre is at d = j * lane_width
     time: list[float] = field(default_factory=list)
     ego: list[np.ndarray] = field(default_factory=list)  # [s, d, heading, speed] before the step
     control: list[np.ndarray] = field(default_factory=list)  # [v, delta_f] applied
@@ -94,7 +99,31 @@ class EpisodeLog:
             "emergency_steps": int(sum(r == Rung.EMERGENCY for r in self.rung)),
             "failures": int(self.failures),
             "time_in_lane": [float(np.mean(np.array(self.lane) == j)) for j in range(self.n_lanes)] if self.lane else [],
+            **self.lane_discipline(),
         }
+
+    def lane_discipline(self, tolerance_m: float = LANE_CENTRE_TOLERANCE_M,
+                        window_s: float = LANE_CHANGE_WINDOW_S) -> dict:
+        """How well the ego keeps to lane centres outside lane changes.
+
+        A lane change is the stretch of ``window_s`` either side of a step where the ego's lane (nearest
+        centre) changes; ``lane_keeping`` is the fraction of the other steps with ``|d - lane centre| <=
+        tolerance_m``, ``lane_changes`` the number of lane crossings.
+        """
+        if not self.ego:
+            return {"lane_keeping": float("nan"), "lane_keeping_steps": 0, "lane_changes": 0}
+        d = np.array([e[1] for e in self.ego])
+        lane = np.array(self.lane)
+        off = np.abs(d - lane * self.lane_width)
+        crossings = np.flatnonzero(np.diff(lane) != 0) + 1
+        dt = float(np.median(np.diff(self.time))) if len(self.time) > 1 else 0.1
+        half = int(round(window_s / max(dt, 1e-9)))
+        changing = np.zeros(len(d), dtype=bool)
+        for k in crossings:
+            changing[max(k - half, 0): k + half + 1] = True
+        keeping = off[~changing] <= tolerance_m
+        return {"lane_keeping": float(np.mean(keeping)) if keeping.size else 1.0,
+                "lane_keeping_steps": int(keeping.size), "lane_changes": int(len(crossings))}
 
     def save(self, directory: pathlib.Path, index: int) -> None:
         """``episode_XXX.npz`` with every array, and ``episode_XXX.csv`` with the ego's per-step record."""
@@ -129,12 +158,17 @@ def run_episode(env, agent: Agent, seed: int, *, keep_traffic: bool = True) -> E
     env.reset(seed=seed)
     agent.reset()
     base = env.unwrapped
-    log = EpisodeLog(seed=seed, n_lanes=base.scene.lane_map.n_lanes)
+    log = EpisodeLog(seed=seed, n_lanes=base.scene.lane_map.n_lanes, lane_width=base.scene.lane_map.lane_width)
     while True:
         scene = base.scene
         decision = agent.act(scene)
         control = np.asarray(decision.control, dtype=np.float32)
-        _, _, terminated, truncated, info = env.step(control)
+        plant_input = getattr(decision, "plant_input", None)
+        if plant_input is None:
+            _, _, terminated, truncated, info = env.step(control)
+        else:  # raw plant inputs (the end-to-end baseline); wrappers do not forward step_plant
+            step_plant = getattr(env, "step_plant", None) or base.step_plant
+            _, _, terminated, truncated, info = step_plant(*(float(u) for u in plant_input))
         log.record(scene, decision, control, info, keep_traffic=keep_traffic)
         if terminated or truncated:
             log.finish(info, truncated)

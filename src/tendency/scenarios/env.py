@@ -6,6 +6,7 @@ The env owns what is backend-independent: action/observation spaces, the structu
 """
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import gymnasium as gym
@@ -16,6 +17,7 @@ from tendency.errors import ConfigError
 from tendency.perception.scene import D, HEADING, SPEED, LaneMap, Scene
 from tendency.collision import box_corners, boxes_overlap, min_box_distance
 from tendency.scenarios.config import ScenarioConfig
+from tendency.scenarios.control import bicycle_steering_for_plant
 from tendency.scenarios.highway import HighwaySimulator
 
 OBS_FEATURES = ("present", "s", "d", "heading", "speed")  # columns of each observation row
@@ -34,6 +36,9 @@ class DrivingEnv(gym.Env):
     Observation (float32, shape ``(1 + max_observed, 5)``): row 0 the ego ``[1, s, d, heading, speed]``,
     then the ``max_observed`` traffic vehicles nearest to the ego in the same layout, zero rows padded;
     absolute Frenet coordinates. The full structured scene is :attr:`scene`.
+
+    :meth:`step_plant` is the second way in: raw plant inputs ``(accel, steering)`` with no planner command
+    (the end-to-end baseline, :mod:`tendency.e2e`); both end a step the same way.
 
     Reward (placeholder): ego speed / ``v_max``.
     """
@@ -85,6 +90,26 @@ class DrivingEnv(gym.Env):
             raise ValueError(f"non-finite action {command!r}")
         command = np.clip(command, self.action_space.low, self.action_space.high)
         self._sim.apply_control(float(command[0]), float(command[1]))
+        return self._advance(command)
+
+    def step_plant(self, accel: float, steering: float) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """One step with raw plant inputs: acceleration [m/s^2] and the plant's steering angle [rad], positive
+        = turn left (see :meth:`HighwaySimulator.apply_plant_input` for the clipping). Same 5-tuple as
+        :meth:`step`; the scene's ``ego_control`` holds the equivalent ``[v, delta_f]`` (speed at the end of
+        the step, kinematic-bicycle angle with the same yaw rate)."""
+        if self._scene is None:
+            raise RuntimeError("call reset() before step_plant()")
+        if not (math.isfinite(accel) and math.isfinite(steering)):
+            raise ValueError(f"non-finite plant input accel={accel!r}, steering={steering!r}")
+        speed = float(self._scene.ego[SPEED])
+        accel, steering = self._sim.apply_plant_input(float(accel), float(steering))
+        c = self.config
+        command = np.array([speed + accel * c.dt,
+                            bicycle_steering_for_plant(steering, c.vehicle.wheelbase, c.vehicle.length)])
+        return self._advance(command)
+
+    def _advance(self, command: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        """Advance the simulator one policy step (plant inputs already set) and judge the new scene."""
         self._sim.advance()
         self._steps += 1
         c = self.config

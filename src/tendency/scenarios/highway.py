@@ -1,8 +1,9 @@
 """The highway-env adapter: builds and steps a highway-env road, and speaks Frenet numpy arrays.
 
 Everything specific to highway-env lives in this module; :class:`~tendency.scenarios.env.DrivingEnv`
-only sees :class:`HighwaySimulator`'s small interface (reset, apply_control, advance, states), so
-another backend (SUMO, CARLA) can replace it without touching the planner or the learner.
+only sees :class:`HighwaySimulator`'s small interface (reset, apply_control or apply_plant_input,
+advance, states), so another backend (SUMO, CARLA) can replace it without touching the planner or the
+learner.
 
 Frames. Our Frenet ``(s, d)`` has ``d`` positive to the left; highway-env's world frame has ``y``
 pointing to the right of the driving direction. The mapping is ``x = s``, ``y = -d``,
@@ -452,6 +453,21 @@ class HighwaySimulator:
         # Our heading is highway-env's negated, so is the steering angle.
         steering = -plant_steering_for_bicycle(delta_f, c.vehicle.wheelbase, ego.LENGTH)
         ego.act({"acceleration": accel, "steering": steering})
+
+    def apply_plant_input(self, accel: float, steering: float) -> tuple[float, float]:
+        """Set the ego's raw plant inputs for the next policy step (no planner command in between).
+
+        ``accel`` [m/s^2] is clipped to ``[-max_decel, max_accel]`` and, as a brake holds a car at a
+        standstill (no reverse gear), to ``>= -speed / dt``; ``steering`` [rad] is the plant's wheel angle
+        in our frame (positive = turn left), clipped to the angle with the same yaw rate as the bicycle's
+        ``max_steer``, and negated for highway-env. Returns the ``(accel, steering)`` applied, our frame.
+        """
+        c, ego = self.config, self.ego
+        accel = float(np.clip(accel, max(-c.max_decel, -max(ego.speed, 0.0) / c.dt), c.max_accel))
+        bound = plant_steering_for_bicycle(c.max_steer, c.vehicle.wheelbase, ego.LENGTH)
+        steering = float(np.clip(steering, -bound, bound))
+        ego.act({"acceleration": accel, "steering": -steering})
+        return accel, steering
 
     def advance(self) -> None:
         """One policy step: ``substeps`` physics steps, then recycling of far-away traffic."""

@@ -1,0 +1,228 @@
+"""``EndToEndEnv``: the SAC end-to-end baseline's environment (``sac-e2e``): no planner, no safety layer.
+
+Action ``[u_d, u_a]`` in ``[-1, 1]^2`` -> ``[d_s, a_x]`` (:class:`~tendency.e2e.config.E2EConfig`) -> a
+quintic local trajectory from the current state -> PID plant inputs -> one step of the scenario env through
+:meth:`~tendency.scenarios.env.DrivingEnv.step_plant`. The trajectory is re-planned every step (receding).
+Observation: :mod:`tendency.e2e.controller`. Collisions and road departures are not prevented: they end the
+episode with a penalty and are part of the baseline's result.
+
+Reward per step (weights in :class:`~tendency.e2e.config.E2EConfig`), ``r = r_speed + r_comfort + r_lane +
+r_collision + r_off_road``:
+
+- ``r_speed = speed_weight * v / v_max`` (``v`` after the step);
+- ``r_comfort = -jerk_weight * min((jerk / jerk_scale)^2, 1) - steer_rate_weight * min((steer_rate /
+  steer_rate_scale)^2, 1)``, ``jerk = (a_k - a_{k-1}) / dt`` of the plant acceleration [m/s^3] and
+  ``steer_rate = (delta_k - delta_{k-1}) / dt`` of the plant steering angle [rad/s] (both 0 before the
+  first step of an episode); each term lies in ``[-weight, 0]``;
+- ``r_lane = -lane_centre_weight * min((distance to the nearest lane centre / (lane_width / 2))^2, 1)``
+  (default weight 0: off);
+- ``r_collision = -collision_penalty`` on a step that ends in contact (the episode then ends unless the
+  scenario keeps going through collisions);
+- ``r_off_road = -off_road_penalty`` on the step that leaves the road (the episode ends).
+
+Episode seeds as in :class:`~tendency.learning.env.TendencyEnv`: ``reset(seed=k)`` restarts a schedule
+``SeedSequence([k, 2, episode])`` (stream 2: disjoint from the tendency learner's stream 1 and from the
+evaluation seeds); ``reset()`` takes the next one; ``seed_schedule`` fixes them explicitly.
+"""
+from __future__ import annotations
+
+import math
+import pickle
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from tendency.e2e.config import E2EConfig
+from tendency.e2e.controller import E2EController
+from tendency.evaluation.rollout import EpisodeLog, end_reason
+from tendency.perception.scene import D, SPEED
+
+E2E_SEED_STREAM = 2  # second word of the end-to-end baseline's training episodes' SeedSequence
+REWARD_TERMS = ("speed", "comfort", "lane", "collision", "off_road")
+
+
+@dataclass
+class _Episode:
+    """Running totals of the current episode."""
+
+    seed: int
+    started: float = field(default_factory=time.perf_counter)
+    steps: int = 0
+    ret: float = 0.0
+    speed_sum: float = 0.0
+    terms: dict[str, float] = field(default_factory=lambda: dict.fromkeys(REWARD_TERMS, 0.0))
+    min_gap_m: float = math.inf
+    collided: bool = False
+
+
+class EndToEndEnv(gym.Env):
+    """Gymnasium env of the end-to-end baseline (module doc): the policy drives the plant through PID loops.
+
+    Parameters
+    ----------
+    driving_env : a scenario env (:func:`tendency.scenarios.make_scenario`); ``.unwrapped`` must be a
+        :class:`~tendency.scenarios.env.DrivingEnv` (it provides ``scene``, ``config`` and ``step_plant``).
+    config : the baseline's settings (default :class:`E2EConfig`).
+    seed_schedule : explicit episode seeds (episode ``k`` uses ``seed_schedule[k]``, cycling).
+    record : keep an :class:`~tendency.evaluation.rollout.EpisodeLog` of every finished episode in
+        :attr:`episode_logs` (the same content :func:`~tendency.evaluation.rollout.run_episode` writes for
+        :class:`~tendency.e2e.agent.E2EAgent`).
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(self, driving_env: gym.Env, config: E2EConfig | None = None, *,
+                 seed_schedule: list[int] | None = None, record: bool = False, keep_traffic: bool = True) -> None:
+        self.driving_env = driving_env
+        self.config = config if config is not None else E2EConfig()
+        self.scenario = driving_env.unwrapped.config
+        self.controller = E2EController(self.config, self.scenario)
+        self.seed_schedule = list(seed_schedule) if seed_schedule is not None else None
+        self.record, self.keep_traffic = record, keep_traffic
+        self.n_lanes = self.scenario.n_lanes
+        self.feature_names = self.controller.observation_names
+        self.observation_space = self.controller.observation_space
+        self.action_space = self.controller.action_space
+        self.episode_logs: list[EpisodeLog] = []
+        self._base_seed: int | None = None
+        self._episode_index = 0
+        self._ep: _Episode | None = None
+        self._log: EpisodeLog | None = None
+        self._obs: np.ndarray | None = None
+
+    # --- gymnasium API -----------------------------------------------------------------------------
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
+              ) -> tuple[np.ndarray, dict[str, Any]]:
+        super().reset(seed=seed)
+        if seed is not None:
+            self._base_seed, self._episode_index = int(seed), 0
+        elif self._base_seed is None:
+            self._base_seed = int(self.np_random.integers(2**31 - 1))
+        ep_seed = self.episode_seed(self._episode_index)
+        self._episode_index += 1
+        self.driving_env.reset(seed=ep_seed)
+        self.controller.reset()
+        self._ep = _Episode(seed=ep_seed)
+        self._log = EpisodeLog(seed=ep_seed, n_lanes=self.n_lanes) if self.record else None
+        self._obs = self.controller.observe(self.driving_env.unwrapped.scene)
+        return self._obs.copy(), {"episode_seed": ep_seed}
+
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
+        if self._ep is None:
+            raise RuntimeError("call reset() before step()")
+        base = self.driving_env.unwrapped
+        scene = base.scene
+        tracker = self.controller.tracker
+        prev_accel, prev_steering = tracker.accel, tracker.steering
+        started = time.perf_counter()
+        ctl = self.controller.step(scene, action)
+        solve_ms = 1e3 * (time.perf_counter() - started)
+        _, _, terminated, truncated, env_info = base.step_plant(ctl.accel, ctl.steering)
+        new = base.scene
+        terms = self._reward_terms(new, env_info, ctl.accel - prev_accel, ctl.steering - prev_steering)
+        reward = float(sum(terms.values()))
+        self._obs = self.controller.observe(new)
+
+        ep = self._ep
+        ep.steps += 1
+        ep.ret += reward
+        ep.speed_sum += float(scene.ego[SPEED])
+        for k, v in terms.items():
+            ep.terms[k] += v
+        ep.min_gap_m = min(ep.min_gap_m, float(env_info.get("min_gap_m", math.inf)))
+        ep.collided |= bool(env_info.get("collided", False))
+        if self._log is not None:
+            decision = self.controller.decision(scene, ctl, solve_ms)
+            self._log.record(scene, decision, decision.control, env_info, keep_traffic=self.keep_traffic)
+        dt = self.scenario.dt
+        info: dict[str, Any] = {
+            **env_info,
+            **{f"reward_{k}": v for k, v in terms.items()},
+            "ego_speed": float(new.ego[SPEED]),
+            "target_d": ctl.target_d,
+            "accel_command": ctl.accel_command,
+            "accel": ctl.accel,
+            "steering": ctl.steering,
+            "jerk": (ctl.accel - prev_accel) / dt,
+            "steer_rate": (ctl.steering - prev_steering) / dt,
+            "lane": int(new.ego_lane),
+            # the planner-based learner's flags, for tools that read them (never a fallback). No wall times in
+            # info: same seed and actions must give the same info (gymnasium's check_env); the pipeline's time
+            # is in the recorded logs' solve_ms.
+            "fallback": False,
+            "emergency": False,
+        }
+        if terminated or truncated:
+            info["episode"] = {"r": ep.ret, "l": ep.steps, "t": round(time.perf_counter() - ep.started, 6)}
+            info["episode_summary"] = self._finish(env_info, truncated)
+        return self._obs.copy(), reward, bool(terminated), bool(truncated), info
+
+    # --- seeds and state ---------------------------------------------------------------------------
+    def episode_seed(self, index: int) -> int:
+        if self.seed_schedule:
+            return int(self.seed_schedule[index % len(self.seed_schedule)])
+        seq = np.random.SeedSequence([self._base_seed or 0, E2E_SEED_STREAM, index])
+        return int(seq.generate_state(1, dtype=np.uint32)[0])
+
+    def get_state(self) -> bytes:
+        """Everything that evolves during an episode, pickled: the simulator (traffic, its RNG), the tracker
+        (PID memories, last plant inputs) and this wrapper's bookkeeping. Restoring it mid-episode continues
+        bit-exactly."""
+        wrapper = {k: getattr(self, k) for k in ("_base_seed", "_episode_index", "_ep", "_log", "_obs",
+                                                  "episode_logs")}
+        wrapper["_np_random"] = self._np_random
+        return pickle.dumps({"driving_env": self.driving_env, "controller": self.controller, "wrapper": wrapper},
+                            protocol=pickle.HIGHEST_PROTOCOL)
+
+    def set_state(self, blob: bytes) -> None:
+        state = pickle.loads(blob)
+        self.driving_env = state["driving_env"]
+        self.controller = state["controller"]
+        for k, v in state["wrapper"].items():
+            setattr(self, k, v)
+
+    # --- internals ---------------------------------------------------------------------------------
+    def _reward_terms(self, scene, info: dict[str, Any], d_accel: float, d_steering: float) -> dict[str, float]:
+        """The reward's terms after a step (module doc), from the new scene, the env's flags and the inputs'
+        changes over the step."""
+        c, sc = self.config, self.scenario
+        jerk, steer_rate = d_accel / sc.dt, d_steering / sc.dt
+        comfort = -(c.jerk_weight * min((jerk / c.jerk_scale) ** 2, 1.0)
+                    + c.steer_rate_weight * min((steer_rate / c.steer_rate_scale) ** 2, 1.0))
+        lane = 0.0
+        if c.lane_centre_weight > 0:
+            off = float(np.min(np.abs(scene.lane_map.centres - scene.ego[D])))
+            lane = -c.lane_centre_weight * min((off / (0.5 * sc.lane_width)) ** 2, 1.0)
+        return {
+            "speed": c.speed_weight * float(scene.ego[SPEED]) / sc.v_max,
+            "comfort": comfort,
+            "lane": lane,
+            "collision": -c.collision_penalty if info.get("collided") else 0.0,
+            "off_road": -c.off_road_penalty if info.get("off_road") else 0.0,
+        }
+
+    def _finish(self, info: dict[str, Any], truncated: bool) -> dict[str, Any]:
+        ep = self._ep
+        reason = end_reason(info, truncated)
+        if self._log is not None:
+            self._log.finish(info, truncated)
+            self._log.collided = ep.collided
+            self.episode_logs.append(self._log)
+        n = max(ep.steps, 1)
+        return {
+            "seed": ep.seed,
+            "steps": ep.steps,
+            "return": ep.ret,
+            **{f"reward_{k}": v for k, v in ep.terms.items()},
+            "mean_speed_mps": ep.speed_sum / n,
+            "collided": ep.collided,
+            "off_road": bool(info.get("off_road", False)),
+            "completed": bool(info.get("completed", False)),
+            "end_reason": reason,
+            "fallbacks": 0,
+            "emergency_steps": 0,
+            "min_gap_m": ep.min_gap_m,
+        }
