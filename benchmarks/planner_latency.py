@@ -18,7 +18,7 @@ import time
 import numpy as np
 
 from tendency.evaluation.rollout import episode_seeds
-from tendency.evaluation.runner import planner_config_for
+from tendency.resolve import planner_limits_from
 from tendency.planning.nmpc import Objective, Rung, TendencyPlanner
 from tendency.planning.weights import tendency_lane_weights
 from tendency.scenarios import make_scenario
@@ -40,7 +40,7 @@ def main() -> int:
     args = ap.parse_args()
 
     env = make_scenario("dense-highway", duration_s=args.steps * 0.1)
-    cfg = planner_config_for(env.unwrapped.config)
+    cfg = planner_limits_from(env.unwrapped.config)
     fast = TendencyPlanner(cfg)
     naive = TendencyPlanner(dataclasses.replace(cfg, transcription="single", hot_start=False))
 

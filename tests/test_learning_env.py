@@ -6,7 +6,7 @@ import pytest
 from stable_baselines3.common.env_checker import check_env
 
 from tendency.agents import TendencyAgent
-from tendency.evaluation.runner import planner_config_for
+from tendency.resolve import planner_limits_from
 from tendency.learning.env import TendencyEnv
 from tendency.planning.weights import lane_tendency
 from tendency.scenarios import make_scenario
@@ -15,7 +15,7 @@ from tendency.scenarios import make_scenario
 @pytest.fixture(scope="module")
 def env():
     driving = make_scenario("dense-highway", duration_s=2.0)
-    agent = TendencyAgent(0.0, planner_config_for(driving.unwrapped.config))
+    agent = TendencyAgent(0.0, planner_limits_from(driving.unwrapped.config))
     return TendencyEnv(driving, agent, record=True)
 
 

@@ -13,8 +13,9 @@ from tendency.scenarios import SCENARIOS, DrivingEnv, ScenarioConfig, make_scena
 def test_registry__names_variants_and_ids():
     assert sorted(SCENARIOS) == ["cut-in", "dense-highway", "static-obstacles"]
     assert SCENARIOS["static-obstacles"].variants == ("default", "blocked")
+    assert SCENARIOS["dense-highway"].variants == ("paper", "congested")
     for name, spec in SCENARIOS.items():
-        assert spec.name == name and spec.variants[0] == "default"
+        assert spec.name == name and spec.resolve_variant("default") == spec.variants[0]
         assert "\n" not in spec.description and spec.description
         assert spec.env_id in gymnasium.registry
 

@@ -12,6 +12,7 @@ import pathlib
 import sys
 
 from tendency.errors import ConfigError, TendencyError
+from tendency.learning.learners import AGENTS, END_TO_END, TENDENCY
 
 EXIT_BAD_INPUT = 2
 
@@ -50,7 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("scenarios", help="list scenarios with one-line descriptions")
 
     ev = sub.add_parser("evaluate", help="evaluate an agent in a scenario")
-    ev.add_argument("--agent", required=True, choices=["mpc", "tendency"])
+    ev.add_argument("--agent", required=True, choices=["mpc", "tendency", END_TO_END])
     ev.add_argument("--scenario", required=True, help="scenario name (see `tendency scenarios`)")
     ev.add_argument("--variant", default="default", help="scenario variant (default: %(default)s)")
     ev.add_argument("--episodes", type=int, required=True, help="number of episodes (>= 1)")
@@ -67,7 +68,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="with --checkpoint: keep training the tendency network (SAC) while it drives")
     ev.add_argument("--out", type=pathlib.Path, required=True, help="new run directory")
 
-    tr = sub.add_parser("train", help="train the driving tendency network with SAC through the planner")
+    tr = sub.add_parser("train", help="train the driving tendency network with SAC through the planner "
+                                           "(or the end-to-end SAC baseline)")
+    tr.add_argument("--agent", default=None, choices=AGENTS,
+                    help=f"the learner (default: {TENDENCY}; {END_TO_END}: end-to-end SAC baseline, no planner)")
     tr.add_argument("--scenario", default=None, help="scenario name (see `tendency scenarios`)")
     tr.add_argument("--variant", default="default", help="scenario variant (default: %(default)s)")
     tr.add_argument("--steps", type=int, default=None, help="training steps per seed (default: 10000)")
@@ -143,19 +147,12 @@ def _scenarios() -> int:
 
 def _evaluate(args: argparse.Namespace) -> int:
     # --- validate everything before anything is written -------------------------------------------
-    from tendency.config import from_dict, read_yaml
-    from tendency.planning.config import PlannerConfig
-    from tendency.scenarios import SCENARIOS, ScenarioConfig, make_scenario
+    if args.agent == END_TO_END:
+        from tendency.learning.learners import end_to_end_unavailable
 
-    if args.scenario not in SCENARIOS:
-        raise ConfigError(f"--scenario: unknown scenario '{args.scenario}'; allowed: {', '.join(sorted(SCENARIOS))}")
-    variants = SCENARIOS[args.scenario].variants
-    if args.variant not in variants:
-        raise ConfigError(f"--variant: unknown variant '{args.variant}' of {args.scenario}; allowed: {', '.join(variants)}")
+        raise ConfigError(end_to_end_unavailable())  # seam: the e2e agent joins make_agent once integrated
     if args.episodes < 1:
         raise ConfigError(f"--episodes: must be >= 1, got {args.episodes}")
-    if args.duration is not None and args.duration <= 0:
-        raise ConfigError(f"--duration: must be > 0 seconds, got {args.duration}")
     if args.tendency is not None:
         if args.agent != "tendency":
             raise ConfigError("--tendency: only applies to --agent tendency")
@@ -169,29 +166,27 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.online and args.checkpoint is None:
         raise ConfigError("--online: needs --checkpoint (the network to keep training)")
 
-    from tendency.evaluation.runner import check_out_dir, evaluate, make_agent, planner_config_for
+    from tendency.evaluation.runner import check_out_dir, evaluate, make_agent
+    from tendency.resolve import read_config_sections, resolve_configs
+    from tendency.scenarios import make_scenario
 
     check_out_dir(args.out)
-    overrides = read_yaml(args.config) if args.config else {}
-    unknown = sorted(set(overrides) - {"planner", "scenario"})
-    if unknown:
-        raise ConfigError(f"config: unknown section '{unknown[0]}'; allowed: planner, scenario")
-    duration = {} if args.duration is None else {"duration_s": args.duration}
-    scenario_config = SCENARIOS[args.scenario].config(args.variant, **duration)
-    if overrides.get("scenario"):
-        scenario_config = from_dict(ScenarioConfig, overrides["scenario"], where="scenario", base=scenario_config)
-    env = make_scenario(args.scenario, args.variant, config=scenario_config)
-    planner_config = planner_config_for(scenario_config)
+    sections = read_config_sections(args.config) if args.config else {}
     learned = None
-    if args.checkpoint is not None:
+
+    def trained_planner(scenario_config) -> dict:
+        # Loads --checkpoint and checks it against the resolved scenario. The policy was trained through the
+        # checkpoint's planner, so its settings come before the config file's planner: section.
         from tendency.learning.policy import learned_tendency
 
-        # The policy was trained through the checkpoint's planner: its settings are the base here.
+        nonlocal learned
         learned = learned_tendency(args.checkpoint, scenario_config, online=args.online, seed=args.seed)
-        planner_config = from_dict(PlannerConfig, learned.planner_config, where="checkpoint planner_config",
-                                   base=planner_config)
-    if overrides.get("planner"):
-        planner_config = from_dict(PlannerConfig, overrides["planner"], where="planner", base=planner_config)
+        return learned.planner_config
+
+    configs = resolve_configs(args.scenario, args.variant, duration_s=args.duration, sections=sections,
+                              trained_planner=trained_planner if args.checkpoint is not None else None)
+    scenario_config, planner_config = configs.scenario_config, configs.planner_config
+    env = make_scenario(args.scenario, scenario_config.variant, config=scenario_config)
     agent = make_agent(args.agent, planner_config, scenario_config.n_lanes,
                        learned.source if learned is not None else args.tendency)
 
@@ -231,7 +226,8 @@ def _train(args: argparse.Namespace) -> int:
     if args.jobs < 1:
         raise ConfigError(f"--jobs: must be >= 1, got {args.jobs}")
     if args.resume is not None:
-        given = [f"--{n}" for n in ("scenario", "steps", "seeds", "config", "out") if getattr(args, n) is not None]
+        given = [f"--{n}" for n in ("agent", "scenario", "steps", "seeds", "config", "out")
+                 if getattr(args, n) is not None]
         if given:
             raise ConfigError(f"--resume: continues with the run's own settings; drop {given[0]}")
         out = args.resume
@@ -249,7 +245,8 @@ def _train(args: argparse.Namespace) -> int:
         overrides = read_training_file(args.config) if args.config else {}
         spec = training.resolve_run(scenario=args.scenario, variant=args.variant, steps=args.steps,
                                     seeds=tuple(args.seeds) if args.seeds is not None else (0,),
-                                    overrides=overrides, config_file=str(args.config) if args.config else None)
+                                    overrides=overrides, config_file=str(args.config) if args.config else None,
+                                    agent=args.agent or TENDENCY)
         out = args.out
         training.start_run(out, spec)
 
@@ -273,7 +270,7 @@ def _print_training(summaries: dict, out: pathlib.Path) -> None:
     for seed, s in sorted(summaries.items()):
         conv = s["steps_to_converge"]
         table.add_row(str(seed), str(s["steps"]), f"{s['wall_time_s'] / 60:.1f}", str(s["episodes"]),
-                      str(s["collisions"]), str(s["fallbacks"]), "-" if conv is None else str(conv),
+                      str(s["collisions"]), str(s.get("fallbacks", "-")), "-" if conv is None else str(conv),
                       "-" if s["plateau_return"] is None else f"{s['plateau_return']:.1f}")
     console = Console()
     console.print(table)

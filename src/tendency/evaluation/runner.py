@@ -1,7 +1,6 @@
 """``tendency evaluate``: run an agent for N episodes, write the run directory, return the metrics."""
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
 import pathlib
@@ -17,18 +16,9 @@ from tendency.errors import ConfigError
 from tendency.evaluation.metrics import aggregate
 from tendency.evaluation.rollout import EpisodeLog, episode_seeds, run_episode
 from tendency.planning.config import PlannerConfig
+from tendency.resolve import planner_limits_from as planner_config_for  # noqa: F401 - the old name
 
 log = logging.getLogger(__name__)
-
-
-def planner_config_for(scenario_config, base: PlannerConfig | None = None) -> PlannerConfig:
-    """The planner's limits follow the scenario's vehicle: desired speed, speed and steering bounds, dt."""
-    base = base or PlannerConfig()
-    return dataclasses.replace(
-        base, dt=scenario_config.dt, desired_speed=scenario_config.ego_desired_speed,
-        max_speed=scenario_config.v_max, max_steer=scenario_config.max_steer,
-        geometry=scenario_config.vehicle,
-    )
 
 
 def make_agent(name: str, planner_config: PlannerConfig, n_lanes: int,

@@ -12,11 +12,13 @@ import pathlib
 from dataclasses import dataclass, field
 from typing import Any
 
-from tendency.config import from_dict, read_yaml
+from tendency.config import from_dict
 from tendency.errors import ConfigError
+from tendency.resolve import SCENARIO_PLANNER_SECTIONS, read_config_sections
 
 LEARNING_SECTIONS = ("features", "reward", "sac", "training")
-OTHER_SECTIONS = ("planner", "scenario")
+OTHER_SECTIONS = SCENARIO_PLANNER_SECTIONS
+TRAINING_SECTIONS = LEARNING_SECTIONS + OTHER_SECTIONS  # what a training config file may hold
 OPEN_LANE_RULES = ("progress", "gap")
 
 
@@ -96,15 +98,7 @@ def learning_config_from(data: dict[str, Any] | None) -> LearningConfig:
 
 def read_training_file(path: str | pathlib.Path) -> dict[str, Any]:
     """Read a training config file; refuse unknown sections (one line naming the section)."""
-    data = read_yaml(path)
-    allowed = LEARNING_SECTIONS + OTHER_SECTIONS
-    unknown = sorted(set(data) - set(allowed))
-    if unknown:
-        raise ConfigError(f"config: unknown section '{unknown[0]}'; allowed: {', '.join(allowed)}")
-    for name, value in data.items():
-        if value is not None and not isinstance(value, dict):
-            raise ConfigError(f"config: section '{name}' must be a mapping of keys")
-    return data
+    return read_config_sections(path, TRAINING_SECTIONS)
 
 
 def _check(ok: bool, key: str, value: Any, why: str) -> None:

@@ -1,0 +1,88 @@
+"""The learners ``tendency train --agent`` trains, keyed by agent name, and what a learner provides.
+
+Everything around the learning algorithm is shared by every learner: the seed loop (``loop.py``), the
+SB3 callback, logging, checkpoints, signals, summaries and the process pool. A learner supplies only what
+differs: its environment, its SB3 model, and the per-step accounting of what its environment reports.
+
+The environment a learner builds is a gymnasium env with ``get_state() -> bytes`` / ``set_state(bytes)``
+(everything that evolves mid-episode, for bit-exact resume) whose step ``info`` may carry ``min_gap_m``
+and, on an episode's last step, ``episode_summary``: a flat dict with at least ``return``, ``steps`` and
+``collided`` (one row of ``episodes.csv``).
+"""
+from __future__ import annotations
+
+import importlib.util
+from collections.abc import Callable, Mapping
+from typing import TYPE_CHECKING, Any, Protocol
+
+from tendency.errors import ConfigError
+
+if TYPE_CHECKING:
+    from tendency.learning.run import RunSpec
+
+TENDENCY = "tendency"
+END_TO_END = "sac-e2e"
+AGENTS = (TENDENCY, END_TO_END)  # what --agent accepts (sac-e2e before its learner exists: the flag is stable)
+
+
+class StepAccounting(Protocol):
+    """A learner's bookkeeping inside the training callback, over its run totals (checkpointed)."""
+
+    def on_step(self, info: Mapping[str, Any]) -> None:
+        """One environment step's ``info``: update the run totals and the current log interval."""
+
+    def record(self, logger: Any) -> None:
+        """Write the log interval's metrics to the SB3 ``logger`` (one progress.csv row); start a new interval."""
+
+    def postfix(self) -> str:
+        """Progress-bar text after the shared ``ret .. | coll ..``, e.g. ``fb 2 | ms 4.1``."""
+
+    def summary(self) -> dict[str, Any]:
+        """The learner's entries of ``training_summary.json``, from the run totals."""
+
+
+class Learner(Protocol):
+    agent: str  # its key in LEARNERS, recorded in config.yaml and in every checkpoint
+    totals_type: type  # dataclass of the run totals its accounting keeps (JSON fields; saved in progress.json)
+
+    def observation_names(self, spec: RunSpec) -> tuple[str, ...]:
+        """The observation entries of ``spec``'s env; a checkpoint whose names differ is refused."""
+
+    def build_env(self, spec: RunSpec) -> Any:
+        """A fresh training env for ``spec`` (see the module docstring)."""
+
+    def make_model(self, vec_env: Any, spec: RunSpec, seed: int) -> Any:
+        """A new SB3 off-policy model on ``vec_env``."""
+
+    def load_model(self, data: bytes, vec_env: Any) -> Any:
+        """The model saved in a checkpoint (``model.save`` bytes), continuing on ``vec_env``."""
+
+    def accounting(self, totals: Any) -> StepAccounting:
+        """The per-step accounting over ``totals`` (an instance of ``totals_type``, fresh or restored)."""
+
+
+def _tendency_learner() -> Learner:
+    from tendency.learning.tendency_learner import TendencyLearner
+
+    return TendencyLearner()
+
+
+# Factories, imported on use (a learner brings in torch and its simulator stack). The end-to-end SAC
+# baseline joins here once tendency.e2e provides its learner:  LEARNERS[END_TO_END] = _end_to_end_learner
+LEARNERS: dict[str, Callable[[], Learner]] = {TENDENCY: _tendency_learner}
+
+
+def learner_for(agent: str) -> Learner:
+    """The learner of ``--agent``; an unknown or not yet available agent is a one-line ConfigError."""
+    if agent in LEARNERS:
+        return LEARNERS[agent]()
+    if agent == END_TO_END:
+        raise ConfigError(end_to_end_unavailable())
+    raise ConfigError(f"--agent: unknown agent '{agent}'; allowed: {', '.join(AGENTS)}")
+
+
+def end_to_end_unavailable() -> str:
+    """Why ``--agent sac-e2e`` cannot run yet (evaluate and train say the same)."""
+    if importlib.util.find_spec("tendency.e2e") is None:
+        return f"--agent {END_TO_END}: not available yet (the package tendency.e2e does not exist)"
+    return f"--agent {END_TO_END}: not available yet (tendency.e2e is not integrated with train/evaluate)"

@@ -1,0 +1,88 @@
+"""What a training run leaves besides checkpoints and SB3 logs: ``episodes.csv``, ``training_summary.json``
+per seed, and the learning curve over the seeds."""
+from __future__ import annotations
+
+import csv
+import json
+import os
+import pathlib
+from typing import Any
+
+import numpy as np
+
+from tendency.learning.curves import moving_average, plateau_and_convergence, write_learning_curve
+from tendency.learning.learners import StepAccounting
+from tendency.learning.progress import TrainingProgress
+from tendency.learning.run import RunSpec
+
+SUMMARY = "training_summary.json"
+
+CONVERGENCE_DEFINITION = ("first episode end step after which the moving-average return stays within "
+                          "tolerance * |plateau| of the plateau = mean moving average over the episodes "
+                          "ending in the last plateau_fraction of the steps")
+
+
+def training_summary(spec: RunSpec, seed: int, progress: TrainingProgress,
+                     accounting: StepAccounting) -> dict[str, Any]:
+    t = spec.learning.training
+    eps = progress.episodes
+    end_steps = np.array([e["end_step"] for e in eps], dtype=float)
+    returns = np.array([e["return"] for e in eps], dtype=float)
+    plateau, converge = plateau_and_convergence(end_steps, returns, total_steps=spec.total_steps,
+                                                window=t.moving_average_episodes,
+                                                plateau_fraction=t.plateau_fraction, tolerance=t.converge_tolerance)
+    ma = moving_average(returns, t.moving_average_episodes) if len(eps) else np.zeros(0)
+    wall = progress.wall_time_s
+    return {
+        "scenario": spec.scenario,
+        "variant": spec.variant,
+        "seed": seed,
+        "steps": progress.step,
+        "wall_time_s": round(wall, 2),
+        "steps_per_s": round(progress.step / wall, 2) if wall > 0 else None,
+        "episodes": len(eps),
+        "collisions": progress.collisions,
+        "min_gap_m": progress.min_gap_m,
+        **accounting.summary(),
+        "steps_to_converge": converge,
+        "plateau_return": rounded(plateau) if plateau is not None else None,
+        "convergence": {"moving_average_episodes": t.moving_average_episodes,
+                        "plateau_fraction": t.plateau_fraction, "tolerance": t.converge_tolerance,
+                        "definition": CONVERGENCE_DEFINITION},
+        "return_curve": [{"episode": e["episode"], "step": e["end_step"], "return": rounded(e["return"]),
+                          "moving_average": rounded(m), "length": e["steps"]} for e, m in zip(eps, ma)],
+    }
+
+
+def rounded(x: float) -> float:
+    return round(float(x), 4)
+
+
+def write_json_atomic(path: pathlib.Path, data: dict[str, Any]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2))
+    os.replace(tmp, path)
+
+
+def write_episodes_csv(seed_dir: pathlib.Path, episodes: list[dict[str, Any]]) -> None:
+    if not episodes:
+        return
+    tmp = seed_dir / "episodes.csv.tmp"
+    with tmp.open("w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(episodes[0]), extrasaction="ignore")
+        w.writeheader()
+        w.writerows(episodes)
+    os.replace(tmp, seed_dir / "episodes.csv")
+
+
+def write_run_curve(out: pathlib.Path, spec: RunSpec, summaries: dict[int, dict[str, Any]]) -> pathlib.Path | None:
+    curves = {}
+    for seed, s in summaries.items():
+        pts = s["return_curve"]
+        if pts:
+            curves[seed] = (np.array([p["step"] for p in pts]), np.array([p["moving_average"] for p in pts]))
+    if not curves:
+        return None
+    title = f"{spec.scenario}: average return in {len(curves)} run{'s' if len(curves) != 1 else ''}"
+    return write_learning_curve(out, curves, total_steps=spec.total_steps,
+                                every=spec.learning.training.log_every, title=title)

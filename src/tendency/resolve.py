@@ -1,0 +1,112 @@
+"""One way to resolve the settings of a run, shared by ``tendency evaluate`` and ``tendency train``.
+
+Merge order (a later step overrides an earlier one):
+
+1. the scenario variant's settings;
+2. the episode length (``--duration`` of evaluate, ``training.episode_duration_s`` of train);
+3. the config file's ``scenario:`` section;
+4. the planner limits derived from that vehicle (:func:`planner_limits_from`);
+5. the planner a checkpoint's policy was trained through, if a checkpoint is evaluated;
+6. the config file's ``planner:`` section.
+
+Nothing here writes files; every bad input is a one-line :class:`~tendency.errors.ConfigError` naming the
+flag or the dotted config key and what is allowed.
+"""
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+from collections.abc import Callable, Mapping
+from dataclasses import dataclass
+from typing import Any
+
+from tendency.config import from_dict, read_yaml
+from tendency.errors import ConfigError
+from tendency.planning.config import PlannerConfig
+
+# The config-file sections every command understands; train adds its learning sections.
+SCENARIO_PLANNER_SECTIONS = ("planner", "scenario")
+
+
+@dataclass(frozen=True)
+class ResolvedConfigs:
+    """The settings a run drives with: the world and ego vehicle, and the planner."""
+
+    scenario_config: Any  # ScenarioConfig (kept loose: importing the scenarios pulls in the simulator)
+    planner_config: PlannerConfig
+
+
+def check_sections(data: Mapping[str, Any], allowed: tuple[str, ...]) -> dict[str, Any]:
+    """``data`` (a config file's top level) if every section is known and a mapping."""
+    unknown = sorted(set(data) - set(allowed))
+    if unknown:
+        raise ConfigError(f"config: unknown section '{unknown[0]}'; allowed: {', '.join(allowed)}")
+    for name, value in data.items():
+        if value is not None and not isinstance(value, dict):
+            raise ConfigError(f"config: section '{name}' must be a mapping of keys")
+    return dict(data)
+
+
+def read_config_sections(path: str | pathlib.Path, allowed: tuple[str, ...] = SCENARIO_PLANNER_SECTIONS
+                         ) -> dict[str, Any]:
+    """Read the ``--config`` YAML file and check its sections against ``allowed``."""
+    return check_sections(read_yaml(path), allowed)
+
+
+def resolve_configs(scenario: str, variant: str = "default", *, duration_s: float | None = None,
+                    sections: Mapping[str, Any] | None = None,
+                    allowed_sections: tuple[str, ...] = SCENARIO_PLANNER_SECTIONS,
+                    trained_planner: Callable[[Any], Mapping[str, Any]] | None = None) -> ResolvedConfigs:
+    """Validate the scenario, variant, episode length and config sections; resolve both configs in the
+    module's merge order.
+
+    ``sections`` is the config file's content (``read_config_sections``); only its ``scenario`` and
+    ``planner`` sections are used here. ``trained_planner(scenario_config)`` returns the planner settings a
+    checkpoint's policy was trained through (it may load and check the checkpoint against the scenario).
+    """
+    sections = check_sections(sections or {}, allowed_sections)
+    scenario_config = resolve_scenario_config(scenario, variant, duration_s=duration_s,
+                                              overrides=sections.get("scenario"))
+    planner_config = planner_limits_from(scenario_config)
+    if trained_planner is not None:
+        planner_config = from_dict(PlannerConfig, dict(trained_planner(scenario_config)),
+                                   where="checkpoint planner_config", base=planner_config)
+    if sections.get("planner"):
+        planner_config = from_dict(PlannerConfig, sections["planner"], where="planner", base=planner_config)
+    return ResolvedConfigs(scenario_config=scenario_config, planner_config=planner_config)
+
+
+def resolve_scenario_config(scenario: str, variant: str = "default", *, duration_s: float | None = None,
+                            overrides: Mapping[str, Any] | None = None):
+    """Steps 1-3: the variant's ``ScenarioConfig`` with the episode length and the ``scenario:`` section."""
+    from tendency.scenarios import SCENARIOS, ScenarioConfig
+
+    if scenario not in SCENARIOS:
+        raise ConfigError(f"--scenario: unknown scenario '{scenario}'; allowed: {', '.join(sorted(SCENARIOS))}")
+    spec = SCENARIOS[scenario]
+    try:
+        variant = spec.resolve_variant(variant)  # "default" names the scenario's first variant
+    except ConfigError:
+        raise ConfigError(f"--variant: unknown variant '{variant}' of {scenario}; "
+                          f"allowed: {', '.join(spec.variants)}") from None
+    if duration_s is not None and not duration_s > 0:
+        raise ConfigError(f"--duration: must be > 0 seconds, got {duration_s}")
+    scenario_config = spec.config(variant, **({} if duration_s is None else {"duration_s": duration_s}))
+    if overrides:
+        scenario_config = from_dict(ScenarioConfig, dict(overrides), where="scenario", base=scenario_config)
+    return scenario_config
+
+
+def planner_limits_from(scenario_config, base: PlannerConfig | None = None) -> PlannerConfig:
+    """``base`` (default settings if None) with every limit the scenario's vehicle sets: the planner must
+    not plan what the plant cannot do (the plant clips speed changes to ``[-max_decel, max_accel] * dt``)."""
+    return dataclasses.replace(
+        base or PlannerConfig(),
+        dt=scenario_config.dt,
+        desired_speed=scenario_config.ego_desired_speed,
+        max_speed=scenario_config.v_max,
+        max_steer=scenario_config.max_steer,
+        geometry=scenario_config.vehicle,
+        accel_rate=scenario_config.max_accel,
+        emergency_decel=scenario_config.max_decel,
+    )
