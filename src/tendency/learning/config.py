@@ -13,10 +13,11 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from tendency.config import from_dict
+from tendency.e2e.config import E2EConfig
 from tendency.errors import ConfigError
 from tendency.resolve import SCENARIO_PLANNER_SECTIONS, read_config_sections
 
-LEARNING_SECTIONS = ("features", "reward", "sac", "training")
+LEARNING_SECTIONS = ("features", "reward", "sac", "training", "e2e")
 OTHER_SECTIONS = SCENARIO_PLANNER_SECTIONS
 TRAINING_SECTIONS = LEARNING_SECTIONS + OTHER_SECTIONS  # what a training config file may hold
 OPEN_LANE_RULES = ("progress", "gap")
@@ -87,6 +88,7 @@ class LearningConfig:
     reward: RewardConfig = field(default_factory=RewardConfig)
     sac: SacSettings = field(default_factory=SacSettings)
     training: TrainingSettings = field(default_factory=TrainingSettings)
+    e2e: E2EConfig = field(default_factory=E2EConfig)  # the end-to-end baseline's own settings (--agent sac-e2e)
 
 
 def learning_config_from(data: dict[str, Any] | None) -> LearningConfig:

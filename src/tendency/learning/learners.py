@@ -11,7 +11,6 @@ and, on an episode's last step, ``episode_summary``: a flat dict with at least `
 """
 from __future__ import annotations
 
-import importlib.util
 from collections.abc import Callable, Mapping
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -22,7 +21,7 @@ if TYPE_CHECKING:
 
 TENDENCY = "tendency"
 END_TO_END = "sac-e2e"
-AGENTS = (TENDENCY, END_TO_END)  # what --agent accepts (sac-e2e before its learner exists: the flag is stable)
+AGENTS = (TENDENCY, END_TO_END)  # what --agent accepts
 
 
 class StepAccounting(Protocol):
@@ -67,22 +66,18 @@ def _tendency_learner() -> Learner:
     return TendencyLearner()
 
 
-# Factories, imported on use (a learner brings in torch and its simulator stack). The end-to-end SAC
-# baseline joins here once tendency.e2e provides its learner:  LEARNERS[END_TO_END] = _end_to_end_learner
-LEARNERS: dict[str, Callable[[], Learner]] = {TENDENCY: _tendency_learner}
+def _end_to_end_learner() -> Learner:
+    from tendency.learning.e2e_learner import EndToEndLearner
+
+    return EndToEndLearner()
+
+
+# Factories, imported on use (a learner brings in torch and its simulator stack).
+LEARNERS: dict[str, Callable[[], Learner]] = {TENDENCY: _tendency_learner, END_TO_END: _end_to_end_learner}
 
 
 def learner_for(agent: str) -> Learner:
-    """The learner of ``--agent``; an unknown or not yet available agent is a one-line ConfigError."""
+    """The learner of ``--agent``; an unknown agent is a one-line ConfigError."""
     if agent in LEARNERS:
         return LEARNERS[agent]()
-    if agent == END_TO_END:
-        raise ConfigError(end_to_end_unavailable())
     raise ConfigError(f"--agent: unknown agent '{agent}'; allowed: {', '.join(AGENTS)}")
-
-
-def end_to_end_unavailable() -> str:
-    """Why ``--agent sac-e2e`` cannot run yet (evaluate and train say the same)."""
-    if importlib.util.find_spec("tendency.e2e") is None:
-        return f"--agent {END_TO_END}: not available yet (the package tendency.e2e does not exist)"
-    return f"--agent {END_TO_END}: not available yet (tendency.e2e is not integrated with train/evaluate)"

@@ -16,6 +16,7 @@ from tendency.learning.progress import TrainingProgress
 from tendency.learning.run import RunSpec
 
 SUMMARY = "training_summary.json"
+COLLISION_BLOCK_STEPS = 10_000  # [steps] block of collisions_per_10k_steps
 
 CONVERGENCE_DEFINITION = ("first episode end step after which the moving-average return stays within "
                           "tolerance * |plateau| of the plateau = mean moving average over the episodes "
@@ -42,6 +43,9 @@ def training_summary(spec: RunSpec, seed: int, progress: TrainingProgress,
         "steps_per_s": round(progress.step / wall, 2) if wall > 0 else None,
         "episodes": len(eps),
         "collisions": progress.collisions,
+        # training episodes that ended in a collision, per block of 10 000 steps (by the episode's end step)
+        "collisions_per_10k_steps": collisions_per_block(eps, progress.step, COLLISION_BLOCK_STEPS),
+        "wall_time_per_100k_steps_min": round(wall / progress.step * 1e5 / 60, 1) if progress.step else None,
         "min_gap_m": progress.min_gap_m,
         **accounting.summary(),
         "steps_to_converge": converge,
@@ -52,6 +56,15 @@ def training_summary(spec: RunSpec, seed: int, progress: TrainingProgress,
         "return_curve": [{"episode": e["episode"], "step": e["end_step"], "return": rounded(e["return"]),
                           "moving_average": rounded(m), "length": e["steps"]} for e, m in zip(eps, ma)],
     }
+
+
+def collisions_per_block(episodes: list[dict[str, Any]], steps: int, block: int) -> list[int]:
+    """Collided training episodes in each block of ``block`` steps, by the step the episode ended at."""
+    counts = [0] * max(-(-steps // block), 1)
+    for e in episodes:
+        if e.get("collided"):
+            counts[min((int(e["end_step"]) - 1) // block, len(counts) - 1)] += 1
+    return counts
 
 
 def rounded(x: float) -> float:

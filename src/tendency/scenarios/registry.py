@@ -10,7 +10,7 @@ from tendency.errors import ConfigError
 from tendency.scenarios.config import ScenarioConfig, coerce_fields
 from tendency.scenarios.env import DrivingEnv
 
-PAPER_N_TRAFFIC = 20  # vehicles of the `paper` variant of dense-highway (calibration: docs/scenarios.md)
+PAPER_N_TRAFFIC = 16  # vehicles of the `paper` variant of dense-highway (calibration: docs/scenarios.md)
 
 
 @dataclass(frozen=True)
