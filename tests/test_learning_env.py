@@ -25,7 +25,7 @@ def test_tendency_env__passes_check_env(env):
 
 def test_tendency_env__spaces_and_info(env):
     assert env.action_space.shape == (1,) and env.action_space.low[0] == -1 and env.action_space.high[0] == 1
-    assert env.observation_space.shape == (10,)  # D, L per lane + relative speeds per lane + ego speed
+    assert env.observation_space.shape == (13,)  # D, L per lane + relative speeds per lane + ego speed + progress per lane
     obs, info = env.reset(seed=3)
     assert env.observation_space.contains(obs) and "episode_seed" in info
     obs, reward, terminated, truncated, info = env.step(np.array([0.5], dtype=np.float32))

@@ -16,7 +16,7 @@ from tendency.perception.selection import select_potential_impact
 L_VEH, V_MAX = 5.0, 20.0
 
 
-PAPER_STATE = FeatureConfig(ego_speed=False, relative_speeds=False)  # s^eps = [D_1, L_1, ..., D_m, L_m]
+PAPER_STATE = FeatureConfig(ego_speed=False, relative_speeds=False, interaction_progress=False)  # s^eps = [D_1, L_1, ..., D_m, L_m]
 
 
 def features_of(scene, config=PAPER_STATE):
@@ -50,13 +50,27 @@ def test_features__car_alongside_reads_zero_gap_and_far_cars_saturate():
 
 
 def test_features__extras_are_named_bounded_and_ordered():
-    cfg = FeatureConfig(ego_speed=True, relative_speeds=True)
+    cfg = FeatureConfig(ego_speed=True, relative_speeds=True, interaction_progress=False)
     assert feature_names(3, cfg) == ("D_0", "L_0", "D_1", "L_1", "D_2", "L_2", "V_0", "V_1", "V_2", "ego_speed")
     scene = make_scene([0, 3.5, 0, 10], [[30, 0, 0, 6], [40, 3.5, 0, 40]])
     obs, _ = features_of(scene, cfg)
     np.testing.assert_allclose(obs[6:], [-0.2, 1.0, 1.0, 0.5], atol=1e-6)  # (6-10)/20, clipped 30/20, free lane, 10/20
     low, high = feature_bounds(3, cfg)
     assert obs.shape == low.shape and np.all(obs >= low) and np.all(obs <= high)
+
+
+def test_features__interaction_progress_is_relative_to_the_own_lane_and_clipped():
+    cfg = FeatureConfig()  # the default state: every extra, progress last
+    assert feature_names(3, cfg)[-3:] == ("P_0", "P_1", "P_2")
+    scene = make_scene([0, 3.5, 0, 10], [[30, 0, 0, 6], [40, 3.5, 0, 12]])
+    impact = select_potential_impact(scene)
+    progress = np.array([50.0, 70.0, 200.0])  # right lane 20 m behind the own lane, left lane far ahead
+    obs = tendency_features(scene, impact, cfg, vehicle_length=L_VEH, v_max=V_MAX, progress=progress)
+    np.testing.assert_allclose(obs[-3:], [-20.0 / cfg.progress_scale_m, 0.0, 1.0], atol=1e-6)
+    low, high = feature_bounds(3, cfg)
+    assert obs.shape == low.shape and np.all(obs >= low) and np.all(obs <= high)
+    with pytest.raises(ValueError, match="progress"):
+        tendency_features(scene, impact, cfg, vehicle_length=L_VEH, v_max=V_MAX)
 
 
 # --- reward terms -----------------------------------------------------------------------------------

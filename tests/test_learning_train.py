@@ -1,7 +1,6 @@
 """SAC training through the planner: smoke run, logs, checkpoints, save/load, interrupt/resume, CLI errors."""
 from __future__ import annotations
 
-import csv
 import io
 import json
 import os
@@ -22,10 +21,9 @@ from tendency.errors import ConfigError
 from tendency.learning import checkpoint as ckpt
 from tendency.learning.policy import load_model, resolve_checkpoint
 from tendency.learning.train import RunSpec, resolve_run, start_run, train_seed
+from training_helpers import TINY, rewrite_meta, rows
 
 STEPS = 160
-TINY = {"training": {"episode_duration_s": 4.0, "checkpoint_every": 80, "log_every": 20},
-        "sac": {"learning_starts": 40, "batch_size": 32, "buffer_size": 1000}}
 
 
 @pytest.fixture(scope="module")
@@ -42,11 +40,6 @@ def smoke(tmp_path_factory, spec):
     return out, summary
 
 
-def _rows(path):
-    with path.open(newline="") as fh:
-        return list(csv.DictReader(fh))
-
-
 def test_train__smoke_run_writes_logs_checkpoint_and_summary(smoke):
     out, summary = smoke
     seed_dir = out / "seed_0"
@@ -54,20 +47,20 @@ def test_train__smoke_run_writes_logs_checkpoint_and_summary(smoke):
     for key in ("wall_time_s", "fallbacks", "steps_to_converge", "plateau_return", "return_curve"):
         assert key in summary
     assert json.loads((seed_dir / "training_summary.json").read_text()) == summary
-    rows = _rows(seed_dir / "progress.csv")
-    assert [int(r["time/total_timesteps"]) for r in rows] == list(range(20, STEPS + 1, 20))
+    logged = rows(seed_dir / "progress.csv")
+    assert [int(r["time/total_timesteps"]) for r in logged] == list(range(20, STEPS + 1, 20))
     for key in ("rollout/ep_rew_mean", "train/critic_loss", "train/actor_loss", "train/ent_coef",
                 "safety/collisions", "safety/fallbacks", "safety/emergency_steps", "safety/min_gap_m",
                 "time/planner_ms", "time/steps_per_s"):
-        assert key in rows[-1], key
-    assert np.isfinite(float(rows[-1]["train/critic_loss"])) and np.isfinite(float(rows[-1]["train/actor_loss"]))
+        assert key in logged[-1], key
+    assert np.isfinite(float(logged[-1]["train/critic_loss"])) and np.isfinite(float(logged[-1]["train/actor_loss"]))
     assert list((seed_dir / "tb").glob("events.out.tfevents.*"))
     with zipfile.ZipFile(seed_dir / ckpt.FILENAME) as zf:
         assert set(zf.namelist()) >= {"meta.json", "model.zip", "replay_buffer.pkl", "env_state.pkl", "rng.pkl"}
     meta = ckpt.read_meta(seed_dir / ckpt.FILENAME)
-    assert meta["step"] == STEPS and meta["scenario"] == "dense-highway" and len(meta["feature_names"]) == 10
+    assert meta["step"] == STEPS and meta["scenario"] == "dense-highway" and len(meta["feature_names"]) == 13
     assert not list(seed_dir.glob("*.tmp"))
-    assert len(_rows(seed_dir / "episodes.csv")) == 4
+    assert len(rows(seed_dir / "episodes.csv")) == 4
 
 
 def test_train__save_load_gives_the_same_actions(smoke):
@@ -96,7 +89,7 @@ def test_train__interrupt_then_resume_matches_the_uninterrupted_run(smoke, spec,
     a = load_model(resolve_checkpoint(ref_dir), scenario="dense-highway", n_lanes=3)[0].policy.state_dict()
     b = load_model(resolve_checkpoint(seed_dir), scenario="dense-highway", n_lanes=3)[0].policy.state_dict()
     assert all(torch.equal(a[k], b[k]) for k in a)
-    steps = [int(r["time/total_timesteps"]) for r in _rows(seed_dir / "progress.csv")]
+    steps = [int(r["time/total_timesteps"]) for r in rows(seed_dir / "progress.csv")]
     assert steps == list(range(20, STEPS + 1, 20))  # no duplicated rows after the resume
 
 
@@ -143,15 +136,6 @@ def test_cli_evaluate__online_keeps_training(smoke, tmp_path):
     assert m["checkpoint"]["online"] and m["checkpoint"]["online_updates"] == 9  # 10 steps, first has no predecessor
 
 
-def _rewrite_meta(src, dst, **changes):
-    with zipfile.ZipFile(src) as zin, zipfile.ZipFile(dst, "w") as zout:
-        for name in zin.namelist():
-            data = zin.read(name)
-            if name == "meta.json":
-                data = json.dumps({**json.loads(data), **changes}).encode()
-            zout.writestr(name, data)
-
-
 @pytest.mark.parametrize("case,needle", [
     ("missing", "does not exist"),
     ("empty_dir", "no checkpoint.zip"),
@@ -169,7 +153,7 @@ def test_cli_evaluate__bad_checkpoint_is_one_line_exit_2(smoke, tmp_path, capsys
         data = good.read_bytes()
         (target / ckpt.FILENAME).write_bytes(data[: len(data) // 2])
     elif case == "features":
-        _rewrite_meta(good, target / ckpt.FILENAME, feature_names=["D_0", "L_0", "D_1", "L_1", "D_2", "L_2", "ego_speed"])
+        rewrite_meta(good, target / ckpt.FILENAME, feature_names=["D_0", "L_0", "D_1", "L_1", "D_2", "L_2", "ego_speed"])
     elif case == "scenario":
         shutil.copy(good, target / ckpt.FILENAME)
         scenario = "cut-in"
@@ -255,7 +239,7 @@ def test_resolve_checkpoint__picks_best_plateau_seed(tmp_path, smoke):
     for seed, plateau in ((0, 10.0), (1, 30.0), (2, 20.0)):
         d = tmp_path / f"seed_{seed}"
         d.mkdir()
-        _rewrite_meta(smoke[0] / "seed_0" / ckpt.FILENAME, d / ckpt.FILENAME, seed=seed)
+        rewrite_meta(smoke[0] / "seed_0" / ckpt.FILENAME, d / ckpt.FILENAME, seed=seed)
         (d / "training_summary.json").write_text(json.dumps({"plateau_return": plateau}))
     chosen = resolve_checkpoint(tmp_path)
     assert chosen.seed == 1 and "best plateau" in chosen.selection

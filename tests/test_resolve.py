@@ -79,18 +79,6 @@ def test_run_spec__config_yaml_without_agent_is_the_tendency_learner():
     assert RunSpec.from_yaml_dict(data, "config.yaml") == spec
 
 
-@pytest.mark.parametrize("command", ["evaluate", "train"])
-def test_cli__sac_e2e_is_refused_until_integrated(tmp_path, capsys, command):
-    out = tmp_path / "out"
-    argv = [command, "--agent", "sac-e2e", "--scenario", "dense-highway", "--out", str(out)]
-    if command == "evaluate":
-        argv += ["--episodes", "1", "--seed", "0"]
-    assert main(argv) == 2
-    err = capsys.readouterr().err.strip()
-    assert len(err.splitlines()) == 1 and "sac-e2e: not available yet" in err, err
-    assert not out.exists()
-
-
 def test_cli_train__unknown_agent_lists_the_learners(capsys):
     with pytest.raises(SystemExit) as exc:
         main(["train", "--agent", "ppo", "--scenario", "dense-highway", "--out", "x"])

@@ -105,7 +105,7 @@ def test_determinism__same_seed_and_actions_give_identical_observations():
 # --- spawning -------------------------------------------------------------------------------------
 @pytest.mark.parametrize("seed", [0, 1, 2, 3])
 def test_reset__dense_traffic_in_window_with_desired_speeds_and_safe_gaps(seed):
-    env = make_scenario("dense-highway")
+    env = make_scenario("dense-highway", "congested")  # 20 vehicles asked for (`paper`: 16)
     env.reset(seed=seed)
     scene, sim, c = env.unwrapped.scene, env.unwrapped._sim, env.unwrapped.config
     lane_map = scene.lane_map

@@ -1,4 +1,4 @@
-"""Command-line interface: ``tendency scenarios | evaluate | train | compare | plot``.
+"""Command-line interface: ``tendency scenarios | evaluate | train | export-model | compare | plot``.
 
 Bad input never produces a traceback: one line on stderr naming the problem and the allowed values,
 exit code 2, and nothing already on disk is touched.
@@ -12,6 +12,7 @@ import pathlib
 import sys
 
 from tendency.errors import ConfigError, TendencyError
+from tendency.evaluation.agents import EVALUATED_AGENTS
 from tendency.learning.learners import AGENTS, END_TO_END, TENDENCY
 
 EXIT_BAD_INPUT = 2
@@ -51,7 +52,7 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("scenarios", help="list scenarios with one-line descriptions")
 
     ev = sub.add_parser("evaluate", help="evaluate an agent in a scenario")
-    ev.add_argument("--agent", required=True, choices=["mpc", "tendency", END_TO_END])
+    ev.add_argument("--agent", required=True, choices=EVALUATED_AGENTS)
     ev.add_argument("--scenario", required=True, help="scenario name (see `tendency scenarios`)")
     ev.add_argument("--variant", default="default", help="scenario variant (default: %(default)s)")
     ev.add_argument("--episodes", type=int, required=True, help="number of episodes (>= 1)")
@@ -63,9 +64,12 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--config", type=pathlib.Path, default=None,
                     help="YAML with optional `planner:` and `scenario:` sections overriding defaults")
     ev.add_argument("--checkpoint", type=pathlib.Path, default=None,
-                    help="learned tendency (--agent tendency): a training run DIR (best seed) or DIR/seed_K")
+                    help=f"trained policy (--agent {TENDENCY} or {END_TO_END}): a training run DIR (best seed), "
+                         "DIR/seed_K, a checkpoint file or an exported model (models/NAME); default: the shipped "
+                         "model of the scenario and variant")
     ev.add_argument("--online", action="store_true",
-                    help="with --checkpoint: keep training the tendency network (SAC) while it drives")
+                    help="keep training the tendency network (SAC) while it drives; from an exported model "
+                         "with an empty replay buffer")
     ev.add_argument("--out", type=pathlib.Path, required=True, help="new run directory")
 
     tr = sub.add_parser("train", help="train the driving tendency network with SAC through the planner "
@@ -82,6 +86,11 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--out", type=pathlib.Path, default=None, help="new run directory")
     tr.add_argument("--resume", type=pathlib.Path, default=None, metavar="DIR",
                     help="continue the run in DIR from its last checkpoints")
+    ex = sub.add_parser("export-model", help="write a training run's policy as a model directory "
+                                             "(policy.zip + training_summary.json) for --checkpoint")
+    ex.add_argument("run", type=pathlib.Path, metavar="RUN_DIR[/seed_K]",
+                    help="a training run (its best seed by plateau return), a seed directory or a checkpoint file")
+    ex.add_argument("--out", type=pathlib.Path, required=True, help="new model directory, e.g. models/NAME")
     cp = sub.add_parser("compare", help="evaluation runs against a baseline, paired episode by episode")
     cp.add_argument("runs", type=pathlib.Path, nargs="+", help="`tendency evaluate` run directories")
     cp.add_argument("--baseline", type=pathlib.Path, required=True, help="the run the others are compared with")
@@ -104,6 +113,8 @@ def main(argv: list[str] | None = None) -> int:
             return _evaluate(args)
         if args.command == "train":
             return _train(args)
+        if args.command == "export-model":
+            return _export_model(args)
         if args.command == "plot":
             return _plot(args)
         if args.command == "compare":
@@ -147,57 +158,26 @@ def _scenarios() -> int:
 
 def _evaluate(args: argparse.Namespace) -> int:
     # --- validate everything before anything is written -------------------------------------------
-    if args.agent == END_TO_END:
-        from tendency.learning.learners import end_to_end_unavailable
-
-        raise ConfigError(end_to_end_unavailable())  # seam: the e2e agent joins make_agent once integrated
-    if args.episodes < 1:
-        raise ConfigError(f"--episodes: must be >= 1, got {args.episodes}")
-    if args.tendency is not None:
-        if args.agent != "tendency":
-            raise ConfigError("--tendency: only applies to --agent tendency")
-        if args.tendency != "greedy" and not -1.0 <= args.tendency <= 1.0:
-            raise ConfigError(f"--tendency: must be in [-1, 1] or 'greedy', got {args.tendency}")
-    if args.checkpoint is not None:
-        if args.agent != "tendency":
-            raise ConfigError("--checkpoint: only applies to --agent tendency")
-        if args.tendency is not None:
-            raise ConfigError("--checkpoint: give either --tendency or --checkpoint, not both")
-    if args.online and args.checkpoint is None:
-        raise ConfigError("--online: needs --checkpoint (the network to keep training)")
-
-    from tendency.evaluation.runner import check_out_dir, evaluate, make_agent
-    from tendency.resolve import read_config_sections, resolve_configs
+    from tendency.evaluation.agents import AgentFlags, evaluation_agent
+    from tendency.evaluation.runner import check_out_dir, evaluate
+    from tendency.resolve import read_config_sections
     from tendency.scenarios import make_scenario
 
+    if args.episodes < 1:
+        raise ConfigError(f"--episodes: must be >= 1, got {args.episodes}")
     check_out_dir(args.out)
-    sections = read_config_sections(args.config) if args.config else {}
-    learned = None
-
-    def trained_planner(scenario_config) -> dict:
-        # Loads --checkpoint and checks it against the resolved scenario. The policy was trained through the
-        # checkpoint's planner, so its settings come before the config file's planner: section.
-        from tendency.learning.policy import learned_tendency
-
-        nonlocal learned
-        learned = learned_tendency(args.checkpoint, scenario_config, online=args.online, seed=args.seed)
-        return learned.planner_config
-
-    configs = resolve_configs(args.scenario, args.variant, duration_s=args.duration, sections=sections,
-                              trained_planner=trained_planner if args.checkpoint is not None else None)
-    scenario_config, planner_config = configs.scenario_config, configs.planner_config
+    flags = AgentFlags(agent=args.agent, tendency=args.tendency, checkpoint=args.checkpoint, online=args.online,
+                       seed=args.seed)
+    setup = evaluation_agent(flags, scenario=args.scenario, variant=args.variant, duration_s=args.duration,
+                             sections=read_config_sections(args.config) if args.config else {})
+    for note in setup.notes:
+        print(f"tendency: note: {note}", file=sys.stderr)
+    scenario_config = setup.scenario_config
     env = make_scenario(args.scenario, scenario_config.variant, config=scenario_config)
-    agent = make_agent(args.agent, planner_config, scenario_config.n_lanes,
-                       learned.source if learned is not None else args.tendency)
 
     # --- run ----------------------------------------------------------------------------------------
     from tqdm import tqdm
 
-    extra = {"tendency": args.tendency if args.tendency is not None else (0.0 if args.agent == "tendency" else None),
-             "config_file": str(args.config) if args.config else None}
-    if learned is not None:
-        extra["tendency"] = "learned (online)" if args.online else "learned"
-        extra["checkpoint"] = learned.record()
     bar = tqdm(total=args.episodes, desc=f"{args.agent} on {args.scenario}", unit="ep", file=sys.stderr,
                disable=None, leave=False)
 
@@ -206,16 +186,26 @@ def _evaluate(args: argparse.Namespace) -> int:
         bar.set_postfix(collided=s["collided"], speed=f"{s['mean_speed_mps']:.2f}", fallbacks=s["fallbacks"])
         bar.update()
 
-    metrics = evaluate(agent=agent, env=env, scenario_config=scenario_config, planner_config=planner_config,
-                       episodes=args.episodes, seed=args.seed, out=args.out, extra_config=extra,
-                       on_episode=on_episode)
+    extra = {**setup.config_entries(), "config_file": str(args.config) if args.config else None}
+    metrics = evaluate(agent=setup.agent, env=env, scenario_config=scenario_config,
+                       planner_config=setup.planner_config, episodes=args.episodes, seed=args.seed, out=args.out,
+                       extra_config=extra, on_episode=on_episode, final_entries=setup.metrics_entries)
     bar.close()
-    if learned is not None:
-        import json
-
-        metrics["checkpoint"] = learned.record()
-        (args.out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     _print_summary(metrics, args.out)
+    return 0
+
+
+def _export_model(args: argparse.Namespace) -> int:
+    from tendency.models import SHIPPED, export_model
+
+    resolved = export_model(args.run, args.out)
+    meta = resolved.meta
+    print(f"exported the {meta.get('agent', TENDENCY)} policy of {resolved.path} (seed {resolved.seed}, "
+          f"step {meta.get('step')}; {resolved.selection}) to {args.out}")
+    default = SHIPPED.get((meta.get("agent", TENDENCY), meta.get("scenario"), meta.get("variant")))
+    if default is not None and default != args.out.name:
+        print(f"tendency: note: `tendency evaluate` uses models/{default} by default for {meta.get('scenario')}, "
+              f"{meta.get('variant')}", file=sys.stderr)
     return 0
 
 

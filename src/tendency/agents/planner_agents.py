@@ -43,8 +43,9 @@ class TendencyAgent:
     """The proposed policy: interaction model -> tendency -> lane weights -> NMPC.
 
     With ``weights.lane_commitment > 0`` the tendency's lane coordinate moves a *committed* lane with
-    hysteresis and the terminal weights are those of that lane (see :func:`committed_lane`); with 0 they are
-    the paper's continuous Gaussian weights of the tendency itself.
+    hysteresis, a new commitment is held for ``weights.lane_commitment_hold_s``, and the terminal weights are
+    those of that lane (see :func:`committed_lane`); with 0 they are the paper's continuous Gaussian weights
+    of the tendency itself.
     """
 
     name = "tendency"
@@ -59,12 +60,20 @@ class TendencyAgent:
             tendency.planner = self.planner
 
         self._committed: int | None = None
+        self._committed_at = -float("inf")  # [s] scene time the committed lane last changed
 
     def reset(self) -> None:
         self.planner.reset()
-        self._committed = None
+        self._committed, self._committed_at = None, -float("inf")
         if hasattr(self.tendency_source, "reset"):
             self.tendency_source.reset()
+
+    def commitment_state(self) -> tuple[int | None, float]:
+        """The committed lane and when it last changed (part of an episode's state, e.g. for resume)."""
+        return self._committed, self._committed_at
+
+    def restore_commitment(self, state: tuple[int | None, float]) -> None:
+        self._committed, self._committed_at = state
 
     def lane_weights(self, tendency: float, scene: Scene) -> np.ndarray:
         """Terminal weights per lane for ``tendency`` (committed lane with hysteresis, or continuous)."""
@@ -72,7 +81,12 @@ class TendencyAgent:
         if w_cfg.lane_commitment <= 0:
             return tendency_lane_weights(tendency, m, w_cfg.tendency_sigma)
         current = scene.ego_lane if self._committed is None else self._committed
-        self._committed = committed_lane(tendency, m, current, w_cfg.lane_commitment)
+        if scene.time - self._committed_at >= w_cfg.lane_commitment_hold_s - 1e-9:
+            self._committed = committed_lane(tendency, m, current, w_cfg.lane_commitment)
+            if self._committed != current:
+                self._committed_at = float(scene.time)
+        else:
+            self._committed = current
         return tendency_lane_weights(lane_tendency(self._committed, m), m, w_cfg.tendency_sigma)
 
     def tendency_for(self, scene: Scene, impact, lane_targets) -> float:

@@ -9,8 +9,7 @@ import time
 from typing import Callable
 
 from tendency import __version__
-from tendency.agents import GreedyTendency, MpcAgent, TendencyAgent
-from tendency.agents.base import Agent, TendencySource
+from tendency.agents.base import Agent
 from tendency.config import to_dict, write_yaml
 from tendency.errors import ConfigError
 from tendency.evaluation.metrics import aggregate
@@ -21,16 +20,6 @@ from tendency.resolve import planner_limits_from as planner_config_for  # noqa: 
 log = logging.getLogger(__name__)
 
 
-def make_agent(name: str, planner_config: PlannerConfig, n_lanes: int,
-               tendency: TendencySource | str | None = None) -> Agent:
-    if name == "mpc":
-        return MpcAgent(planner_config, n_lanes=n_lanes)
-    if name == "tendency":
-        source = GreedyTendency() if tendency == "greedy" else (0.0 if tendency is None else tendency)
-        return TendencyAgent(source, planner_config, n_lanes=n_lanes)
-    raise ConfigError(f"unknown agent '{name}'; allowed: mpc, tendency")
-
-
 def check_out_dir(out: pathlib.Path) -> None:
     """Refuse an output directory that already holds files: a run never overwrites another's."""
     if out.exists() and (not out.is_dir() or any(out.iterdir())):
@@ -39,8 +28,12 @@ def check_out_dir(out: pathlib.Path) -> None:
 
 def evaluate(*, agent: Agent, env, scenario_config, planner_config: PlannerConfig, episodes: int, seed: int,
              out: pathlib.Path, extra_config: dict | None = None,
-             on_episode: Callable[[int, EpisodeLog], None] | None = None) -> dict:
-    """Run ``episodes`` episodes with seeds derived from ``seed``; write config, logs and metrics under ``out``."""
+             on_episode: Callable[[int, EpisodeLog], None] | None = None,
+             final_entries: Callable[[], dict] | None = None) -> dict:
+    """Run ``episodes`` episodes with seeds derived from ``seed``; write config, logs and metrics under ``out``.
+
+    ``final_entries()`` adds entries to metrics.json once the episodes are done (e.g. the checkpoint record
+    with the online learner's counters)."""
     seeds = episode_seeds(seed, episodes)
     out.mkdir(parents=True, exist_ok=True)
     (out / "episodes").mkdir(exist_ok=True)
@@ -74,6 +67,7 @@ def evaluate(*, agent: Agent, env, scenario_config, planner_config: PlannerConfi
         **({"tendency": extra_config["tendency"]} if extra_config and "tendency" in extra_config else {}),
         **aggregate(logs),
         "wall_time_s": time.perf_counter() - started,
+        **(final_entries() if final_entries else {}),
     }
     (out / "metrics.json").write_text(json.dumps(metrics, indent=2))
     return metrics

@@ -30,6 +30,9 @@ class FeatureConfig:
     max_distance_m: float = 100.0  # D_max [m]: a front gap of D_max or more reads D = 1
     ego_speed: bool = True  # append v_ego / v_max (the "progress" rule of r_dt depends on it)
     relative_speeds: bool = True  # append, per lane, (v_front - v_ego) / v_max clipped to [-1, 1]
+    interaction_progress: bool = True  # append, per lane, the interaction model's look-ahead progress vs own lane
+    progress_lookahead_s: float = 8.0  # [s] IDM roll-out of those entries (the same as reward.lookahead_s)
+    progress_scale_m: float = 40.0  # [m] a progress difference of this much reads +-1
 
 
 @dataclass(frozen=True)
@@ -122,7 +125,7 @@ def validate(cfg: LearningConfig) -> None:
             _check(math.isfinite(v), f"{section}.{n}", v, "must be a finite number")
 
     f, r, s, t = cfg.features, cfg.reward, cfg.sac, cfg.training
-    positive("features", f, "max_distance_m")
+    positive("features", f, "max_distance_m", "progress_lookahead_s", "progress_scale_m")
     finite("reward", r, "speed_weight", "proximity_weight", "tendency_weight")
     positive("reward", r, "proximity_min_distance_m")
     _check(math.isfinite(r.tendency_scale) and r.tendency_scale >= 0, "reward.tendency_scale", r.tendency_scale,

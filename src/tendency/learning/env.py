@@ -35,11 +35,14 @@ from tendency.planning.weights import lane_tendency
 TRAINING_SEED_STREAM = 1  # second word of the training episodes' SeedSequence
 
 
-def open_lane(scene, impact, reward: RewardConfig, *, planner_config, max_distance: float) -> int:
+def open_lane(scene, impact, reward: RewardConfig, *, planner_config, max_distance: float,
+              progress: np.ndarray | None = None) -> int:
     """The lane ``r_dt`` asks the tendency to point at in ``scene`` ("the more wide-open direction"), by the
-    rule ``reward.open_lane_rule``: the interaction model's look-ahead progress (default) or the front gaps."""
+    rule ``reward.open_lane_rule``: the interaction model's look-ahead progress (default) or the front gaps.
+    ``progress``: that look-ahead progress over ``reward.lookahead_s`` if already computed."""
     if reward.open_lane_rule == "progress":
-        progress = interaction_progress(planner_config, scene, impact, reward.lookahead_s)
+        if progress is None:
+            progress = interaction_progress(planner_config, scene, impact, reward.lookahead_s)
         return most_open_lane(progress, scene.ego_lane, reward.progress_margin_m)
     gaps = front_gaps(scene, impact, planner_config.geometry.length)
     return preferred_lane(gaps, scene.ego_lane, max_distance=max_distance, margin=reward.lane_change_margin_m,
@@ -183,20 +186,23 @@ class TendencyEnv(gym.Env):
 
     def get_state(self) -> bytes:
         """Everything that evolves during an episode, pickled: the simulator (traffic, its RNG), the planner's
-        warm start, and this wrapper's bookkeeping. Restoring it mid-episode continues bit-exactly."""
+        warm start, the agent's committed lane, and this wrapper's bookkeeping. Restoring it mid-episode
+        continues bit-exactly."""
         planner = self.agent.planner
         warm = {k: v for k, v in vars(planner).items() if _plain_data(v)}
         wrapper = {k: getattr(self, k) for k in ("_base_seed", "_episode_index", "_ep", "_log", "_obs",
                                                   "_target_lane", "_command", "episode_logs")}
         wrapper["_np_random"] = self._np_random
-        return pickle.dumps({"driving_env": self.driving_env, "planner": warm, "wrapper": wrapper},
-                            protocol=pickle.HIGHEST_PROTOCOL)
+        return pickle.dumps({"driving_env": self.driving_env, "planner": warm, "wrapper": wrapper,
+                             "commitment": self.agent.commitment_state()}, protocol=pickle.HIGHEST_PROTOCOL)
 
     def set_state(self, blob: bytes) -> None:
         state = pickle.loads(blob)
         self.driving_env = state["driving_env"]
         for k, v in state["planner"].items():
             setattr(self.agent.planner, k, v)
+        if "commitment" in state:  # checkpoints from before the committed lane existed have none
+            self.agent.restore_commitment(state["commitment"])
         for k, v in state["wrapper"].items():
             setattr(self, k, v)
 
@@ -208,10 +214,15 @@ class TendencyEnv(gym.Env):
         """Features of the current scene (and the lane ``r_dt`` will ask the next tendency to point at)."""
         scene = self.driving_env.unwrapped.scene
         impact = self.agent.planner.select(scene)
+        planner_config = self.agent.planner.config
+        progress = (interaction_progress(planner_config, scene, impact, self.features.progress_lookahead_s)
+                    if self.features.interaction_progress else None)
         self._obs = tendency_features(scene, impact, self.features, vehicle_length=self.vehicle_length,
-                                      v_max=self.v_max)
-        self._target_lane = open_lane(scene, impact, self.reward_config, planner_config=self.agent.planner.config,
-                                      max_distance=self.features.max_distance_m)
+                                      v_max=self.v_max, progress=progress)
+        same_lookahead = self.features.progress_lookahead_s == self.reward_config.lookahead_s
+        self._target_lane = open_lane(scene, impact, self.reward_config, planner_config=planner_config,
+                                      max_distance=self.features.max_distance_m,
+                                      progress=progress if same_lookahead else None)
         return impact
 
     def _finish(self, info: dict[str, Any], truncated: bool) -> dict[str, Any]:

@@ -12,7 +12,9 @@ that lane's centre line's offset from the ego, so ``L`` still tells where the la
 
 Optional extras, in this order after the ``2m`` core entries: per-lane relative speeds
 ``(v_front - v_ego) / v_max`` clipped to ``[-1, 1]`` (a free lane reads 1), then ``v_ego / v_max``
-clipped to ``[0, 1]``. :func:`feature_names` lists what a config produces; it is stored in checkpoints
+clipped to ``[0, 1]``, then per lane the interaction model's look-ahead progress relative to the ego's own
+lane, ``P_j = clip((progress_j - progress_own) / progress_scale_m, -1, 1)`` (Algorithm 1 rolled out over
+``progress_lookahead_s``: how much further the ego would get behind lane ``j``'s leader; docs/learning.md). :func:`feature_names` lists what a config produces; it is stored in checkpoints
 so that a policy is never fed features it was not trained on.
 """
 from __future__ import annotations
@@ -33,13 +35,15 @@ def feature_names(n_lanes: int, config: FeatureConfig) -> tuple[str, ...]:
         names += [f"V_{j}" for j in range(n_lanes)]
     if config.ego_speed:
         names.append("ego_speed")
+    if config.interaction_progress:
+        names += [f"P_{j}" for j in range(n_lanes)]
     return tuple(names)
 
 
 def feature_bounds(n_lanes: int, config: FeatureConfig) -> tuple[np.ndarray, np.ndarray]:
     """Lower and upper bounds of every entry (the observation space's box)."""
     low = [0.0] * (2 * n_lanes) + [-1.0] * (n_lanes if config.relative_speeds else 0) + (
-        [0.0] if config.ego_speed else [])
+        [0.0] if config.ego_speed else []) + [-1.0] * (n_lanes if config.interaction_progress else 0)
     return np.array(low, dtype=np.float32), np.ones(len(low), dtype=np.float32)
 
 
@@ -51,8 +55,13 @@ def front_gaps(scene: Scene, impact: ImpactSet, vehicle_length: float) -> np.nda
 
 
 def tendency_features(scene: Scene, impact: ImpactSet, config: FeatureConfig, *, vehicle_length: float,
-                      v_max: float) -> np.ndarray:
-    """``s^eps`` of one scene, float32, inside :func:`feature_bounds`."""
+                      v_max: float, progress: np.ndarray | None = None) -> np.ndarray:
+    """``s^eps`` of one scene, float32, inside :func:`feature_bounds`.
+
+    ``progress``: (m,) the interaction model's look-ahead progress per lane [m]
+    (:func:`tendency.planning.nmpc.interaction_progress` over ``config.progress_lookahead_s``); required
+    when ``config.interaction_progress`` is on.
+    """
     lanes = scene.lane_map
     has_front = impact.front_index >= 0
     gap = front_gaps(scene, impact, vehicle_length)
@@ -66,4 +75,9 @@ def tendency_features(scene: Scene, impact: ImpactSet, config: FeatureConfig, *,
         parts.append(np.clip(rel, -1.0, 1.0))
     if config.ego_speed:
         parts.append([np.clip(v_ego / v_max, 0.0, 1.0)])
+    if config.interaction_progress:
+        if progress is None:
+            raise ValueError("features.interaction_progress needs the interaction model's progress per lane")
+        progress = np.asarray(progress, dtype=float)
+        parts.append(np.clip((progress - progress[scene.ego_lane]) / config.progress_scale_m, -1.0, 1.0))
     return np.concatenate(parts).astype(np.float32)

@@ -1,12 +1,21 @@
-"""The learned tendency as a :class:`~tendency.agents.TendencyAgent` tendency source.
+"""Trained policies for evaluation: finding and loading a checkpoint or policy export, and the policy as
+what an agent needs.
 
+- :func:`resolve_checkpoint`: what ``--checkpoint`` means: a ``checkpoint.zip`` or ``policy.zip`` file, a
+  directory holding one (``DIR/seed_K``, a shipped ``models/NAME``) as given; for a run ``DIR`` with several
+  seeds, the seed with the best plateau return in its ``training_summary.json`` (ties: lowest seed), i.e.
+  chosen on training data only, never on evaluation episodes.
+- :func:`load_policy`: the SB3 SAC model, after checking the agent that trained it, the scenario, the lane
+  count and the observation names against the run.
 - :class:`LearnedTendency`: the deterministic tendency, ``tanh`` of the actor's Gaussian mean.
 - :class:`OnlineTendencyLearner`: keeps learning while it drives (the paper's self-evolution during
   operation). Each step it stores the previous transition in the SAC replay buffer, takes SB3's gradient
   step(s), and acts with a *sampled* tendency, as during training; the planner keeps every control safe.
-- :func:`resolve_checkpoint`: ``DIR/seed_K`` or a checkpoint file as given; for a run ``DIR`` with several
-  seeds, the seed with the best plateau return in its ``training_summary.json`` (ties: lowest seed), i.e.
-  chosen on training data only, never on evaluation episodes.
+  From a training checkpoint it continues with the checkpoint's replay buffer; a policy export has none, so
+  it starts with an empty buffer (SB3's, of ``sac.buffer_size``) and takes gradient steps only once the
+  buffer holds ``max(sac.learning_starts, sac.batch_size)`` transitions (until then it only collects).
+- :func:`learned_end_to_end`: the end-to-end baseline's policy as an :class:`~tendency.e2e.agent.E2EAgent`,
+  with the :class:`~tendency.e2e.config.E2EConfig` it was trained with.
 """
 from __future__ import annotations
 
@@ -14,46 +23,64 @@ import io
 import json
 import pathlib
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from tendency.e2e.config import E2EConfig
 from tendency.errors import ConfigError
 from tendency.learning import checkpoint as ckpt
 from tendency.learning.config import FeatureConfig, RewardConfig, learning_config_from
-from tendency.learning.features import feature_names, tendency_features
 from tendency.learning.env import open_lane
+from tendency.learning.features import feature_names, tendency_features
+from tendency.learning.learners import END_TO_END, TENDENCY
 from tendency.learning.reward import reward_terms
+from tendency.learning.summary import SUMMARY
 from tendency.perception.scene import SPEED, Scene
+
+if TYPE_CHECKING:
+    from tendency.e2e.agent import E2EAgent
 
 
 @dataclass(frozen=True)
 class ResolvedCheckpoint:
-    path: pathlib.Path  # the checkpoint.zip
+    path: pathlib.Path  # the checkpoint.zip or policy.zip
     seed: int | None
     selection: str  # how it was chosen
     meta: dict[str, Any]
 
+    @property
+    def is_export(self) -> bool:
+        """A policy export (no replay buffer or training state), not a training checkpoint."""
+        return ckpt.is_policy_export(self.meta)
+
+    def record(self) -> dict[str, Any]:
+        """Where the policy came from (the ``checkpoint`` entry of an evaluation's config.yaml and metrics)."""
+        meta = self.meta
+        return {"path": str(self.path), "kind": "policy export" if self.is_export else "training checkpoint",
+                "agent": meta.get("agent", TENDENCY), "seed": self.seed, "selection": self.selection,
+                "trained_steps": meta.get("step"), "scenario": meta.get("scenario"),
+                "variant": meta.get("variant"), "feature_names": meta.get("feature_names")}
+
 
 def resolve_checkpoint(path: pathlib.Path) -> ResolvedCheckpoint:
-    """Find the checkpoint meant by ``--checkpoint`` (a file, a seed directory or a run directory)."""
+    """Find the checkpoint meant by ``--checkpoint`` (a file, a seed or model directory, or a run directory)."""
     path = pathlib.Path(path)
     if path.is_file():
-        meta = ckpt.read_meta(path)
-        return ResolvedCheckpoint(path, meta.get("seed"), "as given", meta)
+        return _as_given(path)
     if not path.exists():
         raise ConfigError(f"--checkpoint: '{path}' does not exist")
-    direct = path / ckpt.FILENAME
-    if direct.exists():
-        meta = ckpt.read_meta(direct)
-        return ResolvedCheckpoint(direct, meta.get("seed"), "as given", meta)
+    for name in (ckpt.FILENAME, ckpt.POLICY_FILENAME):
+        if (path / name).exists():
+            return _as_given(path / name)
     seed_dirs = sorted((p for p in path.glob("seed_*") if (p / ckpt.FILENAME).exists()),
                        key=lambda p: _seed_of(p))
     if not seed_dirs:
-        raise ConfigError(f"--checkpoint: no {ckpt.FILENAME} in '{path}' or its seed_K directories")
+        raise ConfigError(f"--checkpoint: no {ckpt.FILENAME} or {ckpt.POLICY_FILENAME} in '{path}' or its "
+                          f"seed_K directories")
     scored = []
     for d in seed_dirs:
-        summary = d / "training_summary.json"
+        summary = d / SUMMARY
         plateau = None
         if summary.exists():
             try:
@@ -69,6 +96,11 @@ def resolve_checkpoint(path: pathlib.Path) -> ResolvedCheckpoint:
     return ResolvedCheckpoint(chosen / ckpt.FILENAME, meta.get("seed"), selection, meta)
 
 
+def _as_given(path: pathlib.Path) -> ResolvedCheckpoint:
+    meta = ckpt.read_meta(path)
+    return ResolvedCheckpoint(path, meta.get("seed"), "as given", meta)
+
+
 def _seed_of(p: pathlib.Path) -> int:
     try:
         return int(p.name.split("_", 1)[1])
@@ -76,33 +108,72 @@ def _seed_of(p: pathlib.Path) -> int:
         return 1 << 30
 
 
-def load_model(resolved: ResolvedCheckpoint, *, scenario: str, n_lanes: int, with_replay_buffer: bool = False):
-    """The SB3 SAC model of a checkpoint, after checking scenario and feature set. Returns (model, features)."""
+def load_policy(resolved: ResolvedCheckpoint, *, agent: str, scenario: str, n_lanes: int,
+                observation_names: tuple[str, ...], with_replay_buffer: bool = False):
+    """The SB3 SAC model of a checkpoint or policy export, after checking that ``agent`` trained it on
+    ``scenario`` with ``n_lanes`` lanes and ``observation_names``. ``with_replay_buffer``: a training
+    checkpoint's buffer is loaded; an export's model keeps SB3's empty one."""
     from stable_baselines3 import SAC
 
-    meta = resolved.meta
-    try:
-        features = learning_config_from({"features": meta["features"]}).features
-    except (KeyError, ConfigError) as exc:
-        raise ConfigError(f"checkpoint '{resolved.path}' has an unknown feature set ({exc})") from None
-    ckpt.check_compatible(meta, scenario=scenario, feature_names=feature_names(n_lanes, features),
-                          path=resolved.path)
-    if with_replay_buffer:
-        state = ckpt.read_checkpoint(resolved.path)
+    meta, where = resolved.meta, resolved.path
+    ckpt.check_trained_by(meta, agent, where)
+    ckpt.check_compatible(meta, scenario=scenario, n_lanes=n_lanes, feature_names=observation_names, path=where)
+    buffer = None
+    if with_replay_buffer and not resolved.is_export:
+        state = ckpt.read_checkpoint(where)
         model_bytes, buffer = state.model, state.replay_buffer
     else:
-        model_bytes, buffer = ckpt.read_model_bytes(resolved.path), None
+        model_bytes = ckpt.read_model_bytes(where)
     try:
         model = SAC.load(io.BytesIO(model_bytes), device="cpu")
     except Exception as exc:  # noqa: BLE001 - any failure to unpickle the policy is a bad checkpoint
-        raise ConfigError(f"checkpoint '{resolved.path}': cannot load the policy ({type(exc).__name__})") from None
+        raise ConfigError(f"checkpoint '{where}': cannot load the policy ({type(exc).__name__})") from None
     n_obs = model.observation_space.shape[0]
-    if n_obs != len(feature_names(n_lanes, features)):
-        raise ConfigError(f"checkpoint '{resolved.path}': policy takes {n_obs} inputs, features give "
-                          f"{len(feature_names(n_lanes, features))}")
+    if n_obs != len(observation_names):
+        raise ConfigError(f"checkpoint '{where}': policy takes {n_obs} inputs, the observation has "
+                          f"{len(observation_names)}")
     if buffer is not None:
         model.load_replay_buffer(io.BytesIO(buffer))
+    return model
+
+
+def check_policy_loads(resolved: ResolvedCheckpoint) -> None:
+    """Load the policy against the scenario and settings it records, with the observation names its learner
+    produces in this code: refuses an unknown agent, a changed observation and an unreadable model."""
+    from tendency.learning.learners import learner_for
+    from tendency.learning.run import RunSpec
+
+    meta = resolved.meta
+    try:
+        spec = RunSpec.from_yaml_dict({**meta, "seeds": [meta.get("seed", 0)]}, where="meta.json")
+    except ConfigError as exc:
+        raise ConfigError(f"checkpoint '{resolved.path}' does not record its training settings ({exc})") from None
+    load_policy(resolved, agent=spec.agent, scenario=spec.scenario, n_lanes=spec.scenario_config.n_lanes,
+                observation_names=learner_for(spec.agent).observation_names(spec))
+
+
+def load_model(resolved: ResolvedCheckpoint, *, scenario: str, n_lanes: int, with_replay_buffer: bool = False):
+    """The tendency network of a checkpoint (:func:`load_policy` with its feature set). Returns (model, features)."""
+    features = checkpoint_features(resolved)
+    model = load_policy(resolved, agent=TENDENCY, scenario=scenario, n_lanes=n_lanes,
+                        observation_names=feature_names(n_lanes, features), with_replay_buffer=with_replay_buffer)
     return model, features
+
+
+def checkpoint_features(resolved: ResolvedCheckpoint) -> FeatureConfig:
+    """The tendency network's feature settings recorded in a checkpoint."""
+    try:
+        return learning_config_from({"features": resolved.meta["features"]}).features
+    except (KeyError, ConfigError) as exc:
+        raise ConfigError(f"checkpoint '{resolved.path}' has an unknown feature set ({exc})") from None
+
+
+def checkpoint_e2e_config(resolved: ResolvedCheckpoint) -> E2EConfig:
+    """The end-to-end baseline's settings recorded in a checkpoint (``learning.e2e``)."""
+    try:
+        return E2EConfig.from_dict(resolved.meta["learning"]["e2e"])
+    except (KeyError, TypeError, ConfigError) as exc:
+        raise ConfigError(f"checkpoint '{resolved.path}' has no usable e2e settings ({exc})") from None
 
 
 class LearnedTendency:
@@ -111,9 +182,16 @@ class LearnedTendency:
     def __init__(self, model, features: FeatureConfig, *, vehicle_length: float, v_max: float) -> None:
         self.model, self.features = model, features
         self.vehicle_length, self.v_max = vehicle_length, v_max
+        self.planner = None  # set by TendencyAgent: the progress features use its interaction model
 
     def observe(self, scene: Scene, impact) -> np.ndarray:
-        return tendency_features(scene, impact, self.features, vehicle_length=self.vehicle_length, v_max=self.v_max)
+        progress = None
+        if self.features.interaction_progress:
+            from tendency.planning.nmpc import interaction_progress
+
+            progress = interaction_progress(self.planner.config, scene, impact, self.features.progress_lookahead_s)
+        return tendency_features(scene, impact, self.features, vehicle_length=self.vehicle_length, v_max=self.v_max,
+                                 progress=progress)
 
     def __call__(self, scene: Scene, impact, lane_targets) -> float:
         action, _ = self.model.predict(self.observe(scene, impact), deterministic=True)
@@ -125,7 +203,9 @@ class OnlineTendencyLearner(LearnedTendency):
 
     Rewards are those of training (:func:`tendency.learning.reward.reward_terms`). An episode's last
     transition is not stored (the source never sees the state after it); a new episode is recognised by
-    the scene clock going back.
+    the scene clock going back. Gradient steps start once the replay buffer holds ``max(learning_starts,
+    batch_size)`` transitions: at once from a training checkpoint's buffer, after that many steps from a
+    policy export's empty one.
     """
 
     def __init__(self, model, features: FeatureConfig, reward: RewardConfig, *, vehicle_length: float,
@@ -137,6 +217,8 @@ class OnlineTendencyLearner(LearnedTendency):
         self._prev: tuple[np.ndarray, float, int, float] | None = None  # obs, tendency, target lane, time
         self.updates = 0
         self.transitions = 0
+        self.initial_buffer = model.replay_buffer.size()  # 0 from a policy export
+        self.first_update_at = max(model.learning_starts, model.batch_size)  # [transitions in the buffer]
         self.planner = None  # set by TendencyAgent: the reward's most open lane uses its interaction model
         model.set_logger(Logger(folder=None, output_formats=[]))
 
@@ -157,7 +239,8 @@ class OnlineTendencyLearner(LearnedTendency):
                                     np.array([terms.total]), np.array([False]), [{}])
             model.num_timesteps += 1
             self.transitions += 1
-            if model.num_timesteps % model.train_freq.frequency == 0 and model.replay_buffer.size() >= model.batch_size:
+            if (model.num_timesteps % model.train_freq.frequency == 0
+                    and model.replay_buffer.size() >= self.first_update_at):
                 model.train(gradient_steps=model.gradient_steps, batch_size=model.batch_size)
                 self.updates += model.gradient_steps
         action, _ = model.predict(obs, deterministic=False)
@@ -170,7 +253,7 @@ class OnlineTendencyLearner(LearnedTendency):
 
 @dataclass
 class LearnedSource:
-    """What ``tendency evaluate --checkpoint`` needs: the tendency source and where it came from."""
+    """What ``tendency evaluate`` needs of a learned tendency: the tendency source and where it came from."""
 
     source: LearnedTendency
     resolved: ResolvedCheckpoint
@@ -178,18 +261,16 @@ class LearnedSource:
     online: bool
 
     def record(self) -> dict[str, Any]:
-        meta = self.resolved.meta
-        rec = {"path": str(self.resolved.path), "seed": self.resolved.seed, "selection": self.resolved.selection,
-               "trained_steps": meta.get("step"), "scenario": meta.get("scenario"),
-               "feature_names": meta.get("feature_names"), "online": self.online}
+        rec = {**self.resolved.record(), "online": self.online}
         if isinstance(self.source, OnlineTendencyLearner):
-            rec.update(online_transitions=self.source.transitions, online_updates=self.source.updates)
+            rec.update(online_initial_buffer=self.source.initial_buffer, online_transitions=self.source.transitions,
+                       online_updates=self.source.updates)
         return rec
 
 
-def learned_tendency(path: pathlib.Path, scenario_config, *, online: bool = False, seed: int = 0) -> LearnedSource:
-    """Resolve and load ``--checkpoint`` for ``scenario_config``; refuse other scenarios and feature sets."""
-    resolved = resolve_checkpoint(path)
+def learned_tendency(resolved: ResolvedCheckpoint, scenario_config, *, online: bool = False,
+                     seed: int = 0) -> LearnedSource:
+    """Load ``resolved`` for ``scenario_config``; refuse other agents, scenarios, lane counts and feature sets."""
     model, features = load_model(resolved, scenario=scenario_config.name, n_lanes=scenario_config.n_lanes,
                                  with_replay_buffer=online)
     geometry = dict(vehicle_length=scenario_config.vehicle.length, v_max=scenario_config.v_max)
@@ -205,3 +286,26 @@ def learned_tendency(path: pathlib.Path, scenario_config, *, online: bool = Fals
         source = LearnedTendency(model, features, **geometry)
     return LearnedSource(source=source, resolved=resolved, planner_config=resolved.meta.get("planner_config", {}),
                          online=online)
+
+
+@dataclass
+class LearnedEndToEnd:
+    """What ``tendency evaluate --agent sac-e2e`` needs: the agent and where its policy came from."""
+
+    agent: E2EAgent
+    resolved: ResolvedCheckpoint
+
+    def record(self) -> dict[str, Any]:
+        return self.resolved.record()
+
+
+def learned_end_to_end(resolved: ResolvedCheckpoint, scenario_config) -> LearnedEndToEnd:
+    """The end-to-end policy of ``resolved`` driving ``scenario_config`` with the settings it was trained with;
+    refuse other agents, scenarios, lane counts and observations."""
+    from tendency.e2e import E2EAgent, observation_names, sb3_policy
+
+    n_lanes = scenario_config.n_lanes
+    model = load_policy(resolved, agent=END_TO_END, scenario=scenario_config.name, n_lanes=n_lanes,
+                        observation_names=tuple(observation_names(n_lanes)))
+    agent = E2EAgent(sb3_policy(model), scenario_config, checkpoint_e2e_config(resolved))
+    return LearnedEndToEnd(agent=agent, resolved=resolved)

@@ -16,7 +16,7 @@ import numpy as np
 from tendency.config import to_dict
 from tendency.errors import ConfigError
 from tendency.learning import checkpoint as ckpt
-from tendency.learning.learners import TENDENCY, Learner
+from tendency.learning.learners import Learner
 from tendency.learning.progress import TrainingProgress
 from tendency.learning.run import RunSpec, versions
 
@@ -42,10 +42,9 @@ def checkpoint_meta(spec: RunSpec, seed: int, step: int, feature_names: tuple[st
 def check_seed_checkpoint(meta: dict[str, Any], *, spec: RunSpec, seed: int, observation_names: tuple[str, ...],
                           path: pathlib.Path) -> None:
     """Refuse a checkpoint of another agent, scenario, feature set or seed than this run's (one line)."""
-    trained_by = meta.get("agent", TENDENCY)  # checkpoints from before --agent are the tendency learner's
-    if trained_by != spec.agent:
-        raise ConfigError(f"checkpoint '{path}' was trained by agent '{trained_by}', not '{spec.agent}'")
-    ckpt.check_compatible(meta, scenario=spec.scenario, feature_names=observation_names, path=path)
+    ckpt.check_trained_by(meta, spec.agent, path)
+    ckpt.check_compatible(meta, scenario=spec.scenario, n_lanes=spec.scenario_config.n_lanes,
+                          feature_names=observation_names, path=path)
     if meta.get("seed") != seed:
         raise ConfigError(f"checkpoint '{path}' belongs to seed {meta.get('seed')}, not {seed}")
 

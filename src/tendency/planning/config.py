@@ -22,7 +22,8 @@ class CostWeights:
     input_rate: float = 0.2  # R_du (paper Table), on increments normalised by their limits
     heading: float = 1.0  # small stage cost on (heading / 0.1 rad)^2 / N_p, damps lateral weaving
     tendency_sigma: float = 0.3  # sigma [lanes] of the Gaussian that turns the tendency into lane weights
-    lane_commitment: float = 0.2  # [lanes] hysteresis of the committed lane (0: the paper's continuous weights; docs/design.md)
+    lane_commitment: float = 0.3  # [lanes] hysteresis of the committed lane (0: the paper's continuous weights; docs/design.md)
+    lane_commitment_hold_s: float = 2.0  # [s] a new committed lane is kept at least this long (no lane-line dithering)
     follow_slack: float = 1e4  # L1 penalty [1/m] of the relaxed following constraint (failure ladder rung 2)
     collision_slack: float = 1e5  # L1 penalty [1/m^2] of relaxed circle constraints (rung 2)
     relaxed_lane_keeping: float = 10.0  # rung 2 only: pull toward the ego's lane centre (yield rather than swerve)
@@ -69,6 +70,8 @@ class PlannerConfig:
 
         if self.lane_goal not in LANE_GOALS:
             raise ConfigError(f"planner.lane_goal: '{self.lane_goal}'; allowed: {', '.join(LANE_GOALS)}")
+        if not self.weights.lane_commitment_hold_s >= 0:
+            raise ConfigError(f"planner.weights.lane_commitment_hold_s: must be >= 0 s, got {self.weights.lane_commitment_hold_s}")
         if not 0 <= self.weights.lane_commitment < 0.5:
             raise ConfigError(f"planner.weights.lane_commitment: must be in [0, 0.5) lanes, got {self.weights.lane_commitment}")
         if self.transcription not in ("multiple", "single"):
