@@ -77,6 +77,7 @@ def compare(runs: list[pathlib.Path], baseline: pathlib.Path) -> list[dict]:
                "mean_speed_mps": m.get("mean_speed_mps"), "speed_std_mps": m.get("speed_std_mps"),
                "min_distance_m": m.get("min_distance_m"),
                "fallback_steps": (m.get("planner") or {}).get("fallbacks"),
+               "lane_keeping": m.get("lane_keeping"),  # runs from before the metric existed have none
                "left_start_lane_episodes": r.left_start_lane}
         row["vs_baseline"] = None if r is base else paired(r, base)
         rows.append(row)
@@ -86,7 +87,8 @@ def compare(runs: list[pathlib.Path], baseline: pathlib.Path) -> list[dict]:
 def format_table(rows: list[dict]) -> str:
     """A Markdown table (also readable in a terminal)."""
     head = ("| run | agent | collisions | completion | mean speed [m/s] | min gap [m] | fallback steps "
-            "| left start lane | vs baseline [m/s] | faster in |\n|---|---|---|---|---|---|---|---|---|---|")
+            "| lane keeping | left start lane | vs baseline [m/s] | faster in |\n"
+            "|---|---|---|---|---|---|---|---|---|---|---|")
     lines = [head]
     for row in rows:
         vs = row["vs_baseline"]
@@ -98,9 +100,14 @@ def format_table(rows: list[dict]) -> str:
             f"| {'' if completion is None else f'{100 * completion:.0f} %'} "
             f"| {row['mean_speed_mps']:.2f} ± {row['speed_std_mps']:.2f} | {_num(row['min_distance_m'])} "
             f"| {'' if row['fallback_steps'] is None else row['fallback_steps']} "
+            f"| {_percent(row.get('lane_keeping'))} "
             f"| {row['left_start_lane_episodes']}/{row['episodes']} | {diff} | {wins} |")
     return "\n".join(lines)
 
 
 def _num(v) -> str:
     return "" if v is None else f"{v:.2f}"
+
+
+def _percent(v) -> str:
+    return "" if v is None or not math.isfinite(v) else f"{100 * v:.1f} %"

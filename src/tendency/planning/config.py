@@ -22,7 +22,7 @@ class CostWeights:
     input_rate: float = 0.2  # R_du (paper Table), on increments normalised by their limits
     heading: float = 1.0  # small stage cost on (heading / 0.1 rad)^2 / N_p, damps lateral weaving
     tendency_sigma: float = 0.3  # sigma [lanes] of the Gaussian that turns the tendency into lane weights
-    lane_commitment: float = 0.3  # [lanes] hysteresis of the committed lane (0: the paper's continuous weights; docs/design.md)
+    lane_commitment: float = 0.1  # [lanes] hysteresis of the committed lane (0: the paper's continuous weights; docs/design.md)
     lane_commitment_hold_s: float = 2.0  # [s] a new committed lane is kept at least this long (no lane-line dithering)
     follow_slack: float = 1e4  # L1 penalty [1/m] of the relaxed following constraint (failure ladder rung 2)
     collision_slack: float = 1e5  # L1 penalty [1/m^2] of relaxed circle constraints (rung 2)
