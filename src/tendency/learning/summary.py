@@ -96,6 +96,7 @@ def write_run_curve(out: pathlib.Path, spec: RunSpec, summaries: dict[int, dict[
             curves[seed] = (np.array([p["step"] for p in pts]), np.array([p["moving_average"] for p in pts]))
     if not curves:
         return None
-    title = f"{spec.scenario}: average return in {len(curves)} run{'s' if len(curves) != 1 else ''}"
+    title = (f"{spec.agent} on {spec.scenario} ({spec.variant}): average return in {len(curves)} "
+             f"run{'s' if len(curves) != 1 else ''}")
     return write_learning_curve(out, curves, total_steps=spec.total_steps,
                                 every=spec.learning.training.log_every, title=title)
