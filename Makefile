@@ -17,9 +17,13 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e ".[test]"
 	touch $(STAMP)
 
+# The headline in miniature: the shipped learned tendency and the MPC baseline on the same 3 episodes of the
+# paper's traffic, then the paired comparison (about 2 minutes here).
 demo: $(STAMP)
-	$(BIN)/tendency evaluate --agent mpc --scenario dense-highway --episodes 5 --seed 0 \
-		--out runs/demo-mpc-$$(date +%Y%m%d-%H%M%S)
+	@d=runs/demo-$$(date +%Y%m%d-%H%M%S); \
+	$(BIN)/tendency evaluate --agent tendency --scenario dense-highway --variant paper --episodes 3 --seed 0 --out $$d/learned && \
+	$(BIN)/tendency evaluate --agent mpc --scenario dense-highway --variant paper --episodes 3 --seed 0 --out $$d/mpc && \
+	$(BIN)/tendency compare $$d/learned --baseline $$d/mpc && echo "run directories: $$d"
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
