@@ -37,7 +37,7 @@ import numpy as np
 
 from tendency.e2e.config import E2EConfig
 from tendency.e2e.controller import E2EController
-from tendency.evaluation.rollout import EpisodeLog, end_reason
+from tendency.evaluation.rollout import EpisodeLog, TrainingEpisodes, end_reason
 from tendency.perception.scene import D, SPEED
 
 E2E_SEED_STREAM = 2  # second word of the end-to-end baseline's training episodes' SeedSequence
@@ -58,7 +58,7 @@ class _Episode:
     collided: bool = False
 
 
-class EndToEndEnv(gym.Env):
+class EndToEndEnv(TrainingEpisodes, gym.Env):
     """Gymnasium env of the end-to-end baseline (module doc): the policy drives the plant through PID loops.
 
     Parameters
@@ -73,6 +73,7 @@ class EndToEndEnv(gym.Env):
     """
 
     metadata = {"render_modes": []}
+    seed_stream = E2E_SEED_STREAM
 
     def __init__(self, driving_env: gym.Env, config: E2EConfig | None = None, *,
                  seed_schedule: list[int] | None = None, record: bool = False, keep_traffic: bool = True) -> None:
@@ -97,12 +98,7 @@ class EndToEndEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        if seed is not None:
-            self._base_seed, self._episode_index = int(seed), 0
-        elif self._base_seed is None:
-            self._base_seed = int(self.np_random.integers(2**31 - 1))
-        ep_seed = self.episode_seed(self._episode_index)
-        self._episode_index += 1
+        ep_seed = self.next_episode_seed(seed)
         self.driving_env.reset(seed=ep_seed)
         self.controller.reset()
         self._ep = _Episode(seed=ep_seed)
@@ -161,12 +157,6 @@ class EndToEndEnv(gym.Env):
         return self._obs.copy(), reward, bool(terminated), bool(truncated), info
 
     # --- seeds and state ---------------------------------------------------------------------------
-    def episode_seed(self, index: int) -> int:
-        if self.seed_schedule:
-            return int(self.seed_schedule[index % len(self.seed_schedule)])
-        seq = np.random.SeedSequence([self._base_seed or 0, E2E_SEED_STREAM, index])
-        return int(seq.generate_state(1, dtype=np.uint32)[0])
-
     def get_state(self) -> bytes:
         """Everything that evolves during an episode, pickled: the simulator (traffic, its RNG), the tracker
         (PID memories, last plant inputs) and this wrapper's bookkeeping. Restoring it mid-episode continues

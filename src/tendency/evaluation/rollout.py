@@ -22,6 +22,32 @@ def end_reason(info: dict, truncated: bool) -> str:
                 "time_limit" if truncated else "terminated")
 
 
+class TrainingEpisodes:
+    """Episode seeds of a training env: ``reset(seed=k)`` restarts the schedule ``SeedSequence([k, stream,
+    episode])``, ``reset()`` takes the next one; an explicit ``seed_schedule`` (cycled) replaces it. Streams
+    differ per learner and from the evaluation seeds of :func:`episode_seeds`, so training never drives the
+    evaluation traffic. A mixin for gymnasium envs that set ``seed_schedule``, ``_base_seed = None`` and
+    ``_episode_index = 0`` (those three are part of the env's saved state)."""
+
+    seed_stream: int  # second word of the SeedSequence
+
+    def next_episode_seed(self, seed: int | None) -> int:
+        """Call from ``reset`` after ``gym.Env.reset(seed=seed)``: the seed of the episode that starts now."""
+        if seed is not None:
+            self._base_seed, self._episode_index = int(seed), 0
+        elif self._base_seed is None:
+            self._base_seed = int(self.np_random.integers(2**31 - 1))
+        ep_seed = self.episode_seed(self._episode_index)
+        self._episode_index += 1
+        return ep_seed
+
+    def episode_seed(self, index: int) -> int:
+        if self.seed_schedule:
+            return int(self.seed_schedule[index % len(self.seed_schedule)])
+        seq = np.random.SeedSequence([self._base_seed or 0, self.seed_stream, index])
+        return int(seq.generate_state(1, dtype=np.uint32)[0])
+
+
 def episode_seeds(seed: int, episodes: int) -> list[int]:
     """Episode seeds derived from the run seed: the same ``seed`` gives every agent the same traffic."""
     return [int(s) for s in np.random.SeedSequence(seed).generate_state(episodes, dtype=np.uint32)]

@@ -23,7 +23,7 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from tendency.evaluation.rollout import EpisodeLog, end_reason
+from tendency.evaluation.rollout import EpisodeLog, TrainingEpisodes, end_reason
 from tendency.planning.nmpc import Rung, interaction_progress
 from tendency.learning.config import FeatureConfig, RewardConfig
 from tendency.learning.features import feature_bounds, feature_names, front_gaps, tendency_features
@@ -66,7 +66,7 @@ class _Episode:
     collided: bool = False
 
 
-class TendencyEnv(gym.Env):
+class TendencyEnv(TrainingEpisodes, gym.Env):
     """Gymnasium env whose action is the driving tendency; the planner is part of the environment.
 
     Parameters
@@ -80,6 +80,7 @@ class TendencyEnv(gym.Env):
     """
 
     metadata = {"render_modes": []}
+    seed_stream = TRAINING_SEED_STREAM
 
     def __init__(self, driving_env: gym.Env, agent, *, features: FeatureConfig | None = None,
                  reward: RewardConfig | None = None, seed_schedule: list[int] | None = None,
@@ -112,12 +113,7 @@ class TendencyEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        if seed is not None:
-            self._base_seed, self._episode_index = int(seed), 0
-        elif self._base_seed is None:
-            self._base_seed = int(self.np_random.integers(2**31 - 1))
-        ep_seed = self.episode_seed(self._episode_index)
-        self._episode_index += 1
+        ep_seed = self.next_episode_seed(seed)
         self.driving_env.reset(seed=ep_seed)
         self.agent.reset()
         self._ep = _Episode(seed=ep_seed)
@@ -178,12 +174,6 @@ class TendencyEnv(gym.Env):
         return self._obs.copy(), float(reward), bool(terminated), bool(truncated), info
 
     # --- seeds and state ---------------------------------------------------------------------------
-    def episode_seed(self, index: int) -> int:
-        if self.seed_schedule:
-            return int(self.seed_schedule[index % len(self.seed_schedule)])
-        seq = np.random.SeedSequence([self._base_seed or 0, TRAINING_SEED_STREAM, index])
-        return int(seq.generate_state(1, dtype=np.uint32)[0])
-
     def get_state(self) -> bytes:
         """Everything that evolves during an episode, pickled: the simulator (traffic, its RNG), the planner's
         warm start, the agent's committed lane, and this wrapper's bookkeeping. Restoring it mid-episode
