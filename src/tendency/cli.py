@@ -1,4 +1,4 @@
-"""Command-line interface: ``tendency scenarios | evaluate | train | export-model | compare | plot``.
+"""Command-line interface: ``tendency scenarios | evaluate | train | export-model | compare | plot | reproduce``.
 
 Bad input never produces a traceback: one line on stderr naming the problem and the allowed values,
 exit code 2, and nothing already on disk is touched.
@@ -14,6 +14,7 @@ import sys
 from tendency.errors import ConfigError, TendencyError
 from tendency.evaluation.agents import EVALUATED_AGENTS
 from tendency.learning.learners import AGENTS, END_TO_END, TENDENCY
+from tendency.reproduce.plan import PRESETS
 
 EXIT_BAD_INPUT = 2
 
@@ -99,6 +100,19 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("run", type=pathlib.Path, help="a run directory written by `tendency evaluate`")
     pl.add_argument("--episode", type=int, nargs="+", default=None, help="episode indices (default: all)")
     pl.add_argument("--out", type=pathlib.Path, default=None, help="figure directory (default: RUN/figures)")
+    rp = sub.add_parser("reproduce", help="the paper's Section VI in one command: every agent on the same "
+                                          "episodes, the table, figures, videos and report.html")
+    rp.add_argument("--preset", choices=tuple(PRESETS), default="quick",
+                    help="quick: 3 episodes of 30 s, all agents and figures; paper: 30 episodes of 80 s "
+                         "(default: %(default)s)")
+    rp.add_argument("--scenario", default="dense-highway", help="the main comparison's scenario (default: %(default)s)")
+    rp.add_argument("--variant", default="paper", help="its variant (default: %(default)s)")
+    rp.add_argument("--retrain", action="store_true",
+                    help="train the tendency and sac-e2e models with the preset's budget instead of the shipped ones")
+    rp.add_argument("--seed", type=int, default=0, help="run seed; every agent drives its episodes (default: 0)")
+    rp.add_argument("--jobs", type=int, default=1, help="jobs (and training seeds) in parallel processes (default: 1)")
+    rp.add_argument("--out", type=pathlib.Path, required=True,
+                    help="the reproduction directory; the same command on it again continues where it stopped")
     return parser
 
 
@@ -119,6 +133,8 @@ def main(argv: list[str] | None = None) -> int:
             return _plot(args)
         if args.command == "compare":
             return _compare(args)
+        if args.command == "reproduce":
+            return _reproduce(args)
     except TendencyError as exc:
         print(f"tendency: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -130,7 +146,17 @@ def main(argv: list[str] | None = None) -> int:
 
 def _plot(args: argparse.Namespace) -> int:
     from tendency.reporting.figures import draw_run
+    from tendency.reproduce.workdir import PLAN_FILE
 
+    if (args.run / PLAN_FILE).is_file():  # a reproduction directory: its figures, videos and report
+        from tendency.reproduce import redraw
+
+        if args.episode is not None or args.out is not None:
+            raise ConfigError("--episode / --out: apply to an evaluation run; a reproduction directory's "
+                              "figures show its shared episode, in DIR/figures")
+        done = redraw(args.run)
+        print(f"{len(done['figures'])} figures in {args.run / 'figures'}; report: {done['report']}")
+        return 0
     written = draw_run(args.run, args.out or args.run / "figures", args.episode)
     print(f"{len(written)} figures in {written[0].parent}")
     return 0
@@ -143,6 +169,25 @@ def _compare(args: argparse.Namespace) -> int:
 
     rows = compare(args.runs, args.baseline)
     print(json.dumps(rows, indent=2) if args.json else format_table(rows))
+    return 0
+
+
+def _reproduce(args: argparse.Namespace) -> int:
+    from tendency.reproduce import Request, reproduce
+    from tendency.reproduce.jobs import TrainingInterrupted
+
+    request = Request(preset=args.preset, scenario=args.scenario, variant=args.variant, retrain=args.retrain,
+                      seed=args.seed)
+    try:
+        done = reproduce(request, args.out, jobs=args.jobs)
+    except (KeyboardInterrupt, TrainingInterrupted):
+        print(f"tendency: interrupted; finished jobs are kept. Continue with: {request.command(args.out, args.jobs)}",
+              file=sys.stderr)
+        return 130
+    from tendency.reproduce.results import paper_table
+
+    print(paper_table(done["comparison"]).markdown())
+    print(f"report: {done['report']}")
     return 0
 
 

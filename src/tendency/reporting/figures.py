@@ -39,18 +39,25 @@ def _lanes(ax, n_lanes: int, s_lo: float, s_hi: float, lane_width: float) -> Non
 
 
 def trajectory(ep: dict, ax=None, *, box_every: int = 10, window: tuple[float, float] | None = None,
-               n_lanes: int = 3, lane_width: float = LANE_WIDTH, length: float = 5.0, width: float = 2.0):
-    """Ego boxes in the s-d plane coloured by time, traffic boxes at the same instants, the tendency's lane."""
+               n_lanes: int = 3, lane_width: float = LANE_WIDTH, length: float = 5.0, width: float = 2.0,
+               traffic_every: int | None = None, plan_every: int | None = None):
+    """Ego boxes in the s-d plane coloured by time, traffic boxes every ``traffic_every`` steps (default: at
+    the ego boxes' instants), the planned path every ``plan_every`` steps (default: none), the tendency's lane."""
     ego, time = ep["ego"], ep["time"]
     ax = ax or plt.subplots(figsize=(12, 3))[1]
     lo, hi = window or (float(ego[:, 0].min()) - 10, float(ego[:, 0].max()) + 30)
     _lanes(ax, n_lanes, lo, hi, lane_width)
     cmap = plt.get_cmap("viridis")
-    steps = np.arange(0, len(time), box_every)
-    for k in steps:
-        colour = cmap(k / max(len(time) - 1, 1))
-        ax.add_patch(Polygon(box_corners(ego[k, :2], ego[k, 2], length, width), closed=True, fc=colour,
+    colour_at = lambda k: cmap(k / max(len(time) - 1, 1))  # noqa: E731
+    for k in np.arange(0, len(time), box_every):
+        ax.add_patch(Polygon(box_corners(ego[k, :2], ego[k, 2], length, width), closed=True, fc=colour_at(k),
                              ec="k", lw=0.3, alpha=0.8))
+    for k in np.arange(0, len(time), plan_every or len(time) + 1):
+        plan = ep["plan"][k]
+        ax.plot(plan[:, 0], plan[:, 1], "--", color="tab:red", lw=0.7, alpha=0.8,
+                label="planned path" if k == 0 else None)
+    for k in np.arange(0, len(time), traffic_every or box_every):
+        colour = colour_at(k)
         traffic = ep["traffic"][k]
         ok = np.isfinite(traffic[:, 0]) & (traffic[:, 0] > lo - 10) & (traffic[:, 0] < hi + 10)
         for t in traffic[ok]:
@@ -61,6 +68,7 @@ def trajectory(ep: dict, ax=None, *, box_every: int = 10, window: tuple[float, f
         lane_coord = (np.clip(tendency, -1, 1) + 1) / 2 * (n_lanes - 1)
         ax.plot(ego[:, 0], -lane_width / 2 + (lane_coord + 0.5) * lane_width, color="tab:blue", lw=1.2,
                 label="tendency (lane it points at)")
+    if ax.get_legend_handles_labels()[0]:
         ax.legend(loc="upper right", fontsize=7)
     ax.plot(ego[:, 0], ego[:, 1], color="tab:orange", lw=1.0)
     ax.set_xlim(lo, hi)
