@@ -102,7 +102,7 @@ class EndToEndEnv(TrainingEpisodes, gym.Env):
         self.driving_env.reset(seed=ep_seed)
         self.controller.reset()
         self._ep = _Episode(seed=ep_seed)
-        self._log = EpisodeLog(seed=ep_seed, n_lanes=self.n_lanes) if self.record else None
+        self._log = self.new_episode_log(ep_seed)
         self._obs = self.controller.observe(self.driving_env.unwrapped.scene)
         return self._obs.copy(), {"episode_seed": ep_seed}
 
@@ -197,10 +197,7 @@ class EndToEndEnv(TrainingEpisodes, gym.Env):
     def _finish(self, info: dict[str, Any], truncated: bool) -> dict[str, Any]:
         ep = self._ep
         reason = end_reason(info, truncated)
-        if self._log is not None:
-            self._log.finish(info, truncated)
-            self._log.collided = ep.collided
-            self.episode_logs.append(self._log)
+        self.close_episode_log(info, truncated, ep.collided)
         n = max(ep.steps, 1)
         return {
             "seed": ep.seed,

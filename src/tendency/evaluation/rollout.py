@@ -27,7 +27,8 @@ class TrainingEpisodes:
     episode])``, ``reset()`` takes the next one; an explicit ``seed_schedule`` (cycled) replaces it. Streams
     differ per learner and from the evaluation seeds of :func:`episode_seeds`, so training never drives the
     evaluation traffic. A mixin for gymnasium envs that set ``seed_schedule``, ``_base_seed = None`` and
-    ``_episode_index = 0`` (those three are part of the env's saved state)."""
+    ``_episode_index = 0`` (those three are part of the env's saved state); the episode-log helpers also use
+    ``record``, ``driving_env``, ``_log`` and ``episode_logs``."""
 
     seed_stream: int  # second word of the SeedSequence
 
@@ -40,6 +41,20 @@ class TrainingEpisodes:
         ep_seed = self.episode_seed(self._episode_index)
         self._episode_index += 1
         return ep_seed
+
+    def new_episode_log(self, ep_seed: int) -> EpisodeLog | None:
+        """The log of the episode that starts now, if the env records (``self.record``), else None."""
+        if not self.record:
+            return None
+        lanes = self.driving_env.unwrapped.lane_map
+        return EpisodeLog(seed=ep_seed, n_lanes=lanes.n_lanes, lane_width=lanes.lane_width)
+
+    def close_episode_log(self, info: dict, truncated: bool, collided: bool) -> None:
+        """Finish the current episode's log (if recording) and keep it in ``self.episode_logs``."""
+        if self._log is not None:
+            self._log.finish(info, truncated)
+            self._log.collided = collided  # any contact during the episode, not only on its last step
+            self.episode_logs.append(self._log)
 
     def episode_seed(self, index: int) -> int:
         if self.seed_schedule:
