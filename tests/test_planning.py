@@ -111,6 +111,30 @@ def test_plan__falls_back__when_infeasible(planner):
     assert result.control[0] < 12.0  # braking
 
 
+def test_plan__ends_where_it_can_still_stop_behind_the_new_lanes_leader(planner):
+    # Training collision of an earlier release: closing at 15 m/s on a slower leader, the nominal plan swerved
+    # into the right lane and arrived too fast behind a car doing 7 m/s there; the stopping condition only
+    # knew the leader of the lane the ego was in. Now every lane the plan ends in must let it stop in time:
+    # pointed at the right lane, the planner calls the lane change off and brakes in its lane (retry rung).
+    cfg = planner.config
+    scene = make_scene([0, 3.5, 0, 15], [[40.0, 3.5, 0, 8.0], [22.0, 0.0, 0, 7.0], [2.0, 7.0, 0, 15.0]])
+    for tendency in (-1.0, 0.0):
+        planner.reset()
+        result, _ = plan_for(planner, scene, tendency)
+        assert result.rung <= Rung.RETRY
+        if tendency == -1.0:
+            assert any("unable to stop behind its leader" in f for f in result.failures)
+        s_n, d_n = result.states[-1, 0], result.states[-1, 1]
+        v_n = result.controls[-1, 0]
+        gap = cfg.safety_distance + cfg.geometry.length
+        t_n = cfg.horizon * cfg.dt
+        for lead_s, lead_d, lead_v in ((40.0, 3.5, 8.0), (22.0, 0.0, 7.0)):
+            overlaps = abs(d_n - lead_d) < 0.5 * 3.5 + 0.5 * cfg.geometry.width
+            if overlaps and s_n < lead_s + lead_v * t_n + cfg.geometry.length:
+                limit = lead_s + lead_v * t_n + lead_v**2 / (2 * cfg.lead_brake_decel) - gap
+                assert s_n + v_n**2 / (2 * cfg.accel_rate) <= limit + 1e-3, (tendency, d_n)
+
+
 def test_plan__nan_in_scene_never_reaches_the_vehicle(planner):
     scene = make_scene([0, 3.5, 0, 10], [[np.nan, 3.5, 0, 8.0]])
     planner.reset()

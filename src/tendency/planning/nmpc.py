@@ -11,12 +11,17 @@ Problem (multiple shooting, s measured from the ego so numbers stay small):
          s_N + v_N^2 / (2 a) <= s_lead,N + v_lead^2 / (2 a_lead) - gap   can still stop behind the lead
          box inside the road edges
 
+and, checked on every accepted solution rather than inside the NLP (see :meth:`TendencyPlanner._terminal_conflict`),
+the same stopping condition against the leader of every *other* lane the plan's terminal box overlaps.
+
 Inputs after ``N_c`` are held. The tendency only changes the weights ``w_j`` (parameters), so one
 compiled problem serves every tendency and the MPC baseline alike.
 
 Failure ladder (every rung is reported in :class:`PlanResult`):
     0 nominal   solve from the better of the two hot starts (shifted previous plan, interaction model)
-    1 retry     solve from the other hot start
+    1 retry     solve from the other hot start; if a solution ended in a lane where it could not stop behind
+                that lane's leader, this rung and the next keep the ego's lane instead (the lane change is
+                called off)
     2 relaxed   following constraints softened with an L1-penalised slack; the circle constraints too, with a
                 10x heavier penalty, and such a plan is accepted only if the exact boxes stay apart
     3 emergency brake in lane toward the lane centre (no optimisation, cannot fail)
@@ -314,15 +319,28 @@ class TendencyPlanner:
                 # infeasible, and IPOPT may take its whole iteration budget to say so. Go straight to rung 2.
                 failures.append("nominal:following distance unreachable (pre-check)")
             attempts.append((Rung.RELAXED, self._relaxed, guesses[order[0]], False))
+            kept_lane = False
             for rung, problem, z0, use_duals in attempts:
+                if kept_lane:  # an earlier solution ended where it could not stop: solve for the ego's lane
+                    z0 = keep_guesses[0] if rung != Rung.RETRY or len(keep_guesses) < 2 else keep_guesses[1]
                 ok, z, status, iters, cost, lam_g, lam_x = self._solve(problem, z0, p, use_duals)
                 iterations += iters
+                if ok:
+                    conflict = self._terminal_conflict(scene, impact, z)
+                    if conflict is not None:
+                        ok, status = False, f"{status}: ends in lane {conflict} unable to stop behind its leader"
                 if ok:
                     hard = not problem["relaxed"]  # only a hard solution's duals fit the next nominal solve
                     self._remember(scene, z[: self.layout.nx], lam_g if hard else None,
                                    lam_x[: self.layout.nx] if hard else None)
                     return self._result(scene, z, rung, status, t0, iterations, cost, objective, failures)
                 failures.append(f"{rung.name.lower()}:{status}")
+                if not kept_lane and "unable to stop" in status:
+                    kept_lane = True
+                    objective = self._keep_lane(scene, objective)
+                    p = self._parameters(scene, objective, impact)
+                    keep_guesses = self._hot_starts(scene, objective, lane_rollout)
+                    keep_guesses = [keep_guesses[k] for k in self._rank(keep_guesses, p)]
         except Exception as exc:  # noqa: BLE001 - any numerical failure must end in the emergency plan
             failures.append(f"exception:{type(exc).__name__}: {exc}")
         return self._emergency(scene, objective, t0, iterations, failures, p)
@@ -372,6 +390,46 @@ class TendencyPlanner:
                             lead_s, [lead_v], targets.ravel(), objective.weights,
                             [lanes.right_edge, lanes.left_edge], [lanes.centres[ego_lane]]])
         return p
+
+    @staticmethod
+    def _keep_lane(scene: Scene, objective: Objective) -> Objective:
+        """The same targets, all terminal weight on the ego's current lane."""
+        weights = np.zeros_like(objective.weights)
+        weights[scene.ego_lane] = 1.0
+        return Objective(objective.targets, weights)
+
+    def _terminal_conflict(self, scene: Scene, impact: ImpactSet, z: np.ndarray) -> int | None:
+        """The lane (other than the ego's) whose leader the plan's end state could not stop behind, or None.
+
+        The NLP's following and stopping rows only know the leader of the lane the ego is in now; a plan that
+        changes lane must also end able to stop behind the car it then follows: ``s_N + v_N^2 / (2 a) <=
+        s_lead,N + v_lead^2 / (2 a_lead) - gap`` for every lane whose area the terminal box overlaps and whose
+        leader's predicted position is ahead of the ego's end (a plan that passes that car has it as a
+        follower, which the circles and the follower's own braking handle). This is a check of the solution,
+        not a constraint: as a constraint it needs a lane gate with flat regions that stall the solver.
+        """
+        cfg, L = self.config, self.layout
+        lanes = scene.lane_map
+        states, controls = L.unpack(z[: L.nx], np.array([0.0, scene.ego[D], scene.ego[HEADING]]))
+        s_n, d_n = float(states[-1, 0]), float(states[-1, 1])
+        v_n = float(L.held(controls)[-1, 0])
+        stop_pos = s_n + v_n**2 / (2 * cfg.accel_rate)
+        half_overlap = 0.5 * lanes.lane_width + 0.5 * cfg.geometry.width
+        horizon_t = L.N * cfg.dt
+        for j in range(lanes.n_lanes):
+            if j == scene.ego_lane or int(impact.front_index[j]) < 0:
+                continue
+            if abs(d_n - lanes.centres[j]) >= half_overlap:
+                continue
+            fs = impact.front_states[j]
+            lead_s = fs[S] - scene.ego[S] + fs[SPEED] * np.cos(fs[HEADING]) * horizon_t
+            if s_n >= lead_s + cfg.geometry.length:
+                continue
+            limit = (lead_s + max(fs[SPEED], 0.0) ** 2 / (2 * cfg.lead_brake_decel)
+                     - (cfg.safety_distance + cfg.geometry.length))
+            if stop_pos > limit + 1e-3:
+                return j
+        return None
 
     def _following_reachable(self, p: np.ndarray) -> bool:
         """Can the ego keep the following distance at all? Brake at the rate limit vs the predicted leader."""
