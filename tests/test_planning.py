@@ -194,8 +194,8 @@ def _emergency_for(planner, scene):
     impact = planner.select(scene)
     lt = planner.lane_targets(scene, impact)
     objective = Objective(lt.target, tendency_lane_weights(0.0, 3))
-    p = planner._parameters(scene, objective, impact)
-    return planner._emergency(scene, objective, 0.0, 0, ["test"], p)
+    step = planner.step_data(scene, objective, impact)
+    return planner._emergency(scene, objective, 0.0, 0, ["test"], step)
 
 
 def test_emergency_plan__does_not_brake_into_a_car_closing_in_from_behind(planner):
@@ -222,3 +222,24 @@ def test_planner_config__along_road_margin_must_not_undercut_the_sideways_one():
 
     with pytest.raises(ConfigError, match="planner.collision_margin_along"):
         PlannerConfig(collision_margin=0.5, collision_margin_along=0.2)
+
+
+def test_step_data__is_what_the_parameter_vector_packs(planner):
+    scene = golden_scene()
+    impact = planner.select(scene)
+    lt = planner.lane_targets(scene, impact)
+    step = planner.step_data(scene, Objective(lt.target, tendency_lane_weights(0.7, 3)), impact)
+    L = planner.layout
+    assert step.p.shape == (L.np,)
+    for name, value in (("x0", step.x0), ("u_prev", step.u_prev), ("obst", step.obstacles.ravel()),
+                        ("lead_s", step.lead_s), ("lead_v", [step.lead_v]), ("targets", step.targets.ravel()),
+                        ("weights", step.objective.weights), ("edges", step.edges), ("lane_d", [step.lane_d])):
+        np.testing.assert_array_equal(step.p[L.p_slices[name]], value, err_msg=name)
+    assert step.x0[0] == 0.0 and step.s0 == 100.0 and step.targets[1, 0] == lt.target[1, 0] - 100.0
+    # each lane's leader at the end of the 3 s horizon, relative to the ego: right (135 m, 8 m/s), own (118 m,
+    # 7 m/s), left (110 m, 11 m/s)
+    np.testing.assert_allclose(step.leader_s_end, [35.0 + 8.0 * 3.0, 18.0 + 7.0 * 3.0, 10.0 + 11.0 * 3.0])
+    assert step.lead_s[-1] == pytest.approx(18.0 + 7.0 * 3.0) and step.lead_v == 7.0
+    keep = step.with_objective(Objective(lt.target, np.array([0.0, 1.0, 0.0])))
+    np.testing.assert_array_equal(keep.obstacles, step.obstacles)
+    np.testing.assert_array_equal(keep.p[L.p_slices["weights"]], [0.0, 1.0, 0.0])

@@ -1,0 +1,94 @@
+"""The failure ladder's last rung: a fixed manoeuvre toward the current lane's centre, pure numpy, cannot fail.
+
+Three longitudinal candidates share one lateral law: brake at ``emergency_decel`` (the default), hold the
+speed, or speed up at ``accel_rate``. Braking is right for a threat ahead and wrong for one closing in from
+behind or the side (a car cutting in diagonally alongside the ego); so when the predicted traffic of this step
+is at hand, each candidate is rolled out against it, and another one replaces braking only if it meets the
+predicted traffic at least ``EMERGENCY_SWITCH_STEPS`` steps later (a predicted contact is pessimistic:
+traffic brakes too, and the next step plans again), or, when none meets it, keeps
+``EMERGENCY_SWITCH_GAIN_M`` more exact box clearance.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from tendency.perception.scene import D, HEADING, S, SPEED, Scene
+from tendency.planning.config import PlannerConfig
+from tendency.planning.model import bicycle_rollout
+from tendency.planning.step import StepData
+
+EMERGENCY_SWITCH_STEPS = 3  # [steps] how much later another emergency candidate must meet the traffic to replace braking
+EMERGENCY_SWITCH_GAIN_M = 0.3  # [m] ... or, when no candidate meets it, how much more clearance it must keep
+
+
+def emergency_plan(cfg: PlannerConfig, scene: Scene, step: StepData | None
+                   ) -> tuple[np.ndarray, np.ndarray, str]:
+    """``(controls (N_p, 2), states (N_p + 1, 3) with absolute s, candidate name)`` of the emergency plan.
+    ``step``: this step's data, for the candidates' clearances (``None``: no usable prediction, brake)."""
+    candidates = [("brake", -cfg.emergency_decel), ("hold", 0.0), ("accelerate", cfg.accel_rate)]
+    rollouts = [emergency_rollout(cfg, scene, accel) for _, accel in candidates]
+    choice = 0
+    clearances = emergency_clearances(cfg, scene, rollouts, step)
+    if clearances is not None:
+        contact = [first_contact(c) for c in clearances]
+        lowest = [float(np.min(c)) for c in clearances]
+        better = [k for k in range(1, len(candidates))
+                  if contact[k] >= contact[0] + EMERGENCY_SWITCH_STEPS
+                  or (contact[k] == contact[0] == len(clearances[0]) and lowest[k] > lowest[0] + EMERGENCY_SWITCH_GAIN_M)]
+        if better:
+            choice = max(better, key=lambda k: (contact[k], lowest[k]))
+    controls, states = rollouts[choice]
+    return controls, states, candidates[choice][0]
+
+
+def emergency_rollout(cfg: PlannerConfig, scene: Scene, accel: float) -> tuple[np.ndarray, np.ndarray]:
+    """Controls and states of one emergency candidate: speed changing at ``accel`` [m/s^2] (within
+    ``[0, max_speed]``), steering heading first toward the lane centre.
+
+    Heading first: a car that brakes hard while still pointing out of its lane drifts sideways, so the
+    lateral loop asks for at most 0.08 rad toward the centre and the heading loop closes in about 0.5 s,
+    with the steering allowed to move at ``emergency_steer_rate``.
+    """
+    n = cfg.horizon
+    lane_d = scene.lane_map.centres[scene.ego_lane]
+    ego = np.nan_to_num(np.asarray(scene.ego, dtype=float))
+    state = np.array([ego[S], ego[D], ego[HEADING]])
+    v = max(ego[SPEED], 0.0)
+    steer = float(np.nan_to_num(scene.ego_control[1]))
+    dsteer = cfg.emergency_steer_rate * cfg.dt
+    controls = np.empty((n, 2))
+    states = np.empty((n + 1, 3))
+    states[0] = state
+    for k in range(n):
+        v = float(np.clip(v + accel * cfg.dt, 0.0, cfg.max_speed))
+        desired_heading = np.clip(-0.25 * (states[k, 1] - lane_d), -0.08, 0.08)
+        yaw_rate = 2.0 * (desired_heading - states[k, 2])  # [rad/s]
+        wanted = np.clip(np.arctan(cfg.geometry.wheelbase * yaw_rate / max(v, 1.0)),
+                         -cfg.max_steer, cfg.max_steer)
+        steer = float(np.clip(wanted, steer - dsteer, steer + dsteer))
+        controls[k] = (v, steer)
+        states[k + 1] = bicycle_rollout(states[k], controls[k:k + 1], cfg.dt, cfg.geometry.wheelbase)[1]
+    return controls, states
+
+
+def emergency_clearances(cfg: PlannerConfig, scene: Scene, rollouts, step: StepData | None) -> np.ndarray | None:
+    """Per candidate, the exact box clearance [m] at every horizon step against this step's predicted
+    selected vehicles, or ``None`` when there is no usable prediction (then the emergency plan brakes)."""
+    if step is None or not step.finite():
+        return None
+    try:
+        out = []
+        for _, states in rollouts:
+            rel = states.copy()
+            rel[:, 0] -= scene.ego[S]
+            out.append(step.clearance_profile(rel, cfg))
+        clear = np.asarray(out, dtype=float)
+        return clear if np.all(np.isfinite(clear)) else None
+    except Exception:  # noqa: BLE001 - choosing a candidate must never stop the emergency plan
+        return None
+
+
+def first_contact(clearance: np.ndarray, touching: float = 0.05) -> int:
+    """Index of the first horizon step whose clearance is below ``touching`` [m]; ``len`` if none."""
+    hit = np.flatnonzero(np.asarray(clearance) < touching)
+    return int(hit[0]) if hit.size else len(clearance)

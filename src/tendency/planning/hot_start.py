@@ -1,0 +1,61 @@
+"""Initial guesses of the NLP: the shifted previous plan and the interaction model's roll-out."""
+from __future__ import annotations
+
+import numpy as np
+
+from tendency.planning.config import PlannerConfig
+from tendency.planning.layout import Layout
+from tendency.planning.model import bicycle_rollout
+from tendency.planning.step import StepData
+from tendency.prediction.idm import LaneTargets
+
+
+def hot_starts(cfg: PlannerConfig, L: Layout, step: StepData, lane_rollout: LaneTargets | None,
+               prev_z: np.ndarray | None) -> list[np.ndarray]:
+    """Decision vectors to start from: the previous plan ``prev_z`` shifted by one step (if any), and the
+    interaction model's speed roll-out for the highest-weight lane of ``step.objective`` with a smooth lateral
+    move to that lane, starting at once or (for a lane change) half-way through the horizon.
+
+    With ``cfg.hot_start`` off (the naive reference): one guess, holding the current speed, wheels straight.
+    """
+    guesses = []
+    x0 = step.x0
+    v0 = step.u_prev[0]  # the current speed, >= 0
+    d0 = x0[1]
+    if not cfg.hot_start:
+        controls = np.tile([v0, 0.0], (L.N, 1))
+        return [L.pack(bicycle_rollout(x0, controls, cfg.dt, cfg.geometry.wheelbase), controls)]
+    if prev_z is not None:
+        _, controls = L.unpack(prev_z, x0)
+        controls = np.vstack([controls[1:], controls[-1:]])
+        held = L.held(controls)
+        guesses.append(L.pack(bicycle_rollout(x0, held, cfg.dt, cfg.geometry.wheelbase), controls))
+    objective = step.objective
+    lane = int(np.argmax(objective.weights))
+    if lane_rollout is not None:
+        v_plan = lane_rollout.v_rollout[lane, 1:]
+    else:
+        v_plan = np.full(L.N, v0)
+    # limit to what the increment constraint admits, so the guess is close to feasible
+    dv = cfg.accel_rate * cfg.dt
+    v_lim = np.empty(L.N)
+    prev = v0
+    for k in range(L.N):
+        prev = float(np.clip(v_plan[k], prev - dv, prev + dv))
+        v_lim[k] = max(prev, 0.0)
+    # steer toward the lane centre with a smooth lateral profile, then roll the model to stay consistent;
+    # a second profile moves only in the horizon's second half (first pass or drop behind, then merge)
+    d_target = objective.targets[lane, 1]
+    s_path = np.concatenate([[0.0], np.cumsum(v_lim * cfg.dt)])
+    for start in (0.0, 0.5) if abs(d_target - d0) > 0.5 else (0.0,):
+        frac = np.clip((np.linspace(0.0, 1.0, L.N + 1) - start) / (1.0 - start), 0.0, 1.0)
+        smooth = frac**3 * (10 - 15 * frac + 6 * frac**2)  # quintic 0 -> 1
+        d_path = d0 + (d_target - d0) * smooth
+        heading = np.arctan2(np.gradient(d_path), np.maximum(np.gradient(s_path), 1e-3))
+        heading[0] = x0[2]
+        steer = np.arctan(cfg.geometry.wheelbase * np.diff(heading) / np.maximum(v_lim * cfg.dt, 1e-3))
+        steer = np.clip(steer, -cfg.max_steer, cfg.max_steer)
+        controls = np.stack([v_lim, steer], axis=1)
+        states = bicycle_rollout(x0, controls, cfg.dt, cfg.geometry.wheelbase)
+        guesses.append(L.pack(states, controls))
+    return guesses

@@ -1,0 +1,51 @@
+"""Index bookkeeping of the NMPC's decision and parameter vectors."""
+from __future__ import annotations
+
+import numpy as np
+
+from tendency.planning.config import PlannerConfig
+from tendency.planning.model import bicycle_rollout
+
+
+class Layout:
+    """Where states, inputs and parameters sit in the NLP's flat vectors.
+
+    Decision vector: multiple shooting ``[states (N_p + 1) x 3, inputs N_c x 2]``, single shooting inputs only.
+    Parameter vector: see ``p_slices`` (packed by :meth:`tendency.planning.step.StepData.build`).
+    """
+
+    def __init__(self, cfg: PlannerConfig, n_lanes: int):
+        self.N, self.Nc, self.m = cfg.horizon, cfg.control_horizon, n_lanes
+        self.K = 2 * n_lanes  # obstacle slots: front and rear of each lane
+        self.single = cfg.transcription == "single"
+        self.dt, self.wheelbase = cfg.dt, cfg.geometry.wheelbase
+        # multiple shooting: states and inputs are decision variables; single shooting: inputs only
+        self.nx = 2 * self.Nc if self.single else 3 * (self.N + 1) + 2 * self.Nc
+        # parameters: x0 (3), u_prev (2), obstacles (K * N * 3), lead s (N), lead speed (1),
+        # targets (m * 3), weights (m), road edges (2), centre of the ego's lane (1)
+        sizes = [("x0", 3), ("u_prev", 2), ("obst", self.K * self.N * 3), ("lead_s", self.N),
+                 ("lead_v", 1), ("targets", 3 * self.m), ("weights", self.m), ("edges", 2),
+                 ("lane_d", 1)]
+        self.p_slices: dict[str, slice] = {}
+        start = 0
+        for name, size in sizes:
+            self.p_slices[name] = slice(start, start + size)
+            start += size
+        self.np = start
+
+    def unpack(self, z: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """States (N + 1, 3) and inputs (N_c, 2) of decision vector ``z`` (slack after ``nx`` is ignored)."""
+        if self.single:
+            controls = z[: self.nx].reshape(self.Nc, 2)
+            return bicycle_rollout(x0, self.held(controls), self.dt, self.wheelbase), controls
+        n_state = 3 * (self.N + 1)
+        return z[:n_state].reshape(self.N + 1, 3), z[n_state: self.nx].reshape(self.Nc, 2)
+
+    def pack(self, states: np.ndarray, controls: np.ndarray) -> np.ndarray:
+        if self.single:
+            return controls[: self.Nc].ravel().copy()
+        return np.concatenate([states.ravel(), controls[: self.Nc].ravel()])
+
+    def held(self, controls: np.ndarray) -> np.ndarray:
+        """(N_c, 2) inputs -> (N_p, 2): the last input is held to the end of the horizon."""
+        return np.vstack([controls, np.repeat(controls[-1:], self.N - self.Nc, axis=0)])

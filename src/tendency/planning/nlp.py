@@ -1,0 +1,239 @@
+"""The NMPC's nonlinear program: built once with CasADi (SX -> IPOPT, MUMPS), solved with parameters.
+
+Problem (multiple shooting, s measured from the ego so numbers stay small):
+
+    min  sum_j w_j ||zeta_N - tau_j||^2_Q  +  R sum_i sum_p (1 / dist_ip^2)^2
+         + R_u sum_k ||u_k||^2 + R_du sum_k ||u_k - u_{k-1}||^2 + heading damping
+    s.t. zeta_{k+1} = f(zeta_k, u_k)                        kinematic bicycle, Euler
+         |u_k - u_{k-1}| <= (accel_rate, steer_rate) * dt    control-increment limits (rates)
+         ||c_e^a(i) - c_p^b(i)||^2 >= (2R + margin)^2          two circles each, every selected vehicle, every step
+         s_i <= s_lead,i - gap                                safety following in the ego's lane
+         s_N + v_N^2 / (2 a) <= s_lead,N + v_lead^2 / (2 a_lead) - gap   can still stop behind the lead
+         box inside the road edges
+
+Inputs after ``N_c`` are held. The tendency only changes the weights ``w_j`` (parameters), so one
+built problem serves every tendency and the MPC baseline alike. The relaxed variant (failure-ladder rung 2)
+softens the following rows with an L1-penalised slack and the circle rows with a 10x heavier one.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import casadi as ca
+import numpy as np
+
+from tendency.planning.config import PlannerConfig
+from tendency.planning.layout import Layout
+from tendency.planning.model import bicycle_step_casadi
+
+SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+
+
+@dataclass(frozen=True)
+class Problem:
+    """One built NLP: IPOPT solver, merit function (cost and constraint values), bounds."""
+
+    solver: ca.Function
+    merit: ca.Function  # (z, p) -> (cost, g), uncompiled: ranks hot starts
+    lbg: np.ndarray
+    ubg: np.ndarray
+    lbx: np.ndarray
+    ubx: np.ndarray
+    relaxed: bool
+    n_slack: int  # slack variables after the layout's ``nx`` (relaxed problem only)
+
+
+@dataclass(frozen=True)
+class SolveAttempt:
+    """What one IPOPT solve returned, and whether it counts as a solution."""
+
+    ok: bool  # success status, every number finite, constraint violation below 1e-3
+    z: np.ndarray  # decision vector (with slack for the relaxed problem)
+    status: str  # IPOPT's return status (relaxed: plus the slack used)
+    iterations: int
+    cost: float
+    lam_g: np.ndarray  # multipliers of the constraints ...
+    lam_x: np.ndarray  # ... and of the bounds (warm start of the next solve)
+    circle_slack: float = 0.0  # [m^2] summed slack of the circle rows (relaxed problem)
+
+    def rejected(self, reason: str) -> SolveAttempt:
+        """This attempt turned down after the solve (by a check of the solution)."""
+        return replace(self, ok=False, status=f"{self.status}: {reason}")
+
+
+def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int) -> Problem:
+    geo, w = cfg.geometry, cfg.weights
+    N, Nc, m, K = L.N, L.Nc, L.m, L.K
+    z = ca.SX.sym("z", L.nx)
+    p = ca.SX.sym("p", L.np)
+    P = {name: p[sl] for name, sl in L.p_slices.items()}
+    if L.single:
+        U = ca.reshape(z, 2, Nc)
+        cols = [P["x0"]]
+        for k in range(N):
+            cols.append(bicycle_step_casadi(cols[-1], U[:, min(k, Nc - 1)], cfg.dt, geo.wheelbase))
+        X = ca.horzcat(*cols)
+    else:
+        X = ca.reshape(z[: 3 * (N + 1)], 3, N + 1)  # column k = state k
+        U = ca.reshape(z[3 * (N + 1):], 2, Nc)
+    # relaxed problem: slack on the following rows (N + 1) and on each (vehicle, step) collision block (K * N)
+    n_slack = (N + 1 + K * N) if relaxed else 0
+    slack = ca.SX.sym("slack", n_slack) if relaxed else None
+    obst = ca.reshape(P["obst"], 3, K * N)  # column (p * N + i) = obstacle p at step i + 1
+    targets = ca.reshape(P["targets"], 3, m)
+    u_prev = P["u_prev"]
+
+    def u_at(k: int) -> ca.SX:
+        return U[:, min(k, Nc - 1)]
+
+    g, lbg, ubg = [], [], []
+
+    def add(expr, lo, hi):
+        g.append(expr)
+        n = expr.shape[0]
+        lbg.extend([lo] * n if np.isscalar(lo) else list(lo))
+        ubg.extend([hi] * n if np.isscalar(hi) else list(hi))
+
+    if L.single:  # states are expressions: their heading bound becomes a constraint
+        add(X[2, 1:].T, -cfg.max_heading, cfg.max_heading)
+    else:  # dynamics (multiple shooting)
+        add(X[:, 0] - P["x0"], 0.0, 0.0)
+        for k in range(N):
+            add(X[:, k + 1] - bicycle_step_casadi(X[:, k], u_at(k), cfg.dt, geo.wheelbase), 0.0, 0.0)
+    # control-increment limits
+    du_max = np.array([cfg.accel_rate * cfg.dt, cfg.steer_rate * cfg.dt])
+    for k in range(Nc):
+        prev = u_prev if k == 0 else U[:, k - 1]
+        add(U[:, k] - prev, -du_max, du_max)
+
+    # collision: two circles per vehicle, every pair, every step. The margin is anisotropic: the along-road
+    # distance of a circle pair counts `along` times, so pairs must be 2R + collision_margin apart sideways
+    # (cars in adjacent 3.5 m lanes leave the circles only 0.3 m) but 2R + collision_margin_along along the
+    # road (a lane change must not end a few centimetres from the bumper of the car it slots in beside).
+    r_min = 2.0 * geo.circle_radius + cfg.collision_margin
+    r_min2 = r_min**2
+    along = r_min / (2.0 * geo.circle_radius + cfg.collision_margin_along)
+    off = geo.circle_offset
+    cost_obstacle = 0
+    for i in range(1, N + 1):
+        s, d, h = X[0, i], X[1, i], X[2, i]
+        ego_c = [(s + sgn * off * ca.cos(h), d + sgn * off * ca.sin(h)) for sgn in (1, -1)]
+        for q in range(K):
+            o = obst[:, q * N + i - 1]
+            obs_c = [(o[0] + sgn * off * ca.cos(o[2]), o[1] + sgn * off * ca.sin(o[2])) for sgn in (1, -1)]
+            pairs = ca.vertcat(*[(along * (es - os_)) ** 2 + (ed - od) ** 2 for es, ed in ego_c for os_, od in obs_c])
+            if relaxed:
+                pairs = pairs + slack[N + 1 + q * N + i - 1]
+            add(pairs, r_min2, ca.inf)
+            centre2 = (s - o[0]) ** 2 + (d - o[1]) ** 2
+            cost_obstacle += (1.0 / (centre2 + 1.0)) ** 2
+
+    # safety following behind the lead of the ego's lane, and the terminal stopping condition
+    follow_gap = cfg.safety_distance + geo.length
+    for i in range(1, N + 1):
+        expr = X[0, i] - (P["lead_s"][i - 1] - follow_gap)
+        if relaxed:
+            expr = expr - slack[i - 1]
+        add(expr, -ca.inf, 0.0)
+    v_N = U[0, Nc - 1]
+    stop_expr = (X[0, N] + v_N**2 / (2 * cfg.accel_rate)
+                 - (P["lead_s"][N - 1] + P["lead_v"] ** 2 / (2 * cfg.lead_brake_decel) - follow_gap))
+    if relaxed:
+        stop_expr = stop_expr - slack[N]
+    add(stop_expr, -ca.inf, 0.0)
+
+    # road edges: both lateral extremes of the ego's box
+    for i in range(1, N + 1):
+        d, h = X[1, i], X[2, i]
+        half_extent = 0.5 * geo.length * ca.sqrt(ca.sin(h) ** 2 + 1e-6) + 0.5 * geo.width * ca.cos(h)
+        add(d - half_extent - (P["edges"][0] + cfg.road_margin), 0.0, ca.inf)
+        add((P["edges"][1] - cfg.road_margin) - (d + half_extent), 0.0, ca.inf)
+
+    # cost
+    zN = X[:, N]
+    scale = np.array([w.terminal_scale_s, w.terminal_scale_d, w.terminal_scale_heading])
+    cost_terminal = 0
+    for j in range(m):
+        err = (zN - targets[:, j]) / scale
+        cost_terminal += P["weights"][j] * ca.dot(err, err)
+    u_scale = np.array([cfg.max_speed, cfg.max_steer])
+    cost_input = sum(ca.sumsqr(U[:, k] / u_scale) for k in range(Nc))
+    cost_rate = sum(ca.sumsqr((U[:, k] - (u_prev if k == 0 else U[:, k - 1])) / du_max) for k in range(Nc))
+    cost_heading = ca.sumsqr(X[2, 1:] / 0.1) / N
+    J = (w.terminal * cost_terminal + w.obstacle * cost_obstacle + w.input * cost_input
+         + w.input_rate * cost_rate + w.heading * cost_heading)
+
+    lbx = np.full(L.nx, -np.inf)
+    ubx = np.full(L.nx, np.inf)
+    if not L.single:
+        heading_idx = np.arange(N + 1) * 3 + 2
+        lbx[heading_idx], ubx[heading_idx] = -cfg.max_heading, cfg.max_heading
+    v_idx = (0 if L.single else 3 * (N + 1)) + np.arange(Nc) * 2
+    lbx[v_idx], ubx[v_idx] = 0.0, cfg.max_speed
+    lbx[v_idx + 1], ubx[v_idx + 1] = -cfg.max_steer, cfg.max_steer
+
+    x_all = z
+    if relaxed:
+        # resolve the conflict in lane (yield), as a driver would: swerving does not shorten the gap
+        J = J + w.relaxed_lane_keeping * ca.sumsqr((X[1, 1:] - P["lane_d"]) / 0.7) / N
+        J = J + w.follow_slack * ca.sum1(slack[: N + 1]) + w.collision_slack * ca.sum1(slack[N + 1:])
+        x_all = ca.vertcat(z, slack)
+        lbx = np.concatenate([lbx, np.zeros(n_slack)])
+        ubx = np.concatenate([ubx, np.full(n_slack, np.inf)])
+    gg = ca.vertcat(*g)
+    opts = {
+        "ipopt.print_level": 0, "print_time": False, "ipopt.sb": "yes",
+        "ipopt.max_iter": max_iter, "ipopt.tol": cfg.tol, "ipopt.acceptable_tol": 1e-3,
+        "ipopt.acceptable_iter": 5, "ipopt.warm_start_init_point": "yes",
+        "ipopt.warm_start_bound_push": 1e-6, "ipopt.warm_start_mult_bound_push": 1e-6,
+        "ipopt.mu_init": 1e-2, "ipopt.linear_solver": "mumps",
+        # measured on closed-loop dense traffic: adaptive barrier updates halve the iterations of a
+        # hot-started solve, and MUMPS' own scaling/permutation costs more than it saves on this KKT size
+        "ipopt.mu_strategy": "adaptive", "ipopt.mumps_permuting_scaling": 0, "ipopt.mumps_scaling": 0,
+    }
+    name = "tendency_nmpc" + ("_relaxed" if relaxed else "")
+    solver = ca.nlpsol(name, "ipopt", {"x": x_all, "p": p, "f": J, "g": gg}, opts)
+    merit = ca.Function("merit", [x_all, p], [J, gg])
+    return Problem(solver=solver, merit=merit, lbg=np.array(lbg), ubg=np.array(ubg), lbx=lbx, ubx=ubx,
+                   relaxed=relaxed, n_slack=n_slack)
+
+
+def solve(problem: Problem, L: Layout, z0: np.ndarray, p: np.ndarray,
+          duals: tuple[np.ndarray, np.ndarray] | None = None) -> SolveAttempt:
+    """Solve ``problem`` from ``z0`` (without slack) with parameters ``p``; ``duals``: ``(lam_g, lam_x)`` to
+    warm-start the multipliers with."""
+    n_slack = problem.n_slack
+    x0 = np.concatenate([z0, np.zeros(n_slack)]) if n_slack else z0
+    kwargs = dict(x0=x0, p=p, lbx=problem.lbx, ubx=problem.ubx, lbg=problem.lbg, ubg=problem.ubg)
+    if duals is not None:
+        kwargs["lam_g0"], kwargs["lam_x0"] = duals
+    sol = problem.solver(**kwargs)
+    stats = problem.solver.stats()
+    status = str(stats.get("return_status", "unknown"))
+    iters = int(stats.get("iter_count", 0))
+    z = np.asarray(sol["x"]).ravel()
+    g = np.asarray(sol["g"]).ravel()
+    cost = float(sol["f"])
+    viol = max(np.max(problem.lbg - g, initial=0.0), np.max(g - problem.ubg, initial=0.0))
+    ok = status in SUCCESS and np.all(np.isfinite(z)) and np.isfinite(cost) and viol < 1e-3
+    collision = 0.0
+    if ok and problem.relaxed:
+        follow = float(np.sum(z[L.nx: L.nx + L.N + 1]))
+        collision = float(np.sum(z[L.nx + L.N + 1:]))
+        status = f"{status} (follow slack {follow:.2f} m, circle slack {collision:.2f} m^2)"
+    return SolveAttempt(ok=bool(ok), z=z, status=status, iterations=iters, cost=cost,
+                        lam_g=np.asarray(sol["lam_g"]).ravel(), lam_x=np.asarray(sol["lam_x"]).ravel(),
+                        circle_slack=collision)
+
+
+def rank(problem: Problem, guesses: list[np.ndarray], p: np.ndarray) -> list[int]:
+    """Order hot starts by merit: cost plus a heavy penalty on constraint violation."""
+    if len(guesses) == 1:
+        return [0]
+    merits = []
+    for z in guesses:
+        f, g = problem.merit(z, p)
+        g = np.asarray(g).ravel()
+        viol = np.maximum(problem.lbg - g, 0).sum() + np.maximum(g - problem.ubg, 0).sum()
+        merits.append(float(f) + 1e3 * viol)
+    return list(np.argsort(merits))

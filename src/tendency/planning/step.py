@@ -1,0 +1,181 @@
+"""One planner step's data, built once: the ego's start, the predicted traffic, the lead, the road.
+
+Everything is relative to the ego's ``s`` (as in the NLP). The NLP's parameter vector is packed from it, and
+the numpy checks of the failure ladder read it: the following pre-check, the exact box clearance of a plan,
+the terminal stopping check against the leaders of other lanes, and the emergency plan's clearances.
+"""
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+
+import numpy as np
+
+from tendency.collision import min_box_distance
+from tendency.perception.scene import D, HEADING, S, SPEED, Scene
+from tendency.perception.selection import ImpactSet
+from tendency.planning.config import PlannerConfig
+from tendency.planning.layout import Layout
+from tendency.planning.results import Objective
+
+FAR_AWAY = 300.0  # [m] behind the ego: where unused obstacle slots are parked
+
+
+@dataclass(frozen=True)
+class StepData:
+    """The NLP's parameters of one step, unpacked, plus what the checks need beyond them."""
+
+    s0: float  # [m] the ego's absolute s; every s below is relative to it
+    x0: np.ndarray  # (3,) [0, d, heading] of the ego
+    u_prev: np.ndarray  # (2,) [speed (>= 0), last steering]: the inputs the first increment starts from
+    obstacles: np.ndarray  # (K, N_p, 3) predicted selected vehicles at steps 1..N_p; unused slots parked behind
+    lead_s: np.ndarray  # (N_p,) predicted s of the leader of the ego's lane (1e4 without one)
+    lead_v: float  # its speed (>= 0; 0 without one)
+    objective: Objective  # the step's objective (absolute s)
+    targets: np.ndarray  # (m, 3) its lane targets, relative s
+    edges: tuple[float, float]  # [m] right and left road edge
+    lane_d: float  # [m] centre of the ego's lane
+    ego_lane: int
+    lane_centres: np.ndarray  # (m,)
+    lane_width: float  # [m]
+    leader_index: np.ndarray  # (m,) each lane's nearest vehicle ahead (-1: none)
+    leader_s_end: np.ndarray  # (m,) its predicted s at the end of the horizon (nan: none)
+    leader_v: np.ndarray  # (m,) its speed (nan: none)
+    p: np.ndarray  # the NLP's flat parameter vector (see :class:`~tendency.planning.layout.Layout`)
+
+    # ------------------------------------------------------------------ build
+    @classmethod
+    def build(cls, cfg: PlannerConfig, layout: Layout, scene: Scene, objective: Objective,
+              impact: ImpactSet) -> StepData:
+        L = layout
+        s0 = scene.ego[S]
+        lanes = scene.lane_map
+        ego_lane = scene.ego_lane
+        t = cfg.dt * np.arange(1, L.N + 1)
+        slots = []
+        seen: set[int] = set()
+        for kind, index, states in (("front", impact.front_index, impact.front_states),
+                                    ("rear", impact.rear_index, impact.rear_states)):
+            for j in range(L.m):
+                idx = int(index[j])
+                # The follower in the ego's own lane is left to brake for us (IDM does): constraining against its
+                # constant-velocity prediction would make the ego flee into its own leader.
+                if idx < 0 or idx in seen or (kind == "rear" and j == ego_lane):
+                    slots.append(None)
+                    continue
+                seen.add(idx)
+                slots.append(states[j])
+        obst = np.empty((L.K, L.N, 3))
+        for q, st in enumerate(slots):
+            if st is None:
+                obst[q] = (-FAR_AWAY, scene.ego[D], 0.0)
+                continue
+            vs, vd = st[SPEED] * np.cos(st[HEADING]), st[SPEED] * np.sin(st[HEADING])
+            obst[q, :, 0] = st[S] - s0 + vs * t
+            obst[q, :, 1] = np.clip(st[D] + vd * t, lanes.right_edge, lanes.left_edge)
+            obst[q, :, 2] = st[HEADING]
+        lead = int(impact.front_index[ego_lane])
+        if lead >= 0:
+            ls = impact.front_states[ego_lane]
+            lead_s = ls[S] - s0 + ls[SPEED] * np.cos(ls[HEADING]) * t
+            lead_v = max(ls[SPEED], 0.0)
+        else:
+            lead_s = np.full(L.N, 1e4)
+            lead_v = 0.0
+        x0 = np.array([0.0, scene.ego[D], scene.ego[HEADING]])
+        u_prev = np.array([max(scene.ego[SPEED], 0.0), scene.ego_control[1]])
+        # every lane's leader at the end of the horizon, for the terminal stopping check
+        horizon_t = L.N * cfg.dt
+        leader_index = np.asarray(impact.front_index, dtype=int).copy()
+        leader_s_end = np.full(lanes.n_lanes, np.nan)
+        leader_v = np.full(lanes.n_lanes, np.nan)
+        for j in range(lanes.n_lanes):
+            if int(leader_index[j]) >= 0:
+                fs = impact.front_states[j]
+                leader_s_end[j] = fs[S] - s0 + fs[SPEED] * np.cos(fs[HEADING]) * horizon_t
+                leader_v[j] = fs[SPEED]
+        step = cls(s0=s0, x0=x0, u_prev=u_prev, obstacles=obst, lead_s=lead_s, lead_v=lead_v, objective=objective,
+                   targets=np.empty((0, 3)), edges=(lanes.right_edge, lanes.left_edge),
+                   lane_d=lanes.centres[ego_lane], ego_lane=ego_lane, lane_centres=lanes.centres,
+                   lane_width=lanes.lane_width, leader_index=leader_index, leader_s_end=leader_s_end,
+                   leader_v=leader_v, p=np.empty(0))
+        return step.with_objective(objective)
+
+    def with_objective(self, objective: Objective) -> StepData:
+        """The same step with another objective (targets and weights), parameter vector repacked."""
+        targets = objective.targets.copy()
+        targets[:, 0] -= self.s0
+        p = np.concatenate([self.x0, self.u_prev, self.obstacles.ravel(),
+                            self.lead_s, [self.lead_v], targets.ravel(), objective.weights,
+                            list(self.edges), [self.lane_d]])
+        return dataclasses.replace(self, objective=objective, targets=targets, p=p)
+
+    # ------------------------------------------------------------------ checks (numpy)
+    def finite(self) -> bool:
+        return bool(np.all(np.isfinite(self.p)))
+
+    def following_reachable(self, cfg: PlannerConfig) -> bool:
+        """Can the ego keep the following distance at all? Brake at the rate limit vs the predicted leader."""
+        v = float(self.u_prev[0])
+        s, worst = 0.0, np.inf
+        for i in range(cfg.horizon):
+            v = max(v - cfg.accel_rate * cfg.dt, 0.0)
+            s += v * cfg.dt * np.cos(float(self.x0[2]))
+            worst = min(worst, self.lead_s[i] - (cfg.safety_distance + cfg.geometry.length) - s)
+        return worst >= -1e-3
+
+    def clearance_profile(self, states: np.ndarray, cfg: PlannerConfig) -> np.ndarray:
+        """(N_p,) exact box distance [m] at every horizon step between ``states`` (s relative to the ego's, as
+        in the NLP) and the step's predicted selected vehicles."""
+        geo = cfg.geometry
+        obst = self.obstacles
+        return np.array([min_box_distance(states[i + 1], obst[:, i], geo.length, geo.width)
+                         for i in range(obst.shape[1])])
+
+    def box_clearance(self, states: np.ndarray, cfg: PlannerConfig) -> float:
+        """Smallest exact box-to-box distance [m] between a plan and the predicted selected vehicles."""
+        return float(np.min(self.clearance_profile(states, cfg)))
+
+    def terminal_conflict(self, states: np.ndarray, v_n: float, cfg: PlannerConfig) -> int | None:
+        """The lane (other than the ego's) whose leader a plan's end state could not stop behind, or None.
+
+        ``states``: the plan (relative s), ``v_n``: its last speed. The NLP's following and stopping rows only
+        know the leader of the lane the ego is in now; a plan that changes lane must also end able to stop
+        behind the car it then follows: ``s_N + v_N^2 / (2 a) <= s_lead,N + v_lead^2 / (2 a_lead) - gap`` for
+        every lane whose area the terminal box overlaps and whose leader's predicted position is ahead of the
+        ego's end (a plan that passes that car has it as a follower, which the circles and the follower's own
+        braking handle). This is a check of the solution, not a constraint: as a constraint it needs a lane
+        gate with flat regions that stall the solver.
+        """
+        s_n, d_n = float(states[-1, 0]), float(states[-1, 1])
+        stop_pos = s_n + v_n**2 / (2 * cfg.accel_rate)
+        half_overlap = 0.5 * self.lane_width + 0.5 * cfg.geometry.width
+        for j in range(len(self.leader_index)):
+            if j == self.ego_lane or int(self.leader_index[j]) < 0:
+                continue
+            if abs(d_n - self.lane_centres[j]) >= half_overlap:
+                continue
+            lead_s = self.leader_s_end[j]
+            if s_n >= lead_s + cfg.geometry.length:
+                continue
+            limit = (lead_s + max(self.leader_v[j], 0.0) ** 2 / (2 * cfg.lead_brake_decel)
+                     - (cfg.safety_distance + cfg.geometry.length))
+            if stop_pos > limit + 1e-3:
+                return j
+        return None
+
+
+def two_circle_clearance(ego: np.ndarray, other: np.ndarray, offset: float, radius: float) -> np.ndarray:
+    """Smallest circle-pair distance minus ``2R`` between two vehicles ``[s, d, heading]`` (broadcasts).
+
+    Negative means the two-circle model reports a conflict. Unlike the centre distance of paper Eq. 23,
+    this sees two cars overlapping lengthwise.
+    """
+    ego, other = np.asarray(ego, float), np.asarray(other, float)
+
+    def circles(v):
+        c, s_ = np.cos(v[..., 2]), np.sin(v[..., 2])
+        return [(v[..., 0] + k * offset * c, v[..., 1] + k * offset * s_) for k in (1.0, -1.0)]
+
+    dists = [np.hypot(es - os_, ed - od) for es, ed in circles(ego) for os_, od in circles(other)]
+    return np.min(np.stack(dists), axis=0) - 2.0 * radius
