@@ -53,3 +53,20 @@ def test_lane_goals__reach_follows_up_to_the_following_constraint():
     free = free_road_progress(10.0, cfg)
     np.testing.assert_allclose(reach[[0, 2], 0], free)  # free lanes: as far as the free road allows
     np.testing.assert_allclose(reach[:, 1], idm[:, 1])  # lateral targets unchanged (lane centres)
+
+
+def test_tendency_agent__an_explicit_tendency_overrides_the_source_for_that_step():
+    calls = []
+
+    def source(scene, impact, lane_targets):
+        calls.append(scene)
+        return -1.0
+
+    agent = TendencyAgent(source, PlannerConfig(weights=CostWeights(lane_commitment=0.0)))
+    scene = make_scene([0, 3.5, 0, 10], [[40.0, 3.5, 0, 9.0]])
+    impact = agent.planner.select(scene)
+    decision = agent.act(scene, 1.0, impact=impact)
+    assert decision.tendency == 1.0 and not calls and int(np.argmax(decision.plan.lane_weights)) == 2
+    assert agent.act(scene, 3.0).tendency == 1.0 and agent.act(scene, float("nan")).tendency == 0.0
+    assert not calls and agent.tendency_source is source
+    assert agent.act(scene).tendency == -1.0 and len(calls) == 1  # next step: the source again

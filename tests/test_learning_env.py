@@ -71,6 +71,22 @@ def test_tendency_env__state_restore_continues_identically(env):
         assert r1 == r2
 
 
+def test_tendency_env__commands_the_tendency_and_selects_once_per_step(env, monkeypatch):
+    """The env hands the agent its command (the agent's own source stays), and the impact set the observation
+    was built from is the one the planner plans with: one selection per step."""
+    source = env.agent.tendency_source
+    planner = env.agent.planner
+    calls = []
+    select = planner.select
+    monkeypatch.setattr(planner, "select", lambda scene: calls.append(scene) or select(scene))
+    env.reset(seed=6)
+    for k in range(4):
+        _, _, _, _, info = env.step(np.array([np.nan if k == 2 else 2.0], dtype=np.float32))
+        assert info["tendency"] == (0.0 if k == 2 else 1.0)  # clipped to [-1, 1]; NaN -> keep the middle
+    assert len(calls) == 1 + 4  # reset's observation, then one per step
+    assert env.agent.tendency_source is source
+
+
 def test_lane_tendency__inverts_the_lane_coordinate():
     assert [lane_tendency(j, 3) for j in range(3)] == [-1.0, 0.0, 1.0]
 

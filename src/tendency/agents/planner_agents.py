@@ -7,6 +7,7 @@ import numpy as np
 
 from tendency.agents.base import Decision, TendencySource
 from tendency.perception.scene import S, SPEED, Scene
+from tendency.perception.selection import ImpactSet
 from tendency.planning.config import PlannerConfig
 from tendency.planning.nmpc import Objective, TendencyPlanner, interaction_progress
 from tendency.planning.weights import committed_lane, lane_tendency, tendency_lane_weights
@@ -37,6 +38,13 @@ def lane_goals(scene: Scene, lane_targets: LaneTargets, cfg: PlannerConfig) -> n
         behind_leader = lane_targets.leader_s - (cfg.safety_distance + cfg.geometry.length)
         targets[:, 0] = np.maximum(targets[:, 0], np.minimum(free, behind_leader))
     return targets
+
+
+def usable_tendency(value) -> float:
+    """``value`` clipped to [-1, 1]; a non-finite one (a learned source could emit a NaN) becomes 0, "keep the
+    middle", rather than reach the planner."""
+    value = float(value)
+    return float(np.clip(value, -1.0, 1.0)) if math.isfinite(value) else 0.0
 
 
 class TendencyAgent:
@@ -90,17 +98,23 @@ class TendencyAgent:
         return tendency_lane_weights(lane_tendency(self._committed, m), m, w_cfg.tendency_sigma)
 
     def tendency_for(self, scene: Scene, impact, lane_targets) -> float:
+        """The tendency source's value for this step, made usable (:func:`usable_tendency`)."""
         src = self.tendency_source
-        value = float(src(scene, impact, lane_targets)) if callable(src) else float(src)
-        # A learned source could emit a NaN: fall back to "keep the middle" rather than feed it to the planner.
-        return float(np.clip(value, -1.0, 1.0)) if math.isfinite(value) else 0.0
+        return usable_tendency(src(scene, impact, lane_targets) if callable(src) else src)
 
-    def act(self, scene: Scene) -> Decision:
+    def act(self, scene: Scene, tendency: float | None = None, *, impact: ImpactSet | None = None) -> Decision:
+        """One step. ``tendency``: drive with this tendency (made usable, :func:`usable_tendency`) instead of the
+        tendency source's for this step (the learner's env commands it). ``impact``: ``planner.select(scene)``
+        if the caller already has it."""
         planner = self.planner
-        impact = planner.select(scene)
+        if impact is None:
+            impact = planner.select(scene)
         cfg = planner.config
         lane_targets = planner.lane_targets(scene, impact)
-        tendency = self.tendency_for(scene, impact, lane_targets)
+        if tendency is None:
+            tendency = self.tendency_for(scene, impact, lane_targets)
+        else:
+            tendency = usable_tendency(tendency)
         weights = self.lane_weights(tendency, scene)
         plan = planner.plan(scene, Objective(lane_goals(scene, lane_targets, cfg), weights), impact, lane_targets)
         return Decision(plan.control, plan, tendency)

@@ -1,9 +1,9 @@
 """The tendency environment: SAC's view of the world, with the planner inside it (DESIGN.md).
 
 Observation ``s^eps`` (:mod:`tendency.learning.features`), action the tendency ``eps`` in ``[-1, 1]``
-(``Box`` of shape ``(1,)``). One step: the wrapped :class:`~tendency.agents.TendencyAgent` selects the
-potential-impact set, rolls out the IDM lane targets, turns ``eps`` into lane weights and solves the NMPC;
-its first control ``[v, delta_f]`` drives the scenario env. Every executed control therefore comes out of the
+(``Box`` of shape ``(1,)``). One step: the wrapped :class:`~tendency.agents.TendencyAgent`, given ``eps`` and
+the potential-impact set the observation was built from, rolls out the IDM lane targets, turns ``eps`` into
+lane weights and solves the NMPC; its first control ``[v, delta_f]`` drives the scenario env. Every executed control therefore comes out of the
 constrained planner, which is what makes exploration safe.
 
 Episode seeds: ``reset(seed=k)`` restarts a schedule of episode seeds derived from ``k``
@@ -72,7 +72,7 @@ class TendencyEnv(TrainingEpisodes, gym.Env):
     Parameters
     ----------
     driving_env : a scenario env (:func:`tendency.scenarios.make_scenario`); ``.unwrapped.scene`` is read.
-    agent : a :class:`~tendency.agents.TendencyAgent`; this env sets its tendency source.
+    agent : a :class:`~tendency.agents.TendencyAgent`; this env hands it the commanded tendency each step.
     features, reward : settings of ``s^eps`` and of ``r``.
     seed_schedule : explicit episode seeds (episode ``k`` uses ``seed_schedule[k]``, cycling).
     record : keep an :class:`~tendency.evaluation.rollout.EpisodeLog` of every finished episode in
@@ -99,7 +99,6 @@ class TendencyEnv(TrainingEpisodes, gym.Env):
         low, high = feature_bounds(self.n_lanes, self.features)
         self.observation_space = spaces.Box(low=low, high=high, dtype=np.float32)
         self.action_space = spaces.Box(low=-1.0, high=1.0, shape=(1,), dtype=np.float32)
-        agent.tendency_source = self._commanded_tendency
         self.episode_logs: list[EpisodeLog] = []
         self._base_seed: int | None = None
         self._episode_index = 0
@@ -108,6 +107,7 @@ class TendencyEnv(TrainingEpisodes, gym.Env):
         self._obs: np.ndarray | None = None
         self._target_lane = 0
         self._command = 0.0
+        self._observed: tuple[Any, Any] | None = None  # (scene, its potential-impact set) of the last _observe
 
     # --- gymnasium API -----------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -128,7 +128,10 @@ class TendencyEnv(TrainingEpisodes, gym.Env):
         scene = base.scene
         target = self._target_lane
         self._command = float(np.asarray(action, dtype=float).reshape(-1)[0])
-        decision = self.agent.act(scene)  # calls _commanded_tendency; the agent clips it and maps NaN to 0
+        # the agent clips the command and maps NaN to 0; the scene's impact set is the one _observe selected
+        observed = self._observed
+        impact = observed[1] if observed is not None and observed[0] is scene else None
+        decision = self.agent.act(scene, self._command, impact=impact)
         plan = decision.plan
         control = np.asarray(decision.control, dtype=np.float32)
         _, _, terminated, truncated, env_info = self.driving_env.step(control)
@@ -197,13 +200,11 @@ class TendencyEnv(TrainingEpisodes, gym.Env):
             setattr(self, k, v)
 
     # --- internals ---------------------------------------------------------------------------------
-    def _commanded_tendency(self, scene, impact, lane_targets) -> float:
-        return self._command
-
     def _observe(self):
         """Features of the current scene (and the lane ``r_dt`` will ask the next tendency to point at)."""
         scene = self.driving_env.unwrapped.scene
         impact = self.agent.planner.select(scene)
+        self._observed = (scene, impact)
         planner_config = self.agent.planner.config
         progress = (interaction_progress(planner_config, scene, impact, self.features.progress_lookahead_s)
                     if self.features.interaction_progress else None)
