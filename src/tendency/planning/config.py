@@ -7,6 +7,7 @@ from tendency.geometry import VehicleGeometry
 from tendency.prediction.idm import IdmParams
 
 LANE_GOALS = ("reach", "interaction")
+CODEGEN = ("none", "jit")
 
 
 @dataclass(frozen=True)
@@ -57,6 +58,9 @@ class PlannerConfig:
     weights: CostWeights = field(default_factory=CostWeights)
     transcription: str = "multiple"  # "multiple" shooting (states are variables) or "single" (inputs only)
     hot_start: bool = True  # warm start from the shifted plan / interaction model with dual warm start
+    # "jit": IPOPT evaluates the problem's functions from generated C, compiled once and cached
+    # (planning/codegen.py); falls back to "none" (CasADi's virtual machine) with a warning where no compiler works
+    codegen: str = "none"
     # IPOPT iteration caps per rung (caps on iterations, not on time, keep runs reproducible)
     max_iter: int = 50  # nominal: a hot-started solve takes ~2-5
     max_iter_retry: int = 25  # retry from the other hot start
@@ -76,6 +80,8 @@ class PlannerConfig:
             raise ConfigError(f"planner.weights.lane_commitment: must be in [0, 0.5) lanes, got {self.weights.lane_commitment}")
         if self.transcription not in ("multiple", "single"):
             raise ConfigError(f"planner.transcription: '{self.transcription}'; allowed: multiple, single")
+        if self.codegen not in CODEGEN:
+            raise ConfigError(f"planner.codegen: '{self.codegen}'; allowed: {', '.join(CODEGEN)}")
         if not 1 <= self.control_horizon <= self.horizon:
             raise ConfigError(f"planner.control_horizon: must be in [1, horizon={self.horizon}], got {self.control_horizon}")
         for name in ("dt", "max_speed", "max_steer", "accel_rate", "steer_rate", "emergency_decel", "desired_speed"):

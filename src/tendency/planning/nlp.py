@@ -14,6 +14,9 @@ Problem (multiple shooting, s measured from the ego so numbers stay small):
 Inputs after ``N_c`` are held. The tendency only changes the weights ``w_j`` (parameters), so one
 built problem serves every tendency and the MPC baseline alike. The relaxed variant (failure-ladder rung 2)
 softens the following rows with an L1-penalised slack and the circle rows with a 10x heavier one.
+
+``planner.codegen: jit`` evaluates the problem's functions from generated, compiled C
+(:mod:`tendency.planning.codegen`) instead of CasADi's virtual machine.
 """
 from __future__ import annotations
 
@@ -22,6 +25,7 @@ from dataclasses import dataclass, replace
 import casadi as ca
 import numpy as np
 
+from tendency.planning.codegen import compiled_solver
 from tendency.planning.config import PlannerConfig
 from tendency.planning.layout import Layout
 from tendency.planning.model import bicycle_step_casadi
@@ -41,6 +45,7 @@ class Problem:
     ubx: np.ndarray
     relaxed: bool
     n_slack: int  # slack variables after the layout's ``nx`` (relaxed problem only)
+    compiled: bool  # whether the solver evaluates generated, compiled code
 
 
 @dataclass(frozen=True)
@@ -193,9 +198,12 @@ def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int) -
     }
     name = "tendency_nmpc" + ("_relaxed" if relaxed else "")
     solver = ca.nlpsol(name, "ipopt", {"x": x_all, "p": p, "f": J, "g": gg}, opts)
+    compiled = False
+    if cfg.codegen == "jit":
+        solver, compiled = compiled_solver(solver, name, opts)
     merit = ca.Function("merit", [x_all, p], [J, gg])
     return Problem(solver=solver, merit=merit, lbg=np.array(lbg), ubg=np.array(ubg), lbx=lbx, ubx=ubx,
-                   relaxed=relaxed, n_slack=n_slack)
+                   relaxed=relaxed, n_slack=n_slack, compiled=compiled)
 
 
 def solve(problem: Problem, L: Layout, z0: np.ndarray, p: np.ndarray,

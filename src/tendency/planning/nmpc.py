@@ -56,6 +56,11 @@ class TendencyPlanner:
         self._relaxed = build_problem(cfg, self.layout, relaxed=True, max_iter=cfg.max_iter_relaxed)
         self.reset()
 
+    @property
+    def compiled(self) -> bool:
+        """Whether the solvers run on generated, compiled code (``codegen: jit`` and a working compiler)."""
+        return all(prob.compiled for prob in (self._nominal, self._retry, self._relaxed))
+
     # ------------------------------------------------------------------ per step
     def reset(self) -> None:
         """Forget the previous plan (call at the start of an episode)."""
