@@ -1,92 +1,144 @@
 """Closed-loop planner latency on dense-highway, next to a naive reference measured in the same run.
 
 The production planner (multiple shooting, hot start from the shifted plan / interaction model, dual
-warm start) drives the ego. On every ``--reference-every``-th step the *same* scene and objective are
-also handed to the naive reference (the same NLP in single shooting, cold start), so both are timed on
-identical problems on the same machine at the same time.
+warm start; ``--codegen`` picks whether IPOPT evaluates CasADi's virtual machine or generated, compiled code)
+drives the ego. With ``--codegen jit`` today's configuration (the same, uncompiled) is timed on every step
+beside it. On every ``--reference-every``-th step the *same* scene and objective are also handed to the naive
+reference (the same NLP in single shooting, cold start, no generated code), so all are timed on identical
+problems on the same machine at the same time.
 
     python benchmarks/planner_latency.py [--episodes 2] [--steps 300] [--seed 0] [--reference-every 5]
+                                         [--codegen none|jit] [--json FILE]
+
+``--json FILE`` writes ``median_ms, p95_ms, p99_ms, max_ms`` (production configuration, every step),
+``naive_median_ms``, ``speedup_median`` (naive / production, median over the reference steps), ``failures``
+(failed solver attempts, each answered by the next rung) and ``unhandled`` (steps whose control was not finite),
+plus the settings and, with ``--codegen jit``, today's configuration's numbers.
 """
 from __future__ import annotations
 
 import argparse
 import dataclasses
 import json
+import pathlib
 import sys
 import time
 
 import numpy as np
 
 from tendency.evaluation.rollout import episode_seeds
-from tendency.resolve import planner_limits_from
+from tendency.planning.config import CODEGEN
 from tendency.planning.nmpc import Objective, Rung, TendencyPlanner
 from tendency.planning.weights import tendency_lane_weights
+from tendency.resolve import planner_limits_from
 from tendency.scenarios import make_scenario
 
 
-def stats(ms: np.ndarray) -> dict:
-    return {"n": int(ms.size), "median_ms": float(np.median(ms)), "p95_ms": float(np.percentile(ms, 95)),
-            "p99_ms": float(np.percentile(ms, 99)), "max_ms": float(ms.max())}
+def stats(ms: list[float]) -> dict:
+    a = np.asarray(ms, dtype=float)
+    if a.size == 0:
+        return {"n": 0, "median_ms": float("nan"), "p95_ms": float("nan"), "p99_ms": float("nan"),
+                "max_ms": float("nan")}
+    return {"n": int(a.size), "median_ms": float(np.median(a)), "p95_ms": float(np.percentile(a, 95)),
+            "p99_ms": float(np.percentile(a, 99)), "max_ms": float(a.max())}
 
 
-def main() -> int:
+class Timed:
+    """One planner configuration and what it did on the steps it was handed."""
+
+    def __init__(self, label: str, planner: TendencyPlanner):
+        self.label, self.planner = label, planner
+        self.ms: list[float] = []
+        self.failures = self.fallbacks = self.unhandled = 0
+
+    def plan(self, scene, objective, impact, lane_targets):
+        t0 = time.perf_counter()
+        result = self.planner.plan(scene, objective, impact, lane_targets)
+        self.ms.append((time.perf_counter() - t0) * 1e3)
+        self.failures += len(result.failures)
+        self.fallbacks += result.rung != Rung.NOMINAL
+        self.unhandled += not np.all(np.isfinite(result.control))
+        return result
+
+
+def row(label: str, s: dict, timed: Timed | None = None) -> str:
+    line = f"{label:38s}{s['n']:6d}{s['median_ms']:9.2f}{s['p95_ms']:9.2f}{s['p99_ms']:9.2f}{s['max_ms']:9.2f}"
+    return line + (f"  {timed.failures:8d}  {timed.fallbacks:9d}" if timed is not None else "")
+
+
+def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--episodes", type=int, default=2)
     ap.add_argument("--steps", type=int, default=300, help="steps per episode")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--tendency", type=float, default=0.5)
     ap.add_argument("--reference-every", type=int, default=5)
-    ap.add_argument("--json", action="store_true", help="print the result as JSON too")
-    args = ap.parse_args()
+    ap.add_argument("--codegen", choices=CODEGEN, default="none",
+                    help="production planner: CasADi's virtual machine (none, today's) or compiled code (jit)")
+    ap.add_argument("--json", type=pathlib.Path, metavar="FILE", help="write the result to FILE as JSON")
+    args = ap.parse_args(argv)
 
     env = make_scenario("dense-highway", duration_s=args.steps * 0.1)
     cfg = planner_limits_from(env.unwrapped.config)
-    fast = TendencyPlanner(cfg)
-    naive = TendencyPlanner(dataclasses.replace(cfg, transcription="single", hot_start=False))
+    prod_cfg = dataclasses.replace(cfg, codegen=args.codegen)
+    prod = Timed(f"hot-started multiple shooting, {args.codegen}", TendencyPlanner(prod_cfg))
+    # today's configuration beside a new one, on the same steps (with --codegen none it is the production one)
+    today = (Timed("  today's: same, no generated code", TendencyPlanner(dataclasses.replace(prod_cfg, codegen="none")))
+             if args.codegen != "none" else None)
+    naive = Timed("naive: single shooting, cold", TendencyPlanner(
+        dataclasses.replace(cfg, transcription="single", hot_start=False, codegen="none")))
+    prod_paired: list[float] = []
 
-    fast_ms, fast_paired, naive_ms = [], [], []
-    fast_fail = naive_fail = fast_fallback = naive_fallback = non_finite = 0
     for ep_seed in episode_seeds(args.seed, args.episodes):
         env.reset(seed=ep_seed)
-        fast.reset()
+        for timed in (prod, today):
+            if timed is not None:
+                timed.planner.reset()
         for k in range(args.steps):
             scene = env.unwrapped.scene
-            impact = fast.select(scene)
-            lt = fast.lane_targets(scene, impact)
-            objective = Objective(lt.target, tendency_lane_weights(args.tendency, scene.lane_map.n_lanes, cfg.weights.tendency_sigma))
-            t0 = time.perf_counter()
-            result = fast.plan(scene, objective, impact, lt)
-            elapsed = (time.perf_counter() - t0) * 1e3
-            fast_ms.append(elapsed)
-            fast_fail += len(result.failures)
-            fast_fallback += result.rung != Rung.NOMINAL
-            non_finite += not np.all(np.isfinite(result.control))
+            impact = prod.planner.select(scene)
+            lt = prod.planner.lane_targets(scene, impact)
+            objective = Objective(lt.target, tendency_lane_weights(args.tendency, scene.lane_map.n_lanes,
+                                                                   cfg.weights.tendency_sigma))
+            if today is not None and k % 2:  # alternate the order, so neither always runs on a warm cache
+                today.plan(scene, objective, impact, lt)
+            result = prod.plan(scene, objective, impact, lt)
+            if today is not None and not k % 2:
+                today.plan(scene, objective, impact, lt)
             if k % args.reference_every == 0:
-                naive.reset()
-                t0 = time.perf_counter()
-                ref = naive.plan(scene, objective, impact, lt)
-                naive_ms.append((time.perf_counter() - t0) * 1e3)
-                fast_paired.append(elapsed)
-                naive_fail += len(ref.failures)
-                naive_fallback += ref.rung != Rung.NOMINAL
+                naive.planner.reset()
+                naive.plan(scene, objective, impact, lt)
+                prod_paired.append(prod.ms[-1])
             _, _, terminated, truncated, _ = env.step(result.control.astype(np.float32))
             if terminated or truncated:
                 break
 
-    f, fp, n = stats(np.array(fast_ms)), stats(np.array(fast_paired)), stats(np.array(naive_ms))
-    print(f"planner latency, closed loop on dense-highway ({args.episodes} episodes, tendency {args.tendency})")
-    print(f"{'':34s}{'n':>6s}{'median':>9s}{'p95':>9s}{'p99':>9s}{'max':>9s}  failures  fallbacks")
-    print(f"{'hot-started multiple shooting':34s}{f['n']:6d}{f['median_ms']:9.2f}{f['p95_ms']:9.2f}"
-          f"{f['p99_ms']:9.2f}{f['max_ms']:9.2f}  {fast_fail:8d}  {fast_fallback:9d}")
-    print(f"{'  same, on the reference steps':34s}{fp['n']:6d}{fp['median_ms']:9.2f}{fp['p95_ms']:9.2f}"
-          f"{fp['p99_ms']:9.2f}{fp['max_ms']:9.2f}")
-    print(f"{'naive: single shooting, cold':34s}{n['n']:6d}{n['median_ms']:9.2f}{n['p95_ms']:9.2f}"
-          f"{n['p99_ms']:9.2f}{n['max_ms']:9.2f}  {naive_fail:8d}  {naive_fallback:9d}")
-    print(f"speed-up (naive / ours, same steps): median {n['median_ms'] / fp['median_ms']:.1f}x, "
-          f"p95 {n['p95_ms'] / fp['p95_ms']:.1f}x")
-    print(f"real-time budget 100 ms per step; non-finite controls reaching the vehicle: {non_finite}")
-    if args.json:
-        print(json.dumps({"ours": f, "ours_paired": fp, "naive": n, "failures": fast_fail, "fallbacks": fast_fallback}))
+    f, fp, n = stats(prod.ms), stats(prod_paired), stats(naive.ms)
+    speedup = n["median_ms"] / fp["median_ms"] if fp["n"] else float("nan")
+    compiled = prod.planner.compiled
+    print(f"planner latency, closed loop on dense-highway ({args.episodes} episodes, tendency {args.tendency}, "
+          f"codegen {args.codegen}{'' if compiled or args.codegen == 'none' else ': NOT compiled, fell back'})")
+    print(f"{'':38s}{'n':>6s}{'median':>9s}{'p95':>9s}{'p99':>9s}{'max':>9s}  failures  fallbacks")
+    print(row(prod.label, f, prod))
+    out = {"median_ms": f["median_ms"], "p95_ms": f["p95_ms"], "p99_ms": f["p99_ms"], "max_ms": f["max_ms"],
+           "naive_median_ms": n["median_ms"], "speedup_median": speedup, "failures": prod.failures,
+           "unhandled": prod.unhandled, "steps": f["n"], "fallbacks": prod.fallbacks, "codegen": args.codegen,
+           "compiled": compiled, "episodes": args.episodes, "seed": args.seed, "tendency": args.tendency}
+    if today is not None:
+        t = stats(today.ms)
+        ratio = t["median_ms"] / f["median_ms"]
+        print(row(today.label, t, today))
+        print(f"{'  ratio today / ' + args.codegen:38s}{'':6s}{ratio:9.2f}{t['p95_ms'] / f['p95_ms']:9.2f}"
+              f"{t['p99_ms'] / f['p99_ms']:9.2f}{t['max_ms'] / f['max_ms']:9.2f}")
+        out.update(today_median_ms=t["median_ms"], today_p95_ms=t["p95_ms"], today_failures=today.failures,
+                   today_unhandled=today.unhandled, ratio_today_median=ratio)
+    print(row("  production, on the reference steps", fp))
+    print(row(naive.label, n, naive))
+    print(f"speed-up (naive / production, same steps): median {speedup:.1f}x, p95 {n['p95_ms'] / fp['p95_ms']:.1f}x")
+    print(f"real-time budget 100 ms per step; non-finite controls reaching the vehicle: {prod.unhandled}")
+    if args.json is not None:
+        args.json.write_text(json.dumps(out, indent=2) + "\n")
+        print(f"wrote {args.json}")
     return 0
 
 
