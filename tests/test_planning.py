@@ -114,8 +114,8 @@ def test_plan__falls_back__when_infeasible(planner):
 def test_plan__ends_where_it_can_still_stop_behind_the_new_lanes_leader(planner):
     # Training collision of an earlier release: closing at 15 m/s on a slower leader, the nominal plan swerved
     # into the right lane and arrived too fast behind a car doing 7 m/s there; the stopping condition only
-    # knew the leader of the lane the ego was in. Now every lane the plan ends in must let it stop in time:
-    # pointed at the right lane, the planner calls the lane change off and brakes in its lane (retry rung).
+    # knew the leader of the lane the ego was in. Now the lane the plan aims at, and every lane it ends in,
+    # must let it stop in time: pointed at the right lane, the planner defers the lane change and brakes in lane.
     cfg = planner.config
     scene = make_scene([0, 3.5, 0, 15], [[40.0, 3.5, 0, 8.0], [22.0, 0.0, 0, 7.0], [2.0, 7.0, 0, 15.0]])
     for tendency in (-1.0, 0.0):
@@ -123,7 +123,8 @@ def test_plan__ends_where_it_can_still_stop_behind_the_new_lanes_leader(planner)
         result, _ = plan_for(planner, scene, tendency)
         assert result.rung <= Rung.RETRY
         if tendency == -1.0:
-            assert any("unable to stop behind its leader" in f for f in result.failures)
+            assert "lane change to 0 deferred" in result.status
+            assert abs(result.states[-1, 1] - 3.5) < 0.5
         s_n, d_n = result.states[-1, 0], result.states[-1, 1]
         v_n = result.controls[-1, 0]
         gap = cfg.safety_distance + cfg.geometry.length
@@ -240,6 +241,32 @@ def test_step_data__is_what_the_parameter_vector_packs(planner):
     # 7 m/s), left (110 m, 11 m/s)
     np.testing.assert_allclose(step.leader_s_end, [35.0 + 8.0 * 3.0, 18.0 + 7.0 * 3.0, 10.0 + 11.0 * 3.0])
     assert step.lead_s[-1] == pytest.approx(18.0 + 7.0 * 3.0) and step.lead_v == 7.0
-    keep = step.with_objective(Objective(lt.target, np.array([0.0, 1.0, 0.0])))
+    keep = step.with_objective(Objective(lt.target, np.array([0.0, 1.0, 0.0])), planner.config)
     np.testing.assert_array_equal(keep.obstacles, step.obstacles)
     np.testing.assert_array_equal(keep.p[L.p_slices["weights"]], [0.0, 1.0, 0.0])
+
+
+def test_step_data__target_lane_rows_and_the_checks_of_lane_changes(planner):
+    from tendency.planning.step import NO_LEADER
+
+    cfg, L = planner.config, planner.layout
+    gap = cfg.safety_distance + cfg.geometry.length
+    scene = make_scene([0, 3.5, 0, 15], [[22.0, 0.0, 0, 7.0]])  # a slow car 22 m ahead in the right lane
+    impact = planner.select(scene)
+    targets = planner.lane_targets(scene, impact).target
+    step = planner.step_data(scene, Objective(targets, np.array([1.0, 0.0, 0.0])), impact)
+    limit = 22.0 + 7.0 * 3.0 + 7.0**2 / (2 * cfg.lead_brake_decel) - gap
+    assert step.target_lane == 0
+    assert step.p[L.p_slices["target_stop"]][0] == pytest.approx(limit)
+    np.testing.assert_allclose(step.p[L.p_slices["target_lead_s"]], 22.0 + 7.0 * 0.1 * np.arange(1, 31))
+    assert not step.target_enterable(cfg)  # 15 m/s onto a car doing 7 m/s 22 m ahead: not with moderate braking
+    own = step.with_objective(Objective(targets, np.array([0.0, 1.0, 0.0])), cfg)
+    assert own.target_enterable(cfg) and own.p[L.p_slices["target_stop"]][0] == NO_LEADER
+    # the check of a solution: ending in the right lane at 12 m/s is too fast; staying, or passing the car, is not
+    end = np.zeros((31, 3))
+    for d_end, s_end, conflict in ((0.0, 35.0, 0), (3.5, 35.0, None), (0.0, 50.0, None)):
+        end[-1] = (s_end, d_end, 0.0)
+        assert step.terminal_conflict(end, 12.0, cfg) == conflict
+    open_scene = make_scene([0, 3.5, 0, 12], [[60.0, 0.0, 0, 12.0]])  # the right lane's leader far and as fast
+    far = planner.step_data(open_scene, Objective(targets, np.array([1.0, 0.0, 0.0])), planner.select(open_scene))
+    assert far.target_enterable(cfg)

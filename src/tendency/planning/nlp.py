@@ -9,6 +9,8 @@ Problem (multiple shooting, s measured from the ego so numbers stay small):
          ||c_e^a(i) - c_p^b(i)||^2 >= (2R + margin)^2          two circles each, every selected vehicle, every step
          s_i <= s_lead,i - gap                                safety following in the ego's lane
          s_N + v_N^2 / (2 a) <= s_lead,N + v_lead^2 / (2 a_lead) - gap   can still stop behind the lead
+         s_i <= s_tlead,i - gap,  s_N + v_N^2 / (2 a) <= stop_t          the same two behind the leader of the
+                                                                          target lane (the objective's heaviest)
          box inside the road edges
 
 Inputs after ``N_c`` are held. The tendency only changes the weights ``w_j`` (parameters), so one
@@ -146,6 +148,19 @@ def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int) -
     if relaxed:
         stop_expr = stop_expr - slack[N]
     add(stop_expr, -ca.inf, 0.0)
+    # A lane change keeps the following distance behind the target lane's leader at every step (once the ego
+    # is in that lane these are its own following rows: entering closer than d_s leaves the next step
+    # infeasible) and must end where it can stop behind it. Parked far ahead when the objective aims at the
+    # ego's lane or the target lane has no leader (StepData.with_objective).
+    for i in range(1, N + 1):
+        expr = X[0, i] - (P["target_lead_s"][i - 1] - follow_gap)
+        if relaxed:
+            expr = expr - slack[i - 1]
+        add(expr, -ca.inf, 0.0)
+    target_stop = X[0, N] + v_N**2 / (2 * cfg.accel_rate) - P["target_stop"][0]
+    if relaxed:
+        target_stop = target_stop - slack[N]
+    add(target_stop, -ca.inf, 0.0)
 
     # road edges: both lateral extremes of the ego's box
     for i in range(1, N + 1):

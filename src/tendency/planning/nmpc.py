@@ -5,6 +5,12 @@ formulation), :mod:`~tendency.planning.step` holds one step's data (the paramete
 read), :mod:`~tendency.planning.hot_start` the initial guesses, :mod:`~tendency.planning.emergency` the last
 rung, :mod:`~tendency.planning.results` what a step returns.
 
+Lane changes keep the following rule. The NLP holds the following and stopping rows for the leader of the
+ego's lane and of the target lane (the objective's heaviest). Before solving, a cheap check says whether the
+target lane's rows can be met with moderate braking (:meth:`StepData.target_enterable`); if not, the lane
+change is deferred and the step aims at the ego's own lane (the result's status says so). And every accepted
+solution is checked against the leader of every other lane its terminal box overlaps.
+
 Failure ladder (every rung is reported in :class:`PlanResult`):
     0 nominal   solve from the better of the two hot starts (shifted previous plan, interaction model)
     1 retry     solve from the other hot start; if a solution ended in a lane where it could not stop behind
@@ -18,6 +24,7 @@ Failure ladder (every rung is reported in :class:`PlanResult`):
 from __future__ import annotations
 
 import time
+from dataclasses import replace
 
 import numpy as np
 
@@ -94,6 +101,10 @@ class TendencyPlanner:
         step = None
         try:
             step = self.step_data(scene, objective, impact)
+            deferred = None
+            if not step.target_enterable(cfg):
+                deferred = step.target_lane
+                step = step.with_objective(self._keep_lane(scene, step.objective), cfg)
             guesses = hot_starts(cfg, L, step, lane_rollout, self._prev_z)
             order = rank(self._nominal, guesses, step.p)
             attempts: list[tuple[Rung, Problem, np.ndarray, bool]] = []
@@ -116,10 +127,13 @@ class TendencyPlanner:
                     hard = not problem.relaxed  # only a hard solution's duals fit the next nominal solve
                     self._remember(attempt.z[: L.nx], attempt.lam_g if hard else None,
                                    attempt.lam_x[: L.nx] if hard else None)
+                    if deferred is not None:
+                        attempt = replace(attempt, status=f"{attempt.status} (lane change to {deferred} "
+                                                          f"deferred: cannot keep the distance behind its leader)")
                     return self._result(step, attempt, rung, t0, iterations, failures)
                 failures.append(f"{rung.name.lower()}:{attempt.status}")
                 if keep_guesses is None and "unable to stop" in attempt.status:
-                    step = step.with_objective(self._keep_lane(scene, step.objective))
+                    step = step.with_objective(self._keep_lane(scene, step.objective), cfg)
                     keep_guesses = hot_starts(cfg, L, step, lane_rollout, self._prev_z)
                     keep_guesses = [keep_guesses[k] for k in rank(self._nominal, keep_guesses, step.p)]
         except Exception as exc:  # noqa: BLE001 - any numerical failure must end in the emergency plan

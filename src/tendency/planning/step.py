@@ -19,6 +19,11 @@ from tendency.planning.layout import Layout
 from tendency.planning.results import Objective
 
 FAR_AWAY = 300.0  # [m] behind the ego: where unused obstacle slots are parked
+NO_LEADER = 1e4  # [m] ahead of the ego: where the rows of a lane without a leader are parked
+# A lane change is attempted only if braking at this fraction of the rate limit would satisfy the target-lane
+# rows: one that needs the full rate leaves the NLP at the edge of feasibility (IPOPT then runs out of
+# iterations on every rung), and a driver would not brake hard to enter a lane either.
+ENTER_BRAKE_FRACTION = 0.5
 
 
 @dataclass(frozen=True)
@@ -41,6 +46,8 @@ class StepData:
     leader_index: np.ndarray  # (m,) each lane's nearest vehicle ahead (-1: none)
     leader_s_end: np.ndarray  # (m,) its predicted s at the end of the horizon (nan: none)
     leader_v: np.ndarray  # (m,) its speed (nan: none)
+    leader_s: np.ndarray  # (m, N_p) its predicted s at steps 1..N_p (nan: none)
+    target_lane: int  # the objective's heaviest lane
     p: np.ndarray  # the NLP's flat parameter vector (see :class:`~tendency.planning.layout.Layout`)
 
     # ------------------------------------------------------------------ build
@@ -89,26 +96,32 @@ class StepData:
         leader_index = np.asarray(impact.front_index, dtype=int).copy()
         leader_s_end = np.full(lanes.n_lanes, np.nan)
         leader_v = np.full(lanes.n_lanes, np.nan)
+        leader_s = np.full((lanes.n_lanes, L.N), np.nan)
         for j in range(lanes.n_lanes):
             if int(leader_index[j]) >= 0:
                 fs = impact.front_states[j]
                 leader_s_end[j] = fs[S] - s0 + fs[SPEED] * np.cos(fs[HEADING]) * horizon_t
                 leader_v[j] = fs[SPEED]
+                leader_s[j] = fs[S] - s0 + fs[SPEED] * np.cos(fs[HEADING]) * t
         step = cls(s0=s0, x0=x0, u_prev=u_prev, obstacles=obst, lead_s=lead_s, lead_v=lead_v, objective=objective,
                    targets=np.empty((0, 3)), edges=(lanes.right_edge, lanes.left_edge),
                    lane_d=lanes.centres[ego_lane], ego_lane=ego_lane, lane_centres=lanes.centres,
                    lane_width=lanes.lane_width, leader_index=leader_index, leader_s_end=leader_s_end,
-                   leader_v=leader_v, p=np.empty(0))
-        return step.with_objective(objective)
+                   leader_v=leader_v, leader_s=leader_s, target_lane=ego_lane, p=np.empty(0))
+        return step.with_objective(objective, cfg)
 
-    def with_objective(self, objective: Objective) -> StepData:
+    def with_objective(self, objective: Objective, cfg: PlannerConfig) -> StepData:
         """The same step with another objective (targets and weights), parameter vector repacked."""
         targets = objective.targets.copy()
         targets[:, 0] -= self.s0
+        target = int(np.argmax(objective.weights))
+        target_stop, target_lead_s = NO_LEADER, np.full(self.lead_s.shape, NO_LEADER)
+        if target != self.ego_lane and int(self.leader_index[target]) >= 0:
+            target_stop, target_lead_s = self.stop_limit(target, cfg), self.leader_s[target]
         p = np.concatenate([self.x0, self.u_prev, self.obstacles.ravel(),
                             self.lead_s, [self.lead_v], targets.ravel(), objective.weights,
-                            list(self.edges), [self.lane_d]])
-        return dataclasses.replace(self, objective=objective, targets=targets, p=p)
+                            list(self.edges), [self.lane_d], [target_stop], target_lead_s])
+        return dataclasses.replace(self, objective=objective, targets=targets, target_lane=target, p=p)
 
     # ------------------------------------------------------------------ checks (numpy)
     def finite(self) -> bool:
@@ -151,18 +164,38 @@ class StepData:
         stop_pos = s_n + v_n**2 / (2 * cfg.accel_rate)
         half_overlap = 0.5 * self.lane_width + 0.5 * cfg.geometry.width
         for j in range(len(self.leader_index)):
-            if j == self.ego_lane or int(self.leader_index[j]) < 0:
+            if j == self.ego_lane or abs(d_n - self.lane_centres[j]) >= half_overlap:
                 continue
-            if abs(d_n - self.lane_centres[j]) >= half_overlap:
-                continue
-            lead_s = self.leader_s_end[j]
-            if s_n >= lead_s + cfg.geometry.length:
-                continue
-            limit = (lead_s + max(self.leader_v[j], 0.0) ** 2 / (2 * cfg.lead_brake_decel)
-                     - (cfg.safety_distance + cfg.geometry.length))
-            if stop_pos > limit + 1e-3:
+            if stop_pos > self.stop_limit(j, cfg, ends_at=s_n) + 1e-3:
                 return j
         return None
+
+    def stop_limit(self, lane: int, cfg: PlannerConfig, ends_at: float = -np.inf) -> float:
+        """[m, relative] how far the ego's stopping point ``s_N + v_N^2 / (2 a)`` may lie at the horizon's end
+        to stop ``d_s`` behind ``lane``'s leader even if it brakes at ``lead_brake_decel``; ``NO_LEADER``
+        when the lane has none, or when a plan ending at ``ends_at`` has passed it."""
+        if int(self.leader_index[lane]) < 0:
+            return NO_LEADER
+        lead_s = float(self.leader_s_end[lane])
+        if ends_at >= lead_s + cfg.geometry.length:
+            return NO_LEADER
+        return (lead_s + max(float(self.leader_v[lane]), 0.0) ** 2 / (2 * cfg.lead_brake_decel)
+                - (cfg.safety_distance + cfg.geometry.length))
+
+    def target_enterable(self, cfg: PlannerConfig) -> bool:
+        """Can the NLP's target-lane rows be met with moderate braking? Brake at ``ENTER_BRAKE_FRACTION`` of
+        the rate limit from now on: the following distance behind the target lane's leader must hold at every
+        step, and the end state must be able to stop behind it. True when the target is the ego's lane."""
+        lane = self.target_lane
+        if lane == self.ego_lane or int(self.leader_index[lane]) < 0:
+            return True
+        gap = cfg.safety_distance + cfg.geometry.length
+        v, s, keeps_distance = float(self.u_prev[0]), 0.0, True
+        for i in range(cfg.horizon):
+            v = max(v - ENTER_BRAKE_FRACTION * cfg.accel_rate * cfg.dt, 0.0)
+            s += v * cfg.dt * np.cos(float(self.x0[2]))
+            keeps_distance &= s <= self.leader_s[lane, i] - gap + 1e-3
+        return bool(keeps_distance and s + v**2 / (2 * cfg.accel_rate) <= self.stop_limit(lane, cfg))
 
 
 def two_circle_clearance(ego: np.ndarray, other: np.ndarray, offset: float, radius: float) -> np.ndarray:
