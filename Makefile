@@ -17,13 +17,12 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet -e ".[test]"
 	touch $(STAMP)
 
-# The headline in miniature: the shipped learned tendency and the MPC baseline on the same 3 episodes of the
-# paper's traffic, then the paired comparison (about 2 minutes here).
+# The paper's Section VI in miniature: every agent (shipped learned tendency, MPC, SAC end-to-end, greedy rule,
+# tendency 0) on the same episodes, the other scenarios and a density sweep, then the table, figures, videos
+# and a self-contained HTML report (`tendency reproduce --preset quick`, a few minutes on 2 cores).
 demo: $(STAMP)
 	@d=runs/demo-$$(date +%Y%m%d-%H%M%S); \
-	$(BIN)/tendency evaluate --agent tendency --scenario dense-highway --variant paper --episodes 3 --seed 0 --out $$d/learned && \
-	$(BIN)/tendency evaluate --agent mpc --scenario dense-highway --variant paper --episodes 3 --seed 0 --out $$d/mpc && \
-	$(BIN)/tendency compare $$d/learned --baseline $$d/mpc && echo "run directories: $$d"
+	$(BIN)/tendency reproduce --preset quick --jobs 2 --out $$d && echo "open $$d/report.html"
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q
