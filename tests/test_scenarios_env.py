@@ -373,3 +373,21 @@ def test_cut_in__waits_while_the_target_lane_is_occupied_alongside():
         d.append(env.unwrapped.scene.traffic[0, 1])
         assert not info["collided"]
     assert np.all(np.abs(np.array(d[:70]) - 7.0) < 0.05) and abs(d[-1] - 3.5) < 0.3
+
+
+@pytest.mark.parametrize("other,lane_held_s,at_fault", [
+    ([96.0, 3.5, 0.0, 12.0], 5.0, False),  # rear-ended in its own lane after holding it: the follower's fault
+    ([96.0, 3.5, 0.0, 12.0], 0.5, True),  # ... but it had just cut in in front of that car
+    ([104.0, 3.5, 0.0, 8.0], 5.0, True),  # ran into its leader
+    ([100.0, 1.8, 0.0, 10.0], 5.0, True),  # side contact
+])
+def test_at_fault__only_being_rear_ended_in_a_held_lane_is_excused(other, lane_held_s, at_fault):
+    from tendency.perception.scene import LaneMap
+
+    env = make_scenario("dense-highway").unwrapped
+    env.reset(seed=0)
+    lanes = LaneMap(n_lanes=3, lane_width=3.5, right_edge=-1.75)
+    scene = Scene(time=10.0, ego=np.array([100.0, 3.5, 0.0, 10.0]), traffic=np.array([other]), lane_map=lanes,
+                  traffic_ids=np.arange(1), ego_control=np.array([10.0, 0.0]))
+    env._lane, env._lane_since = scene.ego_lane, 10.0 - lane_held_s
+    assert env.at_fault(scene) is at_fault

@@ -90,6 +90,7 @@ class EpisodeLog:
     traffic: list[np.ndarray] = field(default_factory=list)  # (n, 4) before the step
     traffic_ids: list[np.ndarray] = field(default_factory=list)
     collided: bool = False
+    at_fault: bool = False  # a contact the ego is to blame for (DrivingEnv.at_fault)
     off_road: bool = False
     completed: bool = False
     end_reason: str = ""
@@ -112,6 +113,7 @@ class EpisodeLog:
         self.iterations.append(int(plan.iterations))
         self.failures += len(plan.failures)
         self.min_gap_m.append(float(info.get("min_gap_m", np.nan)))
+        self.at_fault |= bool(info.get("at_fault_collision", False))
         self.plan.append(np.asarray(plan.states, dtype=np.float32))
         if keep_traffic:
             self.traffic.append(np.asarray(scene.traffic, dtype=np.float32))
@@ -129,6 +131,7 @@ class EpisodeLog:
         return {
             "seed": self.seed,
             "collided": bool(self.collided),
+            "at_fault_collision": bool(self.at_fault),
             "off_road": bool(self.off_road),
             "completed": bool(self.completed),
             "end_reason": self.end_reason,
@@ -180,7 +183,7 @@ class EpisodeLog:
             control=np.array(self.control), tendency=np.array(self.tendency), lane=np.array(self.lane),
             lane_weights=np.array(self.lane_weights), rung=np.array(self.rung), solve_ms=np.array(self.solve_ms),
             iterations=np.array(self.iterations), min_gap_m=np.array(self.min_gap_m), plan=np.array(self.plan),
-            traffic=traffic, traffic_ids=ids, collided=self.collided, off_road=self.off_road,
+            traffic=traffic, traffic_ids=ids, collided=self.collided, at_fault=self.at_fault, off_road=self.off_road,
             completed=self.completed, end_reason=self.end_reason,
         )
         with stem.with_suffix(".csv").open("w", newline="") as fh:

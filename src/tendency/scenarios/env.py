@@ -23,6 +23,9 @@ from tendency.scenarios.highway import HighwaySimulator
 OBS_FEATURES = ("present", "s", "d", "heading", "speed")  # columns of each observation row
 _OBS_SPEED_BOUND = 50.0  # [m/s]
 _OBS_LATERAL_MARGIN = 50.0  # [m] beyond the road edges
+# A contact is not the ego's fault when it is rear-ended in its own lane after holding that lane this long
+# (it did not cut in in front of the other car): see DrivingEnv.at_fault.
+REAR_END_LANE_HOLD_S = 2.0
 
 
 class DrivingEnv(gym.Env):
@@ -68,6 +71,7 @@ class DrivingEnv(gym.Env):
         self._steps = 0
         self._stopped_s: float | None = None
         self._collided_ever = False
+        self._lane, self._lane_since = -1, 0.0  # the ego's lane and the scene time it entered it
 
     # --- gymnasium API -----------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -77,6 +81,7 @@ class DrivingEnv(gym.Env):
         self._steps, self._stopped_s, self._collided_ever = 0, None, False
         control = np.array([self.config.ego_initial_speed, 0.0])
         self._scene = self._build_scene(control)
+        self._lane, self._lane_since = self._scene.ego_lane, float(self._scene.time)
         collided, min_gap = self._contact(self._scene)
         info = self._info(collided=collided, off_road=self._off_road(self._scene), route_end=False,
                           standstill=False, completed=False, min_gap=min_gap)
@@ -117,6 +122,9 @@ class DrivingEnv(gym.Env):
 
         collided, min_gap = self._contact(scene)
         self._collided_ever |= collided
+        at_fault = collided and self.at_fault(scene)
+        if scene.ego_lane != self._lane:
+            self._lane, self._lane_since = scene.ego_lane, float(scene.time)
         off_road = self._off_road(scene)
         route_end = bool(scene.ego[0] >= c.route_length)
         # Time since the ego came to a stop (None while moving).
@@ -131,6 +139,7 @@ class DrivingEnv(gym.Env):
         completed = bool((truncated or route_end or standstill) and not self._collided_ever and not off_road)
         info = self._info(collided=collided, off_road=off_road, route_end=route_end, standstill=standstill,
                           completed=completed, min_gap=min_gap)
+        info["at_fault_collision"] = bool(at_fault)
         reward = float(scene.ego[SPEED] / c.v_max)
         return self._observe(scene), reward, terminated, truncated, info
 
@@ -169,6 +178,25 @@ class DrivingEnv(gym.Env):
         collided = bool(boxes_overlap(ego_box, boxes, geo.length, geo.width).any())
         gap = 0.0 if collided else min_box_distance(ego_box, boxes, geo.length, geo.width)
         return collided, gap
+
+    def at_fault(self, scene: Scene) -> bool:
+        """Whether the ego's contact in ``scene`` counts against it.
+
+        Rule: every contact is the ego's fault except being rear-ended in its own lane — each vehicle its box
+        overlaps has its centre behind the ego's and within half a lane of the ego's lateral position — after
+        the ego has held that lane for ``REAR_END_LANE_HOLD_S`` (so it did not just cut in in front of it).
+        Being hit from behind while keeping its lane and its following distance is the follower's fault; a
+        side or front contact is the ego's."""
+        geo = self.config.vehicle
+        if scene.traffic.shape[0] == 0:
+            return False
+        hit = boxes_overlap(scene.ego[:3], scene.traffic[:, :3], geo.length, geo.width)
+        others = scene.traffic[hit]
+        if others.shape[0] == 0:
+            return False
+        behind = (others[:, 0] < scene.ego[0]) & (np.abs(others[:, D] - scene.ego[D]) < 0.5 * self.lane_map.lane_width)
+        held = scene.ego_lane == self._lane and scene.time - self._lane_since >= REAR_END_LANE_HOLD_S - 1e-9
+        return not (bool(behind.all()) and held)
 
     def _off_road(self, scene: Scene) -> bool:
         geo, lanes = self.config.vehicle, self.lane_map
