@@ -56,8 +56,10 @@ class Preset:
 
 
 PRESETS: dict[str, Preset] = {
-    "quick": Preset("quick", episodes=3, duration_s=30.0, scenario_episodes=2, scenario_duration_s=40.0,
-                    density_counts=(8, 16, 24, 32), density_episodes=3, density_duration_s=30.0,
+    # quick: full-length episodes for the main comparison (in 30 s the ego hardly meets the traffic it would
+    # overtake, and every agent drives alike), fewer of them and shorter elsewhere
+    "quick": Preset("quick", episodes=5, duration_s=None, scenario_episodes=2, scenario_duration_s=40.0,
+                    density_counts=(8, 16, 24, 32), density_episodes=3, density_duration_s=60.0,
                     tendency_steps=2_000, tendency_seeds=1, e2e_steps=5_000, e2e_seeds=1),
     "paper": Preset("paper", episodes=30, duration_s=None, scenario_episodes=10, scenario_duration_s=None,
                     density_counts=(8, 12, 16, 20, 24), density_episodes=10, density_duration_s=None,

@@ -24,7 +24,7 @@ SECTIONS = (("Learning", ("learning_curves", "training_collisions")),
             ("Beyond the paper: traffic density", ("density",)))
 CSS = """
 body { font: 15px/1.5 system-ui, -apple-system, "Segoe UI", Roboto, sans-serif; color: #222; margin: 0; background: #fafafa; }
-main { max-width: 1100px; margin: 0 auto; padding: 24px 28px 60px; background: #fff; }
+main { max-width: 1240px; margin: 0 auto; padding: 24px 28px 60px; background: #fff; }
 h1 { font-size: 26px; margin: 0 0 4px; } h2 { font-size: 20px; margin: 36px 0 8px; border-bottom: 1px solid #ddd; }
 h3 { font-size: 16px; margin: 22px 0 6px; } .meta { color: #666; font-size: 13px; }
 .scroll { overflow-x: auto; } table { border-collapse: collapse; font-size: 13px; margin: 6px 0; }
