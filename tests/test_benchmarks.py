@@ -21,3 +21,16 @@ def test_planner_latency__writes_the_json_fields(tmp_path, capsys):
         assert isinstance(result[field], (int, float)) and math.isfinite(result[field]), field
     assert result["steps"] == 5 and result["unhandled"] == 0 and result["codegen"] == "none"
     assert "naive: single shooting, cold" in capsys.readouterr().out
+
+
+def test_planner_profile__shares_add_up(tmp_path):
+    path = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "planner_profile.py"
+    spec = importlib.util.spec_from_file_location("planner_profile", path)
+    profile = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(profile)
+    out = tmp_path / "profile.json"
+    assert profile.main(["--episodes", "1", "--steps", "5", "--json", str(out)]) == 0
+    result = json.loads(out.read_text())
+    shares = [result[k] for k in ("share_function_evaluations", "share_solver_rest", "share_python_outside_solver")]
+    assert all(0.0 <= s <= 1.0 for s in shares) and abs(sum(shares) - 1.0) < 1e-6
+    assert result["steps"] == 5 and result["solves_per_step_mean"] >= 1.0
