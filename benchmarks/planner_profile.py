@@ -23,6 +23,7 @@ import numpy as np
 from tendency.agents import TendencyAgent
 from tendency.evaluation.rollout import episode_seeds
 from tendency.planning import nlp
+from tendency.planning.config import CODEGEN
 from tendency.resolve import planner_limits_from
 from tendency.scenarios import make_scenario
 
@@ -35,7 +36,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--steps", type=int, default=300, help="steps per episode")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--tendency", type=float, default=0.5)
-    ap.add_argument("--codegen", choices=("none", "jit"), default="none")
+    ap.add_argument("--codegen", choices=CODEGEN, default="none")
     ap.add_argument("--json", metavar="FILE", help="also write the breakdown as JSON")
     args = ap.parse_args(argv)
 

@@ -1,6 +1,8 @@
 from __future__ import annotations
 
+import importlib.util
 import os
+import pathlib
 
 import numpy as np
 import pytest
@@ -8,6 +10,18 @@ import pytest
 os.environ.setdefault("SDL_VIDEODRIVER", "dummy")
 
 from tendency.perception.scene import LaneMap, Scene  # noqa: E402
+
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+
+
+def load_script(relative: str):
+    """A stand-alone script of the repository (``benchmarks/NAME.py``, ``scripts/NAME.py``) as a module."""
+    path = REPO / relative
+    spec = importlib.util.spec_from_file_location(path.stem, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
 
 
 def make_scene(ego, traffic=(), control=None, time=0.0, lane_map=None) -> Scene:

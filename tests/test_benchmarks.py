@@ -1,19 +1,16 @@
 """benchmarks/planner_latency.py on a tiny budget: it runs and its JSON has every field, finite."""
 from __future__ import annotations
 
-import importlib.util
 import json
 import math
-import pathlib
 
-BENCH = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "planner_latency.py"
+from conftest import load_script
+
 FIELDS = ("median_ms", "p95_ms", "p99_ms", "max_ms", "naive_median_ms", "speedup_median", "failures", "unhandled")
 
 
 def test_planner_latency__writes_the_json_fields(tmp_path, capsys):
-    spec = importlib.util.spec_from_file_location("planner_latency", BENCH)
-    bench = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(bench)
+    bench = load_script("benchmarks/planner_latency.py")
     out = tmp_path / "latency.json"
     assert bench.main(["--episodes", "1", "--steps", "5", "--json", str(out)]) == 0
     result = json.loads(out.read_text())
@@ -24,10 +21,7 @@ def test_planner_latency__writes_the_json_fields(tmp_path, capsys):
 
 
 def test_planner_profile__shares_add_up(tmp_path):
-    path = pathlib.Path(__file__).resolve().parents[1] / "benchmarks" / "planner_profile.py"
-    spec = importlib.util.spec_from_file_location("planner_profile", path)
-    profile = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(profile)
+    profile = load_script("benchmarks/planner_profile.py")
     out = tmp_path / "profile.json"
     assert profile.main(["--episodes", "1", "--steps", "5", "--json", str(out)]) == 0
     result = json.loads(out.read_text())

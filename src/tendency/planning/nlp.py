@@ -62,10 +62,11 @@ class SolveAttempt:
     lam_g: np.ndarray  # multipliers of the constraints ...
     lam_x: np.ndarray  # ... and of the bounds (warm start of the next solve)
     circle_slack: float = 0.0  # [m^2] summed slack of the circle rows (relaxed problem)
+    lane_conflict: int | None = None  # rejected: ends in this lane unable to stop behind its leader
 
-    def rejected(self, reason: str) -> SolveAttempt:
+    def rejected(self, reason: str, lane_conflict: int | None = None) -> SolveAttempt:
         """This attempt turned down after the solve (by a check of the solution)."""
-        return replace(self, ok=False, status=f"{self.status}: {reason}")
+        return replace(self, ok=False, status=f"{self.status}: {reason}", lane_conflict=lane_conflict)
 
 
 def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int) -> Problem:
@@ -135,32 +136,27 @@ def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int) -
             centre2 = (s - o[0]) ** 2 + (d - o[1]) ** 2
             cost_obstacle += (1.0 / (centre2 + 1.0)) ** 2
 
-    # safety following behind the lead of the ego's lane, and the terminal stopping condition
+    # safety following behind a leader, and the terminal stopping condition; the relaxed problem shares one
+    # slack per step (and one for the stop) among every leader's rows
     follow_gap = cfg.safety_distance + geo.length
-    for i in range(1, N + 1):
-        expr = X[0, i] - (P["lead_s"][i - 1] - follow_gap)
-        if relaxed:
-            expr = expr - slack[i - 1]
-        add(expr, -ca.inf, 0.0)
     v_N = U[0, Nc - 1]
-    stop_expr = (X[0, N] + v_N**2 / (2 * cfg.accel_rate)
-                 - (P["lead_s"][N - 1] + P["lead_v"] ** 2 / (2 * cfg.lead_brake_decel) - follow_gap))
-    if relaxed:
-        stop_expr = stop_expr - slack[N]
-    add(stop_expr, -ca.inf, 0.0)
+
+    def add_following(lead_s: ca.SX, stop_limit: ca.SX) -> None:
+        for i in range(1, N + 1):
+            expr = X[0, i] - (lead_s[i - 1] - follow_gap)
+            add(expr - slack[i - 1] if relaxed else expr, -ca.inf, 0.0)
+        # the stopping point is rebuilt per leader on purpose: one shared subexpression changes the order in
+        # which CasADi evaluates the derivatives, hence IPOPT's iterates and the plans
+        expr = X[0, N] + v_N**2 / (2 * cfg.accel_rate) - stop_limit
+        add(expr - slack[N] if relaxed else expr, -ca.inf, 0.0)
+
+    # the leader of the ego's lane
+    add_following(P["lead_s"], P["lead_s"][N - 1] + P["lead_v"] ** 2 / (2 * cfg.lead_brake_decel) - follow_gap)
     # A lane change keeps the following distance behind the target lane's leader at every step (once the ego
     # is in that lane these are its own following rows: entering closer than d_s leaves the next step
     # infeasible) and must end where it can stop behind it. Parked far ahead when the objective aims at the
     # ego's lane or the target lane has no leader (StepData.with_objective).
-    for i in range(1, N + 1):
-        expr = X[0, i] - (P["target_lead_s"][i - 1] - follow_gap)
-        if relaxed:
-            expr = expr - slack[i - 1]
-        add(expr, -ca.inf, 0.0)
-    target_stop = X[0, N] + v_N**2 / (2 * cfg.accel_rate) - P["target_stop"][0]
-    if relaxed:
-        target_stop = target_stop - slack[N]
-    add(target_stop, -ca.inf, 0.0)
+    add_following(P["target_lead_s"], P["target_stop"][0])
 
     # road edges: both lateral extremes of the ego's box
     for i in range(1, N + 1):

@@ -132,7 +132,7 @@ class TendencyPlanner:
                                                           f"deferred: cannot keep the distance behind its leader)")
                     return self._result(step, attempt, rung, t0, iterations, failures)
                 failures.append(f"{rung.name.lower()}:{attempt.status}")
-                if keep_guesses is None and "unable to stop" in attempt.status:
+                if keep_guesses is None and attempt.lane_conflict is not None:
                     step = step.with_objective(self._keep_lane(scene, step.objective), cfg)
                     keep_guesses = hot_starts(cfg, L, step, lane_rollout, self._prev_z)
                     keep_guesses = [keep_guesses[k] for k in rank(self._nominal, keep_guesses, step.p)]
@@ -159,7 +159,7 @@ class TendencyPlanner:
                 return attempt.rejected(f"box clearance {clearance:.2f} m below the minimum")
         conflict = step.terminal_conflict(states, float(L.held(controls)[-1, 0]), cfg)
         if conflict is not None:
-            return attempt.rejected(f"ends in lane {conflict} unable to stop behind its leader")
+            return attempt.rejected(f"ends in lane {conflict} unable to stop behind its leader", conflict)
         return attempt
 
     @staticmethod

@@ -34,7 +34,7 @@ class StepData:
     x0: np.ndarray  # (3,) [0, d, heading] of the ego
     u_prev: np.ndarray  # (2,) [speed (>= 0), last steering]: the inputs the first increment starts from
     obstacles: np.ndarray  # (K, N_p, 3) predicted selected vehicles at steps 1..N_p; unused slots parked behind
-    lead_s: np.ndarray  # (N_p,) predicted s of the leader of the ego's lane (1e4 without one)
+    lead_s: np.ndarray  # (N_p,) predicted s of the leader of the ego's lane (NO_LEADER without one)
     lead_v: float  # its speed (>= 0; 0 without one)
     objective: Objective  # the step's objective (absolute s)
     targets: np.ndarray  # (m, 3) its lane targets, relative s
@@ -44,7 +44,6 @@ class StepData:
     lane_centres: np.ndarray  # (m,)
     lane_width: float  # [m]
     leader_index: np.ndarray  # (m,) each lane's nearest vehicle ahead (-1: none)
-    leader_s_end: np.ndarray  # (m,) its predicted s at the end of the horizon (nan: none)
     leader_v: np.ndarray  # (m,) its speed (nan: none)
     leader_s: np.ndarray  # (m, N_p) its predicted s at steps 1..N_p (nan: none)
     target_lane: int  # the objective's heaviest lane
@@ -87,27 +86,23 @@ class StepData:
             lead_s = ls[S] - s0 + ls[SPEED] * np.cos(ls[HEADING]) * t
             lead_v = max(ls[SPEED], 0.0)
         else:
-            lead_s = np.full(L.N, 1e4)
+            lead_s = np.full(L.N, NO_LEADER)
             lead_v = 0.0
         x0 = np.array([0.0, scene.ego[D], scene.ego[HEADING]])
         u_prev = np.array([max(scene.ego[SPEED], 0.0), scene.ego_control[1]])
-        # every lane's leader at the end of the horizon, for the terminal stopping check
-        horizon_t = L.N * cfg.dt
+        # every lane's leader over the horizon, for the target-lane rows and the terminal stopping check
         leader_index = np.asarray(impact.front_index, dtype=int).copy()
-        leader_s_end = np.full(lanes.n_lanes, np.nan)
         leader_v = np.full(lanes.n_lanes, np.nan)
         leader_s = np.full((lanes.n_lanes, L.N), np.nan)
         for j in range(lanes.n_lanes):
             if int(leader_index[j]) >= 0:
                 fs = impact.front_states[j]
-                leader_s_end[j] = fs[S] - s0 + fs[SPEED] * np.cos(fs[HEADING]) * horizon_t
                 leader_v[j] = fs[SPEED]
                 leader_s[j] = fs[S] - s0 + fs[SPEED] * np.cos(fs[HEADING]) * t
         step = cls(s0=s0, x0=x0, u_prev=u_prev, obstacles=obst, lead_s=lead_s, lead_v=lead_v, objective=objective,
                    targets=np.empty((0, 3)), edges=(lanes.right_edge, lanes.left_edge),
                    lane_d=lanes.centres[ego_lane], ego_lane=ego_lane, lane_centres=lanes.centres,
-                   lane_width=lanes.lane_width, leader_index=leader_index, leader_s_end=leader_s_end,
-                   leader_v=leader_v, leader_s=leader_s, target_lane=ego_lane, p=np.empty(0))
+                   lane_width=lanes.lane_width, leader_index=leader_index, leader_v=leader_v, leader_s=leader_s, target_lane=ego_lane, p=np.empty(0))
         return step.with_objective(objective, cfg)
 
     def with_objective(self, objective: Objective, cfg: PlannerConfig) -> StepData:
@@ -123,19 +118,30 @@ class StepData:
                             list(self.edges), [self.lane_d], [target_stop], target_lead_s])
         return dataclasses.replace(self, objective=objective, targets=targets, target_lane=target, p=p)
 
+    @property
+    def leader_s_end(self) -> np.ndarray:
+        """(m,) each lane's leader's predicted s at the end of the horizon (nan: none)."""
+        return self.leader_s[:, -1]
+
     # ------------------------------------------------------------------ checks (numpy)
     def finite(self) -> bool:
         return bool(np.all(np.isfinite(self.p)))
 
+    def braking(self, cfg: PlannerConfig, decel: float) -> tuple[np.ndarray, float]:
+        """The ego braking at ``decel`` [m/s^2] from now on: (N_p,) its s at steps 1..N_p (relative, along its
+        heading) and its speed at the end."""
+        v, s = float(self.u_prev[0]), 0.0
+        path = np.empty(cfg.horizon)
+        for i in range(cfg.horizon):
+            v = max(v - decel * cfg.dt, 0.0)
+            s += v * cfg.dt * np.cos(float(self.x0[2]))
+            path[i] = s
+        return path, v
+
     def following_reachable(self, cfg: PlannerConfig) -> bool:
         """Can the ego keep the following distance at all? Brake at the rate limit vs the predicted leader."""
-        v = float(self.u_prev[0])
-        s, worst = 0.0, np.inf
-        for i in range(cfg.horizon):
-            v = max(v - cfg.accel_rate * cfg.dt, 0.0)
-            s += v * cfg.dt * np.cos(float(self.x0[2]))
-            worst = min(worst, self.lead_s[i] - (cfg.safety_distance + cfg.geometry.length) - s)
-        return worst >= -1e-3
+        path, _ = self.braking(cfg, cfg.accel_rate)
+        return bool(np.min(self.lead_s - (cfg.safety_distance + cfg.geometry.length) - path) >= -1e-3)
 
     def clearance_profile(self, states: np.ndarray, cfg: PlannerConfig) -> np.ndarray:
         """(N_p,) exact box distance [m] at every horizon step between ``states`` (s relative to the ego's, as
@@ -189,13 +195,9 @@ class StepData:
         lane = self.target_lane
         if lane == self.ego_lane or int(self.leader_index[lane]) < 0:
             return True
-        gap = cfg.safety_distance + cfg.geometry.length
-        v, s, keeps_distance = float(self.u_prev[0]), 0.0, True
-        for i in range(cfg.horizon):
-            v = max(v - ENTER_BRAKE_FRACTION * cfg.accel_rate * cfg.dt, 0.0)
-            s += v * cfg.dt * np.cos(float(self.x0[2]))
-            keeps_distance &= s <= self.leader_s[lane, i] - gap + 1e-3
-        return bool(keeps_distance and s + v**2 / (2 * cfg.accel_rate) <= self.stop_limit(lane, cfg))
+        path, v = self.braking(cfg, ENTER_BRAKE_FRACTION * cfg.accel_rate)
+        keeps_distance = np.all(path <= self.leader_s[lane] - (cfg.safety_distance + cfg.geometry.length) + 1e-3)
+        return bool(keeps_distance and path[-1] + v**2 / (2 * cfg.accel_rate) <= self.stop_limit(lane, cfg))
 
 
 def two_circle_clearance(ego: np.ndarray, other: np.ndarray, offset: float, radius: float) -> np.ndarray:
