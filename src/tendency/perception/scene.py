@@ -57,6 +57,15 @@ class Scene:
     lane_map: LaneMap
     traffic_ids: np.ndarray = field(default_factory=lambda: np.zeros(0, dtype=int))  # shape (n,)
     ego_control: np.ndarray = field(default_factory=lambda: np.zeros(2))  # last applied [v, delta_f]
+    # (n, 2) [length, width] [m] of each traffic vehicle, aligned with ``traffic``; None: every vehicle has the
+    # default geometry (read it through :meth:`traffic_sizes`)
+    traffic_size: np.ndarray | None = None
+
+    def traffic_sizes(self, default_length: float, default_width: float) -> np.ndarray:
+        """(n, 2) [length, width] [m] of every traffic vehicle (the defaults where the scene has no sizes)."""
+        if self.traffic_size is not None:
+            return np.asarray(self.traffic_size, dtype=float).reshape(-1, 2)
+        return np.tile([float(default_length), float(default_width)], (self.traffic.shape[0], 1))
 
     @property
     def ego_lane(self) -> int:

@@ -167,7 +167,7 @@ class DrivingEnv(gym.Env):
     def _build_scene(self, control: np.ndarray) -> Scene:
         return Scene(time=self._sim.time, ego=self._sim.ego_state(), traffic=self._sim.traffic_states(),
                      lane_map=self.lane_map, traffic_ids=self._sim.traffic_ids.copy(),
-                     ego_control=np.asarray(control, dtype=float).copy())
+                     ego_control=np.asarray(control, dtype=float).copy(), traffic_size=self._sim.traffic_sizes())
 
     def _contact(self, scene: Scene) -> tuple[bool, float]:
         """(ego overlaps any traffic box, exact bumper-to-bumper distance to the nearest box [m])."""
@@ -175,8 +175,9 @@ class DrivingEnv(gym.Env):
         if scene.traffic.shape[0] == 0:
             return False, float("inf")
         ego_box, boxes = scene.ego[:3], scene.traffic[:, :3]
-        collided = bool(boxes_overlap(ego_box, boxes, geo.length, geo.width).any())
-        gap = 0.0 if collided else min_box_distance(ego_box, boxes, geo.length, geo.width)
+        sizes = scene.traffic_sizes(geo.length, geo.width)
+        collided = bool(boxes_overlap(ego_box, boxes, geo.length, geo.width, sizes[:, 0], sizes[:, 1]).any())
+        gap = 0.0 if collided else min_box_distance(ego_box, boxes, geo.length, geo.width, sizes[:, 0], sizes[:, 1])
         return collided, gap
 
     def at_fault(self, scene: Scene) -> bool:
@@ -190,7 +191,8 @@ class DrivingEnv(gym.Env):
         geo = self.config.vehicle
         if scene.traffic.shape[0] == 0:
             return False
-        hit = boxes_overlap(scene.ego[:3], scene.traffic[:, :3], geo.length, geo.width)
+        sizes = scene.traffic_sizes(geo.length, geo.width)
+        hit = boxes_overlap(scene.ego[:3], scene.traffic[:, :3], geo.length, geo.width, sizes[:, 0], sizes[:, 1])
         others = scene.traffic[hit]
         if others.shape[0] == 0:
             return False

@@ -501,6 +501,12 @@ class HighwaySimulator:
         out[:, 3] = [o.speed for o in self.traffic]
         return out
 
+    def traffic_sizes(self) -> np.ndarray:
+        """(n, 2) traffic ``[length, width]`` [m] in id order (aligned with :meth:`traffic_states`)."""
+        if not self.traffic:
+            return np.zeros((0, 2))
+        return np.array([[o.LENGTH, o.WIDTH] for o in self.traffic], dtype=float)
+
     # --- internals ---------------------------------------------------------------------------------
     def _xy(self, s: float, lane: int) -> np.ndarray:
         return np.array([s, -lane * self.config.lane_width], dtype=float)
