@@ -24,12 +24,13 @@ def load_script(relative: str):
     return module
 
 
-def make_scene(ego, traffic=(), control=None, time=0.0, lane_map=None) -> Scene:
+def make_scene(ego, traffic=(), control=None, time=0.0, lane_map=None, sizes=None) -> Scene:
     traffic = np.array(traffic, dtype=float).reshape(-1, 4)
     ego = np.asarray(ego, dtype=float)
     return Scene(time=time, ego=ego, traffic=traffic, lane_map=lane_map or LaneMap(),
                  traffic_ids=np.arange(len(traffic)),
-                 ego_control=np.array([ego[3], 0.0]) if control is None else np.asarray(control, float))
+                 ego_control=np.array([ego[3], 0.0]) if control is None else np.asarray(control, float),
+                 traffic_size=None if sizes is None else np.asarray(sizes, dtype=float).reshape(-1, 2))
 
 
 @pytest.fixture(scope="session")

@@ -270,3 +270,63 @@ def test_step_data__target_lane_rows_and_the_checks_of_lane_changes(planner):
     open_scene = make_scene([0, 3.5, 0, 12], [[60.0, 0.0, 0, 12.0]])  # the right lane's leader far and as fast
     far = planner.step_data(open_scene, Objective(targets, np.array([1.0, 0.0, 0.0])), planner.select(open_scene))
     assert far.target_enterable(cfg)
+
+
+# ------------------------------------------------------------------ each vehicle's own size
+def test_obstacle_circles__are_the_shared_constants_for_a_car_and_stretch_for_a_truck(planner):
+    from tendency.planning.step import obstacle_circles
+
+    cfg = planner.config
+    r_min = 2 * GEO.circle_radius + cfg.collision_margin
+    car, truck = obstacle_circles(np.array([[GEO.length, GEO.width], [16.0, 2.5]]), cfg)
+    assert car.tolist() == [GEO.circle_offset, r_min / (2 * GEO.circle_radius + cfg.collision_margin_along), 1.0]
+    offset, along, scale = truck
+    assert offset == 4.0
+    # sideways the truck needs only a little more room than a car (adjacent 3.5 m lanes stay passable) ...
+    lateral = r_min / np.sqrt(scale)
+    assert r_min < lateral < 3.5
+    # ... lengthwise far more: its circle pairs reach ~ a + R_e + margin_along from each circle centre
+    assert lateral / along > 2 * (2 * GEO.circle_radius + cfg.collision_margin_along)
+    # the stretched ellipse contains every corner of the truck's half box grown by the ego circle's radius
+    # (so a circle pair that meets the row cannot touch the box): check the box's corners, radius included
+    a, b = lateral / along - GEO.circle_radius - cfg.collision_margin_along, lateral - GEO.circle_radius - cfg.collision_margin
+    assert (4.0 / a) ** 2 + (1.25 / b) ** 2 == pytest.approx(1.0)
+
+
+def test_plan__keeps_a_truck_s_own_box_clear_and_passes_it_in_the_next_lane(planner):
+    from tendency.planning.step import obstacle_circles
+
+    cfg = planner.config
+    # a slow 16 m x 2.5 m truck ahead in the left lane, the ego's lane free: the ego passes it alongside
+    traffic = [[20.0, 7.0, 0.0, 6.0]]
+    scene = make_scene([0, 3.5, 0, 12], traffic, sizes=[[16.0, 2.5]])
+    impact = planner.select(scene)
+    step = planner.step_data(scene, Objective(planner.lane_targets(scene, impact).target,
+                                              tendency_lane_weights(0.0, 3)), impact)
+    slot = int(np.flatnonzero(step.obstacle_size[:, 0] == 16.0)[0])
+    np.testing.assert_array_equal(step.obstacle_size[slot], [16.0, 2.5])
+    packed = step.p[planner.layout.p_slices["obst_circles"]].reshape(-1, 3)
+    np.testing.assert_array_equal(packed[slot], obstacle_circles(step.obstacle_size[slot:slot + 1], cfg)[0])
+    planner.reset()
+    result, _ = plan_for(planner, scene, 0.0)
+    assert result.rung == Rung.NOMINAL, result.failures
+    assert result.states[-1, 0] > 20.0 + 6.0 * 3.0  # passes alongside the truck's centre
+    rel = result.states.copy()
+    rel[:, 0] -= scene.ego[0]
+    assert step.box_clearance(rel, cfg) > 0.3  # the truck's own box, not a car's, stays clear
+
+
+def test_following_rows__keep_d_s_to_a_long_leader_s_rear_bumper(planner):
+    cfg = planner.config
+    # a 16 m truck ahead in the ego's lane, its centre 30 m ahead: its rear bumper is 22 m ahead, 19.5 m from the
+    # ego's front; the rows must see a car whose rear bumper is there (centre 5.5 m closer than the truck's)
+    scene = make_scene([0, 3.5, 0, 8], [[30.0, 3.5, 0.0, 8.0]], sizes=[[16.0, 2.5]])
+    impact = planner.select(scene)
+    step = planner.step_data(scene, Objective(planner.lane_targets(scene, impact).target,
+                                              tendency_lane_weights(0.0, 3)), impact)
+    assert step.lead_s[0] == pytest.approx(30.0 - 5.5 + 0.8)
+    planner.reset()
+    result, _ = plan_for(planner, scene, 0.0)
+    lead_rear = 30.0 - 8.0 + 8.0 * cfg.dt * np.arange(cfg.horizon + 1)
+    ego_front = result.states[:, 0] + GEO.length / 2
+    assert np.all(lead_rear - ego_front >= cfg.safety_distance - 1e-3)

@@ -21,10 +21,12 @@ class Layout:
         self.dt, self.wheelbase = cfg.dt, cfg.geometry.wheelbase
         # multiple shooting: states and inputs are decision variables; single shooting: inputs only
         self.nx = 2 * self.Nc if self.single else 3 * (self.N + 1) + 2 * self.Nc
-        # parameters: x0 (3), u_prev (2), obstacles (K * N * 3), lead s (N), lead speed (1),
+        # parameters: x0 (3), u_prev (2), obstacles (K * N * 3), each obstacle's circle geometry (K * 3:
+        # offset, along, scale; step.obstacle_circles), lead s (N), lead speed (1),
         # targets (m * 3), weights (m), road edges (2), centre of the ego's lane (1), the stopping limit behind
         # the target lane's leader (1) and that leader's predicted s (N)
-        sizes = [("x0", 3), ("u_prev", 2), ("obst", self.K * self.N * 3), ("lead_s", self.N),
+        sizes = [("x0", 3), ("u_prev", 2), ("obst", self.K * self.N * 3), ("obst_circles", self.K * 3),
+                 ("lead_s", self.N),
                  ("lead_v", 1), ("targets", 3 * self.m), ("weights", self.m), ("edges", 2),
                  ("lane_d", 1), ("target_stop", 1), ("target_lead_s", self.N)]
         self.p_slices: dict[str, slice] = {}

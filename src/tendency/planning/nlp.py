@@ -120,16 +120,20 @@ def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int) -
     # road (a lane change must not end a few centimetres from the bumper of the car it slots in beside).
     r_min = 2.0 * geo.circle_radius + cfg.collision_margin
     r_min2 = r_min**2
-    along = r_min / (2.0 * geo.circle_radius + cfg.collision_margin_along)
     off = geo.circle_offset
+    # each obstacle's own circles (step.obstacle_circles): offset, along-road factor and a scale that are the
+    # constants above for a vehicle of the ego's size and stretch the circles into ellipses for long ones
+    circles = ca.reshape(P["obst_circles"], 3, K)
     cost_obstacle = 0
     for i in range(1, N + 1):
         s, d, h = X[0, i], X[1, i], X[2, i]
         ego_c = [(s + sgn * off * ca.cos(h), d + sgn * off * ca.sin(h)) for sgn in (1, -1)]
         for q in range(K):
             o = obst[:, q * N + i - 1]
-            obs_c = [(o[0] + sgn * off * ca.cos(o[2]), o[1] + sgn * off * ca.sin(o[2])) for sgn in (1, -1)]
-            pairs = ca.vertcat(*[(along * (es - os_)) ** 2 + (ed - od) ** 2 for es, ed in ego_c for os_, od in obs_c])
+            off_q, along_q, scale_q = circles[0, q], circles[1, q], circles[2, q]
+            obs_c = [(o[0] + sgn * off_q * ca.cos(o[2]), o[1] + sgn * off_q * ca.sin(o[2])) for sgn in (1, -1)]
+            pairs = ca.vertcat(*[scale_q * ((along_q * (es - os_)) ** 2 + (ed - od) ** 2)
+                                 for es, ed in ego_c for os_, od in obs_c])
             if relaxed:
                 pairs = pairs + slack[N + 1 + q * N + i - 1]
             add(pairs, r_min2, ca.inf)

@@ -34,6 +34,7 @@ class StepData:
     x0: np.ndarray  # (3,) [0, d, heading] of the ego
     u_prev: np.ndarray  # (2,) [speed (>= 0), last steering]: the inputs the first increment starts from
     obstacles: np.ndarray  # (K, N_p, 3) predicted selected vehicles at steps 1..N_p; unused slots parked behind
+    obstacle_size: np.ndarray  # (K, 2) [length, width] [m] of each slot's vehicle (unused slots: the default)
     lead_s: np.ndarray  # (N_p,) predicted s of the leader of the ego's lane (NO_LEADER without one)
     lead_v: float  # its speed (>= 0; 0 without one)
     objective: Objective  # the step's objective (absolute s)
@@ -58,7 +59,9 @@ class StepData:
         lanes = scene.lane_map
         ego_lane = scene.ego_lane
         t = cfg.dt * np.arange(1, L.N + 1)
-        slots = []
+        geo = cfg.geometry
+        sizes = scene.traffic_sizes(geo.length, geo.width)
+        slots, slot_size = [], np.tile([geo.length, geo.width], (L.K, 1))
         seen: set[int] = set()
         for kind, index, states in (("front", impact.front_index, impact.front_states),
                                     ("rear", impact.rear_index, impact.rear_states)):
@@ -70,6 +73,7 @@ class StepData:
                     slots.append(None)
                     continue
                 seen.add(idx)
+                slot_size[len(slots)] = sizes[idx]
                 slots.append(states[j])
         obst = np.empty((L.K, L.N, 3))
         for q, st in enumerate(slots):
@@ -80,10 +84,13 @@ class StepData:
             obst[q, :, 0] = st[S] - s0 + vs * t
             obst[q, :, 1] = np.clip(st[D] + vd * t, lanes.right_edge, lanes.left_edge)
             obst[q, :, 2] = st[HEADING]
+        # The following rows and checks measure centre to centre with a gap for two default-length cars: a
+        # leader of another length enters them at the centre a default car with the same rear bumper would have.
+        rear_shift = 0.5 * (sizes[:, 0] - geo.length)
         lead = int(impact.front_index[ego_lane])
         if lead >= 0:
             ls = impact.front_states[ego_lane]
-            lead_s = ls[S] - s0 + ls[SPEED] * np.cos(ls[HEADING]) * t
+            lead_s = ls[S] - rear_shift[lead] - s0 + ls[SPEED] * np.cos(ls[HEADING]) * t
             lead_v = max(ls[SPEED], 0.0)
         else:
             lead_s = np.full(L.N, NO_LEADER)
@@ -98,8 +105,8 @@ class StepData:
             if int(leader_index[j]) >= 0:
                 fs = impact.front_states[j]
                 leader_v[j] = fs[SPEED]
-                leader_s[j] = fs[S] - s0 + fs[SPEED] * np.cos(fs[HEADING]) * t
-        step = cls(s0=s0, x0=x0, u_prev=u_prev, obstacles=obst, lead_s=lead_s, lead_v=lead_v, objective=objective,
+                leader_s[j] = fs[S] - rear_shift[leader_index[j]] - s0 + fs[SPEED] * np.cos(fs[HEADING]) * t
+        step = cls(s0=s0, x0=x0, u_prev=u_prev, obstacles=obst, obstacle_size=slot_size, lead_s=lead_s, lead_v=lead_v, objective=objective,
                    targets=np.empty((0, 3)), edges=(lanes.right_edge, lanes.left_edge),
                    lane_d=lanes.centres[ego_lane], ego_lane=ego_lane, lane_centres=lanes.centres,
                    lane_width=lanes.lane_width, leader_index=leader_index, leader_v=leader_v, leader_s=leader_s, target_lane=ego_lane, p=np.empty(0))
@@ -113,7 +120,7 @@ class StepData:
         target_stop, target_lead_s = NO_LEADER, np.full(self.lead_s.shape, NO_LEADER)
         if target != self.ego_lane and int(self.leader_index[target]) >= 0:
             target_stop, target_lead_s = self.stop_limit(target, cfg), self.leader_s[target]
-        p = np.concatenate([self.x0, self.u_prev, self.obstacles.ravel(),
+        p = np.concatenate([self.x0, self.u_prev, self.obstacles.ravel(), obstacle_circles(self.obstacle_size, cfg).ravel(),
                             self.lead_s, [self.lead_v], targets.ravel(), objective.weights,
                             list(self.edges), [self.lane_d], [target_stop], target_lead_s])
         return dataclasses.replace(self, objective=objective, targets=targets, target_lane=target, p=p)
@@ -147,8 +154,8 @@ class StepData:
         """(N_p,) exact box distance [m] at every horizon step between ``states`` (s relative to the ego's, as
         in the NLP) and the step's predicted selected vehicles."""
         geo = cfg.geometry
-        obst = self.obstacles
-        return np.array([min_box_distance(states[i + 1], obst[:, i], geo.length, geo.width)
+        obst, lengths, widths = self.obstacles, self.obstacle_size[:, 0], self.obstacle_size[:, 1]
+        return np.array([min_box_distance(states[i + 1], obst[:, i], geo.length, geo.width, lengths, widths)
                          for i in range(obst.shape[1])])
 
     def box_clearance(self, states: np.ndarray, cfg: PlannerConfig) -> float:
@@ -198,6 +205,37 @@ class StepData:
         path, v = self.braking(cfg, ENTER_BRAKE_FRACTION * cfg.accel_rate)
         keeps_distance = np.all(path <= self.leader_s[lane] - (cfg.safety_distance + cfg.geometry.length) + 1e-3)
         return bool(keeps_distance and path[-1] + v**2 / (2 * cfg.accel_rate) <= self.stop_limit(lane, cfg))
+
+
+def obstacle_circles(sizes: np.ndarray, cfg: PlannerConfig) -> np.ndarray:
+    """(K, 3) per obstacle slot ``[circle offset, along, scale]`` of the NLP's circle rows (see nlp.py).
+
+    Each vehicle is covered by two circles at +-length/4 (paper Eq. 24), generalised to ellipses so a long
+    vehicle does not grow wide: the ellipse through the corners of each half of the box has the lateral
+    semi-axis ``b = hypot(w/2, min(l/4, l_ego/4))`` (for the ego's own size the paper's circle radius R, and
+    the ellipse is that circle) and the longitudinal one ``a = (l/4) / sqrt(1 - (w/2b)^2)``. Against an ego
+    circle of radius R_e the pair's centres must keep the ellipse with semi-axes ``a + R_e + margin_along``
+    and ``b + R_e + margin``: written as today's circle rows, ``scale * ((along * ds)^2 + dd^2) >= r_min^2``
+    with ``along = (b + R_e + margin) / (a + R_e + margin_along)`` and ``scale = r_min^2 / (b + R_e +
+    margin)^2``, which are exactly the shared constants (``scale = 1``) for a vehicle of the ego's size.
+    For a 16 m x 2.5 m truck: a = 5.66 m, b = 1.77 m, 3.47 m lateral centre distance (3.30 for a car).
+    """
+    geo = cfg.geometry
+    sizes = np.asarray(sizes, dtype=float).reshape(-1, 2)
+    length, width = sizes[:, 0], sizes[:, 1]
+    r_ego = geo.circle_radius
+    quarter, half_width = length / 4.0, width / 2.0
+    b = np.hypot(half_width, np.minimum(quarter, geo.length / 4.0))
+    a = quarter / np.sqrt(1.0 - (half_width / b) ** 2)
+    r_min = 2.0 * r_ego + cfg.collision_margin
+    r_lat = r_ego + b + cfg.collision_margin
+    along = r_lat / (r_ego + a + cfg.collision_margin_along)
+    default = (length == geo.length) & (width == geo.width)
+    # the ego's own size takes the shared constants bit for bit (hypot and sqrt round differently)
+    along[default] = r_min / (2.0 * r_ego + cfg.collision_margin_along)
+    scale = np.where(default, 1.0, (r_min / r_lat) ** 2)
+    offset = np.where(default, geo.circle_offset, quarter)
+    return np.stack([offset, along, scale], axis=1)
 
 
 def two_circle_clearance(ego: np.ndarray, other: np.ndarray, offset: float, radius: float) -> np.ndarray:
