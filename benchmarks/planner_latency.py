@@ -2,18 +2,24 @@
 
 The production planner (multiple shooting, hot start from the shifted plan / interaction model, dual
 warm start; ``--codegen`` picks whether IPOPT evaluates CasADi's virtual machine or generated, compiled code)
-drives the ego. With ``--codegen jit`` today's configuration (the same, uncompiled) is timed on every step
+drives the ego. With ``--codegen jit`` or ``--step-budget-ms`` today's configuration is timed on every step
 beside it. On every ``--reference-every``-th step the *same* scene and objective are also handed to the naive
 reference (the same NLP in single shooting, cold start, no generated code), so all are timed on identical
 problems on the same machine at the same time.
 
     python benchmarks/planner_latency.py [--episodes 2] [--steps 300] [--seed 0] [--reference-every 5]
-                                         [--codegen none|jit] [--json FILE]
+                                         [--codegen none|jit] [--step-budget-ms MS] [--json FILE]
+
+``--step-budget-ms`` gives the production planner a worst-case step budget (``planner.step_budget_ms``); with it
+or with ``--codegen jit``, today's configuration (no budget, no generated code) is timed beside it on the same
+steps. Last, the worst-case path: a scene where every NLP rung is infeasible (all of them run out of iterations
+or time before the emergency plan answers), timed ``--worst-repeats`` times for both configurations.
 
 ``--json FILE`` writes ``median_ms, p95_ms, p99_ms, max_ms`` (production configuration, every step),
 ``naive_median_ms``, ``speedup_median`` (naive / production, median over the reference steps), ``failures``
 (failed solver attempts, each answered by the next rung) and ``unhandled`` (steps whose control was not finite),
-plus the settings and, with ``--codegen jit``, today's configuration's numbers.
+plus the settings, the worst-case path (``worst_median_ms``, ``worst_max_ms``) and, with ``--codegen jit`` or
+``--step-budget-ms``, today's configuration's numbers (``today_*``).
 """
 from __future__ import annotations
 
@@ -61,6 +67,33 @@ class Timed:
         return result
 
 
+def worst_case_scene():
+    """Closing at 12 m/s on a stopped car 1.5 m from the bumper, cars alongside on both sides: no NLP rung has a
+    solution (the same scene as the planner tests' worst case)."""
+    from tendency.perception.scene import LaneMap, Scene
+
+    traffic = np.array([[6.5, 3.5, 0, 0.0], [0.0, 0.0, 0, 12.0], [0.0, 7.0, 0, 12.0]])
+    return Scene(time=0.0, ego=np.array([0.0, 3.5, 0.0, 12.0]), traffic=traffic, lane_map=LaneMap(),
+                 traffic_ids=np.arange(3), ego_control=np.array([12.0, 0.0]))
+
+
+def worst_case_path(planner: TendencyPlanner, repeats: int, tendency: float) -> tuple[list[float], list[int], list[int]]:
+    scene = worst_case_scene()
+    ms, rungs, iters = [], [], []
+    for _ in range(repeats):
+        planner.reset()
+        impact = planner.select(scene)
+        lt = planner.lane_targets(scene, impact)
+        objective = Objective(lt.target, tendency_lane_weights(tendency, scene.lane_map.n_lanes,
+                                                               planner.config.weights.tendency_sigma))
+        t0 = time.perf_counter()
+        result = planner.plan(scene, objective, impact, lt)
+        ms.append((time.perf_counter() - t0) * 1e3)
+        rungs.append(int(result.rung))
+        iters.append(result.iterations)
+    return ms, rungs, iters
+
+
 def row(label: str, s: dict, timed: Timed | None = None) -> str:
     line = f"{label:38s}{s['n']:6d}{s['median_ms']:9.2f}{s['p95_ms']:9.2f}{s['p99_ms']:9.2f}{s['max_ms']:9.2f}"
     return line + (f"  {timed.failures:8d}  {timed.fallbacks:9d}" if timed is not None else "")
@@ -75,16 +108,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--reference-every", type=int, default=5)
     ap.add_argument("--codegen", choices=CODEGEN, default="none",
                     help="production planner: CasADi's virtual machine (none, today's) or compiled code (jit)")
+    ap.add_argument("--step-budget-ms", type=float, default=None,
+                    help="production planner: worst-case wall-clock budget of a step (planner.step_budget_ms)")
+    ap.add_argument("--worst-repeats", type=int, default=20, help="timings of the worst-case path")
     ap.add_argument("--json", type=pathlib.Path, metavar="FILE", help="write the result to FILE as JSON")
     args = ap.parse_args(argv)
 
     env = make_scenario("dense-highway", duration_s=args.steps * 0.1)
     cfg = planner_limits_from(env.unwrapped.config)
-    prod_cfg = dataclasses.replace(cfg, codegen=args.codegen)
-    prod = Timed(f"hot-started multiple shooting, {args.codegen}", TendencyPlanner(prod_cfg))
-    # today's configuration beside a new one, on the same steps (with --codegen none it is the production one)
-    today = (Timed("  today's: same, no generated code", TendencyPlanner(dataclasses.replace(prod_cfg, codegen="none")))
-             if args.codegen != "none" else None)
+    prod_cfg = dataclasses.replace(cfg, codegen=args.codegen, step_budget_ms=args.step_budget_ms)
+    budget = "" if args.step_budget_ms is None else f", budget {args.step_budget_ms:g} ms"
+    prod = Timed(f"hot-started multiple shooting, {args.codegen}{budget}", TendencyPlanner(prod_cfg))
+    # today's configuration beside a new one, on the same steps (without options it is the production one)
+    today_cfg = dataclasses.replace(prod_cfg, codegen="none", step_budget_ms=None)
+    today = Timed("  today's: no budget, no generated code", TendencyPlanner(today_cfg)) if today_cfg != prod_cfg else None
     naive = Timed("naive: single shooting, cold", TendencyPlanner(
         dataclasses.replace(cfg, transcription="single", hot_start=False, codegen="none")))
     prod_paired: list[float] = []
@@ -123,12 +160,13 @@ def main(argv: list[str] | None = None) -> int:
     out = {"median_ms": f["median_ms"], "p95_ms": f["p95_ms"], "p99_ms": f["p99_ms"], "max_ms": f["max_ms"],
            "naive_median_ms": n["median_ms"], "speedup_median": speedup, "failures": prod.failures,
            "unhandled": prod.unhandled, "steps": f["n"], "fallbacks": prod.fallbacks, "codegen": args.codegen,
-           "compiled": compiled, "episodes": args.episodes, "seed": args.seed, "tendency": args.tendency}
+           "compiled": compiled, "episodes": args.episodes, "seed": args.seed, "tendency": args.tendency,
+           "step_budget_ms": args.step_budget_ms}
     if today is not None:
         t = stats(today.ms)
         ratio = t["median_ms"] / f["median_ms"]
         print(row(today.label, t, today))
-        print(f"{'  ratio today / ' + args.codegen:38s}{'':6s}{ratio:9.2f}{t['p95_ms'] / f['p95_ms']:9.2f}"
+        print(f"{'  ratio today / production':38s}{'':6s}{ratio:9.2f}{t['p95_ms'] / f['p95_ms']:9.2f}"
               f"{t['p99_ms'] / f['p99_ms']:9.2f}{t['max_ms'] / f['max_ms']:9.2f}")
         out.update(today_median_ms=t["median_ms"], today_p95_ms=t["p95_ms"], today_failures=today.failures,
                    today_unhandled=today.unhandled, ratio_today_median=ratio)
@@ -136,6 +174,15 @@ def main(argv: list[str] | None = None) -> int:
     print(row(naive.label, n, naive))
     print(f"speed-up (naive / production, same steps): median {speedup:.1f}x, p95 {n['p95_ms'] / fp['p95_ms']:.1f}x")
     print(f"real-time budget 100 ms per step; non-finite controls reaching the vehicle: {prod.unhandled}")
+    # the worst-case path: every NLP rung infeasible, the emergency plan answers
+    print(f"worst-case path (every NLP rung infeasible), {args.worst_repeats} repeats:")
+    for key, timed in (("worst", prod), ("today_worst", today)):
+        if timed is None:
+            continue
+        ms, rungs, iters = worst_case_path(timed.planner, args.worst_repeats, args.tendency)
+        w = stats(ms)
+        print(row(timed.label, w) + f"  rung {max(rungs)}, {max(iters)} iterations")
+        out.update({f"{key}_median_ms": w["median_ms"], f"{key}_max_ms": w["max_ms"]})
     if args.json is not None:
         args.json.write_text(json.dumps(out, indent=2) + "\n")
         print(f"wrote {args.json}")

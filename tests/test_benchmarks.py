@@ -20,6 +20,18 @@ def test_planner_latency__writes_the_json_fields(tmp_path, capsys):
     assert "naive: single shooting, cold" in capsys.readouterr().out
 
 
+def test_planner_latency__times_a_step_budget_beside_today_s_configuration(tmp_path, capsys):
+    bench = load_script("benchmarks/planner_latency.py")
+    out = tmp_path / "latency.json"
+    assert bench.main(["--episodes", "1", "--steps", "3", "--step-budget-ms", "25", "--worst-repeats", "2",
+                       "--json", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["step_budget_ms"] == 25.0 and result["unhandled"] == 0 and result["today_unhandled"] == 0
+    for field in ("worst_median_ms", "worst_max_ms", "today_worst_median_ms", "today_median_ms"):
+        assert math.isfinite(result[field]), field
+    assert "worst-case path" in capsys.readouterr().out
+
+
 def test_planner_profile__shares_add_up(tmp_path):
     profile = load_script("benchmarks/planner_profile.py")
     out = tmp_path / "profile.json"

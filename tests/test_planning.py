@@ -330,3 +330,46 @@ def test_following_rows__keep_d_s_to_a_long_leader_s_rear_bumper(planner):
     lead_rear = 30.0 - 8.0 + 8.0 * cfg.dt * np.arange(cfg.horizon + 1)
     ego_front = result.states[:, 0] + GEO.length / 2
     assert np.all(lead_rear - ego_front >= cfg.safety_distance - 1e-3)
+
+
+# ------------------------------------------------------------------ bounded worst case
+def _all_rungs_infeasible_scene():
+    # closing at 12 m/s on a stopped car 1.5 m from the bumper, cars alongside on both sides: no hard plan keeps
+    # the following distance or the circles, and the relaxed plan cannot keep the exact boxes apart either
+    return make_scene([0, 3.5, 0, 12], [[6.5, 3.5, 0, 0.0], [0.0, 0.0, 0, 12.0], [0.0, 7.0, 0, 12.0]])
+
+
+def test_worst_case_path__ends_in_the_emergency_plan_within_the_iteration_caps(planner):
+    cfg = planner.config
+    planner.reset()
+    result, _ = plan_for(planner, _all_rungs_infeasible_scene(), 0.0)
+    assert result.rung == Rung.EMERGENCY and np.all(np.isfinite(result.control))
+    assert result.control[0] < 12.0  # brakes
+    assert result.iterations <= cfg.max_iter + cfg.max_iter_retry + cfg.max_iter_relaxed
+
+
+def test_step_budget__stops_every_rung_at_its_share_and_logs_it():
+    import dataclasses
+
+    from tendency.planning.config import PlannerConfig
+    from tendency.planning.nmpc import TendencyPlanner
+
+    cfg = PlannerConfig(step_budget_ms=1.0)  # far below one solve: every rung's solver runs out of time
+    budgeted = TendencyPlanner(cfg)
+    result, _ = plan_for(budgeted, _all_rungs_infeasible_scene(), 0.0)
+    assert result.rung == Rung.EMERGENCY and np.all(np.isfinite(result.control)) and result.control[0] < 12.0
+    assert any("time budget" in f for f in result.failures), result.failures
+    # the solver looks at the clock between iterations: a handful, not the iteration caps
+    assert result.iterations <= 3 * 3
+    # an easy scene still gets its nominal plan once the budget fits a solve
+    easy = TendencyPlanner(dataclasses.replace(cfg, step_budget_ms=5000.0))
+    ok, _ = plan_for(easy, make_scene([0, 3.5, 0, 10], [[80, 3.5, 0, 10.0]]), 0.0)
+    assert ok.rung == Rung.NOMINAL and not ok.failures
+
+
+def test_step_budget__must_be_positive():
+    from tendency.errors import ConfigError
+    from tendency.planning.config import PlannerConfig
+
+    with pytest.raises(ConfigError, match="planner.step_budget_ms"):
+        PlannerConfig(step_budget_ms=0.0)

@@ -165,6 +165,33 @@ def min_box_distance(box: np.ndarray, boxes: np.ndarray, length: float, width: f
     return float(boxes_distance(box, boxes[keep], length, width, lengths[keep], widths[keep]).min())
 
 
+def paired_box_distance(a: np.ndarray, b: np.ndarray, a_size: np.ndarray, b_size: np.ndarray) -> np.ndarray:
+    """Exact distance [m] between boxes ``a[k]`` and ``b[k]`` for every k at once (0 where they overlap).
+
+    ``a``, ``b``: (n, 3) ``[s, d, heading]``; ``a_size``, ``b_size``: ``[length, width]``, (2,) or (n, 2).
+    The same geometry as :func:`boxes_distance` (separating axes, then vertex-to-edge distances both ways),
+    vectorised over pairs: the planner checks a whole horizon against every predicted vehicle in one call.
+    """
+    a, b = np.asarray(a, dtype=float).reshape(-1, 3), np.asarray(b, dtype=float).reshape(-1, 3)
+    a_size = np.broadcast_to(np.asarray(a_size, dtype=float), (a.shape[0], 2))
+    b_size = np.broadcast_to(np.asarray(b_size, dtype=float), (b.shape[0], 2))
+    pa = box_corners(a[:, :2], a[:, 2], a_size[:, 0], a_size[:, 1])  # (n, 4, 2)
+    pb = box_corners(b[:, :2], b[:, 2], b_size[:, 0], b_size[:, 1])
+    # separating axes: each box's two edge directions (their normals are the other two)
+    axes = np.concatenate([np.stack([np.cos(a[:, 2]), np.sin(a[:, 2])], axis=1)[:, None],
+                           np.stack([-np.sin(a[:, 2]), np.cos(a[:, 2])], axis=1)[:, None],
+                           np.stack([np.cos(b[:, 2]), np.sin(b[:, 2])], axis=1)[:, None],
+                           np.stack([-np.sin(b[:, 2]), np.cos(b[:, 2])], axis=1)[:, None]], axis=1)  # (n, 4, 2)
+    proj_a = np.einsum("nci,nxi->ncx", pa, axes)  # (n, corners, axes)
+    proj_b = np.einsum("nci,nxi->ncx", pb, axes)
+    separated = ((proj_a.max(axis=1) < proj_b.min(axis=1)) | (proj_b.max(axis=1) < proj_a.min(axis=1))).any(axis=1)
+    a_next, b_next = np.roll(pa, -1, axis=1), np.roll(pb, -1, axis=1)
+    d_ab = _point_segment_distance(pa[:, :, None, :], pb[:, None, :, :], b_next[:, None, :, :])  # (n, 4, 4)
+    d_ba = _point_segment_distance(pb[:, :, None, :], pa[:, None, :, :], a_next[:, None, :, :])
+    dist = np.minimum(d_ab.min(axis=(1, 2)), d_ba.min(axis=(1, 2)))
+    return np.where(separated, dist, 0.0)
+
+
 def corners_outside_band(corners: np.ndarray, low: float, high: float) -> bool:
     """Whether any corner (..., 2) lies outside ``low <= d <= high`` (d = second coordinate)."""
     d = np.asarray(corners)[..., 1]

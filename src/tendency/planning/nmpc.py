@@ -30,7 +30,7 @@ import numpy as np
 
 from tendency.perception.scene import S, Scene
 from tendency.perception.selection import ImpactSet, select_potential_impact
-from tendency.planning.config import PlannerConfig
+from tendency.planning.config import STEP_BUDGET_SHARES, PlannerConfig
 from tendency.planning.emergency import (EMERGENCY_SWITCH_GAIN_M, EMERGENCY_SWITCH_STEPS, emergency_plan,
                                          first_contact)
 from tendency.planning.hot_start import hot_starts
@@ -58,10 +58,20 @@ class TendencyPlanner:
     def __init__(self, config: PlannerConfig | None = None, n_lanes: int = 3):
         self.config = cfg = config or PlannerConfig()
         self.layout = Layout(cfg, n_lanes)
-        self._nominal = build_problem(cfg, self.layout, relaxed=False, max_iter=cfg.max_iter)
-        self._retry = build_problem(cfg, self.layout, relaxed=False, max_iter=cfg.max_iter_retry)
-        self._relaxed = build_problem(cfg, self.layout, relaxed=True, max_iter=cfg.max_iter_relaxed)
+        shares = self._budget_shares_ms()
+        self._nominal = build_problem(cfg, self.layout, relaxed=False, max_iter=cfg.max_iter,
+                                      max_wall_ms=shares[Rung.NOMINAL])
+        self._retry = build_problem(cfg, self.layout, relaxed=False, max_iter=cfg.max_iter_retry,
+                                    max_wall_ms=shares[Rung.RETRY])
+        self._relaxed = build_problem(cfg, self.layout, relaxed=True, max_iter=cfg.max_iter_relaxed,
+                                      max_wall_ms=shares[Rung.RELAXED])
         self.reset()
+
+    def _budget_shares_ms(self) -> dict[Rung, float | None]:
+        """Each NLP rung's share of ``step_budget_ms`` [ms] (None: no budget)."""
+        budget = self.config.step_budget_ms
+        rungs = (Rung.NOMINAL, Rung.RETRY, Rung.RELAXED)
+        return {rung: None if budget is None else share * budget for rung, share in zip(rungs, STEP_BUDGET_SHARES)}
 
     @property
     def compiled(self) -> bool:
@@ -118,7 +128,15 @@ class TendencyPlanner:
                 failures.append("nominal:following distance unreachable (pre-check)")
             attempts.append((Rung.RELAXED, self._relaxed, guesses[order[0]], False))
             keep_guesses: list[np.ndarray] | None = None
+            shares = self._budget_shares_ms()
             for rung, problem, z0, use_duals in attempts:
+                if rung != Rung.NOMINAL and shares[rung] is not None:
+                    spent = (time.perf_counter() - t0) * 1e3
+                    if spent + shares[rung] > cfg.step_budget_ms * sum(STEP_BUDGET_SHARES):
+                        # the rung's share no longer fits: answer now rather than late
+                        failures.append(f"{rung.name.lower()}:skipped, time budget ({spent:.1f} of "
+                                        f"{cfg.step_budget_ms:g} ms spent)")
+                        break
                 if keep_guesses is not None:  # an earlier solution ended where it could not stop: keep the lane
                     z0 = keep_guesses[0] if rung != Rung.RETRY or len(keep_guesses) < 2 else keep_guesses[1]
                 attempt = self._attempt(problem, z0, step, use_duals)

@@ -11,7 +11,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tendency.collision import min_box_distance
+from tendency.collision import paired_box_distance
 from tendency.perception.scene import D, HEADING, S, SPEED, Scene
 from tendency.perception.selection import ImpactSet
 from tendency.planning.config import PlannerConfig
@@ -154,9 +154,13 @@ class StepData:
         """(N_p,) exact box distance [m] at every horizon step between ``states`` (s relative to the ego's, as
         in the NLP) and the step's predicted selected vehicles."""
         geo = cfg.geometry
-        obst, lengths, widths = self.obstacles, self.obstacle_size[:, 0], self.obstacle_size[:, 1]
-        return np.array([min_box_distance(states[i + 1], obst[:, i], geo.length, geo.width, lengths, widths)
-                         for i in range(obst.shape[1])])
+        K, n = self.obstacles.shape[:2]
+        ego = np.repeat(np.asarray(states, dtype=float)[1:n + 1, None, :3], K, axis=1)  # (N_p, K, 3)
+        others = self.obstacles.transpose(1, 0, 2)  # (N_p, K, 3)
+        sizes = np.broadcast_to(self.obstacle_size[None], (n, K, 2))
+        dist = paired_box_distance(ego.reshape(-1, 3), others.reshape(-1, 3), [geo.length, geo.width],
+                                   sizes.reshape(-1, 2))
+        return dist.reshape(n, K).min(axis=1)
 
     def box_clearance(self, states: np.ndarray, cfg: PlannerConfig) -> float:
         """Smallest exact box-to-box distance [m] between a plan and the predicted selected vehicles."""
