@@ -354,13 +354,14 @@ def test_step_budget__stops_every_rung_at_its_share_and_logs_it():
     from tendency.planning.config import PlannerConfig
     from tendency.planning.nmpc import TendencyPlanner
 
-    cfg = PlannerConfig(step_budget_ms=1.0)  # far below one solve: every rung's solver runs out of time
-    budgeted = TendencyPlanner(cfg)
-    result, _ = plan_for(budgeted, _all_rungs_infeasible_scene(), 0.0)
-    assert result.rung == Rung.EMERGENCY and np.all(np.isfinite(result.control)) and result.control[0] < 12.0
-    assert any("time budget" in f for f in result.failures), result.failures
-    # the solver looks at the clock between iterations: a handful, not the iteration caps
-    assert result.iterations <= 3 * 3
+    for clock in ("cpu", "wall"):
+        cfg = PlannerConfig(step_budget_ms=1.0, step_budget_clock=clock)  # far below one solve: out of time
+        budgeted = TendencyPlanner(cfg)
+        result, _ = plan_for(budgeted, _all_rungs_infeasible_scene(), 0.0)
+        assert result.rung == Rung.EMERGENCY and np.all(np.isfinite(result.control)) and result.control[0] < 12.0
+        assert any("time budget" in f for f in result.failures), result.failures
+        # the solver looks at the clock between iterations: a handful, not the iteration caps
+        assert result.iterations <= 3 * 3
     # an easy scene still gets its nominal plan once the budget fits a solve
     easy = TendencyPlanner(dataclasses.replace(cfg, step_budget_ms=5000.0))
     ok, _ = plan_for(easy, make_scene([0, 3.5, 0, 10], [[80, 3.5, 0, 10.0]]), 0.0)
@@ -373,3 +374,5 @@ def test_step_budget__must_be_positive():
 
     with pytest.raises(ConfigError, match="planner.step_budget_ms"):
         PlannerConfig(step_budget_ms=0.0)
+    with pytest.raises(ConfigError, match="planner.step_budget_clock.*allowed: cpu, wall"):
+        PlannerConfig(step_budget_ms=25.0, step_budget_clock="gps")

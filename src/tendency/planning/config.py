@@ -11,6 +11,7 @@ LANE_GOALS = ("reach", "interaction")
 # plan, the checks and one solver iteration of overshoot (the solver looks at the clock between iterations)
 STEP_BUDGET_SHARES = (0.4, 0.15, 0.25)
 CODEGEN = ("none", "jit")
+BUDGET_CLOCKS = ("cpu", "wall")
 
 
 @dataclass(frozen=True)
@@ -69,11 +70,14 @@ class PlannerConfig:
     max_iter_retry: int = 25  # retry from the other hot start
     max_iter_relaxed: int = 40  # relaxed problem
     tol: float = 1e-4
-    # Worst-case wall-clock budget of one step [ms] (docs/design.md, "Bounded worst case"). None: iteration caps
-    # only, so runs are reproducible bit for bit; set, each NLP rung's solver stops at its share of the budget
+    # Worst-case time budget of one step [ms] (docs/design.md, "Bounded worst case"). None: iteration caps only,
+    # so runs are reproducible bit for bit; set, each NLP rung's solver stops at its share of the budget
     # (STEP_BUDGET_SHARES), a rung whose share no longer fits is skipped for the emergency plan, and the step's
     # failures say "time budget" wherever it fired
     step_budget_ms: float | None = None
+    # the budget's clock: "cpu" = this process's CPU time (a machine shared with other work does not eat into
+    # it; on a dedicated core the same as wall time), "wall" = elapsed time
+    step_budget_clock: str = "cpu"
     ahead_range: float = 200.0  # sensing range for the potential-impact selection [m]
     behind_range: float = 100.0
 
@@ -98,6 +102,8 @@ class PlannerConfig:
         if not 0 <= self.collision_margin <= self.collision_margin_along:
             raise ConfigError(f"planner.collision_margin_along: must be >= collision_margin={self.collision_margin} "
                               f">= 0, got {self.collision_margin_along}")
+        if self.step_budget_clock not in BUDGET_CLOCKS:
+            raise ConfigError(f"planner.step_budget_clock: '{self.step_budget_clock}'; allowed: {', '.join(BUDGET_CLOCKS)}")
         if self.step_budget_ms is not None and not self.step_budget_ms > 0:
             raise ConfigError(f"planner.step_budget_ms: must be > 0 ms or null (no budget), got {self.step_budget_ms}")
         for name in ("max_iter", "max_iter_retry", "max_iter_relaxed"):

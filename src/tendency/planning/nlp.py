@@ -70,9 +70,9 @@ class SolveAttempt:
 
 
 def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int,
-                  max_wall_ms: float | None = None) -> Problem:
+                  max_time_ms: float | None = None) -> Problem:
     """Build the NLP (``relaxed``: rung 2's softened variant) and its IPOPT solver, which stops after
-    ``max_iter`` iterations or, if given, once ``max_wall_ms`` of wall time are spent."""
+    ``max_iter`` iterations or, if given, once ``max_time_ms`` are spent on ``cfg.step_budget_clock``."""
     geo, w = cfg.geometry, cfg.weights
     N, Nc, m, K = L.N, L.Nc, L.m, L.K
     z = ca.SX.sym("z", L.nx)
@@ -214,8 +214,8 @@ def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int,
         # hot-started solve, and MUMPS' own scaling/permutation costs more than it saves on this KKT size
         "ipopt.mu_strategy": "adaptive", "ipopt.mumps_permuting_scaling": 0, "ipopt.mumps_scaling": 0,
     }
-    if max_wall_ms is not None:
-        opts["ipopt.max_wall_time"] = max_wall_ms / 1e3
+    if max_time_ms is not None:
+        opts["ipopt.max_cpu_time" if cfg.step_budget_clock == "cpu" else "ipopt.max_wall_time"] = max_time_ms / 1e3
     name = "tendency_nmpc" + ("_relaxed" if relaxed else "")
     solver = ca.nlpsol(name, "ipopt", {"x": x_all, "p": p, "f": J, "g": gg}, opts)
     compiled = False
@@ -239,7 +239,7 @@ def solve(problem: Problem, L: Layout, z0: np.ndarray, p: np.ndarray,
     stats = problem.solver.stats()
     status = str(stats.get("return_status", "unknown"))
     iters = int(stats.get("iter_count", 0))
-    if status == "Maximum_WallTime_Exceeded":  # the rung's share of planner.step_budget_ms
+    if status in ("Maximum_CpuTime_Exceeded", "Maximum_WallTime_Exceeded"):  # its share of planner.step_budget_ms
         status = f"time budget: {status}"
     z = np.asarray(sol["x"]).ravel()
     g = np.asarray(sol["g"]).ravel()

@@ -60,11 +60,11 @@ class TendencyPlanner:
         self.layout = Layout(cfg, n_lanes)
         shares = self._budget_shares_ms()
         self._nominal = build_problem(cfg, self.layout, relaxed=False, max_iter=cfg.max_iter,
-                                      max_wall_ms=shares[Rung.NOMINAL])
+                                      max_time_ms=shares[Rung.NOMINAL])
         self._retry = build_problem(cfg, self.layout, relaxed=False, max_iter=cfg.max_iter_retry,
-                                    max_wall_ms=shares[Rung.RETRY])
+                                    max_time_ms=shares[Rung.RETRY])
         self._relaxed = build_problem(cfg, self.layout, relaxed=True, max_iter=cfg.max_iter_relaxed,
-                                      max_wall_ms=shares[Rung.RELAXED])
+                                      max_time_ms=shares[Rung.RELAXED])
         self.reset()
 
     def _budget_shares_ms(self) -> dict[Rung, float | None]:
@@ -106,6 +106,8 @@ class TendencyPlanner:
         """One control step. Never raises for numerical trouble: the ladder ends in an emergency plan."""
         cfg, L = self.config, self.layout
         t0 = time.perf_counter()
+        clock = time.process_time if cfg.step_budget_clock == "cpu" else time.perf_counter
+        budget_t0 = clock()
         failures: list[str] = []
         iterations = 0
         step = None
@@ -131,7 +133,7 @@ class TendencyPlanner:
             shares = self._budget_shares_ms()
             for rung, problem, z0, use_duals in attempts:
                 if rung != Rung.NOMINAL and shares[rung] is not None:
-                    spent = (time.perf_counter() - t0) * 1e3
+                    spent = (clock() - budget_t0) * 1e3
                     if spent + shares[rung] > cfg.step_budget_ms * sum(STEP_BUDGET_SHARES):
                         # the rung's share no longer fits: answer now rather than late
                         failures.append(f"{rung.name.lower()}:skipped, time budget ({spent:.1f} of "
