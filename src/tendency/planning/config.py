@@ -75,9 +75,9 @@ class PlannerConfig:
     # (STEP_BUDGET_SHARES), a rung whose share no longer fits is skipped for the emergency plan, and the step's
     # failures say "time budget" wherever it fired
     step_budget_ms: float | None = None
-    # the budget's clock: "cpu" = this process's CPU time (a machine shared with other work does not eat into
-    # it; on a dedicated core the same as wall time), "wall" = elapsed time
-    step_budget_clock: str = "cpu"
+    # the budget's clock: "wall" = elapsed time (a deadline), "cpu" = this process's CPU time (time slices given
+    # to other processes do not count; contention for a shared core still does)
+    step_budget_clock: str = "wall"
     ahead_range: float = 200.0  # sensing range for the potential-impact selection [m]
     behind_range: float = 100.0
 
