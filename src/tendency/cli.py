@@ -56,9 +56,16 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--agent", required=True, choices=EVALUATED_AGENTS)
     ev.add_argument("--scenario", required=True, help="scenario name (see `tendency scenarios`)")
     ev.add_argument("--variant", default="default", help="scenario variant (default: %(default)s)")
-    ev.add_argument("--episodes", type=int, required=True, help="number of episodes (>= 1)")
+    ev.add_argument("--episodes", type=int, default=None,
+                    help="number of episodes (>= 1); with --scenario commonroad at most one per recorded vehicle "
+                         "tracked over the whole window (default there: all of them)")
     ev.add_argument("--seed", type=int, required=True, help="run seed; episode seeds derive from it")
     ev.add_argument("--duration", type=_finite_float, default=None, help="episode length [s] (default: scenario's)")
+    ev.add_argument("--simulator", default=None,
+                    help="backend that moves the traffic: highway (highway-env, default) or sumo (dense-highway and "
+                         "cut-in); --scenario commonroad replays its recording")
+    ev.add_argument("--scenario-file", type=pathlib.Path, default=None,
+                    help="the CommonRoad scenario (.xml or .xml.gz) of --scenario commonroad")
     ev.add_argument("--tendency", type=_tendency_value, default=None,
                     help="driving tendency: a constant E in [-1, 1] (-1 right, 0 middle, +1 left), or 'greedy' "
                          "(toward the neighbour lane where the interaction model gets furthest in 8 s)")
@@ -208,22 +215,36 @@ def _evaluate(args: argparse.Namespace) -> int:
     from tendency.resolve import read_config_sections
     from tendency.scenarios import make_scenario
 
-    if args.episodes < 1:
+    if args.episodes is not None and args.episodes < 1:
         raise ConfigError(f"--episodes: must be >= 1, got {args.episodes}")
+    settings = _scenario_settings(args)
     check_out_dir(args.out)
     flags = AgentFlags(agent=args.agent, tendency=args.tendency, checkpoint=args.checkpoint, online=args.online,
                        seed=args.seed)
     setup = evaluation_agent(flags, scenario=args.scenario, variant=args.variant, duration_s=args.duration,
+                             scenario_settings=settings,
                              sections=read_config_sections(args.config) if args.config else {})
     for note in setup.notes:
         print(f"tendency: note: {note}", file=sys.stderr)
     scenario_config = setup.scenario_config
     env = make_scenario(args.scenario, scenario_config.variant, config=scenario_config)
+    episodes, episode_options, replay_entries = args.episodes, None, {}
+    if scenario_config.simulator == "replay":  # one episode per recorded vehicle the ego can replace
+        replay = env.unwrapped.simulator
+        episodes = min(args.episodes or replay.n_episodes, replay.n_episodes)
+        if args.episodes is not None and args.episodes > replay.n_episodes:
+            print(f"tendency: note: {replay.recording.scenario_id} has {replay.n_episodes} vehicles tracked over "
+                  f"the whole window; running {episodes} episodes", file=sys.stderr)
+        tracked = replay.recording.tracked
+        replay_entries = {"replaced_vehicles": [int(replay.recording.ids[i]) for i in tracked[:episodes]]}
+
+        def episode_options(k: int) -> dict:
+            return {"ego_vehicle": k}
 
     # --- run ----------------------------------------------------------------------------------------
     from tqdm import tqdm
 
-    bar = tqdm(total=args.episodes, desc=f"{args.agent} on {args.scenario}", unit="ep", file=sys.stderr,
+    bar = tqdm(total=episodes, desc=f"{args.agent} on {args.scenario}", unit="ep", file=sys.stderr,
                disable=None, leave=False)
 
     def on_episode(k, ep):
@@ -231,13 +252,53 @@ def _evaluate(args: argparse.Namespace) -> int:
         bar.set_postfix(collided=s["collided"], speed=f"{s['mean_speed_mps']:.2f}", fallbacks=s["fallbacks"])
         bar.update()
 
-    extra = {**setup.config_entries(), "config_file": str(args.config) if args.config else None}
-    metrics = evaluate(agent=setup.agent, env=env, scenario_config=scenario_config,
-                       planner_config=setup.planner_config, episodes=args.episodes, seed=args.seed, out=args.out,
-                       extra_config=extra, on_episode=on_episode, final_entries=setup.metrics_entries)
+    extra = {**setup.config_entries(), "config_file": str(args.config) if args.config else None, **replay_entries}
+    try:
+        metrics = evaluate(agent=setup.agent, env=env, scenario_config=scenario_config,
+                           planner_config=setup.planner_config, episodes=episodes, seed=args.seed, out=args.out,
+                           extra_config=extra, on_episode=on_episode, final_entries=setup.metrics_entries,
+                           episode_options=episode_options)
+    finally:
+        env.close()
     bar.close()
     _print_summary(metrics, args.out)
     return 0
+
+
+def _scenario_settings(args: argparse.Namespace) -> dict:
+    """``--simulator`` and ``--scenario-file`` as scenario settings, checked against ``--scenario`` (one line each)."""
+    from tendency.scenarios import SCENARIOS
+
+    spec = SCENARIOS.get(args.scenario)
+    if spec is None:
+        raise ConfigError(f"--scenario: unknown scenario '{args.scenario}'; allowed: {', '.join(sorted(SCENARIOS))}")
+    replay = "replay" in spec.simulators
+    settings: dict = {}
+    if args.scenario_file is not None:
+        if not replay:
+            replays = [name for name, s in SCENARIOS.items() if "replay" in s.simulators]
+            raise ConfigError(f"--scenario-file: only applies to --scenario {' or '.join(replays)}")
+        from tendency.scenarios.commonroad import check_scenario_file
+
+        settings["scenario_file"] = str(check_scenario_file(args.scenario_file))
+    elif replay:
+        raise ConfigError(f"--scenario {args.scenario}: needs --scenario-file PATH (.xml or .xml.gz)")
+    if args.simulator is not None:
+        if replay:
+            raise ConfigError(f"--simulator: --scenario {args.scenario} replays its recording; drop --simulator")
+        if args.simulator not in spec.simulators:
+            raise ConfigError(f"--simulator: '{args.simulator}' does not run {args.scenario}; "
+                              f"allowed: {', '.join(spec.simulators)}")
+        settings["simulator"] = args.simulator
+    if args.episodes is None and not replay:
+        raise ConfigError("--episodes: required (>= 1)")
+    if replay and args.duration is not None:
+        from tendency.scenarios.commonroad import load_recording
+
+        window = load_recording(settings["scenario_file"]).duration_s
+        if args.duration > window + 1e-9:
+            raise ConfigError(f"--duration: {args.duration} s is longer than the recorded window ({window:.1f} s)")
+    return settings
 
 
 def _export_model(args: argparse.Namespace) -> int:
@@ -332,6 +393,13 @@ def _print_summary(m: dict, out: pathlib.Path) -> None:
         ("fallback steps", f"{p['fallbacks']} of {m['steps']}  {p['rungs']}"),
         ("solver failures (handled)", f"{p['failures']}"),
     ]
+    rows.insert(2, ("at-fault collisions", f"{m['at_fault_collisions']}"))
+    if "human" in m:  # a replay: paired with the recorded drivers the ego replaced
+        h, d = m["human"], m["speed_vs_human_mps"]
+        rows[5:5] = [("human mean speed", f"{h['mean_speed_mps']:.2f} m/s"),
+                     ("speed vs human (paired)", f"{d['mean']:+.2f} ± {d['se']:.2f} m/s  ({d['faster']}/{d['episodes']} faster)"),
+                     ("human min bumper gap", f"{h['min_distance_m']:.2f} m"),
+                     ("distance driven (ego / human)", f"{m['distance_m']:.1f} / {h['distance_m']:.1f} m")]
     for k, v in rows:
         table.add_row(k, v)
     console = Console()

@@ -31,6 +31,12 @@ SHIPPED: dict[tuple[str, str, str], str] = {
     (TENDENCY, "dense-highway", "congested"): "tendency-dense-highway-congested",
     (END_TO_END, "dense-highway", "paper"): "sac-e2e-dense-highway-paper",
 }
+# (agent, scenario, variant) -> the (scenario, variant) whose shipped model drives it where none is trained for
+# it: recorded traffic is driven by the policy of the paper's traffic (through a 3-lane window on wider roads,
+# tendency.agents.lane_window; docs/scenarios.md)
+BORROWED: dict[tuple[str, str, str], tuple[str, str]] = {
+    (TENDENCY, "commonroad", "default"): ("dense-highway", "paper"),
+}
 MODELS = "models"  # the directory at the repository root
 
 
@@ -48,6 +54,8 @@ def shipped_model(agent: str, scenario: str, variant: str) -> pathlib.Path | Non
     """The directory of the shipped model for ``agent`` on ``scenario``/``variant``; None if the table has none.
     A table entry whose directory is missing is a one-line ConfigError."""
     name = SHIPPED.get((agent, scenario, variant))
+    if name is None and (agent, scenario, variant) in BORROWED:
+        name = SHIPPED.get((agent, *BORROWED[(agent, scenario, variant)]))
     if name is None:
         return None
     path = models_dir() / name

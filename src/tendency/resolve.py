@@ -3,8 +3,9 @@
 Merge order (a later step overrides an earlier one):
 
 1. the scenario variant's settings;
-2. the episode length (``--duration`` of evaluate, ``training.episode_duration_s`` of train);
-3. the config file's ``scenario:`` section;
+2. the episode length (``--duration`` of evaluate, ``training.episode_duration_s`` of train) and the
+   command line's scenario settings (``--simulator``, ``--scenario-file``);
+3. the config file's ``scenario:`` section (a replay then reads its road and episode from its scenario file);
 4. the planner limits derived from that vehicle (:func:`planner_limits_from`);
 5. the planner a checkpoint's policy was trained through, if a checkpoint is evaluated;
 6. the config file's ``planner:`` section.
@@ -54,6 +55,7 @@ def read_config_sections(path: str | pathlib.Path, allowed: tuple[str, ...] = SC
 
 
 def resolve_configs(scenario: str, variant: str = "default", *, duration_s: float | None = None,
+                    scenario_settings: Mapping[str, Any] | None = None,
                     sections: Mapping[str, Any] | None = None,
                     allowed_sections: tuple[str, ...] = SCENARIO_PLANNER_SECTIONS,
                     trained_planner: Callable[[Any], Mapping[str, Any]] | None = None) -> ResolvedConfigs:
@@ -65,7 +67,7 @@ def resolve_configs(scenario: str, variant: str = "default", *, duration_s: floa
     checkpoint's policy was trained through (it may load and check the checkpoint against the scenario).
     """
     sections = check_sections(sections or {}, allowed_sections)
-    scenario_config = resolve_scenario_config(scenario, variant, duration_s=duration_s,
+    scenario_config = resolve_scenario_config(scenario, variant, duration_s=duration_s, settings=scenario_settings,
                                               overrides=sections.get("scenario"))
     planner_config = planner_limits_from(scenario_config)
     if trained_planner is not None:
@@ -77,9 +79,11 @@ def resolve_configs(scenario: str, variant: str = "default", *, duration_s: floa
 
 
 def resolve_scenario_config(scenario: str, variant: str = "default", *, duration_s: float | None = None,
-                            overrides: Mapping[str, Any] | None = None):
-    """Steps 1-3: the variant's ``ScenarioConfig`` with the episode length and the ``scenario:`` section."""
+                            settings: Mapping[str, Any] | None = None, overrides: Mapping[str, Any] | None = None):
+    """Steps 1-3: the variant's ``ScenarioConfig`` with the episode length, the command line's scenario
+    ``settings`` and the ``scenario:`` section."""
     from tendency.scenarios import SCENARIOS, ScenarioConfig
+    from tendency.scenarios.registry import with_recorded_road
 
     if scenario not in SCENARIOS:
         raise ConfigError(f"--scenario: unknown scenario '{scenario}'; allowed: {', '.join(sorted(SCENARIOS))}")
@@ -91,9 +95,11 @@ def resolve_scenario_config(scenario: str, variant: str = "default", *, duration
                           f"allowed: {', '.join(spec.variants)}") from None
     if duration_s is not None and not duration_s > 0:
         raise ConfigError(f"--duration: must be > 0 seconds, got {duration_s}")
-    scenario_config = spec.config(variant, **({} if duration_s is None else {"duration_s": duration_s}))
+    scenario_config = spec.config(variant, **({} if duration_s is None else {"duration_s": duration_s}),
+                                  **dict(settings or {}))
     if overrides:
-        scenario_config = from_dict(ScenarioConfig, dict(overrides), where="scenario", base=scenario_config)
+        scenario_config = with_recorded_road(from_dict(ScenarioConfig, dict(overrides), where="scenario",
+                                                       base=scenario_config))
     return scenario_config
 
 

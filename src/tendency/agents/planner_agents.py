@@ -120,30 +120,44 @@ class TendencyAgent:
         return Decision(plan.control, plan, tendency)
 
 
+MPC_LANES = ("middle", "start")  # MpcAgent's lane: the road's middle lane, or the lane the ego starts in
+
+
 class MpcAgent:
     """The paper's MPC baseline: same NMPC and constraints, objective "maximise forward speed along the
     middle lane" -- a terminal target in the middle lane as far ahead as the desired speed allows, no
-    interaction model, no tendency."""
+    interaction model, no tendency.
+
+    ``lane="start"`` keeps the lane the ego is in at the episode's first step instead (a replay of recorded
+    traffic, where the ego starts in the lane of the driver it replaces, not in the middle of the road).
+    """
 
     name = "mpc"
 
     def __init__(self, config: PlannerConfig | None = None, planner: TendencyPlanner | None = None,
-                 n_lanes: int = 3):
+                 n_lanes: int = 3, lane: str = "middle"):
+        if lane not in MPC_LANES:
+            raise ValueError(f"lane {lane!r}; allowed: {', '.join(MPC_LANES)}")
         self.planner = planner or TendencyPlanner(config, n_lanes)
+        self.lane = lane
+        self._start_lane: int | None = None
 
     def reset(self) -> None:
         self.planner.reset()
+        self._start_lane = None
 
     def act(self, scene: Scene) -> Decision:
         planner, cfg = self.planner, self.planner.config
         impact = planner.select(scene)
         m = scene.lane_map.n_lanes
-        middle = (m - 1) // 2
+        if self._start_lane is None:
+            self._start_lane = scene.ego_lane
+        target_lane = (m - 1) // 2 if self.lane == "middle" else self._start_lane
         targets = np.zeros((m, 3))
         targets[:, 0] = scene.ego[S] + free_road_progress(scene.ego[SPEED], cfg)
         targets[:, 1] = scene.lane_map.centres
         weights = np.zeros(m)
-        weights[middle] = 1.0
+        weights[target_lane] = 1.0
         plan = planner.plan(scene, Objective(targets, weights), impact, None)
         return Decision(plan.control, plan, float("nan"))
 

@@ -86,12 +86,13 @@ class EvaluationAgent:
 
 
 def make_agent(name: str, planner_config: PlannerConfig, n_lanes: int,
-               tendency: TendencySource | str | None = None) -> Agent:
-    """A planner agent: ``mpc``, or ``tendency`` with a constant, ``"greedy"`` or a callable tendency source."""
+               tendency: TendencySource | str | None = None, *, mpc_lane: str = "middle") -> Agent:
+    """A planner agent: ``mpc`` (on the road's middle lane, or ``mpc_lane="start"``: the lane it starts in), or
+    ``tendency`` with a constant, ``"greedy"`` or a callable tendency source."""
     from tendency.agents import GreedyTendency, MpcAgent, TendencyAgent
 
     if name == MPC:
-        return MpcAgent(planner_config, n_lanes=n_lanes)
+        return MpcAgent(planner_config, n_lanes=n_lanes, lane=mpc_lane)
     if name == TENDENCY:
         source = GreedyTendency() if tendency == "greedy" else (DEFAULT_TENDENCY if tendency is None else tendency)
         return TendencyAgent(source, planner_config, n_lanes=n_lanes)
@@ -99,13 +100,15 @@ def make_agent(name: str, planner_config: PlannerConfig, n_lanes: int,
 
 
 def evaluation_agent(flags: AgentFlags, *, scenario: str, variant: str = "default", duration_s: float | None = None,
+                     scenario_settings: Mapping[str, Any] | None = None,
                      sections: Mapping[str, Any] | None = None) -> EvaluationAgent:
     """Check the flags, resolve the run's settings and build its agent (module doc); writes nothing."""
     from tendency.resolve import resolve_configs
 
     flags.check()
     loader = _PolicyLoader(flags)
-    configs = resolve_configs(scenario, variant, duration_s=duration_s, sections=sections,
+    configs = resolve_configs(scenario, variant, duration_s=duration_s, scenario_settings=scenario_settings,
+                              sections=sections,
                               trained_planner=loader.trained_planner if flags.uses_policy else None)
     scenario_config, planner_config = configs.scenario_config, configs.planner_config
     learned = loader.learned
@@ -115,7 +118,9 @@ def evaluation_agent(flags: AgentFlags, *, scenario: str, variant: str = "defaul
         agent = make_agent(TENDENCY, planner_config, scenario_config.n_lanes, learned.source)
         label = "learned (online)" if flags.online else "learned"
         return EvaluationAgent(agent, scenario_config, planner_config, tendency=label, learned=learned)
-    agent = make_agent(flags.agent, planner_config, scenario_config.n_lanes, flags.tendency)
+    # on a replay the baseline keeps the lane of the driver it replaces (docs/scenarios.md, "Replay")
+    mpc_lane = "start" if scenario_config.simulator == "replay" else "middle"
+    agent = make_agent(flags.agent, planner_config, scenario_config.n_lanes, flags.tendency, mpc_lane=mpc_lane)
     label = flags.tendency if flags.tendency is not None else (DEFAULT_TENDENCY if flags.agent == TENDENCY else None)
     return EvaluationAgent(agent, scenario_config, planner_config, tendency=label, notes=loader.notes)
 

@@ -49,7 +49,27 @@ def aggregate(logs: list[EpisodeLog]) -> dict:
             "unhandled_failures": int(sum(int(np.sum(~np.isfinite(np.asarray(log.control)).all(axis=1)))
                                           for log in logs if log.control)),
         },
+        **_paired_with_humans(summaries),
         "per_episode": summaries,
+    }
+
+
+def _paired_with_humans(summaries: list[dict]) -> dict:
+    """A replay's comparison with the recorded humans the ego replaced: their mean speed and minimum gap, and
+    the ego's speed difference, paired by episode (mean +- standard error); empty for generated traffic."""
+    paired = [s for s in summaries if "human" in s]
+    if not paired:
+        return {}
+    diff = np.array([s["speed_vs_human_mps"] for s in paired])
+    se = float(np.std(diff, ddof=1) / np.sqrt(len(diff))) if len(diff) > 1 else float("nan")
+    gaps = [s["human"]["min_distance_m"] for s in paired if np.isfinite(s["human"]["min_distance_m"])]
+    return {
+        "human": {"mean_speed_mps": float(np.mean([s["human"]["mean_speed_mps"] for s in paired])),
+                  "min_distance_m": float(min(gaps)) if gaps else float("nan"),
+                  "distance_m": float(np.mean([s["human"]["distance_m"] for s in paired]))},
+        "speed_vs_human_mps": {"mean": float(np.mean(diff)), "se": se, "faster": int(np.sum(diff > 0)),
+                               "episodes": len(diff)},
+        "distance_m": float(np.mean([s["distance_m"] for s in paired])),
     }
 
 

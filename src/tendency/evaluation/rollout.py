@@ -94,6 +94,11 @@ class EpisodeLog:
     off_road: bool = False
     completed: bool = False
     end_reason: str = ""
+    # a replay's human driver the ego replaced, over the same steps (pair_with_human): speed before each step,
+    # bumper gap to the nearest recorded box after it, s before the first and after the last step
+    human_speed: list[float] = field(default_factory=list)
+    human_min_gap_m: list[float] = field(default_factory=list)
+    human_distance_m: float | None = None
 
     @property
     def steps(self) -> int:
@@ -126,8 +131,27 @@ class EpisodeLog:
         self.completed = bool(info.get("completed", False))
         self.end_reason = end_reason(info, truncated)
 
+    def pair_with_human(self, reference: dict[str, np.ndarray], dt: float) -> None:
+        """Keep the replaced human's recorded drive (``DrivingEnv.human_reference``) over this episode's steps."""
+        if not self.time:
+            return
+        first = int(round(self.time[0] / dt))
+        k = first + np.arange(self.steps)  # the recording's step of each scene the ego acted in
+        last = min(k[-1] + 1, len(reference["time"]) - 1)
+        after = np.minimum(k + 1, len(reference["time"]) - 1)
+        state = reference["state"]
+        self.human_speed = [float(v) for v in state[k, SPEED]]
+        self.human_min_gap_m = [float(g) for g in reference["min_gap_m"][after]]
+        self.human_distance_m = float(state[last, 0] - state[first, 0])
+
     def summary(self) -> dict:
         speeds = np.array([e[SPEED] for e in self.ego]) if self.ego else np.zeros(1)
+        human = {}
+        if self.human_speed:
+            human_speed = float(np.mean(self.human_speed))
+            human = {"human": {"mean_speed_mps": human_speed, "min_distance_m": float(np.min(self.human_min_gap_m)),
+                               "distance_m": self.human_distance_m},
+                     "speed_vs_human_mps": float(np.mean(speeds)) - human_speed}
         return {
             "seed": self.seed,
             "collided": bool(self.collided),
@@ -144,6 +168,7 @@ class EpisodeLog:
             "failures": int(self.failures),
             "time_in_lane": [float(np.mean(np.array(self.lane) == j)) for j in range(self.n_lanes)] if self.lane else [],
             **self.lane_discipline(),
+            **human,
         }
 
     def lane_discipline(self, tolerance_m: float = LANE_CENTRE_TOLERANCE_M,
@@ -185,6 +210,8 @@ class EpisodeLog:
             iterations=np.array(self.iterations), min_gap_m=np.array(self.min_gap_m), plan=np.array(self.plan),
             traffic=traffic, traffic_ids=ids, collided=self.collided, at_fault=self.at_fault, off_road=self.off_road,
             completed=self.completed, end_reason=self.end_reason,
+            **({"human_speed": np.array(self.human_speed), "human_min_gap_m": np.array(self.human_min_gap_m)}
+               if self.human_speed else {}),
         )
         with stem.with_suffix(".csv").open("w", newline="") as fh:
             w = csv.writer(fh)
@@ -197,9 +224,12 @@ class EpisodeLog:
                             f"{self.solve_ms[k]:.3f}", self.iterations[k], f"{self.min_gap_m[k]:.3f}"])
 
 
-def run_episode(env, agent: Agent, seed: int, *, keep_traffic: bool = True) -> EpisodeLog:
-    """Drive one episode. The agent sees only the scene; the simulator judges collisions exactly."""
-    env.reset(seed=seed)
+def run_episode(env, agent: Agent, seed: int, *, keep_traffic: bool = True,
+                options: dict | None = None) -> EpisodeLog:
+    """Drive one episode (``options``: the env's reset options, e.g. a replay's ``ego_vehicle``). The agent sees
+    only the scene; the simulator judges collisions exactly. On a replay the log is paired with the recorded
+    human the ego replaced."""
+    env.reset(seed=seed, options=options)
     agent.reset()
     base = env.unwrapped
     log = EpisodeLog(seed=seed, n_lanes=base.scene.lane_map.n_lanes, lane_width=base.scene.lane_map.lane_width)
@@ -216,4 +246,7 @@ def run_episode(env, agent: Agent, seed: int, *, keep_traffic: bool = True) -> E
         log.record(scene, decision, control, info, keep_traffic=keep_traffic)
         if terminated or truncated:
             log.finish(info, truncated)
+            reference = base.human_reference() if hasattr(base, "human_reference") else None
+            if reference is not None:
+                log.pair_with_human(reference, base.config.dt)
             return log

@@ -29,8 +29,12 @@ def check_out_dir(out: pathlib.Path) -> None:
 def evaluate(*, agent: Agent, env, scenario_config, planner_config: PlannerConfig, episodes: int, seed: int,
              out: pathlib.Path, extra_config: dict | None = None,
              on_episode: Callable[[int, EpisodeLog], None] | None = None,
-             final_entries: Callable[[], dict] | None = None) -> dict:
+             final_entries: Callable[[], dict] | None = None,
+             episode_options: Callable[[int], dict] | None = None) -> dict:
     """Run ``episodes`` episodes with seeds derived from ``seed``; write config, logs and metrics under ``out``.
+
+    ``episode_options(k)``: the env's reset options of episode ``k`` (a replay: which recorded vehicle the ego
+    replaces).
 
     ``final_entries()`` adds entries to metrics.json once the episodes are done (e.g. the checkpoint record
     with the online learner's counters)."""
@@ -54,7 +58,7 @@ def evaluate(*, agent: Agent, env, scenario_config, planner_config: PlannerConfi
     logs = []
     started = time.perf_counter()
     for k, ep_seed in enumerate(seeds):
-        ep = run_episode(env, agent, ep_seed)
+        ep = run_episode(env, agent, ep_seed, options=episode_options(k) if episode_options else None)
         ep.save(out / "episodes", k)
         logs.append(ep)
         if on_episode:

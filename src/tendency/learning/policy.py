@@ -255,7 +255,7 @@ class OnlineTendencyLearner(LearnedTendency):
 class LearnedSource:
     """What ``tendency evaluate`` needs of a learned tendency: the tendency source and where it came from."""
 
-    source: LearnedTendency
+    source: LearnedTendency  # or a LaneWindowTendency around one (a replay on a wider road)
     resolved: ResolvedCheckpoint
     planner_config: dict[str, Any]  # the planner settings the policy was trained through
     online: bool
@@ -270,10 +270,29 @@ class LearnedSource:
 
 def learned_tendency(resolved: ResolvedCheckpoint, scenario_config, *, online: bool = False,
                      seed: int = 0) -> LearnedSource:
-    """Load ``resolved`` for ``scenario_config``; refuse other agents, scenarios, lane counts and feature sets."""
-    model, features = load_model(resolved, scenario=scenario_config.name, n_lanes=scenario_config.n_lanes,
+    """Load ``resolved`` for ``scenario_config``; refuse other agents, scenarios, lane counts and feature sets.
+
+    A replay of recorded traffic is the exception: a network trained on generated traffic drives it, on a
+    road of more lanes than it was trained on through a window of its own lane count around the ego
+    (:class:`~tendency.agents.lane_window.LaneWindowTendency`); it is not trained further there.
+    """
+    transfer = scenario_config.simulator == "replay"
+    if transfer and online:
+        raise ConfigError("--online: not on a replay (recorded traffic does not react; nothing to learn from)")
+    trained_lanes = int(resolved.meta.get("n_lanes") or scenario_config.n_lanes)
+    if transfer and trained_lanes > scenario_config.n_lanes:
+        raise ConfigError(f"checkpoint '{resolved.path}' was trained on {trained_lanes} lanes; the recorded road "
+                          f"has {scenario_config.n_lanes}")
+    model, features = load_model(resolved, scenario=resolved.meta.get("scenario") if transfer else scenario_config.name,
+                                 n_lanes=trained_lanes if transfer else scenario_config.n_lanes,
                                  with_replay_buffer=online)
     geometry = dict(vehicle_length=scenario_config.vehicle.length, v_max=scenario_config.v_max)
+    if transfer:
+        from tendency.agents.lane_window import LaneWindowTendency
+
+        windowed = LaneWindowTendency(LearnedTendency(model, features, **geometry), window=trained_lanes)
+        return LearnedSource(source=windowed, resolved=resolved,
+                             planner_config=resolved.meta.get("planner_config", {}), online=False)
     if online:
         import torch
 

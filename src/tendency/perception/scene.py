@@ -18,27 +18,68 @@ STATE_DIM = 4
 class LaneMap:
     """The lane map ``H_D`` of a straight multi-lane road.
 
-    Lane 0 is the rightmost lane; lane ``n_lanes - 1`` the leftmost. Lane ``j``'s centre line is at
-    ``d = right_edge + (j + 0.5) * lane_width``.
+    Lane 0 is the rightmost lane; lane ``n_lanes - 1`` the leftmost. With uniform lanes (``lane_widths`` None)
+    lane ``j``'s centre line is at ``d = right_edge + (j + 0.5) * lane_width``. A recorded road has lanes of
+    their own widths: ``lane_widths`` (right to left) then places the boundaries, and ``lane_width`` is their
+    mean, for the consumers that take one width (:meth:`uniform_width`).
     """
 
     n_lanes: int = 3
     lane_width: float = 3.5  # [m]
     right_edge: float = -1.75  # d of the road's right edge [m]
     route_length: float = 2000.0  # s at which the route ends [m]
+    lane_widths: tuple[float, ...] | None = None  # [m] each lane's own width, lane 0 first; None = uniform
+
+    def __post_init__(self) -> None:
+        if self.lane_widths is not None and len(self.lane_widths) != self.n_lanes:
+            raise ValueError(f"lane_widths has {len(self.lane_widths)} entries for {self.n_lanes} lanes")
+
+    @classmethod
+    def from_widths(cls, widths: tuple[float, ...] | list[float], right_edge: float, route_length: float) -> LaneMap:
+        """A map of lanes with their own widths (right to left); ``lane_width`` is their mean."""
+        widths = tuple(float(w) for w in widths)
+        return cls(n_lanes=len(widths), lane_width=float(np.mean(widths)), right_edge=float(right_edge),
+                   route_length=float(route_length), lane_widths=widths)
+
+    @property
+    def widths(self) -> np.ndarray:
+        """(m,) each lane's width [m], index = lane id."""
+        if self.lane_widths is None:
+            return np.full(self.n_lanes, float(self.lane_width))
+        return np.asarray(self.lane_widths, dtype=float)
+
+    @property
+    def boundaries(self) -> np.ndarray:
+        """(m + 1,) d of the lane boundaries [m], right edge first: lane ``j`` lies between entries ``j``, ``j + 1``."""
+        if self.lane_widths is None:
+            return self.right_edge + np.arange(self.n_lanes + 1) * self.lane_width
+        return self.right_edge + np.concatenate([[0.0], np.cumsum(self.lane_widths)])
+
+    @property
+    def uniform_width(self) -> bool:
+        """Whether every lane has the width ``lane_width``."""
+        return self.lane_widths is None or bool(np.all(np.asarray(self.lane_widths) == self.lane_width))
 
     @property
     def left_edge(self) -> float:
-        return self.right_edge + self.n_lanes * self.lane_width
+        if self.lane_widths is None:
+            return self.right_edge + self.n_lanes * self.lane_width
+        return float(self.boundaries[-1])
 
     @property
     def centres(self) -> np.ndarray:
         """Lane centre lines' d [m], index = lane id."""
-        return self.right_edge + (np.arange(self.n_lanes) + 0.5) * self.lane_width
+        if self.lane_widths is None:
+            return self.right_edge + (np.arange(self.n_lanes) + 0.5) * self.lane_width
+        b = self.boundaries
+        return 0.5 * (b[:-1] + b[1:])
 
     def lane_of(self, d: float | np.ndarray) -> np.ndarray | int:
         """Lane id containing lateral position ``d``, clipped to the road's lanes."""
-        j = np.floor((np.asarray(d) - self.right_edge) / self.lane_width).astype(int)
+        if self.lane_widths is None:
+            j = np.floor((np.asarray(d) - self.right_edge) / self.lane_width).astype(int)
+        else:  # the lane whose [right, left) boundaries hold d
+            j = np.searchsorted(self.boundaries, np.asarray(d), side="right") - 1
         j = np.clip(j, 0, self.n_lanes - 1)
         return int(j) if j.ndim == 0 else j
 

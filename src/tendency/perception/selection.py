@@ -46,8 +46,8 @@ def select_potential_impact(
         ds = traffic[:, S] - scene.ego[S]
         # Lateral extent of each box (heading ignored: a 0.1 rad heading adds < 0.3 m), slightly padded.
         half = vehicle_width / 2.0 + 0.05
-        lane_lo = lanes.right_edge + np.arange(m) * lanes.lane_width
-        lane_hi = lane_lo + lanes.lane_width
+        lane_lo = lanes.boundaries[:-1]
+        lane_hi = lane_lo + lanes.widths
         in_lane = (traffic[:, D, None] + half > lane_lo) & (traffic[:, D, None] - half < lane_hi)  # (n, m)
         ahead = (ds > 0) & (ds <= ahead_range)
         behind = (ds <= 0) & (ds >= -behind_range)

@@ -15,6 +15,8 @@ from tendency.geometry import VehicleGeometry
 
 # An obstacle row: (s [m] of the obstacles' centres, lanes it closes).
 ObstacleRow = tuple[float, tuple[int, ...]]
+# The simulator backends (tendency.scenarios.simulator): highway-env, SUMO, CommonRoad replay.
+SIMULATORS = ("highway", "sumo", "replay")
 
 
 @dataclass(frozen=True)
@@ -29,6 +31,10 @@ class ScenarioConfig:
     name: str = "dense-highway"
     variant: str = "default"
 
+    # --- simulator ---------------------------------------------------------------------------------
+    simulator: str = "highway"  # the backend (SIMULATORS): highway-env, SUMO, or a recorded-traffic replay
+    scenario_file: str | None = None  # [path] the CommonRoad scenario (.xml or .xml.gz) a replay drives
+
     # --- episode -----------------------------------------------------------------------------------
     duration_s: float = 80.0  # [s] time limit (truncation)
     dt: float = 0.1  # [s] policy step
@@ -38,6 +44,9 @@ class ScenarioConfig:
     n_lanes: int = 3  # [-]
     lane_width: float = 3.5  # [m]
     route_length: float = 2000.0  # [m] the episode ends when the ego's s reaches it
+    # [m] each lane's own width, lane 0 first (a recorded road); None: every lane is lane_width wide. When set,
+    # lane_width is their mean.
+    lane_widths: tuple[float, ...] | None = None
 
     # --- ego ---------------------------------------------------------------------------------------
     ego_start_lane: int = 1  # [-] 1 = middle of three
@@ -113,7 +122,7 @@ def coerce_fields(values: dict[str, Any]) -> dict[str, Any]:
             raise ConfigError(f"unknown scenario setting {key!r}; allowed: {', '.join(sorted(names))}")
         if key == "vehicle" and isinstance(value, dict):
             value = VehicleGeometry(**value)
-        elif key in ("traffic_speed_range", "recycle_slot_m") and value is not None:
+        elif key in ("traffic_speed_range", "recycle_slot_m", "lane_widths") and value is not None:
             value = tuple(float(v) for v in value)
         elif key == "obstacle_rows" and value is not None:
             value = tuple((float(s), tuple(int(j) for j in lanes)) for s, lanes in value)
@@ -144,6 +153,13 @@ def _validate(c: ScenarioConfig) -> None:
         value = getattr(c, name)
         if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
             raise bad(name, "must be a non-negative number")
+    if c.simulator not in SIMULATORS:
+        raise bad("simulator", f"allowed: {', '.join(SIMULATORS)}")
+    if (c.simulator == "replay") != (c.scenario_file is not None):
+        raise bad("scenario_file", "a replay needs a scenario file, and only a replay reads one")
+    if c.lane_widths is not None:
+        if len(c.lane_widths) != c.n_lanes or not all(math.isfinite(w) and w > 0 for w in c.lane_widths):
+            raise bad("lane_widths", f"must be n_lanes = {c.n_lanes} positive widths [m], or None")
     if not isinstance(c.sim_frequency, int) or c.sim_frequency < 1:
         raise bad("sim_frequency", "must be a positive integer [Hz]")
     steps = c.sim_frequency * c.dt

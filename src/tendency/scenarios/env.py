@@ -2,7 +2,8 @@
 
 The env owns what is backend-independent: action/observation spaces, the structured
 :class:`~tendency.perception.scene.Scene`, exact collision and road-departure checks, episode ends and
-``info``. The simulated world itself is a :class:`~tendency.scenarios.highway.HighwaySimulator`.
+``info``. The simulated world itself is a :class:`~tendency.scenarios.simulator.Simulator`, the backend
+``config.simulator`` names (highway-env, SUMO or a CommonRoad replay).
 """
 from __future__ import annotations
 
@@ -18,7 +19,7 @@ from tendency.perception.scene import D, HEADING, SPEED, LaneMap, Scene
 from tendency.collision import box_corners, boxes_overlap, min_box_distance
 from tendency.scenarios.config import ScenarioConfig
 from tendency.scenarios.control import bicycle_steering_for_plant
-from tendency.scenarios.highway import HighwaySimulator
+from tendency.scenarios.simulator import Simulator, make_simulator
 
 OBS_FEATURES = ("present", "s", "d", "heading", "speed")  # columns of each observation row
 _OBS_SPEED_BOUND = 50.0  # [m/s]
@@ -29,7 +30,7 @@ REAR_END_LANE_HOLD_S = 2.0
 
 
 class DrivingEnv(gym.Env):
-    """A 3-lane straight-road driving scenario (highway-env world, Frenet interface).
+    """A straight multi-lane road driving scenario (any simulator backend, Frenet interface).
 
     Action ``[v, delta_f]`` (float32): the speed [m/s] the ego should have at the end of the step and
     the front-wheel angle [rad] of the planner's kinematic bicycle (wheelbase ``config.vehicle.wheelbase``).
@@ -54,9 +55,8 @@ class DrivingEnv(gym.Env):
             raise ConfigError(f"unknown render_mode {render_mode!r}; allowed: None, rgb_array")
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": round(1.0 / config.dt)}
-        self.lane_map = LaneMap(n_lanes=config.n_lanes, lane_width=config.lane_width,
-                                right_edge=-config.lane_width / 2.0, route_length=config.route_length)
-        self._sim = HighwaySimulator(config)
+        self._sim: Simulator = make_simulator(config)
+        self.lane_map: LaneMap = self._sim.lane_map
         self.action_space = spaces.Box(low=np.array([0.0, -config.max_steer], dtype=np.float32),
                                        high=np.array([config.v_max, config.max_steer], dtype=np.float32),
                                        dtype=np.float32)
@@ -77,9 +77,9 @@ class DrivingEnv(gym.Env):
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
-        self._sim.reset(self.np_random)
+        self._sim.reset(self.np_random, options)
         self._steps, self._stopped_s, self._collided_ever = 0, None, False
-        control = np.array([self.config.ego_initial_speed, 0.0])
+        control = np.array([float(self._sim.ego_state()[SPEED]), 0.0])
         self._scene = self._build_scene(control)
         self._lane, self._lane_since = self._scene.ego_lane, float(self._scene.time)
         collided, min_gap = self._contact(self._scene)
@@ -159,6 +159,21 @@ class DrivingEnv(gym.Env):
         return self._scene
 
     @property
+    def simulator(self) -> Simulator:
+        """The backend that moves the world."""
+        return self._sim
+
+    def human_reference(self) -> dict[str, np.ndarray] | None:
+        """A replay's recorded drive of the human the ego replaces (``ReplaySimulator.human_reference``);
+        None for the generated scenarios."""
+        reference = getattr(self._sim, "human_reference", None)
+        return reference() if reference is not None else None
+
+    def close(self) -> None:
+        self._sim.close()
+        super().close()
+
+    @property
     def traffic_static(self) -> np.ndarray:
         """(n,) bool, aligned with ``scene.traffic``: which rows are stationary obstacles."""
         return self._sim.traffic_static
@@ -196,7 +211,8 @@ class DrivingEnv(gym.Env):
         others = scene.traffic[hit]
         if others.shape[0] == 0:
             return False
-        behind = (others[:, 0] < scene.ego[0]) & (np.abs(others[:, D] - scene.ego[D]) < 0.5 * self.lane_map.lane_width)
+        half_lane = 0.5 * self.lane_map.widths[scene.ego_lane]
+        behind = (others[:, 0] < scene.ego[0]) & (np.abs(others[:, D] - scene.ego[D]) < half_lane)
         held = scene.ego_lane == self._lane and scene.time - self._lane_since >= REAR_END_LANE_HOLD_S - 1e-9
         return not (bool(behind.all()) and held)
 

@@ -1,9 +1,8 @@
 """The highway-env adapter: builds and steps a highway-env road, and speaks Frenet numpy arrays.
 
 Everything specific to highway-env lives in this module; :class:`~tendency.scenarios.env.DrivingEnv`
-only sees :class:`HighwaySimulator`'s small interface (reset, apply_control or apply_plant_input,
-advance, states), so another backend (SUMO, CARLA) can replace it without touching the planner or the
-learner.
+only sees the :class:`~tendency.scenarios.simulator.Simulator` interface (reset, apply_control or
+apply_plant_input, advance, states), which the SUMO and replay backends implement too.
 
 Frames. Our Frenet ``(s, d)`` has ``d`` positive to the left; highway-env's world frame has ``y``
 pointing to the right of the driving direction. The mapping is ``x = s``, ``y = -d``,
@@ -29,6 +28,7 @@ from highway_env.vehicle.objects import Landmark, Obstacle, RoadObject
 
 from tendency.scenarios.config import ScenarioConfig
 from tendency.scenarios.control import acceleration_for_speed, plant_steering_for_bicycle
+from tendency.scenarios.simulator import uniform_lane_map
 
 ROAD_START, ROAD_END = "start", "end"  # the single road's nodes in the highway-env network
 _SPEED_LIMIT = 40.0  # [m/s] lanes' speed limit: above every desired speed, so IDM never clips them
@@ -387,6 +387,7 @@ class HighwaySimulator:
 
     def __init__(self, config: ScenarioConfig) -> None:
         self.config = config
+        self.lane_map = uniform_lane_map(config)
         self.x_start = -(config.traffic_behind_m + config.recycle_behind_m + 500.0)
         # Long enough that no vehicle reaches the end within the episode (highway-env would look for a
         # next road): route, traffic window and the farthest anyone can drive at 40 m/s.
@@ -402,7 +403,8 @@ class HighwaySimulator:
         self._crashed: set[int] = set()
 
     # --- episode -----------------------------------------------------------------------------------
-    def reset(self, rng: np.random.Generator) -> None:
+    def reset(self, rng: np.random.Generator, options: dict | None = None) -> None:
+        """A new episode drawn from ``rng`` (``options`` are not used by this backend)."""
         c = self.config
         self._rng = rng
         # highway-env's own randomness (MOBIL timers are deterministic; lane choice at road ends etc.).
@@ -445,6 +447,9 @@ class HighwaySimulator:
     def time(self) -> float:
         """[s] simulated since reset."""
         return self._substeps / self.config.sim_frequency
+
+    def close(self) -> None:
+        """Nothing to release (the road lives in Python)."""
 
     def apply_control(self, v_command: float, delta_f: float) -> None:
         """Set the ego's plant inputs for the next policy step from the planner's ``[v, delta_f]``."""

@@ -19,7 +19,7 @@ class ScenarioSpec:
 
     The first variant is the one used when none is named: ``"default"`` (what a run asks for when it gives
     no ``--variant``) stands for it. ``settings[variant]`` are the ``ScenarioConfig`` fields that differ
-    from the dataclass defaults.
+    from the dataclass defaults. ``simulators`` are the backends the scenario runs on, the first the default.
     """
 
     name: str
@@ -27,6 +27,7 @@ class ScenarioSpec:
     variants: tuple[str, ...]
     env_id: str
     settings: Mapping[str, Mapping[str, Any]] = field(default_factory=dict)
+    simulators: tuple[str, ...] = ("highway",)
 
     def resolve_variant(self, variant: str = "default") -> str:
         """The variant's own name (``"default"`` is the first variant); an unknown one raises ``ConfigError``."""
@@ -38,10 +39,24 @@ class ScenarioSpec:
         return variant
 
     def config(self, variant: str = "default", **overrides: Any) -> ScenarioConfig:
-        """The resolved config of one variant, with ``overrides`` applied."""
+        """The resolved config of one variant, with ``overrides`` applied (a replay's road and episode read
+        from its scenario file, :func:`~tendency.scenarios.replay.replay_config`)."""
         variant = self.resolve_variant(variant)
-        values = {**self.settings.get(variant, {}), **coerce_fields(overrides), "name": self.name, "variant": variant}
-        return ScenarioConfig(**values)
+        values = {"simulator": self.simulators[0], **self.settings.get(variant, {}), **coerce_fields(overrides),
+                  "name": self.name, "variant": variant}
+        if values["simulator"] not in self.simulators:
+            raise ConfigError(f"--simulator: '{values['simulator']}' does not run {self.name}; "
+                              f"allowed: {', '.join(self.simulators)}")
+        return with_recorded_road(ScenarioConfig(**values))
+
+
+def with_recorded_road(config: ScenarioConfig) -> ScenarioConfig:
+    """A replay's config completed from its scenario file; any other config unchanged."""
+    if config.simulator != "replay":
+        return config
+    from tendency.scenarios.replay import replay_config
+
+    return replay_config(config)
 
 
 # Static obstacles: rows (s [m], closed lanes). Every row leaves a lane open and rows are >= 50 m apart,
@@ -64,6 +79,7 @@ SCENARIOS: dict[str, ScenarioSpec] = {
             variants=("paper", "congested"),
             env_id="tendency/DenseHighway-v0",
             settings={"paper": _PAPER_TRAFFIC, "congested": {}},
+            simulators=("highway", "sumo"),
         ),
         ScenarioSpec(
             name="static-obstacles",
@@ -79,6 +95,15 @@ SCENARIOS: dict[str, ScenarioSpec] = {
             variants=("default",),
             env_id="tendency/CutIn-v0",
             settings={"default": {"n_traffic": 8, "cut_in_time_s": 5.6}},
+            simulators=("highway", "sumo"),
+        ),
+        ScenarioSpec(
+            name="commonroad",
+            description="Recorded traffic of a CommonRoad scenario (--scenario-file): the ego replaces one recorded "
+                        "vehicle, the others follow their recording.",
+            variants=("default",),
+            env_id="tendency/CommonRoadReplay-v0",
+            simulators=("replay",),
         ),
     )
 }
@@ -113,5 +138,6 @@ def make_scenario(name: str, variant: str = "default", *, duration_s: float | No
     if config is None:
         resolved = spec.config(variant, **overrides)
     else:
-        resolved = dataclasses.replace(config, name=name, variant=variant, **coerce_fields(overrides))
+        resolved = with_recorded_road(dataclasses.replace(config, name=name, variant=variant,
+                                                          **coerce_fields(overrides)))
     return DrivingEnv(resolved, render_mode=render_mode)

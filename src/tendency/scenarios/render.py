@@ -39,7 +39,7 @@ def render_top_down(scene: Scene, config: ScenarioConfig, static: np.ndarray) ->
     cols = np.arange(width)
     dashes = ((s0 + cols / PIXELS_PER_M) % 12.0) < 6.0
     for j in range(lanes.n_lanes + 1):
-        r = min(row(lanes.right_edge + j * lanes.lane_width), height - 1)
+        r = min(row(float(lanes.boundaries[j])), height - 1)
         img[r, dashes if 0 < j < lanes.n_lanes else slice(None)] = _MARKING
 
     # Pixel centres in (s, d) for the box fill.

@@ -1,0 +1,261 @@
+"""CommonRoad scenarios of recorded traffic, read into the project's Frenet frame.
+
+:func:`load_recording` reads a CommonRoad XML file (``.xml``, or gzipped ``.xml.gz``) with ``commonroad-io``
+(the ``tendency[commonroad]`` extra) and returns a :class:`Recording`: the road as a :class:`LaneMap` with
+each lane's own width, and every recorded dynamic obstacle with its own length and width and its
+``[s, d, heading, speed]`` at every time step of the window.
+
+The Frenet frame (a highway road, nearly straight: the NGSIM US-101 windows turn by at most 4 degrees):
+
+- **Reference line**: the centre line of a chain of lanelets (a lanelet and its successors): the chain
+  the other lanelets run most parallel to (an on-ramp that joins at an angle is never the reference). ``s`` is the arc length of a point's projection on it (straight extensions before its start and past its
+  end), ``d`` the signed distance, positive to the left; a heading is the orientation minus the reference's
+  direction there.
+- **Lanes**: lanelets whose centre lines run parallel to the reference (``d`` changes by less than
+  ``SAME_LANE_M`` along them; a ramp joining at an angle does not count) and lie at the same ``d`` are one lane,
+  whatever their predecessor/successor links; lane 0 is the rightmost. A lane's boundaries are the medians of the ``d``
+  of its lanelets' bound vertices, the boundary between neighbours the mean of the two, so the lane map
+  has constant widths along the road (the NGSIM lanes vary by a few centimetres along a window). ``d`` is
+  shifted so that lane 0's centre line is at ``d = 0``, as on the generated roads.
+- **Road length**: ``route_length`` is where the furthest lanelet ends; the road counts as having all its
+  lanes over its whole length (an on-ramp lane that joins part-way is a lane from the start).
+
+The ego's plant is integrated in this frame as on a straight road: with <= 4 degrees over the window, the
+curvature terms it leaves out (heading rate ``kappa v`` ~ 0.005 rad/s) are far below the planner's tolerance.
+"""
+from __future__ import annotations
+
+import functools
+import gzip
+import io
+import math
+import pathlib
+from dataclasses import dataclass
+
+import numpy as np
+
+from tendency.errors import ConfigError
+from tendency.perception.scene import D, HEADING, S, SPEED, LaneMap
+
+SUFFIXES = (".xml", ".xml.gz")
+SAME_LANE_M = 1.0  # [m] lanelet centre lines closer than this in d belong to one lane (lanes are >= 3 m wide)
+DESIRED_SPEED_PERCENTILE = 85.0  # [%] the ego's desired speed: the recorded traffic's 85th-percentile speed
+
+
+@dataclass(frozen=True)
+class Recording:
+    """A recorded traffic window in Frenet coordinates.
+
+    ``states[i, k]`` is vehicle ``i``'s ``[s, d, heading, speed]`` at time step ``k`` (NaN while it is not in the
+    recording); ``ids`` are the scenario's obstacle ids, ascending, and ``sizes`` their ``[length, width]``.
+    """
+
+    scenario_id: str
+    dt: float  # [s] the recording's time step
+    lane_map: LaneMap
+    ids: np.ndarray  # (n,) int
+    sizes: np.ndarray  # (n, 2) [m]
+    states: np.ndarray  # (n, n_steps, 4)
+
+    @property
+    def n_steps(self) -> int:
+        """Time steps in the window, the first included."""
+        return int(self.states.shape[1])
+
+    @property
+    def duration_s(self) -> float:
+        """[s] from the first time step to the last."""
+        return (self.n_steps - 1) * self.dt
+
+    @property
+    def present(self) -> np.ndarray:
+        """(n, n_steps) bool: which vehicle is in the recording at which step."""
+        return np.isfinite(self.states[:, :, S])
+
+    @property
+    def tracked(self) -> np.ndarray:
+        """Indices (ascending obstacle id) of the vehicles recorded at every step of the window: those an ego
+        can replace. Episode ``k`` of a replay takes the ``k``-th."""
+        return np.flatnonzero(self.present.all(axis=1))
+
+    @property
+    def desired_speed(self) -> float:
+        """[m/s] the ego's desired speed: the 85th percentile of every recorded speed, to 0.1 m/s (the
+        operating speed of traffic engineering: the speed most drivers keep to)."""
+        speeds = self.states[:, :, SPEED][self.present]
+        return round(float(np.percentile(speeds, DESIRED_SPEED_PERCENTILE)), 1) if speeds.size else 0.0
+
+
+def check_scenario_file(path: str | pathlib.Path) -> pathlib.Path:
+    """``path`` if it names an existing ``.xml`` or ``.xml.gz`` file; else a one-line ``ConfigError``."""
+    path = pathlib.Path(path)
+    if not any(path.name.endswith(suffix) for suffix in SUFFIXES):
+        raise ConfigError(f"--scenario-file: '{path}' is not a CommonRoad file; allowed: {', '.join(SUFFIXES)}")
+    if not path.is_file():
+        raise ConfigError(f"--scenario-file: '{path}' does not exist")
+    return path
+
+
+def load_recording(path: str | pathlib.Path) -> Recording:
+    """Read a CommonRoad scenario into a :class:`Recording` (module doc). Cached per file and modification time."""
+    path = check_scenario_file(path).resolve()
+    return _load(str(path), path.stat().st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=8)
+def _load(path: str, mtime_ns: int) -> Recording:
+    scenario = _read_scenario(pathlib.Path(path))
+    lanelets = list(scenario.lanelet_network.lanelets)
+    if not lanelets:
+        raise ConfigError(f"--scenario-file: '{path}' has no lanelets (no road to drive on)")
+    reference = _reference_frame(scenario.lanelet_network)
+    lane_map = _lane_map(lanelets, reference)
+    offset = float(lane_map.centres[0])  # shift d so that lane 0's centre is at d = 0
+    lane_map = LaneMap.from_widths(lane_map.widths, right_edge=lane_map.right_edge - offset,
+                                   route_length=lane_map.route_length)
+    obstacles = sorted(scenario.dynamic_obstacles, key=lambda o: o.obstacle_id)
+    if not obstacles:
+        raise ConfigError(f"--scenario-file: '{path}' records no vehicles")
+    n_steps = 1 + max(_final_step(o) for o in obstacles)
+    states = np.full((len(obstacles), n_steps, 4), np.nan)
+    sizes = np.empty((len(obstacles), 2))
+    for i, obstacle in enumerate(obstacles):
+        shape = obstacle.obstacle_shape
+        if not (hasattr(shape, "length") and hasattr(shape, "width")):
+            raise ConfigError(f"--scenario-file: obstacle {obstacle.obstacle_id} in '{path}' is not a rectangle")
+        sizes[i] = shape.length, shape.width
+        recorded = [obstacle.initial_state]
+        if obstacle.prediction is not None:
+            recorded += list(obstacle.prediction.trajectory.state_list)
+        steps = np.array([st.time_step for st in recorded], dtype=int)
+        xy = np.array([st.position for st in recorded], dtype=float)
+        s, d, direction = reference.to_frenet(xy)
+        states[i, steps, S] = s
+        states[i, steps, D] = d - offset
+        states[i, steps, HEADING] = _wrap(np.array([st.orientation for st in recorded]) - direction)
+        states[i, steps, SPEED] = [st.velocity for st in recorded]
+    return Recording(scenario_id=str(scenario.scenario_id), dt=float(scenario.dt), lane_map=lane_map,
+                     ids=np.array([o.obstacle_id for o in obstacles], dtype=int), sizes=sizes, states=states)
+
+
+def _read_scenario(path: pathlib.Path):
+    try:
+        from commonroad.common.file_reader import CommonRoadFileReader
+    except ImportError:
+        raise ConfigError("--scenario commonroad: needs commonroad-io; install tendency[commonroad]") from None
+    raw = gzip.open(path) if path.name.endswith(".gz") else path.open("rb")
+    try:
+        with raw:
+            data = raw.read()
+        scenario, _ = CommonRoadFileReader(io.BytesIO(data)).open()
+    except Exception as exc:  # noqa: BLE001 - any parse failure of a user's file is one line, not a traceback
+        raise ConfigError(f"--scenario-file: cannot read '{path}' as a CommonRoad scenario "
+                          f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+    return scenario
+
+
+def _final_step(obstacle) -> int:
+    if obstacle.prediction is None:
+        return int(obstacle.initial_state.time_step)
+    return int(obstacle.prediction.final_time_step)
+
+
+def _wrap(angle: np.ndarray) -> np.ndarray:
+    return (np.asarray(angle) + np.pi) % (2.0 * np.pi) - np.pi
+
+
+# --------------------------------------------------------------------------------------------------
+# Frenet frame
+# --------------------------------------------------------------------------------------------------
+class FrenetFrame:
+    """Arc length and signed lateral offset along a polyline, extended straight beyond both ends."""
+
+    def __init__(self, polyline: np.ndarray) -> None:
+        points = np.asarray(polyline, dtype=float)
+        keep = np.concatenate([[True], np.linalg.norm(np.diff(points, axis=0), axis=1) > 1e-6])
+        self.points = points = points[keep]
+        if len(points) < 2:
+            raise ConfigError("--scenario-file: the road's reference line has fewer than two distinct points")
+        seg = np.diff(points, axis=0)
+        self._length = np.linalg.norm(seg, axis=1)
+        self._unit = seg / self._length[:, None]
+        self._start_s = np.concatenate([[0.0], np.cumsum(self._length)[:-1]])
+        self.direction = np.arctan2(self._unit[:, 1], self._unit[:, 0])  # (segments,) [rad]
+
+    def to_frenet(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(s, d, direction)`` of each point (n, 2): the reference's direction [rad] at its projection."""
+        xy = np.atleast_2d(np.asarray(xy, dtype=float))
+        rel = xy[:, None, :] - self.points[None, :-1, :]  # (n, segments, 2)
+        along = np.einsum("nkj,kj->nk", rel, self._unit)
+        last = len(self._length) - 1
+        low = np.where(np.arange(last + 1) == 0, -np.inf, 0.0)  # the first segment extends backwards,
+        high = np.where(np.arange(last + 1) == last, np.inf, self._length)  # the last one forwards
+        t = np.clip(along, low, high)
+        foot = self.points[None, :-1, :] + t[..., None] * self._unit[None]
+        k = np.argmin(np.linalg.norm(xy[:, None, :] - foot, axis=2), axis=1)
+        rows = np.arange(len(xy))
+        s = self._start_s[k] + t[rows, k]
+        offset = rel[rows, k]
+        d = self._unit[k, 0] * offset[:, 1] - self._unit[k, 1] * offset[:, 0]  # cross product: left > 0
+        return s, d, self.direction[k]
+
+
+def _chains(network) -> list[np.ndarray]:
+    """Centre lines of every chain of lanelets: from each lanelet without a predecessor, following the first
+    successor."""
+    by_id = {lanelet.lanelet_id: lanelet for lanelet in network.lanelets}
+    lines = []
+    for first in by_id.values():
+        if any(p in by_id for p in first.predecessor):
+            continue
+        chain, seen, lanelet = [], set(), first
+        while lanelet is not None and lanelet.lanelet_id not in seen:
+            seen.add(lanelet.lanelet_id)
+            chain.append(lanelet.center_vertices)
+            lanelet = next((by_id[i] for i in lanelet.successor if i in by_id), None)
+        lines.append(np.vstack(chain))
+    return lines or [next(iter(by_id.values())).center_vertices]  # all have predecessors: a loop
+
+
+def _reference_frame(network) -> FrenetFrame:
+    """The frame along the chain the other lanelets run most parallel to (the least total change of their
+    centre lines' d along it); an on-ramp that joins at an angle is then not the reference. Ties: the longer
+    chain."""
+    lanelets = list(network.lanelets)
+    best, best_key = None, None
+    for line in _chains(network):
+        frame = FrenetFrame(line)
+        spread = sum(float(np.ptp(frame.to_frenet(l.center_vertices)[1])) for l in lanelets)
+        key = (round(spread, 6), -float(np.linalg.norm(np.diff(line, axis=0), axis=1).sum()))
+        if best_key is None or key < best_key:
+            best, best_key = frame, key
+    return best
+
+
+def _lane_map(lanelets: list, frame: FrenetFrame) -> LaneMap:
+    """Lanes from lanelets at the same lateral offset (module doc), in the frame's (unshifted) ``d``."""
+    centre = [frame.to_frenet(l.center_vertices)[1] for l in lanelets]
+    # A lanelet whose centre line is not parallel to the reference (an on-ramp joining at an angle) is no lane
+    # of the straight road; its parallel successor is.
+    lanelets = [l for l, d in zip(lanelets, centre) if np.ptp(d) < SAME_LANE_M]
+    if not lanelets:
+        raise ConfigError("--scenario-file: no lanelet runs parallel to the road's reference line")
+    centre_d = np.array([np.median(d) for d in centre if np.ptp(d) < SAME_LANE_M])
+    order = np.argsort(centre_d, kind="stable")
+    groups: list[list[int]] = []
+    for i in order:
+        if groups and abs(centre_d[i] - centre_d[groups[-1][-1]]) < SAME_LANE_M:
+            groups[-1].append(int(i))
+        else:
+            groups.append([int(i)])
+    right = [np.median(np.concatenate([frame.to_frenet(lanelets[i].right_vertices)[1] for i in g])) for g in groups]
+    left = [np.median(np.concatenate([frame.to_frenet(lanelets[i].left_vertices)[1] for i in g])) for g in groups]
+    bounds = [right[0]] + [0.5 * (left[j] + right[j + 1]) for j in range(len(groups) - 1)] + [left[-1]]
+    widths = np.diff(bounds)
+    if not np.all(widths > 0):
+        raise ConfigError("--scenario-file: overlapping lanes (the road is not a set of parallel lanes)")
+    ends = [frame.to_frenet(l.center_vertices[[0, -1]])[0] for l in lanelets]
+    route_length = max(float(e.max()) for e in ends)
+    if not math.isfinite(route_length):
+        raise ConfigError("--scenario-file: cannot measure the road's length")
+    return LaneMap.from_widths(widths, right_edge=float(bounds[0]), route_length=route_length)
