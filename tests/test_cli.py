@@ -54,13 +54,21 @@ def test_evaluate__same_seed_same_numbers(tmp_path):
 
 
 @pytest.mark.parametrize("args,needle", [
-    (["--agent", "mpc", "--scenario", "nowhere"], "allowed: cut-in, dense-highway, static-obstacles"),
+    (["--agent", "mpc", "--scenario", "nowhere"], "allowed: commonroad, cut-in, dense-highway, static-obstacles"),
     (["--agent", "nobody", "--scenario", "dense-highway"], "choose from"),
     (["--agent", "mpc", "--scenario", "static-obstacles", "--variant", "x"], "allowed: default, blocked"),
     (["--agent", "tendency", "--tendency", "2", "--scenario", "dense-highway"], "[-1, 1]"),
     (["--agent", "tendency", "--tendency", "left", "--scenario", "dense-highway"], "greedy"),
     (["--agent", "mpc", "--scenario", "dense-highway", "--episodes", "0"], "--episodes"),
     (["--agent", "mpc", "--scenario", "dense-highway", "--config", "/nonexistent/c.yaml"], "cannot read"),
+    (["--agent", "mpc", "--scenario", "dense-highway", "--scenario-file", "x.xml"],
+     "--scenario-file: only applies to --scenario commonroad"),
+    (["--agent", "mpc", "--scenario", "commonroad"], "--scenario commonroad: needs --scenario-file"),
+    (["--agent", "mpc", "--scenario", "commonroad", "--scenario-file", "/nonexistent/w.xml.gz"], "does not exist"),
+    (["--agent", "mpc", "--scenario", "commonroad", "--scenario-file", "README.md"], "allowed: .xml, .xml.gz"),
+    (["--agent", "mpc", "--scenario", "static-obstacles", "--simulator", "sumo"],
+     "--simulator: 'sumo' does not run static-obstacles; allowed: highway"),
+    (["--agent", "mpc", "--scenario", "dense-highway", "--simulator", "carla"], "allowed: highway, sumo"),
 ])
 def test_evaluate__bad_input_is_one_line_exit_2(tmp_path, args, needle):
     full = ["evaluate", "--episodes", "1", "--seed", "0", *args, "--out", str(tmp_path / "out")]

@@ -86,6 +86,12 @@ def resolve_run(*, scenario: str, variant: str = "default", steps: int | None = 
     from tendency.resolve import check_sections, resolve_configs
 
     learner_for(agent)  # refuses an unknown or not yet available --agent
+    from tendency.scenarios import SCENARIOS
+
+    if scenario in SCENARIOS and "replay" in SCENARIOS[scenario].simulators:
+        trainable = [name for name, spec in SCENARIOS.items() if "replay" not in spec.simulators]
+        raise ConfigError(f"--scenario {scenario}: recorded traffic does not react, so a policy is not trained on "
+                          f"it; allowed: {', '.join(sorted(trainable))}")
     overrides = check_sections(overrides or {}, TRAINING_SECTIONS)
     if not seeds:
         raise ConfigError("--seeds: give at least one seed")

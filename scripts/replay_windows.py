@@ -1,0 +1,107 @@
+"""Replay every CommonRoad window of a directory with one agent: every tracked vehicle of every window as ego.
+
+Runs ``tendency evaluate --scenario commonroad --scenario-file FILE`` for each ``*.xml`` / ``*.xml.gz`` file of
+``--data`` (one run directory per window under ``--out``, skipped when it already has its metrics, so an
+interrupted sweep continues), then prints the totals over all episodes: collisions and at-fault collisions,
+the ego's mean speed against the replaced human's (paired by episode, mean ± standard error), and the minimum
+bumper gaps of the ego and of the humans. ``--out/summary.json`` keeps them.
+
+    python scripts/replay_windows.py --data DIR --agent mpc --out runs/ngsim-mpc
+    python scripts/replay_windows.py --data DIR --agent tendency --out runs/ngsim-tendency
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+import sys
+
+import numpy as np
+
+from tendency.cli import main as tendency_main
+from tendency.scenarios.commonroad import SUFFIXES
+
+
+def window_files(data: pathlib.Path) -> list[pathlib.Path]:
+    return sorted(p for p in data.iterdir() if any(p.name.endswith(s) for s in SUFFIXES))
+
+
+def window_name(path: pathlib.Path) -> str:
+    name = path.name
+    for suffix in sorted(SUFFIXES, key=len, reverse=True):
+        if name.endswith(suffix):
+            return name[: -len(suffix)]
+    return name
+
+
+def summarise(runs: list[pathlib.Path]) -> dict:
+    """Totals over every episode of the runs (each a ``tendency evaluate`` directory of one window)."""
+    episodes = []
+    for run in runs:
+        metrics = json.loads((run / "metrics.json").read_text())
+        episodes += [{**ep, "window": run.name} for ep in metrics["per_episode"]]
+    diff = np.array([ep["speed_vs_human_mps"] for ep in episodes])
+    gaps = [ep["min_distance_m"] for ep in episodes if np.isfinite(ep["min_distance_m"])]
+    human_gaps = [ep["human"]["min_distance_m"] for ep in episodes if np.isfinite(ep["human"]["min_distance_m"])]
+    return {
+        "windows": len(runs),
+        "episodes": len(episodes),
+        "collisions": int(sum(ep["collided"] for ep in episodes)),
+        "at_fault_collisions": int(sum(ep["at_fault_collision"] for ep in episodes)),
+        "at_fault_episodes": [(ep["window"], ep["seed"]) for ep in episodes if ep["at_fault_collision"]],
+        "off_road": int(sum(ep["off_road"] for ep in episodes)),
+        "mean_speed_mps": float(np.mean([ep["mean_speed_mps"] for ep in episodes])),
+        "human_mean_speed_mps": float(np.mean([ep["human"]["mean_speed_mps"] for ep in episodes])),
+        "speed_vs_human_mps": {"mean": float(diff.mean()), "se": float(diff.std(ddof=1) / np.sqrt(len(diff))),
+                               "faster": int(np.sum(diff > 0))},
+        "min_distance_m": float(min(gaps)),
+        "median_min_distance_m": float(np.median(gaps)),
+        "human_min_distance_m": float(min(human_gaps)),
+        "human_median_min_distance_m": float(np.median(human_gaps)),
+        "fallback_steps": int(sum(ep["fallbacks"] for ep in episodes)),
+        "emergency_steps": int(sum(ep["emergency_steps"] for ep in episodes)),
+        "steps": int(sum(ep["steps"] for ep in episodes)),
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=pathlib.Path, required=True, help="directory of CommonRoad windows")
+    ap.add_argument("--agent", required=True, help="as tendency evaluate --agent")
+    ap.add_argument("--tendency", default=None, help="as tendency evaluate --tendency")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=pathlib.Path, required=True)
+    args = ap.parse_args(argv)
+    files = window_files(args.data)
+    if not files:
+        print(f"replay_windows: no {' or '.join(SUFFIXES)} files in '{args.data}'", file=sys.stderr)
+        return 2
+    args.out.mkdir(parents=True, exist_ok=True)
+    runs = []
+    for path in files:
+        run = args.out / window_name(path)
+        if not (run / "metrics.json").exists():
+            if run.exists():  # an interrupted window: start it again
+                import shutil
+
+                shutil.rmtree(run)
+            extra = ["--tendency", args.tendency] if args.tendency is not None else []
+            code = tendency_main(["evaluate", "--agent", args.agent, *extra, "--scenario", "commonroad",
+                                  "--scenario-file", str(path), "--seed", str(args.seed), "--out", str(run)])
+            if code:
+                return code
+        runs.append(run)
+    summary = summarise(runs)
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
+    d = summary["speed_vs_human_mps"]
+    print(f"{args.agent}: {summary['episodes']} episodes in {summary['windows']} windows; collisions "
+          f"{summary['collisions']} (at fault {summary['at_fault_collisions']}), off road {summary['off_road']}; "
+          f"speed {summary['mean_speed_mps']:.2f} m/s vs human {summary['human_mean_speed_mps']:.2f} "
+          f"({d['mean']:+.2f} ± {d['se']:.2f}, faster in {d['faster']}); min gap {summary['min_distance_m']:.2f} m "
+          f"(human {summary['human_min_distance_m']:.2f} m); fallback steps {summary['fallback_steps']} of "
+          f"{summary['steps']}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,323 @@
+"""CommonRoad replay: the reader (Frenet frame, lanes, sizes), the replay simulator, the at-fault rule on
+recorded traffic, the CLI, and the 3-lane window of the learned tendency on wider roads.
+
+Most tests use small scenario files written here (tests/commonroad_files.py); the NGSIM US-101 windows are
+used when ``../shared/data/ngsim-us101`` exists beside the repository (skipped otherwise).
+"""
+from __future__ import annotations
+
+import json
+import pathlib
+import warnings
+
+import gymnasium
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from commonroad_files import Road, Vehicle, constant_speed, write_scenario
+from tendency.agents.lane_window import LaneWindowTendency, window_scene, window_start
+from tendency.cli import main
+from tendency.errors import ConfigError
+from tendency.perception.scene import LaneMap
+from tendency.planning.weights import lane_coordinate
+from tendency.scenarios import make_scenario
+from tendency.scenarios.commonroad import load_recording
+
+pytest.importorskip("commonroad", reason="the CommonRoad reader needs commonroad-io (tendency[commonroad])")
+
+NGSIM = pathlib.Path(__file__).resolve().parents[1].parent / "shared" / "data" / "ngsim-us101"
+needs_ngsim = pytest.mark.skipif(not NGSIM.is_dir(), reason=f"NGSIM US-101 windows not found at {NGSIM}")
+ROAD = Road()
+STEPS = 31  # recorded steps (3 s at 0.1 s)
+TOL = 2e-5  # [m] the files hold 6 decimals
+
+
+def _vehicles() -> list[Vehicle]:
+    return [
+        constant_speed(10, 20.0, 3.4, 12.0, STEPS, length=4.5, width=1.8),  # lane 1: tracked
+        constant_speed(11, 45.0, 0.0, 10.0, STEPS, length=12.0, width=2.5),  # lane 0, a truck: tracked
+        constant_speed(12, 60.0, 7.2, 14.0, STEPS - 5, first_step=5),  # enters late: not tracked
+        constant_speed(13, 5.0, 7.2, 14.0, STEPS, length=4.0, width=1.7),  # lane 2: tracked
+    ]
+
+
+@pytest.fixture(scope="module")
+def scenario_file(tmp_path_factory) -> pathlib.Path:
+    return write_scenario(tmp_path_factory.mktemp("cr") / "DEU_Test-1_1_T-1.xml.gz", ROAD, _vehicles())
+
+
+def _env(path, **overrides):
+    return make_scenario("commonroad", scenario_file=str(path), **overrides)
+
+
+# --- reader ---------------------------------------------------------------------------------------
+def test_load__lanes_with_their_widths_in_the_road_frame(scenario_file):
+    rec = load_recording(scenario_file)
+    lanes = rec.lane_map
+    assert lanes.n_lanes == 3  # the on-ramp at an angle is no lane; successor lanelets join their lane
+    np.testing.assert_allclose(lanes.widths, ROAD.widths, atol=TOL)
+    np.testing.assert_allclose(lanes.boundaries, ROAD.boundaries(), atol=TOL)
+    np.testing.assert_allclose(lanes.centres, [0.0, 3.4, 7.2], atol=TOL)
+    assert lanes.route_length == pytest.approx(ROAD.length, abs=1e-3)
+    assert lanes.lane_of(3.4) == 1 and lanes.lane_of(5.39) == 2 and lanes.lane_of(-9.0) == 0
+
+
+def test_load__vehicle_sizes_states_and_tracked_order(scenario_file):
+    rec = load_recording(scenario_file)
+    assert rec.ids.tolist() == [10, 11, 12, 13] and rec.n_steps == STEPS and rec.dt == pytest.approx(0.1)
+    np.testing.assert_allclose(rec.sizes, [[4.5, 1.8], [12.0, 2.5], [4.5, 1.8], [4.0, 1.7]])
+    assert rec.tracked.tolist() == [0, 1, 3]  # vehicle 12 is recorded from step 5 only
+    for i, v in enumerate(_vehicles()):
+        steps = v.first_step + np.arange(len(v.s))
+        np.testing.assert_allclose(rec.states[i, steps, 0], v.s, atol=TOL)
+        np.testing.assert_allclose(rec.states[i, steps, 1], v.d, atol=TOL)
+        np.testing.assert_allclose(rec.states[i, steps, 2], 0.0, atol=1e-6)
+        np.testing.assert_allclose(rec.states[i, steps, 3], v.speed)
+    assert np.isnan(rec.states[2, :5]).all()
+    speeds = np.concatenate([v.speed for v in _vehicles()])
+    assert rec.desired_speed == pytest.approx(round(float(np.percentile(speeds, 85)), 1))
+
+
+def test_load__plain_xml_reads_the_same(tmp_path, scenario_file):
+    plain = write_scenario(tmp_path / "DEU_Test-1_1_T-1.xml", ROAD, _vehicles())
+    a, b = load_recording(scenario_file), load_recording(plain)
+    np.testing.assert_array_equal(a.states, b.states)
+    assert a.lane_map == b.lane_map
+
+
+@pytest.mark.parametrize("name,content,needle", [
+    ("w.txt", b"", "allowed: .xml, .xml.gz"),
+    ("w.xml", b"<notcommonroad/>", "cannot read"),
+    ("w.xml", b"not xml at all", "cannot read"),
+])
+def test_load__bad_files_are_one_line_config_errors(tmp_path, name, content, needle):
+    path = tmp_path / name
+    path.write_bytes(content)
+    with pytest.raises(ConfigError, match=needle) as err:
+        load_recording(path)
+    assert "\n" not in str(err.value)
+
+
+# --- the replay env -------------------------------------------------------------------------------
+def test_config__road_and_episode_come_from_the_file(scenario_file):
+    c = _env(scenario_file).unwrapped.config
+    assert (c.simulator, c.n_lanes, c.n_traffic) == ("replay", 3, 0)
+    np.testing.assert_allclose(c.lane_widths, ROAD.widths, atol=TOL)
+    assert c.duration_s == pytest.approx((STEPS - 1) * 0.1) and c.ego_desired_speed == 14.0
+    assert _env(scenario_file, duration_s=1.0).unwrapped.config.duration_s == 1.0  # a shorter limit stays
+
+
+def test_replay__ego_starts_as_the_replaced_vehicle_and_the_others_follow_their_recording(scenario_file):
+    env = _env(scenario_file)
+    rec = load_recording(scenario_file)
+    env.reset(seed=0, options={"ego_vehicle": 1})  # the truck, id 11
+    base = env.unwrapped
+    np.testing.assert_allclose(base.scene.ego, rec.states[1, 0])
+    steps = 0
+    while True:
+        k = steps
+        scene = base.scene
+        present = [i for i in range(4) if i != 1 and rec.present[i, k]]
+        assert scene.traffic_ids.tolist() == rec.ids[present].tolist()
+        np.testing.assert_array_equal(scene.traffic, rec.states[present, k])
+        np.testing.assert_array_equal(scene.traffic_size, rec.sizes[present])
+        _, _, terminated, truncated, info = env.step(np.array([10.0, 0.0], dtype=np.float32))
+        steps += 1
+        if terminated or truncated:
+            break
+    assert truncated and steps == STEPS - 1 and info["completed"]
+    assert 12 in scene.traffic_ids  # the late vehicle appeared
+
+
+def test_replay__same_seed_same_episode_and_check_env(scenario_file):
+    env = _env(scenario_file)
+    runs = []
+    for _ in range(2):
+        obs, _ = env.reset(seed=5)
+        out = [obs]
+        for _ in range(10):
+            out.append(env.step(np.array([12.0, 0.01], dtype=np.float32))[0])
+        runs.append(np.array(out))
+    np.testing.assert_array_equal(runs[0], runs[1])
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the action box is in physical units on purpose
+        check_env(gymnasium.make("tendency/CommonRoadReplay-v0", scenario_file=str(scenario_file)).unwrapped)
+
+
+def test_replay__bad_ego_vehicle_option(scenario_file):
+    with pytest.raises(ConfigError, match="ego_vehicle"):
+        _env(scenario_file).reset(seed=0, options={"ego_vehicle": 3})
+
+
+# --- at-fault rule on recorded traffic ------------------------------------------------------------
+def _drive(tmp_path, vehicles, *, ego_vehicle=0, action=(10.0, 0.0), steps=None):
+    path = write_scenario(tmp_path / "DEU_Fault-1_1_T-1.xml", ROAD, vehicles)
+    env = _env(path)
+    env.reset(seed=0, options={"ego_vehicle": ego_vehicle})
+    infos = []
+    for _ in range(steps or 10_000):
+        _, _, terminated, truncated, info = env.step(np.array(action, dtype=np.float32))
+        infos.append(info)
+        if terminated or truncated:
+            break
+    return infos
+
+
+def test_at_fault__rear_ended_by_a_non_reactive_follower_after_holding_the_lane(tmp_path):
+    # ego (vehicle 1) holds lane 1 at 10 m/s; the recorded follower drives through it at 15 m/s: contact at
+    # ~3 s, after the ego has held its lane for the 2 s the rule asks.
+    infos = _drive(tmp_path, [constant_speed(1, 40.0, 3.4, 10.0, 60), constant_speed(2, 20.0, 3.4, 15.0, 60)])
+    hit = next(i for i in infos if i["collided"])
+    assert hit["time"] > 2.0 and not hit["at_fault_collision"]
+
+
+def test_at_fault__rear_ended_before_holding_the_lane_counts(tmp_path):
+    # the same contact within the first 2 s: the ego may just have cut in (the recording does not say), so it
+    # is counted against it
+    infos = _drive(tmp_path, [constant_speed(1, 30.0, 3.4, 10.0, 60), constant_speed(2, 20.0, 3.4, 15.0, 60)])
+    hit = next(i for i in infos if i["collided"])
+    assert hit["time"] < 2.0 and hit["at_fault_collision"]
+
+
+def test_at_fault__driving_into_the_recorded_leader(tmp_path):
+    infos = _drive(tmp_path, [constant_speed(1, 20.0, 3.4, 15.0, 60), constant_speed(2, 40.0, 3.4, 5.0, 60)],
+                   action=(15.0, 0.0))
+    hit = next(i for i in infos if i["collided"])
+    assert hit["at_fault_collision"]
+
+
+# --- the command line -----------------------------------------------------------------------------
+def test_evaluate__replay_run_pairs_every_tracked_vehicle_with_its_human(tmp_path, scenario_file, capsys):
+    out = tmp_path / "run"
+    assert main(["evaluate", "--agent", "mpc", "--scenario", "commonroad", "--scenario-file", str(scenario_file),
+                 "--seed", "0", "--duration", "1.5", "--out", str(out)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["episodes"] == 3 and metrics["at_fault_collision_rate"] == 0.0
+    assert set(metrics["human"]) == {"mean_speed_mps", "min_distance_m", "distance_m"}
+    # the humans drive at constant speed: ego 10 (truck), 12, 14 m/s
+    assert metrics["human"]["mean_speed_mps"] == pytest.approx(12.0)
+    ep = metrics["per_episode"]
+    assert [e["human"]["mean_speed_mps"] for e in ep] == pytest.approx([12.0, 10.0, 14.0])
+    diff = [e["mean_speed_mps"] - e["human"]["mean_speed_mps"] for e in ep]
+    assert metrics["speed_vs_human_mps"]["mean"] == pytest.approx(np.mean(diff))
+    assert metrics["speed_vs_human_mps"]["se"] == pytest.approx(np.std(diff, ddof=1) / np.sqrt(3))
+    import yaml
+
+    config = yaml.safe_load((out / "config.yaml").read_text())
+    assert config["replaced_vehicles"] == [10, 11, 13]
+    assert config["scenario_config"]["scenario_file"] == str(scenario_file)
+    assert "speed vs human" in capsys.readouterr().out
+
+
+def test_evaluate__episodes_cap_the_tracked_vehicles(tmp_path, scenario_file, capsys):
+    out = tmp_path / "run"
+    assert main(["evaluate", "--agent", "mpc", "--scenario", "commonroad", "--scenario-file", str(scenario_file),
+                 "--seed", "0", "--duration", "0.5", "--episodes", "2", "--out", str(out)]) == 0
+    assert json.loads((out / "metrics.json").read_text())["episodes"] == 2
+
+
+def test_evaluate__duration_longer_than_the_window_is_refused(tmp_path, scenario_file, capsys):
+    assert main(["evaluate", "--agent", "mpc", "--scenario", "commonroad", "--scenario-file", str(scenario_file),
+                 "--seed", "0", "--duration", "10", "--out", str(tmp_path / "run")]) == 2
+    assert "longer than the recorded window" in capsys.readouterr().err
+
+
+def test_train__refuses_a_replay(tmp_path, capsys):
+    assert main(["train", "--scenario", "commonroad", "--out", str(tmp_path / "t")]) == 2
+    assert "recorded traffic does not react" in capsys.readouterr().err
+
+
+# --- the learned tendency on wider roads ----------------------------------------------------------
+def test_window_start__centred_and_kept_inside_the_road():
+    assert [window_start(j, 6, 3) for j in range(6)] == [0, 0, 1, 2, 3, 3]
+    assert window_start(1, 3, 3) == 0
+
+
+class _Constant:
+    """Inner tendency source that records the scene it was shown."""
+
+    planner = None
+
+    def __init__(self, value):
+        self.value, self.seen = value, None
+
+    def __call__(self, scene, impact, lane_targets):
+        self.seen = scene
+        return self.value
+
+
+def test_lane_window__translates_the_window_tendency_to_the_road(planner):
+    from conftest import make_scene
+
+    lanes = LaneMap.from_widths([3.8, 3.6, 3.3, 3.3, 3.4, 3.5], right_edge=-1.9, route_length=500.0)
+    ego_d = float(lanes.centres[0])
+    scene = make_scene([0.0, ego_d, 0.0, 10.0], [[30.0, float(lanes.centres[1]), 0.0, 8.0]], lane_map=lanes)
+    inner = _Constant(1.0)  # "go left" within the window
+    source = LaneWindowTendency(inner, window=3)
+    source.planner = planner
+    assert inner.planner is planner
+    eps = source(scene, planner.select(scene), None)
+    assert lane_coordinate(eps, 6) == pytest.approx(2.0)  # window lanes 0-2: its leftmost is lane 2
+    assert inner.seen.lane_map.n_lanes == 3
+    np.testing.assert_allclose(inner.seen.lane_map.centres, lanes.centres[:3])
+    inner.value = 0.0  # "keep the middle of the window" = keep the own lane in the road's middle
+    scene = make_scene([0.0, float(lanes.centres[3]), 0.0, 10.0], lane_map=lanes)
+    assert lane_coordinate(source(scene, planner.select(scene), None), 6) == pytest.approx(3.0)
+
+
+def test_window_scene__uniform_road_keeps_its_floats():
+    from conftest import make_scene
+
+    sub = window_scene(make_scene([0.0, 3.5, 0.0, 5.0], lane_map=LaneMap(n_lanes=5)), 1, 3).lane_map
+    assert sub.lane_widths is None and sub.right_edge == 1.75 and sub.lane_width == 3.5
+
+
+def test_learned_tendency_on_a_replay__drives_through_the_window(scenario_file):
+    from tendency.evaluation.agents import AgentFlags, evaluation_agent
+
+    setup = evaluation_agent(AgentFlags(agent="tendency"), scenario="commonroad",
+                             scenario_settings={"scenario_file": str(scenario_file)})
+    assert isinstance(setup.learned.source, LaneWindowTendency) or setup.scenario_config.n_lanes == 3
+    env = make_scenario("commonroad", config=setup.scenario_config)
+    env.reset(seed=0, options={"ego_vehicle": 0})
+    setup.agent.reset()
+    decision = setup.agent.act(env.unwrapped.scene)
+    assert np.all(np.isfinite(decision.control)) and -1.0 <= decision.tendency <= 1.0
+
+
+# --- the NGSIM US-101 windows ---------------------------------------------------------------------
+@needs_ngsim
+def test_ngsim__every_window_reads_with_5_or_6_lanes_of_real_widths():
+    files = sorted(NGSIM.glob("*.xml.gz"))
+    assert len(files) == 19
+    tracked = 0
+    for path in files:
+        rec = load_recording(path)
+        assert rec.lane_map.n_lanes in (5, 6), path.name
+        assert np.all((rec.lane_map.widths > 3.1) & (rec.lane_map.widths < 4.0)), path.name
+        assert np.all((rec.sizes[:, 0] > 2.5) & (rec.sizes[:, 1] > 1.0)), path.name
+        assert 3.0 <= rec.duration_s <= 17.0 and rec.tracked.size >= 2
+        # every tracked vehicle stays on the road map (within its edges, allowing half a car width)
+        d = rec.states[rec.tracked, :, 1]
+        assert np.all(d > rec.lane_map.right_edge - 1.5) and np.all(d < rec.lane_map.left_edge + 1.5), path.name
+        tracked += rec.tracked.size
+    assert tracked == 260
+
+
+@needs_ngsim
+def test_ngsim__replayed_traffic_equals_the_recording():
+    path = NGSIM / "USA_US101-29_1_T-1.xml.gz"
+    rec = load_recording(path)
+    env = _env(path)
+    env.reset(seed=0, options={"ego_vehicle": 0})
+    ego_row = rec.tracked[0]
+    base = env.unwrapped
+    for k in range(rec.n_steps - 1):
+        rows = [i for i in range(len(rec.ids)) if i != ego_row and rec.present[i, k]]
+        np.testing.assert_array_equal(base.scene.traffic, rec.states[rows, k])
+        np.testing.assert_array_equal(base.scene.traffic_size, rec.sizes[rows])
+        _, _, terminated, truncated, _ = env.step(np.array([rec.states[ego_row, k, 3], 0.0], dtype=np.float32))
+        if terminated or truncated:
+            break
+    assert k == rec.n_steps - 2
