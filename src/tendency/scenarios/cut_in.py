@@ -1,0 +1,47 @@
+"""The scripted cut-in's decisions, backend-free: when it cuts in, into which lane, at what speed.
+
+The cut-in scenario's scripted vehicle shadows the ego in the next lane ``cut_in_gap_m`` ahead of it (bumper to
+bumper), then at ``cut_in_time_s`` changes into the ego's lane and settles at ``cut_in_speed_ratio`` times its
+speed at that moment, without further lane changes. It never merges into a car: while the target lane is
+occupied alongside it holds its speed and waits. Each backend applies these decisions with its own vehicle
+model (highway-env: :class:`~tendency.scenarios.highway.CutInVehicle`; SUMO: speed commands and a lane change).
+"""
+from __future__ import annotations
+
+from tendency.scenarios.config import ScenarioConfig
+
+CUT_IN_GAP_GAIN = 0.5  # [1/s] speed correction per metre of gap error while it shadows the ego
+SIDE_CLEARANCE = 1.0  # [m] bumper gap a side lane needs, fore and aft, before a vehicle merges into it
+
+
+def cut_in_due(time: float, config: ScenarioConfig) -> bool:
+    """Whether the cut-in is due at episode time ``time`` [s]."""
+    return time >= float(config.cut_in_time_s) - 1e-9
+
+
+def cut_in_lane(own_lane: int, ego_lane: int, config: ScenarioConfig) -> int:
+    """The lane it cuts into: the ego's, if the ego is in a neighbouring lane; else the ego's start lane."""
+    return ego_lane if abs(ego_lane - own_lane) == 1 else config.ego_start_lane
+
+
+def lane_clear_alongside(own_s: float, own_length: float, neighbours_s: list[float]) -> bool:
+    """Whether no vehicle of the target lane (``neighbours_s``: the centres' s of its nearest front and rear
+    vehicles) is alongside: each at least a car length plus ``SIDE_CLEARANCE`` away."""
+    clear = own_length + SIDE_CLEARANCE
+    return all(abs(s - own_s) >= clear for s in neighbours_s)
+
+
+def shadow_speed(ego_speed: float, gap: float, config: ScenarioConfig) -> float:
+    """[m/s] the speed that closes the bumper gap error to ``cut_in_gap_m`` while shadowing the ego: slower
+    than the ego when too far ahead of it, faster when too close (the error decays as ``exp(-gain t)``).
+
+    (The highway-env backend's ``CutInVehicle`` has its own law, ``ego_speed + gain * (gap - cut_in_gap_m)``
+    with the ego's acceleration fed forward: it starts at zero error and holds it over the 5.6 s of the
+    scenario, but an error grows there as ``exp(+gain t)``; it is kept as it is so that its episodes stay
+    the same.)"""
+    return max(ego_speed - CUT_IN_GAP_GAIN * (gap - config.cut_in_gap_m), 0.0)
+
+
+def settled_speed(speed: float, config: ScenarioConfig) -> float:
+    """[m/s] the desired speed after the cut-in."""
+    return config.cut_in_speed_ratio * max(speed, 0.0)

@@ -1,0 +1,315 @@
+"""The SUMO backend: SUMO's own car-following (Krauss) and lane-change (LC2013) models drive the traffic.
+
+Run in-process through libsumo (the ``tendency[sumo]`` extra: ``eclipse-sumo`` and ``libsumo``); nothing to
+set up. :class:`SumoSimulator` writes the road once (a straight edge of ``n_lanes`` lanes of ``lane_width``,
+built by SUMO's ``netconvert`` into a temporary directory), and each ``reset`` starts a fresh SUMO simulation
+seeded from the episode's generator (``--seed`` of SUMO: its driver imperfection ``sigma`` and its lane-change
+decisions are random), places the traffic with :mod:`tendency.scenarios.placement` (the same initial traffic
+as the highway-env backend for the same seed) and inserts the ego as a SUMO vehicle.
+
+The ego is not driven by SUMO: its plant is :class:`~tendency.scenarios.ego.EgoPlant`, the highway-env
+backend's, and each step moves the SUMO ego to the plant's pose (``vehicle.moveToXY``) with its speed
+(``setPreviousSpeed``), so SUMO's traffic sees and reacts to it. Collisions and road departures are judged by
+:class:`~tendency.scenarios.env.DrivingEnv` with exact boxes, as on every backend; SUMO only warns about its
+own (``--collision.action warn``; collisions among traffic count in ``traffic_crashes``).
+
+Frames: the edge runs along SUMO's +x from ``x_start`` (coordinates not normalised), so ``s = x`` of a
+vehicle's centre; SUMO's ``y`` points left of the driving direction, ``d = y - y(lane 0's centre)``. SUMO
+reports a vehicle's front bumper and its angle in degrees clockwise from north: ``heading = radians(90 -
+angle)``. Lane changes take ``LANE_CHANGE_DURATION_S`` (SUMO's ``--lanechange.duration``, continuous lateral
+motion), the scripted cut-in's too. libsumo runs one simulation per process: a second SUMO env in the same
+process takes it over at its ``reset`` (the first one must not step afterwards).
+"""
+from __future__ import annotations
+
+import math
+import os
+import shutil
+import subprocess
+import tempfile
+from typing import Any
+
+import numpy as np
+
+from tendency.errors import ConfigError
+from tendency.scenarios import cut_in
+from tendency.scenarios.config import ScenarioConfig
+from tendency.scenarios.ego import EgoPlant
+from tendency.scenarios.placement import CUT_IN_FREE_GAP, FixedVehicle, free_slot, spawn_traffic
+from tendency.scenarios.simulator import uniform_lane_map
+
+EDGE = "road"
+EGO = "ego"
+LANE_CHANGE_DURATION_S = 2.0  # [s] SUMO --lanechange.duration: a lane change moves sideways over this time
+_SPEED_LIMIT = 40.0  # [m/s] the edge's speed limit: above every desired speed
+_owner: SumoSimulator | None = None  # the simulator whose simulation libsumo runs now
+
+
+def _libsumo():
+    """libsumo, with SUMO_HOME pointing at the eclipse-sumo wheel's data (its XML schemas and type maps)."""
+    try:
+        import sumo
+    except ImportError:
+        raise ConfigError("--simulator sumo: needs eclipse-sumo and libsumo; install tendency[sumo]") from None
+    os.environ.setdefault("SUMO_HOME", sumo.SUMO_HOME)
+    try:
+        import libsumo
+    except ImportError:
+        raise ConfigError("--simulator sumo: needs libsumo; install tendency[sumo]") from None
+    return libsumo
+
+
+def _binary(name: str) -> str:
+    import sumo
+
+    path = os.path.join(sumo.SUMO_HOME, "bin", name)
+    if not os.path.isfile(path):
+        raise ConfigError(f"--simulator sumo: the eclipse-sumo wheel has no {name} ({path})")
+    return path
+
+
+class SumoSimulator:
+    """A SUMO world for one :class:`ScenarioConfig` (no static obstacles), seen in Frenet coordinates.
+
+    Traffic rows are ordered by id: the scripted cut-in vehicle first (if any), then spawn order.
+    """
+
+    def __init__(self, config: ScenarioConfig) -> None:
+        if config.obstacle_rows:
+            raise ConfigError("--simulator sumo: static obstacles are not supported; use --simulator highway")
+        self.config = config
+        self.lane_map = uniform_lane_map(config)
+        self.x_start = -(config.traffic_behind_m + config.recycle_behind_m + 500.0)
+        self.x_end = config.route_length + config.recycle_ahead_m + _SPEED_LIMIT * config.duration_s + 500.0
+        self.traffic_ids = np.zeros(0, dtype=int)
+        self.traffic_static = np.zeros(0, dtype=bool)
+        self.traffic_crashes = 0
+        self._sumo = _libsumo()
+        self._dir = tempfile.mkdtemp(prefix="tendency-sumo-")
+        self._net = self._write_network()
+        self._running = False
+        self._ego: EgoPlant | None = None
+        self._rng: np.random.Generator | None = None
+        self._steps = 0
+        self._lane0_y = 0.0
+        self._cut_in: str | None = None  # SUMO id of the scripted vehicle
+        self._cut_in_done = False
+        self._crashed: set[str] = set()
+
+    # --- the road ----------------------------------------------------------------------------------
+    def _write_network(self) -> str:
+        c = self.config
+        nodes, edges, net = (os.path.join(self._dir, f) for f in ("road.nod.xml", "road.edg.xml", "road.net.xml"))
+        with open(nodes, "w") as fh:
+            fh.write(f'<nodes><node id="start" x="{self.x_start}" y="0"/><node id="end" x="{self.x_end}" y="0"/>'
+                     "</nodes>\n")
+        with open(edges, "w") as fh:
+            fh.write(f'<edges><edge id="{EDGE}" from="start" to="end" numLanes="{c.n_lanes}" width="{c.lane_width}" '
+                     f'speed="{_SPEED_LIMIT}"/></edges>\n')
+        done = subprocess.run([_binary("netconvert"), "--node-files", nodes, "--edge-files", edges, "-o", net,
+                               "--offset.disable-normalization", "true", "--no-turnarounds", "true",
+                               "--no-warnings", "true"], capture_output=True, text=True)
+        if done.returncode != 0:
+            raise ConfigError(f"--simulator sumo: netconvert failed ({done.stderr.strip().splitlines()[-1:]})")
+        return net
+
+    # --- episode -----------------------------------------------------------------------------------
+    def reset(self, rng: np.random.Generator, options: dict[str, Any] | None = None) -> None:
+        """A new SUMO simulation: seed, traffic and ego from ``rng`` (``options`` are not used by this backend)."""
+        global _owner
+        c, traci = self.config, self._sumo
+        self._rng = rng
+        sumo_seed = int(rng.integers(2**31 - 1))  # SUMO's own randomness (driver imperfection, lane changes)
+        if _owner is not None and _owner._running:
+            _owner._stop()
+        step = 1.0 / c.sim_frequency
+        traci.start(["sumo", "-n", self._net, "--step-length", f"{step}", "--seed", str(sumo_seed),
+                     "--no-step-log", "true", "--no-warnings", "true", "--collision.action", "warn",
+                     "--collision.check-junctions", "false", "--time-to-teleport", "-1",
+                     "--lanechange.duration", f"{LANE_CHANGE_DURATION_S}", "--default.speeddev", "0",
+                     "--random", "false"])
+        _owner, self._running = self, True
+        self._lane0_y = float(np.mean([p[1] for p in traci.lane.getShape(f"{EDGE}_0")]))
+        traci.route.add("route", [EDGE])
+        length, width = c.vehicle.length, c.vehicle.width
+        for type_id in ("traffic", "ego"):
+            traci.vehicletype.copy("DEFAULT_VEHTYPE", type_id)
+            traci.vehicletype.setLength(type_id, length)
+            traci.vehicletype.setWidth(type_id, width)
+            traci.vehicletype.setMaxSpeed(type_id, _SPEED_LIMIT)
+        fixed = [FixedVehicle(c.ego_start_lane, 0.0, c.ego_initial_speed, c.ego_free_gap_m)]
+        if c.cut_in_time_s is not None:
+            fixed.append(FixedVehicle(c.cut_in_lane, length + c.cut_in_gap_m, c.ego_initial_speed, CUT_IN_FREE_GAP))
+        placed: list[tuple[int, float, float]] = []
+        self._cut_in, self._cut_in_done = None, False
+        if c.cut_in_time_s is not None:
+            placed.append((c.cut_in_lane, fixed[1].s, fixed[1].speed))
+        placed += spawn_traffic(rng, c, fixed)
+        ids = []
+        for uid, (lane, s, v) in enumerate(placed):
+            vid = f"t{uid}"
+            self._insert(vid, "traffic", lane, s, v)
+            traci.vehicle.setMaxSpeed(vid, v)  # its desired speed
+            ids.append(uid)
+        if c.cut_in_time_s is not None:
+            self._cut_in = "t0"
+            traci.vehicle.setLaneChangeMode(self._cut_in, 0)  # lane changes only when the script says so
+            traci.vehicle.setMaxSpeed(self._cut_in, _SPEED_LIMIT)
+        self._insert(EGO, "ego", c.ego_start_lane, 0.0, c.ego_initial_speed)
+        traci.vehicle.setSpeedMode(EGO, 0)
+        traci.vehicle.setLaneChangeMode(EGO, 0)
+        self._ego = EgoPlant(c, np.array([0.0, c.ego_start_lane * c.lane_width, 0.0, c.ego_initial_speed]))
+        traci.simulationStep()  # insert everyone where placed (moveTo below pins them)
+        missing = set(f"t{u}" for u in ids) - set(traci.vehicle.getIDList())
+        if missing:
+            raise RuntimeError(f"SUMO did not insert {sorted(missing)}")
+        self.traffic_ids = np.array(ids, dtype=int)
+        self.traffic_static = np.zeros(len(ids), dtype=bool)
+        self._sumo_ids = [f"t{u}" for u in ids]
+        self.traffic_crashes, self._crashed, self._steps = 0, set(), 0
+
+    def _insert(self, vid: str, type_id: str, lane: int, s: float, speed: float) -> None:
+        """Insert a vehicle with its centre at ``s`` in ``lane`` (SUMO positions the front bumper)."""
+        front = s + 0.5 * self.config.vehicle.length - self.x_start
+        self._sumo.vehicle.add(vid, "route", typeID=type_id, depart="now", departLane=str(lane),
+                               departPos=f"{front:.6f}", departSpeed=f"{speed:.6f}")
+
+    @property
+    def time(self) -> float:
+        return self._steps / self.config.sim_frequency
+
+    def apply_control(self, v_command: float, delta_f: float) -> None:
+        self._ego.apply_control(v_command, delta_f)
+
+    def apply_plant_input(self, accel: float, steering: float) -> tuple[float, float]:
+        return self._ego.apply_plant_input(accel, steering)
+
+    def advance(self) -> None:
+        """One policy step: the ego's plant, the ego's SUMO twin moved to it, the cut-in script, SUMO's steps,
+        then recycling of far-away traffic."""
+        if _owner is not self or not self._running:
+            raise RuntimeError("this SUMO simulation was closed or taken over by another env; call reset()")
+        traci, c = self._sumo, self.config
+        self._ego.advance()
+        s, d, heading, speed = self._ego.state()
+        half = 0.5 * c.vehicle.length
+        x, y = s + half * math.cos(heading), self._lane0_y + d + half * math.sin(heading)
+        lane = int(self.lane_map.lane_of(d))
+        traci.vehicle.moveToXY(EGO, EDGE, lane, x, y, 90.0 - math.degrees(heading), keepRoute=2)
+        traci.vehicle.setPreviousSpeed(EGO, max(float(speed), 0.0))
+        if self._cut_in is not None and not self._cut_in_done:
+            self._script_cut_in(s, speed)
+        for _ in range(c.substeps):
+            traci.simulationStep()
+            self._steps += 1
+            for collision in traci.simulation.getCollisions():
+                for vid in (collision.collider, collision.victim):
+                    if vid != EGO and EGO not in (collision.collider, collision.victim) and vid not in self._crashed:
+                        self._crashed.add(vid)
+                        self.traffic_crashes += 1
+        if c.recycle:
+            self._recycle()
+
+    def close(self) -> None:
+        """Stop the SUMO simulation and remove the network files."""
+        self._stop()
+        shutil.rmtree(self._dir, ignore_errors=True)
+
+    def _stop(self) -> None:
+        global _owner
+        if self._running and _owner is self:
+            self._sumo.close()
+            _owner = None
+        self._running = False
+
+    def __del__(self) -> None:  # a forgotten env must not leave SUMO running or files behind
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - interpreter shutdown: nothing left to report to
+            pass
+
+    # --- states ------------------------------------------------------------------------------------
+    def ego_state(self) -> np.ndarray:
+        return self._ego.state()
+
+    def traffic_states(self) -> np.ndarray:
+        if not self._sumo_ids:
+            return np.zeros((0, 4))
+        return np.array([self._state(vid) for vid in self._sumo_ids])
+
+    def traffic_sizes(self) -> np.ndarray:
+        if not self._sumo_ids:
+            return np.zeros((0, 2))
+        veh = self._sumo.vehicle
+        return np.array([[veh.getLength(vid), veh.getWidth(vid)] for vid in self._sumo_ids], dtype=float)
+
+    def _state(self, vid: str) -> list[float]:
+        veh = self._sumo.vehicle
+        x, y = veh.getPosition(vid)
+        heading = math.radians(90.0 - veh.getAngle(vid))
+        half = 0.5 * veh.getLength(vid)
+        heading = (heading + math.pi) % (2.0 * math.pi) - math.pi
+        return [x - half * math.cos(heading), y - self._lane0_y - half * math.sin(heading), heading, veh.getSpeed(vid)]
+
+    # --- internals ---------------------------------------------------------------------------------
+    def _script_cut_in(self, ego_s: float, ego_speed: float) -> None:
+        """The cut-in's decisions (:mod:`tendency.scenarios.cut_in`) as SUMO speed and lane commands."""
+        c, veh, vid = self.config, self._sumo.vehicle, self._cut_in
+        s, d, _, speed = self._state(vid)
+        own_lane = int(self.lane_map.lane_of(d))
+        ego_lane = int(self.lane_map.lane_of(self._ego.state()[1]))
+        due = cut_in.cut_in_due(self.time, c)
+        if not due:  # shadow the ego cut_in_gap_m ahead; SUMO keeps it safe behind its own leader
+            gap = s - ego_s - c.vehicle.length
+            veh.setSpeed(vid, cut_in.shadow_speed(ego_speed, gap, c))
+            return
+        target = cut_in.cut_in_lane(own_lane, ego_lane, c)
+        states = self.traffic_states()
+        others = [states[i, 0] for i, other in enumerate(self._sumo_ids) if other != vid
+                  and self.lane_map.lane_of(states[i, 1]) == target]
+        ego = self._ego.state()
+        if self.lane_map.lane_of(ego[1]) == target:
+            others.append(float(ego[0]))
+        ahead = [x for x in others if x >= s]
+        behind = [x for x in others if x < s]
+        nearest = ([min(ahead)] if ahead else []) + ([max(behind)] if behind else [])
+        if not cut_in.lane_clear_alongside(s, c.vehicle.length, nearest):
+            veh.setSpeed(vid, speed)  # hold its speed until the lane is clear
+            return
+        veh.setSpeed(vid, -1)  # back to SUMO's car following, at the settled desired speed
+        veh.setMaxSpeed(vid, max(cut_in.settled_speed(speed, c), 0.1))
+        veh.changeLane(vid, target, c.duration_s)
+        self._cut_in_done = True
+
+    def _recycle(self) -> None:
+        """Move traffic far behind (or far ahead) of the ego to a free slot ahead of it (placement.free_slot)."""
+        c, veh = self.config, self._sumo.vehicle
+        ego_s = float(self._ego.state()[0])
+        states = self.traffic_states()
+        for i, vid in enumerate(self._sumo_ids):
+            rel = float(states[i, 0]) - ego_s
+            if -c.recycle_behind_m <= rel <= c.recycle_ahead_m:
+                continue
+            v = float(self._rng.uniform(*c.traffic_speed_range))
+            occupants = self._occupants(exclude=vid)
+            slot = free_slot(self._rng, c, occupants, v, ego_s + c.recycle_slot_m[0], ego_s + c.recycle_slot_m[1])
+            if slot is None:  # it waits and tries again next step, with a new speed
+                continue
+            lane, s = slot
+            veh.moveTo(vid, f"{EDGE}_{lane}", s + 0.5 * c.vehicle.length - self.x_start)
+            veh.setPreviousSpeed(vid, v)
+            veh.setMaxSpeed(vid, v)
+            if vid == self._cut_in:  # once recycled it is ordinary traffic
+                veh.setLaneChangeMode(vid, 0b011001010101)
+                self._cut_in_done = True
+            self._crashed.discard(vid)
+            states = self.traffic_states()
+
+    def _occupants(self, exclude: str) -> list[list[tuple[float, float]]]:
+        """Per lane, ``(s, speed)`` of every vehicle overlapping it (ego included), sorted by s."""
+        c = self.config
+        reach = (c.lane_width + c.vehicle.width) / 2.0
+        rows = [self._state(vid) for vid in self._sumo_ids if vid != exclude] + [list(self._ego.state())]
+        centres = self.lane_map.centres
+        return [sorted((float(r[0]), float(r[3])) for r in rows if abs(r[1] - centres[j]) < reach)
+                for j in range(c.n_lanes)]
