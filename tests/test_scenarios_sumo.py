@@ -1,0 +1,129 @@
+"""The SUMO backend: gymnasium conformance, determinism per seed, shared placement, the scripted cut-in,
+and a CLI smoke episode; plus the backend-free placement constants."""
+from __future__ import annotations
+
+import json
+import warnings
+
+import numpy as np
+import pytest
+from gymnasium.utils.env_checker import check_env
+
+from tendency.cli import main
+from tendency.scenarios import make_scenario
+
+pytest.importorskip("libsumo", reason="the SUMO backend needs eclipse-sumo and libsumo (tendency[sumo])")
+
+
+def _drive(env, seed, steps, action=(10.0, 0.0)):
+    obs, _ = env.reset(seed=seed)
+    out = [obs]
+    for _ in range(steps):
+        obs, _, terminated, truncated, info = env.step(np.array(action, dtype=np.float32))
+        out.append(obs)
+        if terminated or truncated:
+            break
+    return np.array(out)
+
+
+def test_sumo__passes_check_env():
+    env = make_scenario("dense-highway", simulator="sumo", duration_s=2.0, n_traffic=6)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the action box is in physical units on purpose
+        check_env(env.unwrapped)
+    env.close()
+
+
+def test_sumo__same_seed_same_episode_other_seed_other_traffic():
+    env = make_scenario("dense-highway", "congested", simulator="sumo", duration_s=8.0)
+    a, b = _drive(env, 4, 60), _drive(env, 4, 60)
+    np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(_drive(env, 5, 1)[0], a[0])
+    assert a.shape[0] == 61 and np.any(a[-1, 1:, 1] != a[0, 1:, 1])  # the traffic moved
+    env.close()
+
+
+def test_sumo__starts_from_the_same_traffic_as_highway_env():
+    sumo = make_scenario("dense-highway", simulator="sumo", duration_s=2.0)
+    highway = make_scenario("dense-highway", duration_s=2.0)
+    sumo.reset(seed=9)
+    highway.reset(seed=9)
+    s, h = sumo.unwrapped.scene, highway.unwrapped.scene
+    np.testing.assert_allclose(s.traffic, h.traffic, atol=1e-5)  # SUMO takes 6-decimal positions
+    np.testing.assert_array_equal(s.traffic_ids, h.traffic_ids)
+    np.testing.assert_allclose(s.ego, h.ego)
+    np.testing.assert_allclose(sumo.unwrapped.simulator.traffic_sizes(), highway.unwrapped.simulator.traffic_sizes())
+    sumo.close()
+
+
+def test_sumo__traffic_follows_a_braking_ego_without_running_into_it():
+    # one lane: SUMO's followers cannot overtake, they must see the ego and queue behind it
+    env = make_scenario("dense-highway", simulator="sumo", duration_s=12.0, n_traffic=4, n_lanes=1, ego_start_lane=0,
+                        traffic_behind_m=60.0)
+    env.reset(seed=2)
+    assert (env.unwrapped.scene.traffic[:, 0] < 0).any()  # someone starts behind the ego
+    queued = 0
+    for _ in range(120):  # the ego brakes to a stop in its lane and waits
+        _, _, terminated, _, info = env.step(np.array([0.0, 0.0], dtype=np.float32))
+        scene = env.unwrapped.scene
+        assert not info["collided"], "SUMO traffic drove into the stopped ego"
+        assert not terminated
+        t = scene.traffic
+        # in the ego's lane behind it and not changing lanes: queued behind the stopped ego
+        queued = (t[:, 0] < scene.ego[0]) & (np.abs(t[:, 1] - scene.ego[1]) < 0.5) & (np.abs(t[:, 2]) < 0.01)
+    assert queued.any() and np.all(t[queued, 3] < 0.5)  # SUMO's followers saw the ego and stopped behind it
+    env.close()
+
+
+def test_sumo__cut_in_shadows_then_cuts_into_the_ego_lane():
+    env = make_scenario("cut-in", simulator="sumo", duration_s=10.0)
+    env.reset(seed=1)
+    c = env.unwrapped.config
+    before = after = None
+    for _ in range(100):
+        env.step(np.array([10.0, 0.0], dtype=np.float32))
+        scene = env.unwrapped.scene
+        cutter = scene.traffic[list(scene.traffic_ids).index(0)]
+        if abs(scene.time - 5.0) < 1e-9:
+            before = cutter, scene.ego.copy()
+        if abs(scene.time - 9.0) < 1e-9:
+            after = cutter
+    cutter, ego = before
+    assert scene.lane_map.lane_of(cutter[1]) == c.cut_in_lane
+    assert cutter[0] - ego[0] - c.vehicle.length == pytest.approx(c.cut_in_gap_m, abs=1.5)  # shadowing
+    assert scene.lane_map.lane_of(after[1]) == c.ego_start_lane and abs(after[1] - scene.ego[1]) < 0.3
+    env.close()
+
+
+def test_sumo__a_second_env_takes_over_libsumo():
+    first = make_scenario("dense-highway", simulator="sumo", duration_s=2.0, n_traffic=3)
+    second = make_scenario("dense-highway", simulator="sumo", duration_s=2.0, n_traffic=3)
+    first.reset(seed=0)
+    second.reset(seed=0)
+    with pytest.raises(RuntimeError, match="taken over"):
+        first.step(np.array([5.0, 0.0], dtype=np.float32))
+    second.step(np.array([5.0, 0.0], dtype=np.float32))
+    first.close()
+    second.close()
+
+
+def test_evaluate__sumo_smoke_episode(tmp_path):
+    # (same seed, same episode: test_sumo__same_seed_same_episode_other_seed_other_traffic)
+    args = ["evaluate", "--agent", "mpc", "--scenario", "cut-in", "--simulator", "sumo", "--episodes", "1",
+            "--duration", "3", "--seed", "3"]
+    assert main([*args, "--out", str(tmp_path / "a")]) == 0
+    a = json.loads((tmp_path / "a" / "metrics.json").read_text())
+    assert a["collisions"] == 0 and a["at_fault_collision_rate"] == 0.0 and a["steps"] == 30
+    import yaml
+
+    assert yaml.safe_load((tmp_path / "a" / "config.yaml").read_text())["scenario_config"]["simulator"] == "sumo"
+
+
+def test_placement__spawn_gaps_use_highway_envs_idm_parameters():
+    from highway_env.vehicle.behavior import IDMVehicle
+
+    from tendency.scenarios import placement
+
+    assert placement.SPAWN_TIME_HEADWAY == IDMVehicle.TIME_WANTED
+    assert placement.SPAWN_COMFORT_ACCEL == IDMVehicle.COMFORT_ACC_MAX
+    assert placement.SPAWN_COMFORT_DECEL == IDMVehicle.COMFORT_ACC_MIN
