@@ -8,7 +8,7 @@ import pytest
 from highway_env.road.road import Road, RoadNetwork
 
 from tendency.scenarios import ScenarioConfig, make_scenario
-from tendency.scenarios.highway import _Fixed, _safe_gap, spawn_traffic
+from tendency.scenarios.placement import FixedVehicle, safe_gap, spawn_traffic
 
 
 def _with_stock_highway_env(env):
@@ -61,14 +61,14 @@ def test_frames__frenet_d_is_minus_highway_env_y_and_heading_is_negated():
 
 def test_spawn__every_gap_is_idm_safe_and_deterministic():
     config = ScenarioConfig()
-    fixed = [_Fixed(1, 0.0, 8.0, config.ego_free_gap_m)]
+    fixed = [FixedVehicle(1, 0.0, 8.0, config.ego_free_gap_m)]
     a = spawn_traffic(np.random.default_rng(3), config, fixed)
     b = spawn_traffic(np.random.default_rng(3), config, fixed)
     assert a == b and len(a) >= 17
     for lane in range(3):
         cars = sorted([(s, v) for j, s, v in a if j == lane] + ([(0.0, 8.0)] if lane == 1 else []))
         for (s_f, v_f), (s_l, v_l) in zip(cars[:-1], cars[1:]):
-            assert s_l - s_f >= _safe_gap(config, v_f, v_l) - 1e-9
+            assert s_l - s_f >= safe_gap(config, v_f, v_l) - 1e-9
 
 
 def test_sim_frequency_20__two_substeps_and_same_time():

@@ -17,7 +17,6 @@ pandas observation are not used. :class:`StraightRoad` and :class:`StraightRoadN
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 
 import numpy as np
 from highway_env.road.lane import LineType, StraightLane
@@ -26,16 +25,14 @@ from highway_env.vehicle.behavior import IDMVehicle
 from highway_env.vehicle.kinematics import Vehicle
 from highway_env.vehicle.objects import Landmark, Obstacle, RoadObject
 
+from tendency.scenarios import cut_in
 from tendency.scenarios.config import ScenarioConfig
 from tendency.scenarios.control import acceleration_for_speed, plant_steering_for_bicycle
+from tendency.scenarios.placement import CUT_IN_FREE_GAP, FixedVehicle, free_slot, spawn_traffic
 from tendency.scenarios.simulator import uniform_lane_map
 
 ROAD_START, ROAD_END = "start", "end"  # the single road's nodes in the highway-env network
 _SPEED_LIMIT = 40.0  # [m/s] lanes' speed limit: above every desired speed, so IDM never clips them
-_CUT_IN_FREE_GAP = 80.0  # [m] bumper gap kept free ahead of the scripted cut-in vehicle at spawn (room to
-# shadow an ego that speeds up to ~15 m/s before the cut-in)
-_CUT_IN_GAP_GAIN = 0.5  # [1/s] speed correction per metre of gap error while it shadows the ego
-_SIDE_CLEARANCE = 1.0  # [m] bumper gap a side lane needs, fore and aft, before traffic merges into it
 
 
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
@@ -172,10 +169,9 @@ class TrafficVehicle(IDMVehicle):
         that a change into a neighbour just alongside "wins". A real driver never merges into a car.
         """
         preceding, following = self.road.neighbour_vehicles(self, lane_index)
-        clear = self.LENGTH + _SIDE_CLEARANCE
-        for other in (preceding, following):
-            if other is not None and abs(float(other.position[0] - self.position[0])) < clear:
-                return False
+        neighbours = [float(o.position[0]) for o in (preceding, following) if o is not None]
+        if not cut_in.lane_clear_alongside(float(self.position[0]), self.LENGTH, neighbours):
+            return False
         return super().mobil(lane_index)
 
     def respawn(self, x: float, y: float, lane: int, speed: float) -> None:
@@ -192,10 +188,12 @@ class TrafficVehicle(IDMVehicle):
 class CutInVehicle(TrafficVehicle):
     """A scripted vehicle that shadows the ego in the next lane, then cuts in sharply at a set time.
 
+    Its decisions (when, into which lane, whether the lane is clear, the speed after) are the backend-free
+    ones of :mod:`tendency.scenarios.cut_in`; the shadowing law and the lateral motion are highway-env's.
     Before ``cut_in_time`` it keeps ``cut_in_gap`` metres (bumper to bumper) ahead of the ego in its
     own lane (feed-forward of the ego's acceleration plus a gap correction; never closer to its own
     leader than IDM allows). At ``cut_in_time`` it targets the ego's lane with a short lateral time
-    constant and from then on drives as IDM at ``speed_ratio`` times its speed at that moment, without
+    constant and from then on drives as IDM at ``cut_in_speed_ratio`` times its speed at that moment, without
     further lane changes. It never merges into a car: if the target lane is occupied alongside at
     ``cut_in_time`` (e.g. the ego drew level), it holds its speed and cuts in as soon as it is clear.
     """
@@ -205,34 +203,31 @@ class CutInVehicle(TrafficVehicle):
         super().__init__(road, position, speed, speed, lane, uid, length, width)
         self.enable_lane_change = False
         self.ego = ego
-        self.cut_in_time = float(config.cut_in_time_s)
+        self.config = config
         self.cut_in_gap = config.cut_in_gap_m
-        self.speed_ratio = config.cut_in_speed_ratio
         self.lateral_time = config.cut_in_lateral_time_s
-        self.fallback_lane = config.ego_start_lane
         self.frequency = config.sim_frequency
         self.substeps = 0
         self.has_cut_in = False
 
     def _cut_in_lane(self) -> int:
-        own, ego_lane = self.lane_index[2], self.ego.lane_index[2]
-        return ego_lane if abs(ego_lane - own) == 1 else self.fallback_lane
+        return cut_in.cut_in_lane(self.lane_index[2], self.ego.lane_index[2], self.config)
 
     def _lane_clear_alongside(self, lane: int) -> bool:
         front, rear = self.road.neighbour_vehicles(self, (ROAD_START, ROAD_END, lane))
-        clear = self.LENGTH + _SIDE_CLEARANCE
-        return all(o is None or abs(float(o.position[0] - self.position[0])) >= clear for o in (front, rear))
+        neighbours = [float(o.position[0]) for o in (front, rear) if o is not None]
+        return cut_in.lane_clear_alongside(float(self.position[0]), self.LENGTH, neighbours)
 
     def _start_cut_in(self) -> None:
         self.target_lane_index = (ROAD_START, ROAD_END, self._cut_in_lane())
-        self.target_speed = self.speed_ratio * max(self.speed, 0.0)
+        self.target_speed = cut_in.settled_speed(self.speed, self.config)
         self.KP_LATERAL = 1.0 / self.lateral_time
         self.has_cut_in = True
 
     def act(self, action: dict | str | None = None) -> None:
         if self.crashed:
             return
-        due = self.substeps / self.frequency >= self.cut_in_time - 1e-9
+        due = cut_in.cut_in_due(self.substeps / self.frequency, self.config)
         if due and not self.has_cut_in and self._lane_clear_alongside(self._cut_in_lane()):
             self._start_cut_in()
         if self.has_cut_in:
@@ -241,7 +236,8 @@ class CutInVehicle(TrafficVehicle):
         steering = float(np.clip(self.steering_control(self.target_lane_index),
                                  -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE))
         gap = float(self.position[0] - self.ego.position[0]) - (self.LENGTH + self.ego.LENGTH) / 2.0
-        v_ref = max(self.ego.speed + _CUT_IN_GAP_GAIN * (gap - self.cut_in_gap), 0.0)
+        # (this backend's own law; see cut_in.shadow_speed for the one the SUMO backend uses)
+        v_ref = max(self.ego.speed + cut_in.CUT_IN_GAP_GAIN * (gap - self.cut_in_gap), 0.0)
         # Shadow the ego until the cut-in is due; after that hold speed while waiting for a clear lane.
         accel = 0.0 if due else float(self.ego.action["acceleration"]) + self.KP_A * (v_ref - self.speed)
         front, _ = self.road.neighbour_vehicles(self, self.lane_index)
@@ -288,95 +284,6 @@ class StaticObstacle(Obstacle):
 
 
 # --------------------------------------------------------------------------------------------------
-# Spawning
-# --------------------------------------------------------------------------------------------------
-@dataclass(frozen=True)
-class _Fixed:
-    """A vehicle placed by the scenario (ego, scripted car) that random traffic must fit around."""
-
-    lane: int
-    s: float  # [m]
-    speed: float  # [m/s]
-    free_gap: float  # [m] bumper gap kept free in front of it
-
-
-def _safe_gap(config: ScenarioConfig, v_follow: float, v_lead: float) -> float:
-    """Centre-to-centre spawn gap [m]: ``spawn_gap_factor`` x IDM's desired gap (highway-env IDM params)."""
-    d0 = 5.0 + config.vehicle.length
-    ab = -IDMVehicle.COMFORT_ACC_MAX * IDMVehicle.COMFORT_ACC_MIN
-    d_star = d0 + v_follow * IDMVehicle.TIME_WANTED + v_follow * (v_follow - v_lead) / (2.0 * math.sqrt(ab))
-    return config.spawn_gap_factor * max(d_star, d0)
-
-
-def _fill_interval(rng: np.random.Generator, config: ScenarioConfig, low: float, high: float,
-                   speeds: np.ndarray, leader: _Fixed | None, follower: _Fixed | None) -> list[tuple[float, float]]:
-    """Place vehicles (front to back) in ``[low, high]`` with safe gaps; drops the ones that do not fit.
-
-    The slack beyond the required gaps is spread with a flat Dirichlet, so positions are random yet
-    every gap is IDM-safe. Returns ``(s, speed)`` pairs.
-    """
-    speeds = list(speeds)
-    length = config.vehicle.length
-    while speeds:
-        gaps = [_safe_gap(config, speeds[0], leader.speed) if leader else 0.0]
-        gaps += [_safe_gap(config, speeds[i], speeds[i - 1]) for i in range(1, len(speeds))]
-        if follower:
-            gaps.append(max(_safe_gap(config, follower.speed, speeds[-1]), follower.free_gap + length))
-        else:
-            gaps.append(0.0)
-        slack = (high - low) - sum(gaps)
-        if slack >= 0:
-            break
-        speeds.pop()
-    if not speeds:
-        return []
-    extra = rng.dirichlet(np.ones(len(speeds) + 1)) * slack
-    placed, s = [], high
-    for i, v in enumerate(speeds):
-        s -= gaps[i] + extra[i]
-        placed.append((s, float(v)))
-    return placed
-
-
-def spawn_traffic(rng: np.random.Generator, config: ScenarioConfig, fixed: list[_Fixed]) -> list[tuple[int, float, float]]:
-    """Random traffic ``(lane, s, speed)`` in ``[-traffic_behind_m, traffic_ahead_m]`` around fixed vehicles.
-
-    Desired (and initial) speeds are uniform in ``traffic_speed_range``. Vehicles are shared out to the
-    free stretches of all lanes in proportion to their length, then placed with :func:`_fill_interval`.
-    """
-    n = config.n_traffic
-    if n == 0:
-        return []
-    length = config.vehicle.length
-    window_low, window_high = -config.traffic_behind_m, config.traffic_ahead_m
-    intervals: list[tuple[int, float, float, _Fixed | None, _Fixed | None]] = []
-    for lane in range(config.n_lanes):
-        in_lane = sorted((f for f in fixed if f.lane == lane), key=lambda f: -f.s)
-        upper, leader = window_high, None
-        for f in in_lane:
-            intervals.append((lane, f.s, upper, leader, f))
-            upper, leader = f.s, f
-        intervals.append((lane, window_low, upper, leader, None))
-    # Usable length: minus what a fixed follower keeps free in front of itself.
-    usable = np.array([max(hi - lo - (fo.free_gap + length if fo else 0.0), 0.0) for _, lo, hi, _, fo in intervals])
-    if usable.sum() <= 0:
-        return []
-    share = n * usable / usable.sum()
-    counts = np.floor(share).astype(int)
-    remainder = n - counts.sum()
-    if remainder > 0:
-        frac = share - counts
-        extra = rng.choice(len(intervals), size=remainder, replace=False, p=frac / frac.sum())
-        counts[extra] += 1
-    lo_v, hi_v = config.traffic_speed_range
-    placed = []
-    for (lane, lo, hi, leader, follower), k in zip(intervals, counts):
-        speeds = rng.uniform(lo_v, hi_v, size=int(k))
-        placed += [(lane, s, v) for s, v in _fill_interval(rng, config, lo, hi, speeds, leader, follower)]
-    return placed
-
-
-# --------------------------------------------------------------------------------------------------
 # The simulator adapter
 # --------------------------------------------------------------------------------------------------
 class HighwaySimulator:
@@ -414,9 +321,9 @@ class HighwaySimulator:
         length, width = c.vehicle.length, c.vehicle.width
         self.ego = EgoVehicle(road, self._xy(0.0, c.ego_start_lane), c.ego_initial_speed,
                               c.ego_desired_speed, length, width)
-        fixed = [_Fixed(c.ego_start_lane, 0.0, c.ego_initial_speed, c.ego_free_gap_m)]
+        fixed = [FixedVehicle(c.ego_start_lane, 0.0, c.ego_initial_speed, c.ego_free_gap_m)]
         if c.cut_in_time_s is not None:
-            fixed.append(_Fixed(c.cut_in_lane, length + c.cut_in_gap_m, c.ego_initial_speed, _CUT_IN_FREE_GAP))
+            fixed.append(FixedVehicle(c.cut_in_lane, length + c.cut_in_gap_m, c.ego_initial_speed, CUT_IN_FREE_GAP))
         road.vehicles.append(self.ego)
         traffic: list[RoadObject] = []
         uid = 0
@@ -534,33 +441,17 @@ class HighwaySimulator:
                 self._crashed.discard(veh.uid)
 
     def _free_slot(self, moving: RoadObject, v: float, s_low: float, s_high: float) -> tuple[int, float] | None:
-        """A random ``(lane, s)`` in ``[s_low, s_high]`` where a vehicle at speed ``v`` has IDM-safe gaps.
-
-        For each lane the feasible stretches between its occupants (any vehicle overlapping the lane,
-        or changing into it, and obstacles) are computed exactly; one point is drawn uniformly from
-        their union.
-        """
+        """A random ``(lane, s)`` in ``[s_low, s_high]`` where a vehicle at speed ``v`` has IDM-safe gaps
+        (:func:`~tendency.scenarios.placement.free_slot`); a lane's occupants are the vehicles overlapping it,
+        or changing into it, and obstacles."""
         c = self.config
         lateral_reach = (c.lane_width + c.vehicle.width) / 2.0  # any overlap with the lane counts
         others = [o for o in self.road.vehicles + self.road.objects if o is not moving]
-        stretches: list[tuple[int, float, float]] = []
+        occupants = []
         for lane in range(c.n_lanes):
             y_lane = -lane * c.lane_width
-            occupants = sorted(
+            occupants.append(sorted(
                 (float(o.position[0]), float(o.speed)) for o in others
                 if abs(float(o.position[1]) - y_lane) < lateral_reach
-                or getattr(o, "target_lane_index", (None, None, None))[2] == lane)
-            # Stretch between consecutive occupants (None = open end), clipped to the slot window.
-            bounds = [None, *occupants, None]
-            for follow, lead in zip(bounds[:-1], bounds[1:]):
-                lo = s_low if follow is None else max(s_low, follow[0] + _safe_gap(c, follow[1], v))
-                hi = s_high if lead is None else min(s_high, lead[0] - _safe_gap(c, v, lead[1]))
-                if lo <= hi:
-                    stretches.append((lane, lo, hi))
-        if not stretches:
-            return None
-        widths = np.array([hi - lo for _, lo, hi in stretches])
-        pick = int(self._rng.choice(len(stretches), p=widths / widths.sum())) if widths.sum() > 0 else \
-            int(self._rng.integers(len(stretches)))
-        lane, lo, hi = stretches[pick]
-        return lane, float(self._rng.uniform(lo, hi)) if hi > lo else lo
+                or getattr(o, "target_lane_index", (None, None, None))[2] == lane))
+        return free_slot(self._rng, c, occupants, v, s_low, s_high)
