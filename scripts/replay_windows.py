@@ -17,9 +17,10 @@ import pathlib
 import sys
 
 import numpy as np
+import yaml
 
 from tendency.cli import main as tendency_main
-from tendency.scenarios.commonroad import SUFFIXES
+from tendency.scenarios.commonroad import SUFFIXES, load_recording
 
 
 def window_files(data: pathlib.Path) -> list[pathlib.Path]:
@@ -39,7 +40,14 @@ def summarise(runs: list[pathlib.Path]) -> dict:
     episodes = []
     for run in runs:
         metrics = json.loads((run / "metrics.json").read_text())
-        episodes += [{**ep, "window": run.name} for ep in metrics["per_episode"]]
+        config = yaml.safe_load((run / "config.yaml").read_text())
+        recording = load_recording(config["scenario_config"]["scenario_file"])
+        for ep, vehicle in zip(metrics["per_episode"], config["replaced_vehicles"]):
+            # the human's distance over the ego's steps, from the first to the last scene the ego acted in
+            human_s = recording.states[list(recording.ids).index(vehicle), :, 0]
+            human_distance = float(human_s[ep["steps"] - 1] - human_s[0])
+            episodes.append({**ep, "window": run.name, "replaced_vehicle": vehicle,
+                             "human": {**ep["human"], "distance_m": human_distance}})
     diff = np.array([ep["speed_vs_human_mps"] for ep in episodes])
     gaps = [ep["min_distance_m"] for ep in episodes if np.isfinite(ep["min_distance_m"])]
     human_gaps = [ep["human"]["min_distance_m"] for ep in episodes if np.isfinite(ep["human"]["min_distance_m"])]
@@ -48,8 +56,12 @@ def summarise(runs: list[pathlib.Path]) -> dict:
         "episodes": len(episodes),
         "collisions": int(sum(ep["collided"] for ep in episodes)),
         "at_fault_collisions": int(sum(ep["at_fault_collision"] for ep in episodes)),
-        "at_fault_episodes": [(ep["window"], ep["seed"]) for ep in episodes if ep["at_fault_collision"]],
+        "at_fault_episodes": [(ep["window"], ep["replaced_vehicle"]) for ep in episodes if ep["at_fault_collision"]],
+        "collision_episodes": [(ep["window"], ep["replaced_vehicle"], ep["at_fault_collision"]) for ep in episodes
+                               if ep["collided"]],
         "off_road": int(sum(ep["off_road"] for ep in episodes)),
+        "distance_m": float(np.mean([ep["distance_m"] for ep in episodes])),
+        "human_distance_m": float(np.mean([ep["human"]["distance_m"] for ep in episodes])),
         "mean_speed_mps": float(np.mean([ep["mean_speed_mps"] for ep in episodes])),
         "human_mean_speed_mps": float(np.mean([ep["human"]["mean_speed_mps"] for ep in episodes])),
         "speed_vs_human_mps": {"mean": float(diff.mean()), "se": float(diff.std(ddof=1) / np.sqrt(len(diff))),
@@ -98,7 +110,8 @@ def main(argv: list[str] | None = None) -> int:
           f"{summary['collisions']} (at fault {summary['at_fault_collisions']}), off road {summary['off_road']}; "
           f"speed {summary['mean_speed_mps']:.2f} m/s vs human {summary['human_mean_speed_mps']:.2f} "
           f"({d['mean']:+.2f} ± {d['se']:.2f}, faster in {d['faster']}); min gap {summary['min_distance_m']:.2f} m "
-          f"(human {summary['human_min_distance_m']:.2f} m); fallback steps {summary['fallback_steps']} of "
+          f"(human {summary['human_min_distance_m']:.2f} m); distance {summary['distance_m']:.1f} m vs human "
+          f"{summary['human_distance_m']:.1f} m; fallback steps {summary['fallback_steps']} of "
           f"{summary['steps']}")
     return 0
 

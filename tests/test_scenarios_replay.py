@@ -321,3 +321,39 @@ def test_ngsim__replayed_traffic_equals_the_recording():
         if terminated or truncated:
             break
     assert k == rec.n_steps - 2
+
+
+# --- lane maps with each lane's own width ---------------------------------------------------------
+def test_lane_map__own_widths_place_boundaries_centres_and_lanes():
+    lanes = LaneMap.from_widths([3.8, 3.6, 3.3], right_edge=-1.9, route_length=100.0)
+    np.testing.assert_allclose(lanes.boundaries, [-1.9, 1.9, 5.5, 8.8])
+    np.testing.assert_allclose(lanes.centres, [0.0, 3.7, 7.15])
+    assert lanes.left_edge == pytest.approx(8.8) and lanes.lane_width == pytest.approx(3.5667, abs=1e-4)
+    assert [lanes.lane_of(d) for d in (-5.0, 1.89, 1.9, 5.49, 5.5, 99.0)] == [0, 0, 1, 1, 2, 2]
+    assert not lanes.uniform_width
+    with pytest.raises(ValueError):
+        LaneMap(n_lanes=2, lane_widths=(3.5,))
+
+
+def test_lane_map__uniform_road_is_unchanged():
+    lanes = LaneMap(n_lanes=3, lane_width=3.5, right_edge=-1.75)
+    assert lanes.uniform_width and lanes.lane_widths is None
+    np.testing.assert_array_equal(lanes.centres, -1.75 + (np.arange(3) + 0.5) * 3.5)
+    np.testing.assert_array_equal(lanes.boundaries, -1.75 + np.arange(4) * 3.5)
+    assert lanes.left_edge == -1.75 + 3 * 3.5
+    d = np.linspace(-3.0, 12.0, 301)
+    np.testing.assert_array_equal(lanes.lane_of(d), np.clip(np.floor((d + 1.75) / 3.5).astype(int), 0, 2))
+
+
+def test_selection__uses_each_lanes_own_width():
+    from conftest import make_scene
+    from tendency.perception.selection import select_potential_impact
+
+    lanes = LaneMap.from_widths([3.0, 5.0, 3.0], right_edge=-1.5, route_length=500.0)
+    # a car at d = 5.2 (4.2 .. 6.2 wide) lies inside the wide middle lane (1.5 .. 6.5) only; on uniform
+    # 3.67 m lanes (boundary at 5.83) it would overlap lane 2 as well
+    scene = make_scene([0.0, 4.0, 0.0, 10.0], [[30.0, 5.2, 0.0, 8.0]], lane_map=lanes)
+    assert select_potential_impact(scene, vehicle_width=2.0).front_index.tolist() == [-1, 0, -1]
+    uniform = make_scene([0.0, 4.0, 0.0, 10.0], [[30.0, 5.2, 0.0, 8.0]],
+                         lane_map=LaneMap(n_lanes=3, lane_width=11.0 / 3.0, right_edge=-1.5))
+    assert select_potential_impact(uniform, vehicle_width=2.0).front_index.tolist() == [-1, 0, 0]

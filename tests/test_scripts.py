@@ -14,3 +14,25 @@ def test_random_tendency_ladder__counts_every_step_once(capsys):
     assert result["collisions"] == 0 and 0 <= result["deferred_lane_changes"] <= 20
     assert script.failure_kind("nominal:Solve_Succeeded: ends in lane 0 unable to stop behind its leader") == \
         "nominal:ends unable to stop behind a leader"
+
+
+def test_replay_windows__every_window_every_tracked_vehicle_totals(tmp_path, capsys):
+    import pytest
+
+    pytest.importorskip("commonroad", reason="needs commonroad-io (tendency[commonroad])")
+    from commonroad_files import Road, constant_speed, write_scenario
+
+    data = tmp_path / "data"
+    data.mkdir()
+    steps = 11  # 1 s windows
+    write_scenario(data / "DEU_A-1_1_T-1.xml.gz", Road(), [constant_speed(1, 20.0, 3.4, 12.0, steps),
+                                                            constant_speed(2, 60.0, 0.0, 10.0, steps)])
+    write_scenario(data / "DEU_B-1_1_T-1.xml", Road(), [constant_speed(5, 30.0, 7.2, 14.0, steps)])
+    (data / "NOTICE.md").write_text("not a scenario")
+    script = load_script("scripts/replay_windows.py")
+    assert script.main(["--data", str(data), "--agent", "mpc", "--out", str(tmp_path / "out")]) == 0
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert (summary["windows"], summary["episodes"], summary["collisions"]) == (2, 3, 0)
+    assert summary["human_mean_speed_mps"] == pytest.approx(12.0)  # (12 + 10 + 14) / 3
+    assert summary["human_distance_m"] == pytest.approx(12.0 * 0.9)  # 9 steps of 0.1 s at 12 m/s on average
+    assert "3 episodes in 2 windows" in capsys.readouterr().out

@@ -397,7 +397,8 @@ def _print_summary(m: dict, out: pathlib.Path) -> None:
     if "human" in m:  # a replay: paired with the recorded drivers the ego replaced
         h, d = m["human"], m["speed_vs_human_mps"]
         rows[5:5] = [("human mean speed", f"{h['mean_speed_mps']:.2f} m/s"),
-                     ("speed vs human (paired)", f"{d['mean']:+.2f} ± {d['se']:.2f} m/s  ({d['faster']}/{d['episodes']} faster)"),
+                     ("speed vs human (paired)",
+                      f"{d['mean']:+.2f} ± {d['se']:.2f} m/s  ({d['faster']}/{d['episodes']} faster)"),
                      ("human min bumper gap", f"{h['min_distance_m']:.2f} m"),
                      ("distance driven (ego / human)", f"{m['distance_m']:.1f} / {h['distance_m']:.1f} m")]
     for k, v in rows:

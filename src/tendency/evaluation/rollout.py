@@ -75,6 +75,7 @@ class EpisodeLog:
     seed: int
     n_lanes: int = 3
     lane_width: float = 3.5  # [m]; lane j's centre is at d = j * lane_width
+    lane_centres: tuple[float, ...] | None = None  # [m] each lane's centre d where lanes differ in width (a replay)
     time: list[float] = field(default_factory=list)
     ego: list[np.ndarray] = field(default_factory=list)  # [s, d, heading, speed] before the step
     control: list[np.ndarray] = field(default_factory=list)  # [v, delta_f] applied
@@ -95,7 +96,7 @@ class EpisodeLog:
     completed: bool = False
     end_reason: str = ""
     # a replay's human driver the ego replaced, over the same steps (pair_with_human): speed before each step,
-    # bumper gap to the nearest recorded box after it, s before the first and after the last step
+    # bumper gap to the nearest recorded box after it, distance from the first to the last step's scene
     human_speed: list[float] = field(default_factory=list)
     human_min_gap_m: list[float] = field(default_factory=list)
     human_distance_m: float | None = None
@@ -137,12 +138,12 @@ class EpisodeLog:
             return
         first = int(round(self.time[0] / dt))
         k = first + np.arange(self.steps)  # the recording's step of each scene the ego acted in
-        last = min(k[-1] + 1, len(reference["time"]) - 1)
         after = np.minimum(k + 1, len(reference["time"]) - 1)
         state = reference["state"]
         self.human_speed = [float(v) for v in state[k, SPEED]]
         self.human_min_gap_m = [float(g) for g in reference["min_gap_m"][after]]
-        self.human_distance_m = float(state[last, 0] - state[first, 0])
+        # from the first to the last scene the ego acted in, as the ego's own distance_m
+        self.human_distance_m = float(state[k[-1], 0] - state[first, 0])
 
     def summary(self) -> dict:
         speeds = np.array([e[SPEED] for e in self.ego]) if self.ego else np.zeros(1)
@@ -183,7 +184,9 @@ class EpisodeLog:
             return {"lane_keeping": float("nan"), "lane_keeping_steps": 0, "lane_changes": 0}
         d = np.array([e[1] for e in self.ego])
         lane = np.array(self.lane)
-        off = np.abs(d - lane * self.lane_width)
+        centres = (np.asarray(self.lane_centres) if self.lane_centres is not None
+                   else np.arange(self.n_lanes) * self.lane_width)
+        off = np.abs(d - centres[lane])
         crossings = np.flatnonzero(np.diff(lane) != 0) + 1
         dt = float(np.median(np.diff(self.time))) if len(self.time) > 1 else 0.1
         half = int(round(window_s / max(dt, 1e-9)))
@@ -232,7 +235,9 @@ def run_episode(env, agent: Agent, seed: int, *, keep_traffic: bool = True,
     env.reset(seed=seed, options=options)
     agent.reset()
     base = env.unwrapped
-    log = EpisodeLog(seed=seed, n_lanes=base.scene.lane_map.n_lanes, lane_width=base.scene.lane_map.lane_width)
+    lanes = base.scene.lane_map
+    log = EpisodeLog(seed=seed, n_lanes=lanes.n_lanes, lane_width=lanes.lane_width,
+                     lane_centres=None if lanes.uniform_width else tuple(float(c) for c in lanes.centres))
     while True:
         scene = base.scene
         decision = agent.act(scene)

@@ -8,9 +8,10 @@ each lane's own width, and every recorded dynamic obstacle with its own length a
 The Frenet frame (a highway road, nearly straight: the NGSIM US-101 windows turn by at most 4 degrees):
 
 - **Reference line**: the centre line of a chain of lanelets (a lanelet and its successors): the chain
-  the other lanelets run most parallel to (an on-ramp that joins at an angle is never the reference). ``s`` is the arc length of a point's projection on it (straight extensions before its start and past its
-  end), ``d`` the signed distance, positive to the left; a heading is the orientation minus the reference's
-  direction there.
+  the other lanelets run most parallel to (an on-ramp that joins at an angle is never the reference).
+  ``s`` is the arc length of a point's projection on it (straight extensions before its start and past
+  its end), ``d`` the signed distance, positive to the left; a heading is the orientation minus the
+  reference's direction there.
 - **Lanes**: lanelets whose centre lines run parallel to the reference (``d`` changes by less than
   ``SAME_LANE_M`` along them; a ramp joining at an angle does not count) and lie at the same ``d`` are one lane,
   whatever their predecessor/successor links; lane 0 is the rightmost. A lane's boundaries are the medians of the ``d``

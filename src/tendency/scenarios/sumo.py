@@ -95,6 +95,7 @@ class SumoSimulator:
         self._cut_in: str | None = None  # SUMO id of the scripted vehicle
         self._cut_in_done = False
         self._crashed: set[str] = set()
+        self._sumo_ids: list[str] = []  # SUMO ids of the traffic rows, aligned with traffic_ids
 
     # --- the road ----------------------------------------------------------------------------------
     def _write_network(self) -> str:
