@@ -8,6 +8,7 @@ bumper gaps of the ego and of the humans. ``--out/summary.json`` keeps them.
 
     python scripts/replay_windows.py --data DIR --agent mpc --out runs/ngsim-mpc
     python scripts/replay_windows.py --data DIR --agent tendency --out runs/ngsim-tendency
+    python scripts/replay_windows.py ... --shard 0/2 & python scripts/replay_windows.py ... --shard 1/2  # parallel
 """
 from __future__ import annotations
 
@@ -83,14 +84,26 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tendency", default=None, help="as tendency evaluate --tendency")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=pathlib.Path, required=True)
+    ap.add_argument("--shard", default=None, metavar="K/N",
+                    help="run only every N-th window from the K-th (0-based), for N processes in parallel; "
+                         "without --shard the remaining windows are run and all of them summarised")
     args = ap.parse_args(argv)
     files = window_files(args.data)
+    shard = None
+    if args.shard is not None:
+        k, n = (int(x) for x in args.shard.split("/"))
+        if not 0 <= k < n:
+            print(f"replay_windows: --shard {args.shard}: need 0 <= K < N", file=sys.stderr)
+            return 2
+        shard = (k, n)
     if not files:
         print(f"replay_windows: no {' or '.join(SUFFIXES)} files in '{args.data}'", file=sys.stderr)
         return 2
     args.out.mkdir(parents=True, exist_ok=True)
     runs = []
-    for path in files:
+    for index, path in enumerate(files):
+        if shard is not None and index % shard[1] != shard[0]:
+            continue
         run = args.out / window_name(path)
         if not (run / "metrics.json").exists():
             if run.exists():  # an interrupted window: start it again
@@ -103,6 +116,9 @@ def main(argv: list[str] | None = None) -> int:
             if code:
                 return code
         runs.append(run)
+    if shard is not None:
+        print(f"replay_windows: shard {args.shard} done ({len(runs)} windows); summarise without --shard")
+        return 0
     summary = summarise(runs)
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
     d = summary["speed_vs_human_mps"]

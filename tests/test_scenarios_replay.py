@@ -172,12 +172,30 @@ def test_at_fault__rear_ended_by_a_non_reactive_follower_after_holding_the_lane(
     assert hit["time"] > 2.0 and not hit["at_fault_collision"]
 
 
-def test_at_fault__rear_ended_before_holding_the_lane_counts(tmp_path):
-    # the same contact within the first 2 s: the ego may just have cut in (the recording does not say), so it
-    # is counted against it
+def test_at_fault__rear_ended_in_the_start_lane_at_once_is_not_its_fault(tmp_path):
+    # the ego starts where the recorded driver was, with a faster recorded follower close behind: it did not cut
+    # in, so its start lane counts as held (a jam start: the ego brakes, the non-reactive follower does not)
     infos = _drive(tmp_path, [constant_speed(1, 30.0, 3.4, 10.0, 60), constant_speed(2, 20.0, 3.4, 15.0, 60)])
     hit = next(i for i in infos if i["collided"])
-    assert hit["time"] < 2.0 and hit["at_fault_collision"]
+    assert hit["time"] < 2.0 and not hit["at_fault_collision"]
+
+
+def test_at_fault__cutting_in_in_front_of_a_recorded_follower(tmp_path):
+    # the ego changes from lane 1 into lane 2, just ahead of a faster recorded car there: its fault
+    path = write_scenario(tmp_path / "DEU_Cut-1_1_T-1.xml", ROAD, [constant_speed(1, 30.0, 3.4, 10.0, 60),
+                                                                    constant_speed(2, 14.0, 7.2, 15.0, 60)])
+    env = _env(path)
+    env.reset(seed=0, options={"ego_vehicle": 0})
+    infos = []
+    for k in range(40):
+        steer = 0.08 if k < 10 else (-0.08 if k < 20 else 0.0)  # an S-curve of about one lane to the left
+        _, _, terminated, _, info = env.step(np.array([10.0, steer], dtype=np.float32))
+        infos.append(info)
+        if terminated:
+            break
+    hit = next(i for i in infos if i["collided"])
+    entered = next(i["time"] for i in infos if i["ego_lane"] == 2)
+    assert hit["ego_lane"] == 2 and hit["time"] - entered < 2.0 and hit["at_fault_collision"]
 
 
 def test_at_fault__driving_into_the_recorded_leader(tmp_path):

@@ -81,7 +81,9 @@ class DrivingEnv(gym.Env):
         self._steps, self._stopped_s, self._collided_ever = 0, None, False
         control = np.array([float(self._sim.ego_state()[SPEED]), 0.0])
         self._scene = self._build_scene(control)
-        self._lane, self._lane_since = self._scene.ego_lane, float(self._scene.time)
+        # The ego is placed in its start lane, it did not change into it: that lane counts as held (a replay's
+        # ego starts where the recorded driver was; a recorded follower close behind is not one it cut in on).
+        self._lane, self._lane_since = self._scene.ego_lane, float(self._scene.time) - REAR_END_LANE_HOLD_S
         collided, min_gap = self._contact(self._scene)
         info = self._info(collided=collided, off_road=self._off_road(self._scene), route_end=False,
                           standstill=False, completed=False, min_gap=min_gap)
@@ -200,7 +202,8 @@ class DrivingEnv(gym.Env):
 
         Rule: every contact is the ego's fault except being rear-ended in its own lane — each vehicle its box
         overlaps has its centre behind the ego's and within half a lane of the ego's lateral position — after
-        the ego has held that lane for ``REAR_END_LANE_HOLD_S`` (so it did not just cut in in front of it).
+        the ego has held that lane for ``REAR_END_LANE_HOLD_S`` (so it did not just cut in in front of it; the
+        lane it starts in counts as held from the start).
         Being hit from behind while keeping its lane and its following distance is the follower's fault; a
         side or front contact is the ego's."""
         geo = self.config.vehicle
