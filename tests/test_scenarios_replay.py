@@ -296,7 +296,9 @@ def test_learned_tendency_on_a_replay__drives_through_the_window(scenario_file):
 
     setup = evaluation_agent(AgentFlags(agent="tendency"), scenario="commonroad",
                              scenario_settings={"scenario_file": str(scenario_file)})
-    assert isinstance(setup.learned.source, LaneWindowTendency) or setup.scenario_config.n_lanes == 3
+    assert isinstance(setup.learned.source, LaneWindowTendency)
+    # the planner as trained, within the recording's limits: the same desired speed as the MPC baseline's
+    assert setup.planner_config.desired_speed == setup.scenario_config.ego_desired_speed == 14.0
     env = make_scenario("commonroad", config=setup.scenario_config)
     env.reset(seed=0, options={"ego_vehicle": 0})
     setup.agent.reset()

@@ -103,6 +103,11 @@ def resolve_scenario_config(scenario: str, variant: str = "default", *, duration
     return scenario_config
 
 
+# The planner settings planner_limits_from takes from the scenario (its vehicle, time step and desired speed).
+SCENARIO_PLANNER_LIMITS = ("dt", "desired_speed", "max_speed", "max_steer", "geometry", "accel_rate",
+                           "emergency_decel")
+
+
 def planner_limits_from(scenario_config, base: PlannerConfig | None = None) -> PlannerConfig:
     """``base`` (default settings if None) with every limit the scenario's vehicle sets: the planner must
     not plan what the plant cannot do (the plant clips speed changes to ``[-max_decel, max_accel] * dt``)."""

@@ -289,10 +289,12 @@ def learned_tendency(resolved: ResolvedCheckpoint, scenario_config, *, online: b
     geometry = dict(vehicle_length=scenario_config.vehicle.length, v_max=scenario_config.v_max)
     if transfer:
         from tendency.agents.lane_window import LaneWindowTendency
+        from tendency.resolve import SCENARIO_PLANNER_LIMITS
 
         windowed = LaneWindowTendency(LearnedTendency(model, features, **geometry), window=trained_lanes)
-        return LearnedSource(source=windowed, resolved=resolved,
-                             planner_config=resolved.meta.get("planner_config", {}), online=False)
+        # the planner as trained, within the recording's limits (its desired speed, not the training road's)
+        trained = {k: v for k, v in resolved.meta.get("planner_config", {}).items() if k not in SCENARIO_PLANNER_LIMITS}
+        return LearnedSource(source=windowed, resolved=resolved, planner_config=trained, online=False)
     if online:
         import torch
 
