@@ -145,6 +145,25 @@ def test_replay__same_seed_same_episode_and_check_env(scenario_file):
         check_env(gymnasium.make("tendency/CommonRoadReplay-v0", scenario_file=str(scenario_file)).unwrapped)
 
 
+def test_replay__ego_box_starts_inside_the_road_where_the_human_hugged_an_edge(tmp_path):
+    # a 1.5 m wide car with its centre 0.9 m from the right edge: the ego's 2 m box would stick out by 0.1 m
+    right_edge = -ROAD.widths[0] / 2.0
+    path = write_scenario(tmp_path / "DEU_Edge-1_1_T-1.xml", ROAD,
+                          [constant_speed(1, 30.0, right_edge + 0.9, 10.0, 20, width=1.5),
+                           constant_speed(2, 30.0, 3.4, 10.0, 20)])
+    env = _env(path)
+    env.reset(seed=0, options={"ego_vehicle": 0})
+    from tendency.collision import box_corners
+
+    ego = env.unwrapped.scene.ego
+    d = box_corners(ego[:2], ego[2], 5.0, 2.0)[:, 1]
+    assert d.min() == pytest.approx(right_edge + 0.1, abs=1e-6)  # moved inward by 0.2 m, no more
+    _, _, terminated, _, info = env.step(np.array([10.0, 0.0], dtype=np.float32))
+    assert not info["off_road"] and not terminated
+    env.reset(seed=0, options={"ego_vehicle": 1})  # a car in the middle of its lane starts where it was
+    np.testing.assert_allclose(env.unwrapped.scene.ego, load_recording(path).states[1, 0])
+
+
 def test_replay__bad_ego_vehicle_option(scenario_file):
     with pytest.raises(ConfigError, match="ego_vehicle"):
         _env(scenario_file).reset(seed=0, options={"ego_vehicle": 3})

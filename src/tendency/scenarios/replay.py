@@ -3,7 +3,8 @@
 An episode: the ego takes the place of one vehicle that is recorded over the whole window (episode ``k`` of
 an evaluation takes the ``k``-th of :attr:`Recording.tracked`, ascending obstacle id; ``reset`` without the
 ``ego_vehicle`` option draws one from the episode's seed), starts from that vehicle's recorded state and
-is driven by the agent through :class:`~tendency.scenarios.ego.EgoPlant`. Every other vehicle follows its
+is driven by the agent through :class:`~tendency.scenarios.ego.EgoPlant` (moved sideways where the ego's wider
+box would start over a road edge: :meth:`ReplaySimulator.start_state`). Every other vehicle follows its
 recording, whatever the ego does (non-reactive traffic), with its own length and width. The replaced
 human's recorded drive is kept as the reference an episode is paired with (:meth:`human_reference`).
 """
@@ -15,14 +16,16 @@ from typing import Any
 
 import numpy as np
 
-from tendency.collision import min_box_distance
+from tendency.collision import box_corners, min_box_distance
 from tendency.errors import ConfigError
-from tendency.perception.scene import S
+from tendency.perception.scene import D, HEADING, S
 from tendency.scenarios.commonroad import Recording, load_recording
 from tendency.scenarios.config import ScenarioConfig
 from tendency.scenarios.ego import EgoPlant
 
 _S_MARGIN_M = 500.0  # [m] the observation's s bounds beyond the recorded road
+START_EDGE_CLEARANCE_M = 0.1  # [m] the ego's box starts at least this far inside the road edges (the planner's
+# road margin)
 
 
 class ReplaySimulator:
@@ -69,8 +72,22 @@ class ReplaySimulator:
         self.replaced = int(tracked[k])
         self._others = np.flatnonzero(np.arange(len(self.recording.ids)) != self.replaced)
         self._step = 0
-        self._ego = EgoPlant(self.config, self.recording.states[self.replaced, 0])
+        self._ego = EgoPlant(self.config, self.start_state(self.replaced))
         self._select_present()
+
+    def start_state(self, row: int) -> np.ndarray:
+        """The ego's start: the replaced vehicle's recorded state at the first step, moved sideways just enough
+        that the ego's box keeps ``START_EDGE_CLEARANCE_M`` inside the road's edges (a recorded car narrower
+        than the ego may hug an edge line; the ego's box would start off the road)."""
+        state = self.recording.states[row, 0].copy()
+        geo, lanes = self.config.vehicle, self.lane_map
+        d = box_corners(state[:2], state[HEADING], geo.length, geo.width)[:, 1]
+        low, high = lanes.right_edge + START_EDGE_CLEARANCE_M, lanes.left_edge - START_EDGE_CLEARANCE_M
+        if d.min() < low:
+            state[D] += low - d.min()
+        elif d.max() > high:
+            state[D] -= d.max() - high
+        return state
 
     @property
     def time(self) -> float:
