@@ -75,6 +75,7 @@ class EpisodeLog:
     seed: int
     n_lanes: int = 3
     lane_width: float = 3.5  # [m]; lane j's centre is at d = j * lane_width
+    lane_centres: tuple[float, ...] | None = None  # [m] each lane's centre d where lanes differ in width (a replay)
     time: list[float] = field(default_factory=list)
     ego: list[np.ndarray] = field(default_factory=list)  # [s, d, heading, speed] before the step
     control: list[np.ndarray] = field(default_factory=list)  # [v, delta_f] applied
@@ -94,6 +95,11 @@ class EpisodeLog:
     off_road: bool = False
     completed: bool = False
     end_reason: str = ""
+    # a replay's human driver the ego replaced, over the same steps (pair_with_human): speed before each step,
+    # bumper gap to the nearest recorded box after it, distance from the first to the last step's scene
+    human_speed: list[float] = field(default_factory=list)
+    human_min_gap_m: list[float] = field(default_factory=list)
+    human_distance_m: float | None = None
 
     @property
     def steps(self) -> int:
@@ -126,8 +132,27 @@ class EpisodeLog:
         self.completed = bool(info.get("completed", False))
         self.end_reason = end_reason(info, truncated)
 
+    def pair_with_human(self, reference: dict[str, np.ndarray], dt: float) -> None:
+        """Keep the replaced human's recorded drive (``DrivingEnv.human_reference``) over this episode's steps."""
+        if not self.time:
+            return
+        first = int(round(self.time[0] / dt))
+        k = first + np.arange(self.steps)  # the recording's step of each scene the ego acted in
+        after = np.minimum(k + 1, len(reference["time"]) - 1)
+        state = reference["state"]
+        self.human_speed = [float(v) for v in state[k, SPEED]]
+        self.human_min_gap_m = [float(g) for g in reference["min_gap_m"][after]]
+        # from the first to the last scene the ego acted in, as the ego's own distance_m
+        self.human_distance_m = float(state[k[-1], 0] - state[first, 0])
+
     def summary(self) -> dict:
         speeds = np.array([e[SPEED] for e in self.ego]) if self.ego else np.zeros(1)
+        human = {}
+        if self.human_speed:
+            human_speed = float(np.mean(self.human_speed))
+            human = {"human": {"mean_speed_mps": human_speed, "min_distance_m": float(np.min(self.human_min_gap_m)),
+                               "distance_m": self.human_distance_m},
+                     "speed_vs_human_mps": float(np.mean(speeds)) - human_speed}
         return {
             "seed": self.seed,
             "collided": bool(self.collided),
@@ -144,6 +169,7 @@ class EpisodeLog:
             "failures": int(self.failures),
             "time_in_lane": [float(np.mean(np.array(self.lane) == j)) for j in range(self.n_lanes)] if self.lane else [],
             **self.lane_discipline(),
+            **human,
         }
 
     def lane_discipline(self, tolerance_m: float = LANE_CENTRE_TOLERANCE_M,
@@ -158,7 +184,9 @@ class EpisodeLog:
             return {"lane_keeping": float("nan"), "lane_keeping_steps": 0, "lane_changes": 0}
         d = np.array([e[1] for e in self.ego])
         lane = np.array(self.lane)
-        off = np.abs(d - lane * self.lane_width)
+        centres = (np.asarray(self.lane_centres) if self.lane_centres is not None
+                   else np.arange(self.n_lanes) * self.lane_width)
+        off = np.abs(d - centres[lane])
         crossings = np.flatnonzero(np.diff(lane) != 0) + 1
         dt = float(np.median(np.diff(self.time))) if len(self.time) > 1 else 0.1
         half = int(round(window_s / max(dt, 1e-9)))
@@ -185,6 +213,8 @@ class EpisodeLog:
             iterations=np.array(self.iterations), min_gap_m=np.array(self.min_gap_m), plan=np.array(self.plan),
             traffic=traffic, traffic_ids=ids, collided=self.collided, at_fault=self.at_fault, off_road=self.off_road,
             completed=self.completed, end_reason=self.end_reason,
+            **({"human_speed": np.array(self.human_speed), "human_min_gap_m": np.array(self.human_min_gap_m)}
+               if self.human_speed else {}),
         )
         with stem.with_suffix(".csv").open("w", newline="") as fh:
             w = csv.writer(fh)
@@ -197,12 +227,17 @@ class EpisodeLog:
                             f"{self.solve_ms[k]:.3f}", self.iterations[k], f"{self.min_gap_m[k]:.3f}"])
 
 
-def run_episode(env, agent: Agent, seed: int, *, keep_traffic: bool = True) -> EpisodeLog:
-    """Drive one episode. The agent sees only the scene; the simulator judges collisions exactly."""
-    env.reset(seed=seed)
+def run_episode(env, agent: Agent, seed: int, *, keep_traffic: bool = True,
+                options: dict | None = None) -> EpisodeLog:
+    """Drive one episode (``options``: the env's reset options, e.g. a replay's ``ego_vehicle``). The agent sees
+    only the scene; the simulator judges collisions exactly. On a replay the log is paired with the recorded
+    human the ego replaced."""
+    env.reset(seed=seed, options=options)
     agent.reset()
     base = env.unwrapped
-    log = EpisodeLog(seed=seed, n_lanes=base.scene.lane_map.n_lanes, lane_width=base.scene.lane_map.lane_width)
+    lanes = base.scene.lane_map
+    log = EpisodeLog(seed=seed, n_lanes=lanes.n_lanes, lane_width=lanes.lane_width,
+                     lane_centres=None if lanes.uniform_width else tuple(float(c) for c in lanes.centres))
     while True:
         scene = base.scene
         decision = agent.act(scene)
@@ -216,4 +251,7 @@ def run_episode(env, agent: Agent, seed: int, *, keep_traffic: bool = True) -> E
         log.record(scene, decision, control, info, keep_traffic=keep_traffic)
         if terminated or truncated:
             log.finish(info, truncated)
+            reference = base.human_reference() if hasattr(base, "human_reference") else None
+            if reference is not None:
+                log.pair_with_human(reference, base.config.dt)
             return log
