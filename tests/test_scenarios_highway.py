@@ -66,7 +66,7 @@ def test_spawn__every_gap_is_idm_safe_and_deterministic():
     b = spawn_traffic(np.random.default_rng(3), config, fixed)
     assert a == b and len(a) >= 17
     for lane in range(3):
-        cars = sorted([(s, v) for j, s, v in a if j == lane] + ([(0.0, 8.0)] if lane == 1 else []))
+        cars = sorted([(v.s, v.speed) for v in a if v.lane == lane] + ([(0.0, 8.0)] if lane == 1 else []))
         for (s_f, v_f), (s_l, v_l) in zip(cars[:-1], cars[1:]):
             assert s_l - s_f >= _safe_gap(config, v_f, v_l) - 1e-9
 

@@ -5,6 +5,7 @@ from dataclasses import dataclass, field
 
 from tendency.geometry import VehicleGeometry
 from tendency.prediction.idm import IdmParams
+from tendency.prediction.motion import LATERAL_PREDICTIONS
 
 LANE_GOALS = ("reach", "interaction")
 CODEGEN = ("none", "jit")
@@ -66,6 +67,10 @@ class PlannerConfig:
     max_iter_retry: int = 25  # retry from the other hot start
     max_iter_relaxed: int = 40  # relaxed problem
     tol: float = 1e-4
+    # How the selected traffic moves sideways over the horizon (prediction/motion.py): "constant-velocity", or
+    # "lane-change" = a car moving sideways settles on the centre of the lane it moves into
+    lateral_prediction: str = "constant-velocity"
+    lane_change_time_constant_s: float = 0.8  # [s] T of the "lane-change" prediction's decaying lateral offset
     ahead_range: float = 200.0  # sensing range for the potential-impact selection [m]
     behind_range: float = 100.0
 
@@ -78,6 +83,11 @@ class PlannerConfig:
             raise ConfigError(f"planner.weights.lane_commitment_hold_s: must be >= 0 s, got {self.weights.lane_commitment_hold_s}")
         if not 0 <= self.weights.lane_commitment < 0.5:
             raise ConfigError(f"planner.weights.lane_commitment: must be in [0, 0.5) lanes, got {self.weights.lane_commitment}")
+        if self.lateral_prediction not in LATERAL_PREDICTIONS:
+            raise ConfigError(f"planner.lateral_prediction: '{self.lateral_prediction}'; "
+                              f"allowed: {', '.join(LATERAL_PREDICTIONS)}")
+        if not self.lane_change_time_constant_s > 0:
+            raise ConfigError(f"planner.lane_change_time_constant_s: must be > 0 s, got {self.lane_change_time_constant_s}")
         if self.transcription not in ("multiple", "single"):
             raise ConfigError(f"planner.transcription: '{self.transcription}'; allowed: multiple, single")
         if self.codegen not in CODEGEN:

@@ -17,6 +17,7 @@ from tendency.perception.selection import ImpactSet
 from tendency.planning.config import PlannerConfig
 from tendency.planning.layout import Layout
 from tendency.planning.results import Objective
+from tendency.prediction.motion import predict_lateral
 
 FAR_AWAY = 300.0  # [m] behind the ego: where unused obstacle slots are parked
 NO_LEADER = 1e4  # [m] ahead of the ego: where the rows of a lane without a leader are parked
@@ -76,10 +77,12 @@ class StepData:
             if st is None:
                 obst[q] = (-FAR_AWAY, scene.ego[D], 0.0)
                 continue
-            vs, vd = st[SPEED] * np.cos(st[HEADING]), st[SPEED] * np.sin(st[HEADING])
+            vs = st[SPEED] * np.cos(st[HEADING])
+            d, heading = predict_lateral(st, t, lanes, cfg.lateral_prediction,
+                                         time_constant_s=cfg.lane_change_time_constant_s)
             obst[q, :, 0] = st[S] - s0 + vs * t
-            obst[q, :, 1] = np.clip(st[D] + vd * t, lanes.right_edge, lanes.left_edge)
-            obst[q, :, 2] = st[HEADING]
+            obst[q, :, 1] = np.clip(d, lanes.right_edge, lanes.left_edge)
+            obst[q, :, 2] = heading
         lead = int(impact.front_index[ego_lane])
         if lead >= 0:
             ls = impact.front_states[ego_lane]

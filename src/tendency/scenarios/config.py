@@ -75,6 +75,22 @@ class ScenarioConfig:
     cut_in_speed_ratio: float = 0.9  # [-] after the cut-in it settles at this times its speed
     cut_in_lateral_time_s: float = 0.4  # [s] lateral time constant of the lane change (sharp)
 
+    # --- scripted leader (the stress suite's hard-brake and cut-out events) --------------------------
+    lead_gap_m: float | None = None  # [m] bumper gap of a scripted leader ahead of the ego in its lane; None = none
+    lead_speed: float = 10.0  # [m/s] the speed it holds (behind slower traffic it follows as IDM) until its event
+    lead_free_gap_m: float = 60.0  # [m] bumper gap kept free of random traffic in front of it at spawn
+    lead_brake_time_s: float | None = None  # [s] when it brakes to a stop; None = it does not
+    lead_brake_decel: float = 8.0  # [m/s^2] its constant deceleration from then on, down to a standstill
+    lead_cut_out_gap_m: float | None = None  # [m] it changes lane when its bumper gap to a stopped car ahead in
+    # its lane falls to this (revealing the stopped car to the ego); None = it does not
+    lead_cut_out_lateral_time_s: float = 0.6  # [s] lateral time constant of that lane change
+
+    # --- long vehicles -----------------------------------------------------------------------------
+    n_trucks: int = 0  # [-] of the n_traffic moving vehicles, this many are slow long vehicles
+    truck_length_range: tuple[float, float] = (12.0, 16.0)  # [m] their lengths, uniform
+    truck_width: float = 2.5  # [m]
+    truck_speed_range: tuple[float, float] = (6.0, 9.0)  # [m/s] their desired (and initial) speeds, uniform
+
     # --- episode ends and observation --------------------------------------------------------------
     end_on_collision: bool = True  # False: keep going through collisions (diagnostics, "ghost" ego)
     max_observed: int = 24  # [-] traffic rows in the observation array
@@ -113,7 +129,8 @@ def coerce_fields(values: dict[str, Any]) -> dict[str, Any]:
             raise ConfigError(f"unknown scenario setting {key!r}; allowed: {', '.join(sorted(names))}")
         if key == "vehicle" and isinstance(value, dict):
             value = VehicleGeometry(**value)
-        elif key in ("traffic_speed_range", "recycle_slot_m") and value is not None:
+        elif key in ("traffic_speed_range", "recycle_slot_m", "truck_length_range", "truck_speed_range") \
+                and value is not None:
             value = tuple(float(v) for v in value)
         elif key == "obstacle_rows" and value is not None:
             value = tuple((float(s), tuple(int(j) for j in lanes)) for s, lanes in value)
@@ -175,6 +192,31 @@ def _validate(c: ScenarioConfig) -> None:
         if not (isinstance(c.cut_in_lane, int) and 0 <= c.cut_in_lane < c.n_lanes
                 and abs(c.cut_in_lane - c.ego_start_lane) == 1):
             raise bad("cut_in_lane", "must be a lane next to ego_start_lane")
+    if c.lead_gap_m is not None:
+        if not (math.isfinite(c.lead_gap_m) and c.lead_gap_m >= 0):
+            raise bad("lead_gap_m", "must be a non-negative number or None")
+        if not (math.isfinite(c.lead_speed) and c.lead_speed >= 0):
+            raise bad("lead_speed", "must be a non-negative number")
+        if c.cut_in_time_s is not None:
+            raise bad("lead_gap_m", "a scripted leader and a scripted cut-in do not go together")
+    if c.lead_brake_time_s is not None and not c.lead_brake_time_s >= 0:
+        raise bad("lead_brake_time_s", "must be non-negative or None")
+    if not (math.isfinite(c.lead_brake_decel) and c.lead_brake_decel > 0):
+        raise bad("lead_brake_decel", "must be a positive number [m/s^2]")
+    if c.lead_cut_out_gap_m is not None and not c.lead_cut_out_gap_m > 0:
+        raise bad("lead_cut_out_gap_m", "must be positive or None")
+    if not c.lead_cut_out_lateral_time_s > 0:
+        raise bad("lead_cut_out_lateral_time_s", "must be a positive number")
+    if not isinstance(c.n_trucks, int) or not 0 <= c.n_trucks <= c.n_traffic:
+        raise bad("n_trucks", "must be an integer in 0..n_traffic")
+    lo, hi = c.truck_length_range
+    if not (0 < lo <= hi):
+        raise bad("truck_length_range", "must be (low, high) with 0 < low <= high [m]")
+    lo, hi = c.truck_speed_range
+    if not (0 < lo <= hi):
+        raise bad("truck_speed_range", "must be (low, high) with 0 < low <= high [m/s]")
+    if not (0 < c.truck_width < c.lane_width):
+        raise bad("truck_width", "must be positive and narrower than a lane")
     for s, lanes in c.obstacle_rows:
         if not all(isinstance(j, int) and 0 <= j < c.n_lanes for j in lanes) or not lanes:
             raise bad("obstacle_rows", f"each row's lanes must be lane ids in 0..{c.n_lanes - 1}")

@@ -36,6 +36,7 @@ _CUT_IN_FREE_GAP = 80.0  # [m] bumper gap kept free ahead of the scripted cut-in
 # shadow an ego that speeds up to ~15 m/s before the cut-in)
 _CUT_IN_GAP_GAIN = 0.5  # [1/s] speed correction per metre of gap error while it shadows the ego
 _SIDE_CLEARANCE = 1.0  # [m] bumper gap a side lane needs, fore and aft, before traffic merges into it
+_JAM_GAP = 5.0  # [m] IDM's bumper-to-bumper jam distance of the traffic (highway-env's 5 m + a car length)
 
 
 def wrap_angle(angle: np.ndarray | float) -> np.ndarray | float:
@@ -159,10 +160,22 @@ class TrafficVehicle(IDMVehicle):
     def __init__(self, road: Road, position: np.ndarray, speed: float, target_speed: float,
                  lane: int, uid: int, length: float, width: float) -> None:
         _sized(self, length, width)
-        self.DISTANCE_WANTED = 5.0 + length  # IDM jam distance, centre to centre (highway-env convention)
+        self.DISTANCE_WANTED = _JAM_GAP + length  # IDM jam distance, centre to centre (highway-env convention)
         super().__init__(road, position, heading=0.0, speed=speed,
                          target_lane_index=(ROAD_START, ROAD_END, lane), target_speed=target_speed)
         self.uid = uid
+
+    def desired_gap(self, ego_vehicle: Vehicle, front_vehicle: Vehicle | None = None, projected: bool = True) -> float:
+        """highway-env's IDM desired gap (centre to centre), its jam distance taken from both vehicles' lengths.
+
+        highway-env's jam distance ``5 m + length`` is centre to centre for two vehicles of this vehicle's length;
+        behind a truck a car would then drive into it. Here it is ``5 m`` plus the two half lengths, the same
+        number (and the same float) when every vehicle has the default size.
+        """
+        gap = super().desired_gap(ego_vehicle, front_vehicle, projected)
+        if front_vehicle is not None:
+            gap += (ego_vehicle.LENGTH + front_vehicle.LENGTH) / 2.0 - (self.DISTANCE_WANTED - _JAM_GAP)
+        return gap
 
     def mobil(self, lane_index: LaneIndex) -> bool:
         """highway-env's MOBIL, refusing a lane change into a side lane occupied alongside.
@@ -262,6 +275,86 @@ class CutInVehicle(TrafficVehicle):
         self.__dict__.pop("KP_LATERAL", None)
 
 
+class ScriptedLeader(TrafficVehicle):
+    """The ego's leader in the stress suite: holds ``lead_speed`` in the ego's lane, then has its event.
+
+    - hard brake (``lead_brake_time_s``): from that time on it decelerates at exactly ``lead_brake_decel`` down
+      to a standstill and stays there;
+    - cut-out (``lead_cut_out_gap_m``): it drives on at its speed toward a stopped car in its lane (it does not
+      brake for it) and, when its bumper gap to that car falls to ``lead_cut_out_gap_m``, changes into a side
+      lane that is clear alongside (left first) with a short lateral time constant, revealing the stopped car.
+      If neither side lane is clear it stays and IDM brakes it for the stopped car.
+
+    Before its event it follows a slower moving car ahead as IDM would (never faster than IDM allows), so it
+    never drives into traffic.
+    """
+
+    def __init__(self, road: Road, position: np.ndarray, speed: float, lane: int, uid: int,
+                 length: float, width: float, *, config: ScenarioConfig) -> None:
+        super().__init__(road, position, speed, speed, lane, uid, length, width)
+        self.enable_lane_change = False
+        self.brake_time = config.lead_brake_time_s
+        self.brake_decel = float(config.lead_brake_decel)
+        self.cut_out_gap = config.lead_cut_out_gap_m
+        self.lateral_time = float(config.lead_cut_out_lateral_time_s)
+        self.frequency = config.sim_frequency
+        self.substeps = 0
+        self.braking = False
+        self.has_cut_out = False
+
+    def _gap_to_stopped_car(self) -> float | None:
+        """[m] bumper gap to the nearest stationary obstacle ahead in its own lane, None without one."""
+        y_lane = float(self.lane.start[1])
+        gaps = [float(o.position[0] - self.position[0]) - (o.LENGTH + self.LENGTH) / 2.0
+                for o in self.road.objects if isinstance(o, StaticObstacle)
+                and abs(float(o.position[1]) - y_lane) < self.lane.width / 2.0 and o.position[0] > self.position[0]]
+        return min(gaps) if gaps else None
+
+    def _clear_side_lane(self) -> int | None:
+        own = self.lane_index[2]
+        for lane in (own + 1, own - 1):  # left first (lane ids grow to the left)
+            if 0 <= lane < self.road.network.n_lanes:
+                front, rear = self.road.neighbour_vehicles(self, (ROAD_START, ROAD_END, lane))
+                clear = self.LENGTH + _SIDE_CLEARANCE
+                if all(o is None or abs(float(o.position[0] - self.position[0])) >= clear for o in (front, rear)):
+                    return lane
+        return None
+
+    def act(self, action: dict | str | None = None) -> None:
+        if self.crashed:
+            return
+        if self.brake_time is not None and self.substeps / self.frequency >= self.brake_time - 1e-9:
+            self.braking = True
+        if self.cut_out_gap is not None and not self.has_cut_out and not self.braking:
+            gap = self._gap_to_stopped_car()
+            if gap is not None and gap <= self.cut_out_gap:
+                lane = self._clear_side_lane()
+                if lane is not None:
+                    self.target_lane_index = (ROAD_START, ROAD_END, lane)
+                    self.KP_LATERAL = 1.0 / self.lateral_time
+                    self.has_cut_out = True
+                else:
+                    self.cut_out_gap = None  # boxed in: from now on it is IDM and stops for the car
+        if self.has_cut_out or (self.cut_out_gap is None and self.brake_time is None):
+            super().act()
+            return
+        steering = float(np.clip(self.steering_control(self.target_lane_index),
+                                 -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE))
+        if self.braking:
+            # exactly the set deceleration, and no further than a standstill within this substep
+            accel = -min(self.brake_decel, max(self.speed, 0.0) * self.frequency)
+        else:
+            accel = self.KP_A * (self.target_speed - self.speed)
+            front, _ = self.road.neighbour_vehicles(self, self.lane_index)
+            if front is not None and not isinstance(front, StaticObstacle):
+                accel = min(accel, self.acceleration(self, front))
+        Vehicle.act(self, {"steering": steering, "acceleration": float(accel)})
+
+    def step(self, dt: float) -> None:
+        self.substeps += 1
+        super().step(dt)
+
+
 class EgoVehicle(Vehicle):
     """The ego: highway-env's kinematic bicycle with slip, driven by converted ``[v, delta_f]`` commands.
 
@@ -300,54 +393,81 @@ class _Fixed:
     free_gap: float  # [m] bumper gap kept free in front of it
 
 
-def _safe_gap(config: ScenarioConfig, v_follow: float, v_lead: float) -> float:
-    """Centre-to-centre spawn gap [m]: ``spawn_gap_factor`` x IDM's desired gap (highway-env IDM params)."""
-    d0 = 5.0 + config.vehicle.length
+def _safe_gap(config: ScenarioConfig, v_follow: float, v_lead: float, follow_length: float | None = None,
+              lead_length: float | None = None) -> float:
+    """Centre-to-centre spawn gap [m]: ``spawn_gap_factor`` x IDM's desired gap (highway-env IDM params).
+
+    The jam distance is ``5 m`` plus the two vehicles' half lengths (default: ``config.vehicle.length`` each)."""
+    default = config.vehicle.length
+    half_lengths = ((default if follow_length is None else follow_length)
+                    + (default if lead_length is None else lead_length)) / 2.0
+    d0 = _JAM_GAP + half_lengths
     ab = -IDMVehicle.COMFORT_ACC_MAX * IDMVehicle.COMFORT_ACC_MIN
     d_star = d0 + v_follow * IDMVehicle.TIME_WANTED + v_follow * (v_follow - v_lead) / (2.0 * math.sqrt(ab))
     return config.spawn_gap_factor * max(d_star, d0)
 
 
+@dataclass(frozen=True)
+class Spawned:
+    """One random traffic vehicle to place: lane, centre ``s`` [m], desired (= initial) speed [m/s], box [m]."""
+
+    lane: int
+    s: float
+    speed: float
+    length: float
+    width: float
+
+
 def _fill_interval(rng: np.random.Generator, config: ScenarioConfig, low: float, high: float,
-                   speeds: np.ndarray, leader: _Fixed | None, follower: _Fixed | None) -> list[tuple[float, float]]:
+                   speeds: np.ndarray, leader: _Fixed | None, follower: _Fixed | None,
+                   sizes: list[tuple[float, float]] | None = None) -> list[tuple[float, float, tuple[float, float]]]:
     """Place vehicles (front to back) in ``[low, high]`` with safe gaps; drops the ones that do not fit.
 
     The slack beyond the required gaps is spread with a flat Dirichlet, so positions are random yet
-    every gap is IDM-safe. Returns ``(s, speed)`` pairs.
+    every gap is IDM-safe. ``sizes``: each vehicle's ``(length, width)`` (default: the config's vehicle).
+    Fixed vehicles have the config's size. Returns ``(s, speed, size)`` triples.
     """
     speeds = list(speeds)
-    length = config.vehicle.length
+    geo = config.vehicle
+    sizes = list(sizes) if sizes is not None else [(geo.length, geo.width)] * len(speeds)
+    length = geo.length
     while speeds:
-        gaps = [_safe_gap(config, speeds[0], leader.speed) if leader else 0.0]
-        gaps += [_safe_gap(config, speeds[i], speeds[i - 1]) for i in range(1, len(speeds))]
+        lengths = [size[0] for size in sizes]
+        gaps = [_safe_gap(config, speeds[0], leader.speed, lengths[0], length) if leader else 0.0]
+        gaps += [_safe_gap(config, speeds[i], speeds[i - 1], lengths[i], lengths[i - 1]) for i in range(1, len(speeds))]
         if follower:
-            gaps.append(max(_safe_gap(config, follower.speed, speeds[-1]), follower.free_gap + length))
+            gaps.append(max(_safe_gap(config, follower.speed, speeds[-1], length, lengths[-1]),
+                            follower.free_gap + (length + lengths[-1]) / 2.0))
         else:
             gaps.append(0.0)
         slack = (high - low) - sum(gaps)
         if slack >= 0:
             break
         speeds.pop()
+        sizes.pop()
     if not speeds:
         return []
     extra = rng.dirichlet(np.ones(len(speeds) + 1)) * slack
     placed, s = [], high
     for i, v in enumerate(speeds):
         s -= gaps[i] + extra[i]
-        placed.append((s, float(v)))
+        placed.append((s, float(v), sizes[i]))
     return placed
 
 
-def spawn_traffic(rng: np.random.Generator, config: ScenarioConfig, fixed: list[_Fixed]) -> list[tuple[int, float, float]]:
-    """Random traffic ``(lane, s, speed)`` in ``[-traffic_behind_m, traffic_ahead_m]`` around fixed vehicles.
+def spawn_traffic(rng: np.random.Generator, config: ScenarioConfig, fixed: list[_Fixed]) -> list[Spawned]:
+    """Random traffic in ``[-traffic_behind_m, traffic_ahead_m]`` around fixed vehicles.
 
     Desired (and initial) speeds are uniform in ``traffic_speed_range``. Vehicles are shared out to the
     free stretches of all lanes in proportion to their length, then placed with :func:`_fill_interval`.
+    With ``n_trucks``, that many of them (a random choice) are long vehicles: length uniform in
+    ``truck_length_range``, ``truck_width`` wide, speeds uniform in ``truck_speed_range``.
     """
     n = config.n_traffic
     if n == 0:
         return []
-    length = config.vehicle.length
+    geo = config.vehicle
+    length = geo.length
     window_low, window_high = -config.traffic_behind_m, config.traffic_ahead_m
     intervals: list[tuple[int, float, float, _Fixed | None, _Fixed | None]] = []
     for lane in range(config.n_lanes):
@@ -369,10 +489,24 @@ def spawn_traffic(rng: np.random.Generator, config: ScenarioConfig, fixed: list[
         extra = rng.choice(len(intervals), size=remainder, replace=False, p=frac / frac.sum())
         counts[extra] += 1
     lo_v, hi_v = config.traffic_speed_range
-    placed = []
+    # Which of the n vehicles (in interval order) are trucks; drawn only when there are trucks, so that
+    # traffic without them is the same for a seed as before trucks existed.
+    trucks = np.zeros(n, dtype=bool)
+    if config.n_trucks:
+        trucks[rng.choice(n, size=config.n_trucks, replace=False)] = True
+    placed: list[Spawned] = []
+    first = 0
     for (lane, lo, hi, leader, follower), k in zip(intervals, counts):
         speeds = rng.uniform(lo_v, hi_v, size=int(k))
-        placed += [(lane, s, v) for s, v in _fill_interval(rng, config, lo, hi, speeds, leader, follower)]
+        sizes = [(length, geo.width)] * int(k)
+        if config.n_trucks:
+            is_truck = trucks[first:first + int(k)]
+            speeds[is_truck] = rng.uniform(*config.truck_speed_range, size=int(is_truck.sum()))
+            truck_lengths = iter(rng.uniform(*config.truck_length_range, size=int(is_truck.sum())))
+            sizes = [(float(next(truck_lengths)), config.truck_width) if t else size for t, size in zip(is_truck, sizes)]
+        first += int(k)
+        placed += [Spawned(lane, s, v, *size)
+                   for s, v, size in _fill_interval(rng, config, lo, hi, speeds, leader, follower, sizes)]
     return placed
 
 
@@ -415,6 +549,15 @@ class HighwaySimulator:
         fixed = [_Fixed(c.ego_start_lane, 0.0, c.ego_initial_speed, c.ego_free_gap_m)]
         if c.cut_in_time_s is not None:
             fixed.append(_Fixed(c.cut_in_lane, length + c.cut_in_gap_m, c.ego_initial_speed, _CUT_IN_FREE_GAP))
+        if c.lead_gap_m is not None:
+            lead_s = length + c.lead_gap_m
+            # a cut-out leader keeps its lane free up to the stopped car it will reveal
+            ahead = [s_row - lead_s - length for s_row, lanes in c.obstacle_rows
+                     if c.ego_start_lane in lanes and s_row > lead_s]
+            free_gap = min(ahead) if c.lead_cut_out_gap_m is not None and ahead else c.lead_free_gap_m
+            fixed.append(_Fixed(c.ego_start_lane, lead_s, c.lead_speed, free_gap))
+        if c.n_traffic:  # random traffic is placed around the stationary obstacles too
+            fixed += [_Fixed(lane, s_row, 0.0, 0.0) for s_row, lanes in c.obstacle_rows for lane in lanes]
         road.vehicles.append(self.ego)
         traffic: list[RoadObject] = []
         uid = 0
@@ -423,8 +566,14 @@ class HighwaySimulator:
             traffic.append(CutInVehicle(road, self._xy(cut.s, cut.lane), cut.speed, cut.lane, uid,
                                         length, width, ego=self.ego, config=c))
             uid += 1
-        for lane, s, v in spawn_traffic(rng, c, fixed):
-            traffic.append(TrafficVehicle(road, self._xy(s, lane), v, v, lane, uid, length, width))
+        if c.lead_gap_m is not None:
+            lead = fixed[1]
+            traffic.append(ScriptedLeader(road, self._xy(lead.s, lead.lane), lead.speed, lead.lane, uid,
+                                          length, width, config=c))
+            uid += 1
+        for v in spawn_traffic(rng, c, fixed):
+            traffic.append(TrafficVehicle(road, self._xy(v.s, v.lane), v.speed, v.speed, v.lane, uid,
+                                          v.length, v.width))
             uid += 1
         road.vehicles.extend(traffic)
         obstacles = []
