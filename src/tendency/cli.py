@@ -1,4 +1,4 @@
-"""Command-line interface: ``tendency scenarios | evaluate | train | export-model | compare | plot | reproduce``.
+"""Command-line interface: ``tendency scenarios | evaluate | train | export-model | compare | plot | reproduce | stress``.
 
 Bad input never produces a traceback: one line on stderr naming the problem and the allowed values,
 exit code 2, and nothing already on disk is touched.
@@ -14,7 +14,9 @@ import sys
 from tendency.errors import ConfigError, TendencyError
 from tendency.evaluation.agents import EVALUATED_AGENTS
 from tendency.learning.learners import AGENTS, END_TO_END, TENDENCY
+from tendency.prediction.motion import LATERAL_PREDICTIONS
 from tendency.reproduce.plan import PRESETS
+from tendency.stress.families import DEFAULT_FAULT_RATE, FAMILIES as STRESS_FAMILIES, STRESS_DURATION_S
 
 EXIT_BAD_INPUT = 2
 
@@ -113,6 +115,27 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--jobs", type=int, default=1, help="jobs (and training seeds) in parallel processes (default: 1)")
     rp.add_argument("--out", type=pathlib.Path, required=True,
                     help="the reproduction directory; the same command on it again continues where it stopped")
+    st = sub.add_parser("stress", help="adversarial episode families (hard braking, cut-in/out, trucks, stalled cars, "
+                                       "dense traffic, other roads, perception noise, solver faults) for one agent")
+    st.add_argument("--agent", required=True, choices=EVALUATED_AGENTS)
+    st.add_argument("--checkpoint", type=pathlib.Path, default=None,
+                    help=f"trained policy (--agent {TENDENCY} or {END_TO_END}); default: the shipped model of "
+                         "dense-highway, paper")
+    st.add_argument("--families", nargs="+", default=None, metavar="F",
+                    help=f"families to run (default: all): {', '.join(STRESS_FAMILIES)}")
+    st.add_argument("--episodes-per-family", type=int, required=True, help="episodes of each family (>= 1)")
+    st.add_argument("--seed", type=int, required=True, help="run seed; every episode's draw and traffic derive from it")
+    st.add_argument("--duration", type=_finite_float, default=STRESS_DURATION_S,
+                    help="episode length [s] (default: %(default)s; >= 10)")
+    st.add_argument("--fault-rate", type=_finite_float, default=DEFAULT_FAULT_RATE,
+                    help="injected solver faults per solver call in the faults family (default: %(default)s)")
+    st.add_argument("--prediction", choices=LATERAL_PREDICTIONS, default=None,
+                    help="the planner's lateral prediction of traffic (default: the planner's setting)")
+    st.add_argument("--jobs", type=int, default=2,
+                    help="episodes in parallel as Ray tasks on a local Ray (default: %(default)s; 1: serial, no Ray)")
+    st.add_argument("--ray-address", default=None, metavar="ADDR",
+                    help="join the Ray cluster at ADDR (e.g. auto, or HEAD_IP:6379) instead of starting a local one")
+    st.add_argument("--out", type=pathlib.Path, required=True, help="new run directory")
     return parser
 
 
@@ -135,6 +158,8 @@ def main(argv: list[str] | None = None) -> int:
             return _compare(args)
         if args.command == "reproduce":
             return _reproduce(args)
+        if args.command == "stress":
+            return _stress(args)
     except TendencyError as exc:
         print(f"tendency: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -188,6 +213,39 @@ def _reproduce(args: argparse.Namespace) -> int:
 
     print(paper_table(done["comparison"]).markdown())
     print(f"report: {done['report']}")
+    return 0
+
+
+def _stress(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from tendency.stress import families
+    from tendency.stress.runner import AgentChoice
+    from tendency.stress.suite import run_stress
+
+    chosen = families(args.families)
+    planner = (("lateral_prediction", args.prediction),) if args.prediction else ()
+    if args.checkpoint is not None and args.agent not in (TENDENCY, END_TO_END):
+        raise ConfigError(f"--checkpoint: only applies to --agent {TENDENCY} or {END_TO_END}")
+    choice = AgentChoice(args.agent, str(args.checkpoint) if args.checkpoint else None, planner)
+    bar = tqdm(total=None, desc=f"stress {args.agent}", unit="ep", file=sys.stderr, disable=None, leave=False)
+    counts = {"collisions": 0, "at_fault": 0, "unhandled": 0}
+
+    def on_episode(record: dict) -> None:
+        counts["collisions"] += record["collided"]
+        counts["at_fault"] += record["at_fault_collision"]
+        counts["unhandled"] += record["unhandled_failures"]
+        bar.set_postfix(counts)
+        bar.update()
+
+    stress = run_stress(choice, chosen, episodes_per_family=args.episodes_per_family, seed=args.seed, out=args.out,
+                        duration_s=args.duration, fault_rate=args.fault_rate, jobs=args.jobs,
+                        address=args.ray_address, on_episode=on_episode)
+    bar.close()
+    print((args.out / "stress.md").read_text().split("\n## Families")[0].rstrip())
+    total = stress["total"]
+    print(f"\n{total['episodes']} episodes: {total['collisions']} collisions ({total['at_fault_collisions']} at fault), "
+          f"{total['unhandled_failures']} unhandled failures; run directory: {args.out}")
     return 0
 
 

@@ -36,7 +36,9 @@ def select_potential_impact(
     ahead_range: float = 200.0,
     behind_range: float = 100.0,
 ) -> ImpactSet:
-    """Nearest vehicle ahead and behind the ego in every lane, within the sensing range [m]."""
+    """Nearest vehicle ahead and behind the ego in every lane, within the sensing range [m].
+
+    ``vehicle_width`` [m] is the traffic's width where the scene has no per-vehicle sizes."""
     lanes = scene.lane_map
     m = lanes.n_lanes
     traffic = scene.traffic
@@ -44,8 +46,9 @@ def select_potential_impact(
     rear_index = np.full(m, -1, dtype=int)
     if len(traffic):
         ds = traffic[:, S] - scene.ego[S]
-        # Lateral extent of each box (heading ignored: a 0.1 rad heading adds < 0.3 m), slightly padded.
-        half = vehicle_width / 2.0 + 0.05
+        # Lateral extent of each box, its own width (a truck is wider; heading ignored: a 0.1 rad heading adds
+        # < 0.3 m), slightly padded. ``vehicle_width`` for a scene without sizes.
+        half = scene.traffic_sizes(0.0, vehicle_width)[:, 1, None] / 2.0 + 0.05
         lane_lo = lanes.right_edge + np.arange(m) * lanes.lane_width
         lane_hi = lane_lo + lanes.lane_width
         in_lane = (traffic[:, D, None] + half > lane_lo) & (traffic[:, D, None] - half < lane_hi)  # (n, m)

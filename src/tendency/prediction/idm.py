@@ -84,14 +84,22 @@ def rollout_lane_targets(
     ego = scene.ego
     front = impact.front_states.copy()  # (m, 4), rows of lanes without a front vehicle are zeros
     has_front = impact.front_index >= 0
+    # Each vehicle's own length (a truck's rear bumper is further back than a car's); vehicle_length without sizes.
+    lengths = scene.traffic_sizes(vehicle_length, 0.0)[:, 0]
+    front_length = np.where(has_front, lengths[np.maximum(impact.front_index, 0)] if len(lengths) else vehicle_length,
+                            vehicle_length)
+    rear_length = np.where(impact.rear_index >= 0,
+                           lengths[np.maximum(impact.rear_index, 0)] if len(lengths) else vehicle_length, vehicle_length)
     # In another lane, a car alongside (centre behind the ego's, nose ahead of the ego's tail) is the one the
     # ego would have to slot in behind: it leads that lane's roll-out, not the car further ahead.
     alongside = ((impact.rear_index >= 0) & (np.arange(m) != scene.ego_lane)
-                 & (impact.rear_states[:, S] > ego[S] - vehicle_length))
+                 & (impact.rear_states[:, S] > ego[S] - (vehicle_length + rear_length) / 2.0))
     front[alongside] = impact.rear_states[alongside]
+    front_length = np.where(alongside, rear_length, front_length)
     has_front = has_front | alongside
     lead_speed = np.where(has_front, np.maximum(front[:, SPEED], 0.0), 0.0)
-    gap = np.where(has_front, front[:, S] - ego[S] - vehicle_length, np.inf)
+    # bumper to bumper: centre distance less the two half lengths
+    gap = np.where(has_front, front[:, S] - ego[S] - (vehicle_length + front_length) / 2.0, np.inf)
 
     s = np.full(m, ego[S], dtype=float)
     v = np.full(m, max(ego[SPEED], 0.0), dtype=float)

@@ -191,6 +191,14 @@ class TrafficVehicle(IDMVehicle):
                 return False
         return super().mobil(lane_index)
 
+    def step(self, dt: float) -> None:
+        # highway-env lets a vehicle brake through a standstill into reverse (its minimum speed is -40 m/s): a car
+        # stopped closer behind another than IDM wants, or a scripted car shadowing a stopped ego, would then
+        # back into whatever is behind it. There is no reverse gear on a highway: braking ends at a standstill.
+        self.clip_actions()
+        self.action["acceleration"] = max(self.action["acceleration"], -max(self.speed, 0.0) / dt)
+        super().step(dt)
+
     def respawn(self, x: float, y: float, lane: int, speed: float) -> None:
         """Move to a new place and start afresh there (recycling), keeping the id."""
         self.position = np.array([x, y], dtype=float)
