@@ -230,13 +230,18 @@ def _stress(args: argparse.Namespace) -> int:
     choice = AgentChoice(args.agent, str(args.checkpoint) if args.checkpoint else None, planner)
     bar = tqdm(total=None, desc=f"stress {args.agent}", unit="ep", file=sys.stderr, disable=None, leave=False)
     counts = {"collisions": 0, "at_fault": 0, "unhandled": 0}
+    done = [0]
 
     def on_episode(record: dict) -> None:
+        done[0] += 1
         counts["collisions"] += record["collided"]
         counts["at_fault"] += record["at_fault_collision"]
         counts["unhandled"] += record["unhandled_failures"]
         bar.set_postfix(counts)
         bar.update()
+        if bar.disable:  # no terminal (a log file): one line per episode instead of the bar
+            print(f"tendency stress: {done[0]} done; {record['family']} #{record['index']}: {record['end_reason']}, "
+                  f"min gap {record['min_distance_m']:.2f} m ({counts})", file=sys.stderr, flush=True)
 
     stress = run_stress(choice, chosen, episodes_per_family=args.episodes_per_family, seed=args.seed, out=args.out,
                         duration_s=args.duration, fault_rate=args.fault_rate, jobs=args.jobs,

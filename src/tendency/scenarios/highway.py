@@ -154,6 +154,13 @@ def _sized(obj: RoadObject, length: float, width: float) -> None:
     obj.LENGTH, obj.WIDTH = length, width
 
 
+def _clear_alongside(vehicle: RoadObject, neighbours) -> bool:
+    """Whether none of ``neighbours`` (a side lane's nearest front and rear, None where absent) is alongside
+    ``vehicle``: each must be ``_SIDE_CLEARANCE`` bumper to bumper ahead or behind (each vehicle's own length)."""
+    return all(o is None or abs(float(o.position[0] - vehicle.position[0])) >= (vehicle.LENGTH + o.LENGTH) / 2.0
+               + _SIDE_CLEARANCE for o in neighbours)
+
+
 class TrafficVehicle(IDMVehicle):
     """highway-env IDM (longitudinal) + MOBIL (lane changes) traffic vehicle with a stable id."""
 
@@ -185,10 +192,8 @@ class TrafficVehicle(IDMVehicle):
         that a change into a neighbour just alongside "wins". A real driver never merges into a car.
         """
         preceding, following = self.road.neighbour_vehicles(self, lane_index)
-        clear = self.LENGTH + _SIDE_CLEARANCE
-        for other in (preceding, following):
-            if other is not None and abs(float(other.position[0] - self.position[0])) < clear:
-                return False
+        if not _clear_alongside(self, (preceding, following)):
+            return False
         return super().mobil(lane_index)
 
     def step(self, dt: float) -> None:
@@ -240,9 +245,7 @@ class CutInVehicle(TrafficVehicle):
         return ego_lane if abs(ego_lane - own) == 1 else self.fallback_lane
 
     def _lane_clear_alongside(self, lane: int) -> bool:
-        front, rear = self.road.neighbour_vehicles(self, (ROAD_START, ROAD_END, lane))
-        clear = self.LENGTH + _SIDE_CLEARANCE
-        return all(o is None or abs(float(o.position[0] - self.position[0])) >= clear for o in (front, rear))
+        return _clear_alongside(self, self.road.neighbour_vehicles(self, (ROAD_START, ROAD_END, lane)))
 
     def _start_cut_in(self) -> None:
         self.target_lane_index = (ROAD_START, ROAD_END, self._cut_in_lane())
@@ -321,11 +324,9 @@ class ScriptedLeader(TrafficVehicle):
     def _clear_side_lane(self) -> int | None:
         own = self.lane_index[2]
         for lane in (own + 1, own - 1):  # left first (lane ids grow to the left)
-            if 0 <= lane < self.road.network.n_lanes:
-                front, rear = self.road.neighbour_vehicles(self, (ROAD_START, ROAD_END, lane))
-                clear = self.LENGTH + _SIDE_CLEARANCE
-                if all(o is None or abs(float(o.position[0] - self.position[0])) >= clear for o in (front, rear)):
-                    return lane
+            if 0 <= lane < self.road.network.n_lanes and \
+                    _clear_alongside(self, self.road.neighbour_vehicles(self, (ROAD_START, ROAD_END, lane))):
+                return lane
         return None
 
     def act(self, action: dict | str | None = None) -> None:
@@ -580,8 +581,11 @@ class HighwaySimulator:
                                           length, width, config=c))
             uid += 1
         for v in spawn_traffic(rng, c, fixed):
-            traffic.append(TrafficVehicle(road, self._xy(v.s, v.lane), v.speed, v.speed, v.lane, uid,
-                                          v.length, v.width))
+            vehicle = TrafficVehicle(road, self._xy(v.s, v.lane), v.speed, v.speed, v.lane, uid, v.length, v.width)
+            # Long vehicles keep their lane: highway-env's lane-change steering is tuned for cars, and a 15 m
+            # vehicle swings its tail into the next lane.
+            vehicle.enable_lane_change = v.length <= c.vehicle.length
+            traffic.append(vehicle)
             uid += 1
         road.vehicles.extend(traffic)
         obstacles = []

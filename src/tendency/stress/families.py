@@ -100,7 +100,7 @@ def _stalled(rng, duration_s, fault_rate) -> EpisodeSetup:
 
 
 def _dense(rng, duration_s, fault_rate) -> EpisodeSetup:
-    drawn = dict(n_traffic=int(rng.integers(30, 41)))
+    drawn = dict(n_traffic=int(rng.integers(32, 41)))  # of which 1-3 may not fit a safe gap: 30+ on the road
     # a longer window, recycled like the congested variant, so that 30-40 vehicles fit and stay around the ego
     return EpisodeSetup(scenario={**drawn, "traffic_ahead_m": 320.0, "recycle": True, "recycle_ahead_m": 360.0,
                                   "recycle_slot_m": (280.0, 320.0)}, drawn=drawn)
@@ -144,7 +144,7 @@ FAMILIES: dict[str, Family] = {f.name: f for f in (
            {"stalled_lane": "the ego's (p = 0.5) or a neighbour", "stalled_s_m": "90-180 m ahead",
             "discovered_at_m": "perceived from 40-80 m bumper gap on"}, _stalled),
     Family("dense", "30+ vehicles, re-spawned ahead",
-           {"n_traffic": "30-40 within -40..320 m", "recycled": "yes, reappearing 280-320 m ahead"}, _dense),
+           {"n_traffic": "32-40 requested within -40..320 m (a vehicle without a safe gap is dropped: 30-40 placed)", "recycled": "yes, reappearing 280-320 m ahead"}, _dense),
     Family("lanes", "other lane counts and widths",
            {"n_lanes": "2 or 4", "lane_width": "3.0-3.75 m", "n_traffic": "16 per 3 lanes (11 or 21)"}, _lanes),
     Family("noisy", "perception noise, dropped vehicles, one step of actuator delay",
