@@ -73,6 +73,10 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--online", action="store_true",
                     help="keep training the tendency network (SAC) while it drives; from an exported model "
                          "with an empty replay buffer")
+    ev.add_argument("--jobs", type=int, default=1,
+                    help="episodes in parallel as Ray tasks on a local Ray (default: %(default)s: serial, no Ray)")
+    ev.add_argument("--ray-address", default=None, metavar="ADDR",
+                    help="run the episodes on the Ray cluster at ADDR (e.g. auto, or HEAD_IP:6379)")
     ev.add_argument("--out", type=pathlib.Path, required=True, help="new run directory")
 
     tr = sub.add_parser("train", help="train the driving tendency network with SAC through the planner "
@@ -85,7 +89,10 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--seeds", type=int, nargs="+", default=None, help="seeds, trained one after another (default: 0)")
     tr.add_argument("--config", type=pathlib.Path, default=None,
                     help="YAML with optional features/reward/sac/training/planner/scenario sections")
-    tr.add_argument("--jobs", type=int, default=1, help="seeds trained in parallel processes (default: 1)")
+    tr.add_argument("--jobs", type=int, default=1,
+                    help="seeds trained in parallel as Ray tasks on a local Ray (default: 1: one after another)")
+    tr.add_argument("--ray-address", default=None, metavar="ADDR",
+                    help="train the seeds on the Ray cluster at ADDR (e.g. auto, or HEAD_IP:6379)")
     tr.add_argument("--out", type=pathlib.Path, default=None, help="new run directory")
     tr.add_argument("--resume", type=pathlib.Path, default=None, metavar="DIR",
                     help="continue the run in DIR from its last checkpoints")
@@ -267,17 +274,23 @@ def _scenarios() -> int:
 def _evaluate(args: argparse.Namespace) -> int:
     # --- validate everything before anything is written -------------------------------------------
     from tendency.evaluation.agents import AgentFlags, evaluation_agent
-    from tendency.evaluation.runner import check_out_dir, evaluate
+    from tendency.evaluation.runner import AgentRecipe, check_out_dir, evaluate
+    from tendency.fanout import check_jobs, uses_ray
     from tendency.resolve import read_config_sections
     from tendency.scenarios import make_scenario
 
     if args.episodes < 1:
         raise ConfigError(f"--episodes: must be >= 1, got {args.episodes}")
     check_out_dir(args.out)
+    check_jobs(args.jobs, args.ray_address)
+    if args.online and uses_ray(args.jobs, args.ray_address):
+        raise ConfigError("--online: one network keeps learning from episode to episode; run it with --jobs 1")
     flags = AgentFlags(agent=args.agent, tendency=args.tendency, checkpoint=args.checkpoint, online=args.online,
                        seed=args.seed)
+    sections = read_config_sections(args.config) if args.config else {}
     setup = evaluation_agent(flags, scenario=args.scenario, variant=args.variant, duration_s=args.duration,
-                             sections=read_config_sections(args.config) if args.config else {})
+                             sections=sections)
+    recipe = AgentRecipe(flags, args.scenario, args.variant, args.duration, tuple(sections.items()))
     for note in setup.notes:
         print(f"tendency: note: {note}", file=sys.stderr)
     scenario_config = setup.scenario_config
@@ -297,7 +310,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     extra = {**setup.config_entries(), "config_file": str(args.config) if args.config else None}
     metrics = evaluate(agent=setup.agent, env=env, scenario_config=scenario_config,
                        planner_config=setup.planner_config, episodes=args.episodes, seed=args.seed, out=args.out,
-                       extra_config=extra, on_episode=on_episode, final_entries=setup.metrics_entries)
+                       extra_config=extra, on_episode=on_episode, final_entries=setup.metrics_entries,
+                       recipe=recipe, jobs=args.jobs, ray_address=args.ray_address)
     bar.close()
     _print_summary(metrics, args.out)
     return 0
@@ -321,8 +335,9 @@ def _train(args: argparse.Namespace) -> int:
     # --- validate everything before anything is written -------------------------------------------
     from tendency.learning import train as training
 
-    if args.jobs < 1:
-        raise ConfigError(f"--jobs: must be >= 1, got {args.jobs}")
+    from tendency.fanout import check_jobs
+
+    check_jobs(args.jobs, args.ray_address)
     if args.resume is not None:
         given = [f"--{n}" for n in ("agent", "scenario", "steps", "seeds", "config", "out")
                  if getattr(args, n) is not None]
@@ -349,7 +364,7 @@ def _train(args: argparse.Namespace) -> int:
         training.start_run(out, spec)
 
     # --- run ----------------------------------------------------------------------------------------
-    result = training.run_seeds(out, spec, jobs=args.jobs)
+    result = training.run_seeds(out, spec, jobs=args.jobs, ray_address=args.ray_address)
     if result["interrupted"]:
         print(f"tendency: interrupted; checkpoints saved. Continue with: tendency train --resume {out}",
               file=sys.stderr)

@@ -61,13 +61,19 @@ def map_tasks(fn: Callable[[T], R], items: Sequence[T], *, jobs: int = 1, addres
         index = {ref: k for k, ref in enumerate(refs)}
         results: list[Any] = [None] * len(refs)
         pending = list(refs)
-        while pending:
-            done, pending = ray.wait(pending, num_returns=1)
-            for ref in done:
-                k = index[ref]
-                results[k] = ray.get(ref)
-                if on_result is not None:
-                    on_result(k, results[k])
+        try:
+            while pending:
+                # a timeout, so that this process's signal handlers run while it waits
+                done, pending = ray.wait(pending, num_returns=1, timeout=1.0)
+                for ref in done:
+                    k = index[ref]
+                    results[k] = ray.get(ref)
+                    if on_result is not None:
+                        on_result(k, results[k])
+        except BaseException:  # Ctrl-C or a failed task: the other tasks are not left running
+            for ref in pending:
+                ray.cancel(ref, force=True)
+            raise
         return results
 
 

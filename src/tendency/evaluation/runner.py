@@ -1,4 +1,5 @@
-"""``tendency evaluate``: run an agent for N episodes, write the run directory, return the metrics."""
+"""``tendency evaluate``: run an agent for N episodes (serially, or as Ray tasks), write the run directory, return
+the metrics."""
 from __future__ import annotations
 
 import json
@@ -6,14 +7,17 @@ import logging
 import pathlib
 import platform
 import time
-from typing import Callable
+from dataclasses import dataclass
+from typing import Any, Callable
 
 from tendency import __version__
 from tendency.agents.base import Agent
 from tendency.config import to_dict, write_yaml
 from tendency.errors import ConfigError
+from tendency.evaluation.agents import AgentFlags, evaluation_agent
 from tendency.evaluation.metrics import aggregate
 from tendency.evaluation.rollout import EpisodeLog, episode_seeds, run_episode
+from tendency.fanout import map_tasks, uses_ray
 from tendency.planning.config import PlannerConfig
 from tendency.resolve import planner_limits_from as planner_config_for  # noqa: F401 - the old name
 
@@ -26,14 +30,50 @@ def check_out_dir(out: pathlib.Path) -> None:
         raise ConfigError(f"--out '{out}' already exists and is not empty; choose a new directory")
 
 
+@dataclass(frozen=True)
+class AgentRecipe:
+    """How a worker rebuilds the agent and scenario of ``tendency evaluate`` (for episodes run as Ray tasks):
+    the flags and the arguments of :func:`~tendency.evaluation.agents.evaluation_agent`."""
+
+    flags: AgentFlags
+    scenario: str
+    variant: str = "default"
+    duration_s: float | None = None
+    sections: tuple[tuple[str, Any], ...] = ()  # the config file's sections, as items (hashable)
+
+    def build(self):
+        from tendency.scenarios import make_scenario
+
+        setup = evaluation_agent(self.flags, scenario=self.scenario, variant=self.variant,
+                                 duration_s=self.duration_s, sections=dict(self.sections))
+        config = setup.scenario_config
+        return setup.agent, make_scenario(self.scenario, config.variant, config=config)
+
+
+_BUILT: dict[str, tuple[Agent, Any]] = {}  # per worker process: each recipe's (by its repr) agent and env, built once
+
+
+def run_evaluation_episode(task: tuple[AgentRecipe, int]) -> EpisodeLog:
+    """One evaluation episode ``(recipe, episode seed)`` (a Ray task): the same log as the serial loop's."""
+    recipe, ep_seed = task
+    key = repr(recipe)
+    if key not in _BUILT:
+        _BUILT[key] = recipe.build()
+    agent, env = _BUILT[key]
+    return run_episode(env, agent, ep_seed)
+
+
 def evaluate(*, agent: Agent, env, scenario_config, planner_config: PlannerConfig, episodes: int, seed: int,
              out: pathlib.Path, extra_config: dict | None = None,
              on_episode: Callable[[int, EpisodeLog], None] | None = None,
-             final_entries: Callable[[], dict] | None = None) -> dict:
+             final_entries: Callable[[], dict] | None = None, recipe: AgentRecipe | None = None, jobs: int = 1,
+             ray_address: str | None = None) -> dict:
     """Run ``episodes`` episodes with seeds derived from ``seed``; write config, logs and metrics under ``out``.
 
     ``final_entries()`` adds entries to metrics.json once the episodes are done (e.g. the checkpoint record
-    with the online learner's counters)."""
+    with the online learner's counters). With ``jobs > 1`` or a ``ray_address`` the episodes run as Ray tasks,
+    each worker rebuilding the agent from ``recipe`` (the same episodes and logs as the serial loop: every
+    episode starts from a reset agent and its own seed); ``agent`` and ``env`` then only name the run."""
     seeds = episode_seeds(seed, episodes)
     out.mkdir(parents=True, exist_ok=True)
     (out / "episodes").mkdir(exist_ok=True)
@@ -53,12 +93,24 @@ def evaluate(*, agent: Agent, env, scenario_config, planner_config: PlannerConfi
     write_yaml(out / "config.yaml", resolved)
     logs = []
     started = time.perf_counter()
-    for k, ep_seed in enumerate(seeds):
-        ep = run_episode(env, agent, ep_seed)
-        ep.save(out / "episodes", k)
-        logs.append(ep)
-        if on_episode:
-            on_episode(k, ep)
+    if uses_ray(jobs, ray_address):
+        if recipe is None:
+            raise ValueError("evaluate: episodes as Ray tasks need the agent's recipe")
+
+        def done(k: int, ep: EpisodeLog) -> None:
+            ep.save(out / "episodes", k)
+            if on_episode:
+                on_episode(k, ep)
+
+        logs = map_tasks(run_evaluation_episode, [(recipe, s) for s in seeds], jobs=jobs, address=ray_address,
+                         on_result=done)
+    else:
+        for k, ep_seed in enumerate(seeds):
+            ep = run_episode(env, agent, ep_seed)
+            ep.save(out / "episodes", k)
+            logs.append(ep)
+            if on_episode:
+                on_episode(k, ep)
     metrics = {
         "agent": agent.name,
         "scenario": scenario_config.name,

@@ -26,7 +26,7 @@ def stop_requested() -> bool:
 
 
 def mark_stop_requested() -> None:
-    """A stop is pending without the second-signal escalation (the pool's forwarding handler)."""
+    """A stop is pending without the second-signal escalation (the stop file of seeds run as Ray tasks)."""
     _StopFlag.requested = True
 
 
@@ -35,12 +35,6 @@ def request_stop(*_args) -> None:
     if _StopFlag.requested:
         raise KeyboardInterrupt
     _StopFlag.requested = True
-
-
-def install_stop_handlers() -> None:
-    """``request_stop`` for SIGINT and SIGTERM for good (a seed worker process of the pool)."""
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        signal.signal(sig, request_stop)
 
 
 class StopSignals:
