@@ -70,7 +70,7 @@ class PlannerConfig:
     # How the selected traffic moves sideways over the horizon (prediction/motion.py): "constant-velocity", or
     # "lane-change" = a car moving sideways settles on the centre of the lane it moves into
     lateral_prediction: str = "constant-velocity"
-    lane_change_time_constant_s: float = 0.8  # [s] T of the "lane-change" prediction's decaying lateral offset
+    lane_change_time_constant_s: float = 0.5  # [s] T of the "lane-change" prediction's decaying lateral offset
     ahead_range: float = 200.0  # sensing range for the potential-impact selection [m]
     behind_range: float = 100.0
 

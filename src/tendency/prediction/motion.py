@@ -33,7 +33,7 @@ def constant_velocity_lateral(state: np.ndarray, t: np.ndarray) -> tuple[np.ndar
     return state[D] + vd * t, np.full(t.shape, float(state[HEADING]))
 
 
-def lane_change_lateral(state: np.ndarray, t: np.ndarray, lanes: LaneMap, *, time_constant_s: float = 0.8
+def lane_change_lateral(state: np.ndarray, t: np.ndarray, lanes: LaneMap, *, time_constant_s: float = 0.5
                         ) -> tuple[np.ndarray, np.ndarray]:
     """(d(t), heading(t)) at times ``t`` [s] for a car ``[s, d, heading, speed]`` that may be changing lane.
 
@@ -61,7 +61,7 @@ def lane_change_lateral(state: np.ndarray, t: np.ndarray, lanes: LaneMap, *, tim
 
 
 def predict_lateral(state: np.ndarray, t: np.ndarray, lanes: LaneMap, model: str = "constant-velocity", *,
-                    time_constant_s: float = 0.8) -> tuple[np.ndarray, np.ndarray]:
+                    time_constant_s: float = 0.5) -> tuple[np.ndarray, np.ndarray]:
     """The lateral prediction ``model`` (one of :data:`LATERAL_PREDICTIONS`) of one car: (d(t), heading(t))."""
     if model == "constant-velocity":
         return constant_velocity_lateral(state, t)
