@@ -348,3 +348,16 @@ def test_stress_cli__refuses_a_non_empty_out(tmp_path, capsys):
     (tmp_path / "run" / "x").write_text("")
     assert _stress_cli(tmp_path / "run", "--jobs", "1") == 2
     assert "already exists and is not empty" in capsys.readouterr().err
+
+
+@pytest.mark.slow
+def test_evaluate__episodes_as_ray_tasks_give_the_serial_logs(tmp_path):
+    argv = ["evaluate", "--agent", "mpc", "--scenario", "cut-in", "--episodes", "2", "--seed", "4", "--duration", "4"]
+    assert main([*argv, "--out", str(tmp_path / "serial")]) == 0
+    assert main([*argv, "--jobs", "2", "--out", str(tmp_path / "ray")]) == 0
+    for k in range(2):
+        a, b = (np.load(tmp_path / d / "episodes" / f"episode_{k:03d}.npz") for d in ("serial", "ray"))
+        for key in ("ego", "control", "rung", "traffic", "min_gap_m"):
+            assert np.array_equal(a[key], b[key]), key
+    serial, ray = (json.loads((tmp_path / d / "metrics.json").read_text()) for d in ("serial", "ray"))
+    assert serial["collisions"] == ray["collisions"] and serial["mean_speed_mps"] == ray["mean_speed_mps"]

@@ -3,7 +3,8 @@
 ``DIR/config.yaml``  the resolved request: agent (and the checkpoint it loaded), families with their ranges,
                      seeds, episode length, fault rate, the base scenario and planner settings, versions
 ``DIR/stress.json``  ``{"total": {...}, "families": {NAME: {...}}}`` (:func:`~tendency.stress.runner.summarise`)
-``DIR/episodes.json`` every episode's record: what its family drew and what happened
+``DIR/episodes.json`` every episode's record: what its family drew and what happened (``episodes.jsonl``: the
+                     same records written as they finish, in completion order)
 ``DIR/stress.md``    the same, readable
 ``DIR/run.json``     wall time, jobs and Ray address (the only entries that differ between identical reruns,
                      with ``worst_step_ms``)
@@ -58,8 +59,15 @@ def run_stress(choice: AgentChoice, families_: list[Family], *, episodes_per_fam
         "versions": {"tendency": __version__, "python": platform.python_version()},
     })
     started = time.perf_counter()
-    records = map_tasks(run_stress_episode, tasks, jobs=jobs, address=address,
-                        on_result=(lambda k, r: on_episode(r)) if on_episode else None)
+    progress = out / "episodes.jsonl"  # one line per finished episode, in completion order (a long run's partial result)
+
+    def finished(k: int, record: dict[str, Any]) -> None:
+        with progress.open("a") as fh:
+            fh.write(json.dumps({key: v for key, v in record.items() if key != "log"}) + "\n")
+        if on_episode:
+            on_episode(record)
+
+    records = map_tasks(run_stress_episode, tasks, jobs=jobs, address=address, on_result=finished)
     wall_s = time.perf_counter() - started
     _save_logs(out, records)
     stress = {
