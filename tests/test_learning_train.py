@@ -246,3 +246,36 @@ def test_resolve_checkpoint__picks_best_plateau_seed(tmp_path, smoke):
     (tmp_path / "empty").mkdir()
     with pytest.raises(ConfigError, match="no checkpoint.zip"):
         resolve_checkpoint(tmp_path / "empty")
+
+
+@pytest.mark.slow
+def test_train__seeds_as_ray_tasks_match_the_serial_run_and_stop_on_sigterm(tmp_path):
+    """Two seeds as Ray tasks train exactly what the serial run trains; SIGTERM stops both through the stop file."""
+    from tendency.learning.parallel import STOP_FILE
+    from tendency.learning.train import run_seeds
+
+    two = resolve_run(scenario="dense-highway", steps=80, seeds=(0, 1), overrides=TINY)
+    summaries = {}
+    for name, jobs in (("serial", 1), ("ray", 2)):
+        start_run(tmp_path / name, two)
+        summaries[name] = run_seeds(tmp_path / name, two, jobs=jobs, show_progress=False)["summaries"]
+    for seed in (0, 1):
+        a, b = (summaries[name][seed] for name in ("serial", "ray"))
+        assert a["return_curve"] == b["return_curve"] and a["episodes"] == b["episodes"]
+        assert rows(tmp_path / "serial" / f"seed_{seed}" / "episodes.csv") == \
+            rows(tmp_path / "ray" / f"seed_{seed}" / "episodes.csv")
+    assert not (tmp_path / "ray" / STOP_FILE).exists()
+
+    cfg = tmp_path / "c.yaml"
+    cfg.write_text(yaml.safe_dump({**TINY, "training": {**TINY["training"], "checkpoint_every": 1000}}))
+    out = tmp_path / "run"
+    proc = subprocess.Popen([sys.executable, "-m", "tendency.cli", "train", "--scenario", "dense-highway", "--steps",
+                             "2000", "--seeds", "0", "1", "--jobs", "2", "--config", str(cfg), "--out", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = time.time() + 180
+    while not all((out / f"seed_{s}" / "progress.csv").exists() for s in (0, 1)) and time.time() < deadline:
+        time.sleep(0.5)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=180)
+    assert proc.returncode == 130, err
+    assert all(0 < ckpt.read_meta(out / f"seed_{s}" / ckpt.FILENAME)["step"] < 2000 for s in (0, 1))

@@ -322,10 +322,17 @@ class ScriptedLeader(TrafficVehicle):
         return min(gaps) if gaps else None
 
     def _clear_side_lane(self) -> int | None:
+        """A side lane (left first) it may change into: nobody alongside, and the car behind in that lane (the ego
+        included) would not have to brake harder than MOBIL's safety limit for it (highway-env's 2 m/s^2); it
+        reveals the stopped car, it does not cut in front of a faster car."""
         own = self.lane_index[2]
-        for lane in (own + 1, own - 1):  # left first (lane ids grow to the left)
-            if 0 <= lane < self.road.network.n_lanes and \
-                    _clear_alongside(self, self.road.neighbour_vehicles(self, (ROAD_START, ROAD_END, lane))):
+        for lane in (own + 1, own - 1):  # lane ids grow to the left
+            if not 0 <= lane < self.road.network.n_lanes:
+                continue
+            front, rear = self.road.neighbour_vehicles(self, (ROAD_START, ROAD_END, lane))
+            if not _clear_alongside(self, (front, rear)):
+                continue
+            if rear is None or self.acceleration(ego_vehicle=rear, front_vehicle=self) >= -self.LANE_CHANGE_MAX_BRAKING_IMPOSED:
                 return lane
         return None
 

@@ -130,7 +130,8 @@ FAMILIES: dict[str, Family] = {f.name: f for f in (
             "lead_brake_time_s": "3 s to (duration - 8 s)", "lead_brake_decel": "6-9 m/s^2, to a stop"}, _hard_brake),
     Family("cut-out", "the leader changes lane late and reveals a stopped car in the ego's lane",
            {"lead_gap_m": "15-30 m", "lead_speed": "8-12 m/s", "stopped_car_s_m": "100-160 m ahead of the ego's start",
-            "lead_cut_out_gap_m": "it leaves when 15-30 m from the stopped car",
+            "lead_cut_out_gap_m": "it leaves when 15-30 m from the stopped car (into a side lane where the car behind "
+                                  "need not brake harder than 2 m/s^2; boxed in, it brakes for the stopped car)",
             "lead_cut_out_lateral_time_s": "0.4-0.8 s"}, _cut_out),
     Family("cut-in-left", "a car in the left lane cuts in sharply in front of the ego",
            {"cut_in_time_s": "3 s to (duration - 6 s)", "cut_in_gap_m": "3-10 m",
