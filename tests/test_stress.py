@@ -84,15 +84,16 @@ def test_cut_out__leader_leaves_late_and_reveals_the_stopped_car():
     env.reset(seed=2)
     lead, stopped = _row(env, 0), np.flatnonzero(env.traffic_static)[0]
     assert env.scene.traffic[stopped, S] == pytest.approx(120.0) and env.scene.traffic[stopped, D] == pytest.approx(3.5)
-    left_at = None
+    left_at = speed_then = None
     for _ in range(140):
         env.step(np.array([5.0, 0.0], dtype=np.float32))
         t = env.scene.traffic
         if left_at is None and abs(t[lead, D] - 3.5) > 0.5:
             left_at = t[stopped, S] - t[lead, S] - 5.0  # bumper gap when it had visibly started to leave
+            speed_then = t[lead, SPEED]
     assert left_at is not None and 5.0 < left_at <= 20.0
+    assert speed_then > 9.5  # it had not braked for the stopped car: it revealed it late
     assert abs(env.scene.traffic[lead, D] - 3.5) == pytest.approx(3.5, abs=0.3)  # in a side lane now
-    assert env.scene.traffic[lead, SPEED] > 8.0  # it did not brake for the stopped car: it revealed it
 
 
 def test_cut_in_right__scripted_car_moves_from_the_right_lane_into_the_ego_lane():
