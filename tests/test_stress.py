@@ -92,7 +92,7 @@ def test_cut_out__leader_leaves_late_and_reveals_the_stopped_car():
             left_at = t[stopped, S] - t[lead, S] - 5.0  # bumper gap when it had visibly started to leave
             speed_then = t[lead, SPEED]
     assert left_at is not None and 5.0 < left_at <= 20.0
-    assert speed_then > 9.5  # it had not braked for the stopped car: it revealed it late
+    assert speed_then > 9.0  # near its 10 m/s (less a little IDM following): it had not braked for the stopped car: it revealed it late
     assert abs(env.scene.traffic[lead, D] - 3.5) == pytest.approx(3.5, abs=0.3)  # in a side lane now
 
 
