@@ -1,4 +1,4 @@
-"""Command-line interface: ``tendency scenarios | evaluate | train | export-model | compare | plot | reproduce``.
+"""Command-line interface: ``tendency scenarios | evaluate | train | export-model | compare | plot | reproduce | stress``.
 
 Bad input never produces a traceback: one line on stderr naming the problem and the allowed values,
 exit code 2, and nothing already on disk is touched.
@@ -14,7 +14,9 @@ import sys
 from tendency.errors import ConfigError, TendencyError
 from tendency.evaluation.agents import EVALUATED_AGENTS
 from tendency.learning.learners import AGENTS, END_TO_END, TENDENCY
+from tendency.prediction.motion import LATERAL_PREDICTIONS
 from tendency.reproduce.plan import PRESETS
+from tendency.stress.families import DEFAULT_FAULT_RATE, FAMILIES as STRESS_FAMILIES, STRESS_DURATION_S
 
 EXIT_BAD_INPUT = 2
 
@@ -78,6 +80,10 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--online", action="store_true",
                     help="keep training the tendency network (SAC) while it drives; from an exported model "
                          "with an empty replay buffer")
+    ev.add_argument("--jobs", type=int, default=1,
+                    help="episodes in parallel as Ray tasks on a local Ray (default: %(default)s: serial, no Ray)")
+    ev.add_argument("--ray-address", default=None, metavar="ADDR",
+                    help="run the episodes on the Ray cluster at ADDR (e.g. auto, or HEAD_IP:6379)")
     ev.add_argument("--out", type=pathlib.Path, required=True, help="new run directory")
 
     tr = sub.add_parser("train", help="train the driving tendency network with SAC through the planner "
@@ -90,7 +96,10 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--seeds", type=int, nargs="+", default=None, help="seeds, trained one after another (default: 0)")
     tr.add_argument("--config", type=pathlib.Path, default=None,
                     help="YAML with optional features/reward/sac/training/planner/scenario sections")
-    tr.add_argument("--jobs", type=int, default=1, help="seeds trained in parallel processes (default: 1)")
+    tr.add_argument("--jobs", type=int, default=1,
+                    help="seeds trained in parallel as Ray tasks on a local Ray (default: 1: one after another)")
+    tr.add_argument("--ray-address", default=None, metavar="ADDR",
+                    help="train the seeds on the Ray cluster at ADDR (e.g. auto, or HEAD_IP:6379)")
     tr.add_argument("--out", type=pathlib.Path, default=None, help="new run directory")
     tr.add_argument("--resume", type=pathlib.Path, default=None, metavar="DIR",
                     help="continue the run in DIR from its last checkpoints")
@@ -120,6 +129,27 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--jobs", type=int, default=1, help="jobs (and training seeds) in parallel processes (default: 1)")
     rp.add_argument("--out", type=pathlib.Path, required=True,
                     help="the reproduction directory; the same command on it again continues where it stopped")
+    st = sub.add_parser("stress", help="adversarial episode families (hard braking, cut-in/out, trucks, stalled cars, "
+                                       "dense traffic, other roads, perception noise, solver faults) for one agent")
+    st.add_argument("--agent", required=True, choices=EVALUATED_AGENTS)
+    st.add_argument("--checkpoint", type=pathlib.Path, default=None,
+                    help=f"trained policy (--agent {TENDENCY} or {END_TO_END}); default: the shipped model of "
+                         "dense-highway, paper")
+    st.add_argument("--families", nargs="+", default=None, metavar="F",
+                    help=f"families to run (default: all): {', '.join(STRESS_FAMILIES)}")
+    st.add_argument("--episodes-per-family", type=int, required=True, help="episodes of each family (>= 1)")
+    st.add_argument("--seed", type=int, required=True, help="run seed; every episode's draw and traffic derive from it")
+    st.add_argument("--duration", type=_finite_float, default=STRESS_DURATION_S,
+                    help="episode length [s] (default: %(default)s; >= 10)")
+    st.add_argument("--fault-rate", type=_finite_float, default=DEFAULT_FAULT_RATE,
+                    help="injected solver faults per solver call in the faults family (default: %(default)s)")
+    st.add_argument("--prediction", choices=LATERAL_PREDICTIONS, default=None,
+                    help="the planner's lateral prediction of traffic (default: the planner's setting)")
+    st.add_argument("--jobs", type=int, default=2,
+                    help="episodes in parallel as Ray tasks on a local Ray (default: %(default)s; 1: serial, no Ray)")
+    st.add_argument("--ray-address", default=None, metavar="ADDR",
+                    help="join the Ray cluster at ADDR (e.g. auto, or HEAD_IP:6379) instead of starting a local one")
+    st.add_argument("--out", type=pathlib.Path, required=True, help="new run directory")
     return parser
 
 
@@ -142,6 +172,8 @@ def main(argv: list[str] | None = None) -> int:
             return _compare(args)
         if args.command == "reproduce":
             return _reproduce(args)
+        if args.command == "stress":
+            return _stress(args)
     except TendencyError as exc:
         print(f"tendency: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -198,6 +230,44 @@ def _reproduce(args: argparse.Namespace) -> int:
     return 0
 
 
+def _stress(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from tendency.stress import families
+    from tendency.stress.runner import AgentChoice
+    from tendency.stress.suite import run_stress
+
+    chosen = families(args.families)
+    planner = (("lateral_prediction", args.prediction),) if args.prediction else ()
+    if args.checkpoint is not None and args.agent not in (TENDENCY, END_TO_END):
+        raise ConfigError(f"--checkpoint: only applies to --agent {TENDENCY} or {END_TO_END}")
+    choice = AgentChoice(args.agent, str(args.checkpoint) if args.checkpoint else None, planner)
+    bar = tqdm(total=None, desc=f"stress {args.agent}", unit="ep", file=sys.stderr, disable=None, leave=False)
+    counts = {"collisions": 0, "at_fault": 0, "unhandled": 0}
+    done = [0]
+
+    def on_episode(record: dict) -> None:
+        done[0] += 1
+        counts["collisions"] += record["collided"]
+        counts["at_fault"] += record["at_fault_collision"]
+        counts["unhandled"] += record["unhandled_failures"]
+        bar.set_postfix(counts)
+        bar.update()
+        if bar.disable:  # no terminal (a log file): one line per episode instead of the bar
+            print(f"tendency stress: {done[0]} done; {record['family']} #{record['index']}: {record['end_reason']}, "
+                  f"min gap {record['min_distance_m']:.2f} m ({counts})", file=sys.stderr, flush=True)
+
+    stress = run_stress(choice, chosen, episodes_per_family=args.episodes_per_family, seed=args.seed, out=args.out,
+                        duration_s=args.duration, fault_rate=args.fault_rate, jobs=args.jobs,
+                        address=args.ray_address, on_episode=on_episode)
+    bar.close()
+    print((args.out / "stress.md").read_text().split("\n## Families")[0].rstrip())
+    total = stress["total"]
+    print(f"\n{total['episodes']} episodes: {total['collisions']} collisions ({total['at_fault_collisions']} at fault), "
+          f"{total['unhandled_failures']} unhandled failures; run directory: {args.out}")
+    return 0
+
+
 def _scenarios() -> int:
     from tendency.scenarios import SCENARIOS
 
@@ -211,7 +281,8 @@ def _scenarios() -> int:
 def _evaluate(args: argparse.Namespace) -> int:
     # --- validate everything before anything is written -------------------------------------------
     from tendency.evaluation.agents import AgentFlags, evaluation_agent
-    from tendency.evaluation.runner import check_out_dir, evaluate
+    from tendency.evaluation.runner import AgentRecipe, check_out_dir, evaluate
+    from tendency.fanout import check_jobs, uses_ray
     from tendency.resolve import read_config_sections
     from tendency.scenarios import make_scenario
 
@@ -219,11 +290,16 @@ def _evaluate(args: argparse.Namespace) -> int:
         raise ConfigError(f"--episodes: must be >= 1, got {args.episodes}")
     settings = _scenario_settings(args)
     check_out_dir(args.out)
+    check_jobs(args.jobs, args.ray_address)
+    if args.online and uses_ray(args.jobs, args.ray_address):
+        raise ConfigError("--online: one network keeps learning from episode to episode; run it with --jobs 1")
     flags = AgentFlags(agent=args.agent, tendency=args.tendency, checkpoint=args.checkpoint, online=args.online,
                        seed=args.seed)
+    sections = read_config_sections(args.config) if args.config else {}
     setup = evaluation_agent(flags, scenario=args.scenario, variant=args.variant, duration_s=args.duration,
-                             scenario_settings=settings,
-                             sections=read_config_sections(args.config) if args.config else {})
+                             scenario_settings=settings, sections=sections)
+    recipe = AgentRecipe(flags, args.scenario, args.variant, args.duration, tuple(sections.items()),
+                         tuple(settings.items()))
     for note in setup.notes:
         print(f"tendency: note: {note}", file=sys.stderr)
     scenario_config = setup.scenario_config
@@ -257,7 +333,8 @@ def _evaluate(args: argparse.Namespace) -> int:
         metrics = evaluate(agent=setup.agent, env=env, scenario_config=scenario_config,
                            planner_config=setup.planner_config, episodes=episodes, seed=args.seed, out=args.out,
                            extra_config=extra, on_episode=on_episode, final_entries=setup.metrics_entries,
-                           episode_options=episode_options)
+                           episode_options=episode_options, recipe=recipe, jobs=args.jobs,
+                           ray_address=args.ray_address)
     finally:
         env.close()
     bar.close()
@@ -319,8 +396,9 @@ def _train(args: argparse.Namespace) -> int:
     # --- validate everything before anything is written -------------------------------------------
     from tendency.learning import train as training
 
-    if args.jobs < 1:
-        raise ConfigError(f"--jobs: must be >= 1, got {args.jobs}")
+    from tendency.fanout import check_jobs
+
+    check_jobs(args.jobs, args.ray_address)
     if args.resume is not None:
         given = [f"--{n}" for n in ("agent", "scenario", "steps", "seeds", "config", "out")
                  if getattr(args, n) is not None]
@@ -347,7 +425,7 @@ def _train(args: argparse.Namespace) -> int:
         training.start_run(out, spec)
 
     # --- run ----------------------------------------------------------------------------------------
-    result = training.run_seeds(out, spec, jobs=args.jobs)
+    result = training.run_seeds(out, spec, jobs=args.jobs, ray_address=args.ray_address)
     if result["interrupted"]:
         print(f"tendency: interrupted; checkpoints saved. Continue with: tendency train --resume {out}",
               file=sys.stderr)

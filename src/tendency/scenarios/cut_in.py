@@ -24,11 +24,10 @@ def cut_in_lane(own_lane: int, ego_lane: int, config: ScenarioConfig) -> int:
     return ego_lane if abs(ego_lane - own_lane) == 1 else config.ego_start_lane
 
 
-def lane_clear_alongside(own_s: float, own_length: float, neighbours_s: list[float]) -> bool:
-    """Whether no vehicle of the target lane (``neighbours_s``: the centres' s of its nearest front and rear
-    vehicles) is alongside: each at least a car length plus ``SIDE_CLEARANCE`` away."""
-    clear = own_length + SIDE_CLEARANCE
-    return all(abs(s - own_s) >= clear for s in neighbours_s)
+def lane_clear_alongside(own_s: float, own_length: float, neighbours: list[tuple[float, float]]) -> bool:
+    """Whether no vehicle of the target lane (``neighbours``: ``(centre s, length)`` of its nearest front and rear
+    vehicles) is alongside: each ``SIDE_CLEARANCE`` bumper to bumper ahead or behind (each vehicle's own length)."""
+    return all(abs(s - own_s) >= (own_length + length) / 2.0 + SIDE_CLEARANCE for s, length in neighbours)
 
 
 def shadow_speed(ego_speed: float, gap: float, config: ScenarioConfig) -> float:

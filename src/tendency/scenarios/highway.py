@@ -28,7 +28,7 @@ from highway_env.vehicle.objects import Landmark, Obstacle, RoadObject
 from tendency.scenarios import cut_in
 from tendency.scenarios.config import ScenarioConfig
 from tendency.scenarios.control import acceleration_for_speed, plant_steering_for_bicycle
-from tendency.scenarios.placement import CUT_IN_FREE_GAP, FixedVehicle, free_slot, spawn_traffic
+from tendency.scenarios.placement import CUT_IN_FREE_GAP, SPAWN_JAM_GAP, FixedVehicle, free_slot, spawn_traffic
 from tendency.scenarios.simulator import uniform_lane_map
 
 ROAD_START, ROAD_END = "start", "end"  # the single road's nodes in the highway-env network
@@ -150,16 +150,35 @@ def _sized(obj: RoadObject, length: float, width: float) -> None:
     obj.LENGTH, obj.WIDTH = length, width
 
 
+def _clear_alongside(vehicle: RoadObject, neighbours) -> bool:
+    """Whether none of ``neighbours`` (a side lane's nearest front and rear, None where absent) is alongside
+    ``vehicle`` (:func:`tendency.scenarios.cut_in.lane_clear_alongside`, each vehicle's own length)."""
+    others = [(float(o.position[0]), float(o.LENGTH)) for o in neighbours if o is not None]
+    return cut_in.lane_clear_alongside(float(vehicle.position[0]), float(vehicle.LENGTH), others)
+
+
 class TrafficVehicle(IDMVehicle):
     """highway-env IDM (longitudinal) + MOBIL (lane changes) traffic vehicle with a stable id."""
 
     def __init__(self, road: Road, position: np.ndarray, speed: float, target_speed: float,
                  lane: int, uid: int, length: float, width: float) -> None:
         _sized(self, length, width)
-        self.DISTANCE_WANTED = 5.0 + length  # IDM jam distance, centre to centre (highway-env convention)
+        self.DISTANCE_WANTED = SPAWN_JAM_GAP + length  # IDM jam distance, centre to centre (highway-env convention)
         super().__init__(road, position, heading=0.0, speed=speed,
                          target_lane_index=(ROAD_START, ROAD_END, lane), target_speed=target_speed)
         self.uid = uid
+
+    def desired_gap(self, ego_vehicle: Vehicle, front_vehicle: Vehicle | None = None, projected: bool = True) -> float:
+        """highway-env's IDM desired gap (centre to centre), its jam distance taken from both vehicles' lengths.
+
+        highway-env's jam distance ``5 m + length`` is centre to centre for two vehicles of this vehicle's length;
+        behind a truck a car would then drive into it. Here it is ``5 m`` plus the two half lengths, the same
+        number (and the same float) when every vehicle has the default size.
+        """
+        gap = super().desired_gap(ego_vehicle, front_vehicle, projected)
+        if front_vehicle is not None:
+            gap += (ego_vehicle.LENGTH + front_vehicle.LENGTH) / 2.0 - (self.DISTANCE_WANTED - SPAWN_JAM_GAP)
+        return gap
 
     def mobil(self, lane_index: LaneIndex) -> bool:
         """highway-env's MOBIL, refusing a lane change into a side lane occupied alongside.
@@ -169,10 +188,17 @@ class TrafficVehicle(IDMVehicle):
         that a change into a neighbour just alongside "wins". A real driver never merges into a car.
         """
         preceding, following = self.road.neighbour_vehicles(self, lane_index)
-        neighbours = [float(o.position[0]) for o in (preceding, following) if o is not None]
-        if not cut_in.lane_clear_alongside(float(self.position[0]), self.LENGTH, neighbours):
+        if not _clear_alongside(self, (preceding, following)):
             return False
         return super().mobil(lane_index)
+
+    def step(self, dt: float) -> None:
+        # highway-env lets a vehicle brake through a standstill into reverse (its minimum speed is -40 m/s): a car
+        # stopped closer behind another than IDM wants, or a scripted car shadowing a stopped ego, would then
+        # back into whatever is behind it. There is no reverse gear on a highway: braking ends at a standstill.
+        self.clip_actions()
+        self.action["acceleration"] = max(self.action["acceleration"], -max(self.speed, 0.0) / dt)
+        super().step(dt)
 
     def respawn(self, x: float, y: float, lane: int, speed: float) -> None:
         """Move to a new place and start afresh there (recycling), keeping the id."""
@@ -214,9 +240,7 @@ class CutInVehicle(TrafficVehicle):
         return cut_in.cut_in_lane(self.lane_index[2], self.ego.lane_index[2], self.config)
 
     def _lane_clear_alongside(self, lane: int) -> bool:
-        front, rear = self.road.neighbour_vehicles(self, (ROAD_START, ROAD_END, lane))
-        neighbours = [float(o.position[0]) for o in (front, rear) if o is not None]
-        return cut_in.lane_clear_alongside(float(self.position[0]), self.LENGTH, neighbours)
+        return _clear_alongside(self, self.road.neighbour_vehicles(self, (ROAD_START, ROAD_END, lane)))
 
     def _start_cut_in(self) -> None:
         self.target_lane_index = (ROAD_START, ROAD_END, self._cut_in_lane())
@@ -256,6 +280,91 @@ class CutInVehicle(TrafficVehicle):
         super().respawn(x, y, lane, speed)
         self.has_cut_in, self.enable_lane_change = True, True
         self.__dict__.pop("KP_LATERAL", None)
+
+
+class ScriptedLeader(TrafficVehicle):
+    """The ego's leader in the stress suite: holds ``lead_speed`` in the ego's lane, then has its event.
+
+    - hard brake (``lead_brake_time_s``): from that time on it decelerates at exactly ``lead_brake_decel`` down
+      to a standstill and stays there;
+    - cut-out (``lead_cut_out_gap_m``): it drives on at its speed toward a stopped car in its lane (it does not
+      brake for it) and, when its bumper gap to that car falls to ``lead_cut_out_gap_m``, changes into a side
+      lane that is clear alongside (left first) with a short lateral time constant, revealing the stopped car.
+      If neither side lane is clear it stays and IDM brakes it for the stopped car.
+
+    Before its event it follows a slower moving car ahead as IDM would (never faster than IDM allows), so it
+    never drives into traffic.
+    """
+
+    def __init__(self, road: Road, position: np.ndarray, speed: float, lane: int, uid: int,
+                 length: float, width: float, *, config: ScenarioConfig) -> None:
+        super().__init__(road, position, speed, speed, lane, uid, length, width)
+        self.enable_lane_change = False
+        self.brake_time = config.lead_brake_time_s
+        self.brake_decel = float(config.lead_brake_decel)
+        self.cut_out_gap = config.lead_cut_out_gap_m
+        self.lateral_time = float(config.lead_cut_out_lateral_time_s)
+        self.frequency = config.sim_frequency
+        self.substeps = 0
+        self.braking = False
+        self.has_cut_out = False
+
+    def _gap_to_stopped_car(self) -> float | None:
+        """[m] bumper gap to the nearest stationary obstacle ahead in its own lane, None without one."""
+        y_lane = float(self.lane.start[1])
+        gaps = [float(o.position[0] - self.position[0]) - (o.LENGTH + self.LENGTH) / 2.0
+                for o in self.road.objects if isinstance(o, StaticObstacle)
+                and abs(float(o.position[1]) - y_lane) < self.lane.width / 2.0 and o.position[0] > self.position[0]]
+        return min(gaps) if gaps else None
+
+    def _clear_side_lane(self) -> int | None:
+        """A side lane (left first) it may change into: nobody alongside, and the car behind in that lane (the ego
+        included) would not have to brake harder than MOBIL's safety limit for it (highway-env's 2 m/s^2); it
+        reveals the stopped car, it does not cut in front of a faster car."""
+        own = self.lane_index[2]
+        for lane in (own + 1, own - 1):  # lane ids grow to the left
+            if not 0 <= lane < self.road.network.n_lanes:
+                continue
+            front, rear = self.road.neighbour_vehicles(self, (ROAD_START, ROAD_END, lane))
+            if not _clear_alongside(self, (front, rear)):
+                continue
+            if rear is None or self.acceleration(ego_vehicle=rear, front_vehicle=self) >= -self.LANE_CHANGE_MAX_BRAKING_IMPOSED:
+                return lane
+        return None
+
+    def act(self, action: dict | str | None = None) -> None:
+        if self.crashed:
+            return
+        if self.brake_time is not None and self.substeps / self.frequency >= self.brake_time - 1e-9:
+            self.braking = True
+        if self.cut_out_gap is not None and not self.has_cut_out and not self.braking:
+            gap = self._gap_to_stopped_car()
+            if gap is not None and gap <= self.cut_out_gap:
+                lane = self._clear_side_lane()
+                if lane is not None:
+                    self.target_lane_index = (ROAD_START, ROAD_END, lane)
+                    self.KP_LATERAL = 1.0 / self.lateral_time
+                    self.has_cut_out = True
+                else:
+                    self.cut_out_gap = None  # boxed in: from now on it is IDM and stops for the car
+        if self.has_cut_out or (self.cut_out_gap is None and self.brake_time is None):
+            super().act()
+            return
+        steering = float(np.clip(self.steering_control(self.target_lane_index),
+                                 -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE))
+        if self.braking:
+            # exactly the set deceleration, and no further than a standstill within this substep
+            accel = -min(self.brake_decel, max(self.speed, 0.0) * self.frequency)
+        else:
+            accel = self.KP_A * (self.target_speed - self.speed)
+            front, _ = self.road.neighbour_vehicles(self, self.lane_index)
+            if front is not None and not isinstance(front, StaticObstacle):
+                accel = min(accel, self.acceleration(self, front))
+        Vehicle.act(self, {"steering": steering, "acceleration": float(accel)})
+
+    def step(self, dt: float) -> None:
+        self.substeps += 1
+        super().step(dt)
 
 
 class EgoVehicle(Vehicle):
@@ -324,6 +433,15 @@ class HighwaySimulator:
         fixed = [FixedVehicle(c.ego_start_lane, 0.0, c.ego_initial_speed, c.ego_free_gap_m)]
         if c.cut_in_time_s is not None:
             fixed.append(FixedVehicle(c.cut_in_lane, length + c.cut_in_gap_m, c.ego_initial_speed, CUT_IN_FREE_GAP))
+        if c.lead_gap_m is not None:
+            lead_s = length + c.lead_gap_m
+            # a cut-out leader keeps its lane free up to the stopped car it will reveal
+            ahead = [s_row - lead_s - length for s_row, lanes in c.obstacle_rows
+                     if c.ego_start_lane in lanes and s_row > lead_s]
+            free_gap = min(ahead) if c.lead_cut_out_gap_m is not None and ahead else c.lead_free_gap_m
+            fixed.append(FixedVehicle(c.ego_start_lane, lead_s, c.lead_speed, free_gap))
+        if c.n_traffic:  # random traffic is placed around the stationary obstacles too
+            fixed += [FixedVehicle(lane, s_row, 0.0, 0.0) for s_row, lanes in c.obstacle_rows for lane in lanes]
         road.vehicles.append(self.ego)
         traffic: list[RoadObject] = []
         uid = 0
@@ -332,8 +450,17 @@ class HighwaySimulator:
             traffic.append(CutInVehicle(road, self._xy(cut.s, cut.lane), cut.speed, cut.lane, uid,
                                         length, width, ego=self.ego, config=c))
             uid += 1
-        for lane, s, v in spawn_traffic(rng, c, fixed):
-            traffic.append(TrafficVehicle(road, self._xy(s, lane), v, v, lane, uid, length, width))
+        if c.lead_gap_m is not None:
+            lead = fixed[1]
+            traffic.append(ScriptedLeader(road, self._xy(lead.s, lead.lane), lead.speed, lead.lane, uid,
+                                          length, width, config=c))
+            uid += 1
+        for v in spawn_traffic(rng, c, fixed):
+            vehicle = TrafficVehicle(road, self._xy(v.s, v.lane), v.speed, v.speed, v.lane, uid, v.length, v.width)
+            # Long vehicles keep their lane: highway-env's lane-change steering is tuned for cars, and a 15 m
+            # vehicle swings its tail into the next lane.
+            vehicle.enable_lane_change = v.length <= c.vehicle.length
+            traffic.append(vehicle)
             uid += 1
         road.vehicles.extend(traffic)
         obstacles = []

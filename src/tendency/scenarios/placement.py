@@ -34,54 +34,82 @@ class FixedVehicle:
     free_gap: float  # [m] bumper gap kept free in front of it
 
 
-def safe_gap(config: ScenarioConfig, v_follow: float, v_lead: float) -> float:
-    """Centre-to-centre spawn gap [m]: ``spawn_gap_factor`` x IDM's desired gap (highway-env IDM params)."""
-    d0 = SPAWN_JAM_GAP + config.vehicle.length
+def safe_gap(config: ScenarioConfig, v_follow: float, v_lead: float, follow_length: float | None = None,
+             lead_length: float | None = None) -> float:
+    """Centre-to-centre spawn gap [m]: ``spawn_gap_factor`` x IDM's desired gap (highway-env IDM params).
+
+    The jam distance is ``SPAWN_JAM_GAP`` plus the two vehicles' half lengths (default: ``config.vehicle.length``
+    each, the same number as highway-env's ``5 m + length``)."""
+    default = config.vehicle.length
+    half_lengths = ((default if follow_length is None else follow_length)
+                    + (default if lead_length is None else lead_length)) / 2.0
+    d0 = SPAWN_JAM_GAP + half_lengths
     ab = -SPAWN_COMFORT_ACCEL * SPAWN_COMFORT_DECEL
     d_star = d0 + v_follow * SPAWN_TIME_HEADWAY + v_follow * (v_follow - v_lead) / (2.0 * math.sqrt(ab))
     return config.spawn_gap_factor * max(d_star, d0)
 
 
+@dataclass(frozen=True)
+class Spawned:
+    """One random traffic vehicle to place: lane, centre ``s`` [m], desired (= initial) speed [m/s], box [m]."""
+
+    lane: int
+    s: float
+    speed: float
+    length: float
+    width: float
+
+
 def fill_interval(rng: np.random.Generator, config: ScenarioConfig, low: float, high: float,
-                   speeds: np.ndarray, leader: FixedVehicle | None, follower: FixedVehicle | None) -> list[tuple[float, float]]:
+                  speeds: np.ndarray, leader: FixedVehicle | None, follower: FixedVehicle | None,
+                  sizes: list[tuple[float, float]] | None = None) -> list[tuple[float, float, tuple[float, float]]]:
     """Place vehicles (front to back) in ``[low, high]`` with safe gaps; drops the ones that do not fit.
 
     The slack beyond the required gaps is spread with a flat Dirichlet, so positions are random yet
-    every gap is IDM-safe. Returns ``(s, speed)`` pairs.
+    every gap is IDM-safe. ``sizes``: each vehicle's ``(length, width)`` (default: the config's vehicle).
+    Fixed vehicles have the config's size. Returns ``(s, speed, size)`` triples.
     """
     speeds = list(speeds)
-    length = config.vehicle.length
+    geo = config.vehicle
+    sizes = list(sizes) if sizes is not None else [(geo.length, geo.width)] * len(speeds)
+    length = geo.length
     while speeds:
-        gaps = [safe_gap(config, speeds[0], leader.speed) if leader else 0.0]
-        gaps += [safe_gap(config, speeds[i], speeds[i - 1]) for i in range(1, len(speeds))]
+        lengths = [size[0] for size in sizes]
+        gaps = [safe_gap(config, speeds[0], leader.speed, lengths[0], length) if leader else 0.0]
+        gaps += [safe_gap(config, speeds[i], speeds[i - 1], lengths[i], lengths[i - 1]) for i in range(1, len(speeds))]
         if follower:
-            gaps.append(max(safe_gap(config, follower.speed, speeds[-1]), follower.free_gap + length))
+            gaps.append(max(safe_gap(config, follower.speed, speeds[-1], length, lengths[-1]),
+                            follower.free_gap + (length + lengths[-1]) / 2.0))
         else:
             gaps.append(0.0)
         slack = (high - low) - sum(gaps)
         if slack >= 0:
             break
         speeds.pop()
+        sizes.pop()
     if not speeds:
         return []
     extra = rng.dirichlet(np.ones(len(speeds) + 1)) * slack
     placed, s = [], high
     for i, v in enumerate(speeds):
         s -= gaps[i] + extra[i]
-        placed.append((s, float(v)))
+        placed.append((s, float(v), sizes[i]))
     return placed
 
 
-def spawn_traffic(rng: np.random.Generator, config: ScenarioConfig, fixed: list[FixedVehicle]) -> list[tuple[int, float, float]]:
-    """Random traffic ``(lane, s, speed)`` in ``[-traffic_behind_m, traffic_ahead_m]`` around fixed vehicles.
+def spawn_traffic(rng: np.random.Generator, config: ScenarioConfig, fixed: list[FixedVehicle]) -> list[Spawned]:
+    """Random traffic in ``[-traffic_behind_m, traffic_ahead_m]`` around fixed vehicles.
 
     Desired (and initial) speeds are uniform in ``traffic_speed_range``. Vehicles are shared out to the
     free stretches of all lanes in proportion to their length, then placed with :func:`fill_interval`.
+    With ``n_trucks``, that many of them (a random choice) are long vehicles: length uniform in
+    ``truck_length_range``, ``truck_width`` wide, speeds uniform in ``truck_speed_range``.
     """
     n = config.n_traffic
     if n == 0:
         return []
-    length = config.vehicle.length
+    geo = config.vehicle
+    length = geo.length
     window_low, window_high = -config.traffic_behind_m, config.traffic_ahead_m
     intervals: list[tuple[int, float, float, FixedVehicle | None, FixedVehicle | None]] = []
     for lane in range(config.n_lanes):
@@ -103,10 +131,24 @@ def spawn_traffic(rng: np.random.Generator, config: ScenarioConfig, fixed: list[
         extra = rng.choice(len(intervals), size=remainder, replace=False, p=frac / frac.sum())
         counts[extra] += 1
     lo_v, hi_v = config.traffic_speed_range
-    placed = []
+    # Which of the n vehicles (in interval order) are trucks; drawn only when there are trucks, so that
+    # traffic without them is the same for a seed as before trucks existed.
+    trucks = np.zeros(n, dtype=bool)
+    if config.n_trucks:
+        trucks[rng.choice(n, size=config.n_trucks, replace=False)] = True
+    placed: list[Spawned] = []
+    first = 0
     for (lane, lo, hi, leader, follower), k in zip(intervals, counts):
         speeds = rng.uniform(lo_v, hi_v, size=int(k))
-        placed += [(lane, s, v) for s, v in fill_interval(rng, config, lo, hi, speeds, leader, follower)]
+        sizes = [(length, geo.width)] * int(k)
+        if config.n_trucks:
+            is_truck = trucks[first:first + int(k)]
+            speeds[is_truck] = rng.uniform(*config.truck_speed_range, size=int(is_truck.sum()))
+            truck_lengths = iter(rng.uniform(*config.truck_length_range, size=int(is_truck.sum())))
+            sizes = [(float(next(truck_lengths)), config.truck_width) if t else size for t, size in zip(is_truck, sizes)]
+        first += int(k)
+        placed += [Spawned(lane, s, v, *size)
+                   for s, v, size in fill_interval(rng, config, lo, hi, speeds, leader, follower, sizes)]
     return placed
 
 

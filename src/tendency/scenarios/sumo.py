@@ -35,7 +35,7 @@ from tendency.errors import ConfigError
 from tendency.scenarios import cut_in
 from tendency.scenarios.config import ScenarioConfig
 from tendency.scenarios.ego import EgoPlant
-from tendency.scenarios.placement import CUT_IN_FREE_GAP, FixedVehicle, free_slot, spawn_traffic
+from tendency.scenarios.placement import CUT_IN_FREE_GAP, FixedVehicle, Spawned, free_slot, spawn_traffic
 from tendency.scenarios.simulator import uniform_lane_map
 
 EDGE = "road"
@@ -141,16 +141,16 @@ class SumoSimulator:
         fixed = [FixedVehicle(c.ego_start_lane, 0.0, c.ego_initial_speed, c.ego_free_gap_m)]
         if c.cut_in_time_s is not None:
             fixed.append(FixedVehicle(c.cut_in_lane, length + c.cut_in_gap_m, c.ego_initial_speed, CUT_IN_FREE_GAP))
-        placed: list[tuple[int, float, float]] = []
+        placed: list[Spawned] = []
         self._cut_in, self._cut_in_done = None, False
         if c.cut_in_time_s is not None:
-            placed.append((c.cut_in_lane, fixed[1].s, fixed[1].speed))
+            placed.append(Spawned(c.cut_in_lane, fixed[1].s, fixed[1].speed, length, width))
         placed += spawn_traffic(rng, c, fixed)
         ids = []
-        for uid, (lane, s, v) in enumerate(placed):
+        for uid, vehicle in enumerate(placed):
             vid = f"t{uid}"
-            self._insert(vid, "traffic", lane, s, v)
-            traci.vehicle.setMaxSpeed(vid, v)  # its desired speed
+            self._insert(vid, "traffic", vehicle.lane, vehicle.s, vehicle.speed)
+            traci.vehicle.setMaxSpeed(vid, vehicle.speed)  # its desired speed
             ids.append(uid)
         if c.cut_in_time_s is not None:
             self._cut_in = "t0"
@@ -274,7 +274,8 @@ class SumoSimulator:
         ahead = [x for x in others if x >= s]
         behind = [x for x in others if x < s]
         nearest = ([min(ahead)] if ahead else []) + ([max(behind)] if behind else [])
-        if not cut_in.lane_clear_alongside(s, c.vehicle.length, nearest):
+        # every vehicle on this backend has the default size (long vehicles run on the highway backend only)
+        if not cut_in.lane_clear_alongside(s, c.vehicle.length, [(x, c.vehicle.length) for x in nearest]):
             veh.setSpeed(vid, speed)  # hold its speed until the lane is clear
             return
         veh.setSpeed(vid, -1)  # back to SUMO's car following, at the settled desired speed
