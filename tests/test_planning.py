@@ -368,6 +368,18 @@ def test_step_budget__stops_every_rung_at_its_share_and_logs_it():
     assert ok.rung == Rung.NOMINAL and not ok.failures
 
 
+def test_step_budget__leaves_the_golden_plan_alone_when_it_does_not_fire():
+    from tendency.planning.config import PlannerConfig
+    from tendency.planning.nmpc import TendencyPlanner
+
+    budgeted = TendencyPlanner(PlannerConfig(step_budget_ms=5000.0))
+    result, _ = plan_for(budgeted, golden_scene(), 0.7)
+    golden = np.load(GOLDEN)
+    assert result.rung == Rung.NOMINAL and not result.failures
+    np.testing.assert_allclose(result.states, golden["states"], atol=2e-2)
+    np.testing.assert_allclose(result.controls, golden["controls"], atol=2e-3)
+
+
 def test_step_budget__must_be_positive():
     from tendency.errors import ConfigError
     from tendency.planning.config import PlannerConfig
