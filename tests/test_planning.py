@@ -388,3 +388,29 @@ def test_step_budget__must_be_positive():
         PlannerConfig(step_budget_ms=0.0)
     with pytest.raises(ConfigError, match="planner.step_budget_clock.*allowed: cpu, wall"):
         PlannerConfig(step_budget_ms=25.0, step_budget_clock="gps")
+
+
+def test_step_data__a_car_riding_on_the_lane_line_behind_is_constrained_not_left_to_brake(planner):
+    # Replay of recorded traffic: a 7.5 m x 2.4 m truck centred in the left lane but 0.4 m over the line passes
+    # the ego at 14 m/s. It is the nearest vehicle behind in both lanes; as the ego lane's "follower" it was left
+    # out of the constraints, and the plans steered into its side. Only a follower centred in the ego's lane is.
+    cfg = planner.config
+    truck = [-6.0, 7.0 - 1.0, 0.0, 14.0]  # 1 m right of the left lane's centre: 0.45 m over the line
+    car = [-3.0, 7.0 + 0.8, 0.0, 14.0]  # nearer behind in the left lane: the left lane's follower
+    scene = make_scene([0, 3.5, 0, 7], [truck, car], sizes=[[7.5, 2.4], [5.0, 2.0]])
+    impact = planner.select(scene)
+    # the truck is selected only as the ego lane's follower (it overlaps the lane) ...
+    assert impact.rear_index[1] == 0 and impact.rear_index[2] == 1
+    step = planner.step_data(scene, Objective(planner.lane_targets(scene, impact).target,
+                                              tendency_lane_weights(1.0, 3)), impact)
+    assert np.any(step.obstacle_size[:, 0] == 7.5)  # ... and constrained all the same
+    planner.reset()
+    result, _ = plan_for(planner, scene, 1.0)  # even pointed at the left lane, it does not steer into the truck
+    rel = result.states.copy()
+    rel[:, 0] -= scene.ego[0]
+    assert step.box_clearance(rel, cfg) > 0.25  # 0.3 m between the boxes with the ego on its lane centre
+    # a genuine follower in the ego's own lane is still left to brake for the ego
+    own = make_scene([0, 3.5, 0, 7], [[-8.0, 3.5, 0.0, 14.0]])
+    own_step = planner.step_data(own, Objective(planner.lane_targets(own, planner.select(own)).target,
+                                                tendency_lane_weights(0.0, 3)), planner.select(own))
+    assert np.all(own_step.obstacles[:, :, 0] == -300.0)

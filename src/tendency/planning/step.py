@@ -68,8 +68,11 @@ class StepData:
             for j in range(L.m):
                 idx = int(index[j])
                 # The follower in the ego's own lane is left to brake for us (IDM does): constraining against its
-                # constant-velocity prediction would make the ego flee into its own leader.
-                if idx < 0 or idx in seen or (kind == "rear" and j == ego_lane):
+                # constant-velocity prediction would make the ego flee into its own leader. Only a follower
+                # centred in the ego's lane, though: one centred in the next lane that merely overlaps the ego's
+                # (a wide truck riding on the lane line) passes alongside, and the ego must not steer into it.
+                own_follower = kind == "rear" and j == ego_lane and idx >= 0 and lanes.lane_of(states[j][D]) == ego_lane
+                if idx < 0 or idx in seen or own_follower:
                     slots.append(None)
                     continue
                 seen.add(idx)
