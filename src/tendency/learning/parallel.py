@@ -11,7 +11,7 @@ import signal
 import threading
 from typing import Any
 
-from tendency.fanout import map_tasks
+from tendency.fanout import map_tasks, ray_session
 from tendency.learning.loop import train_seed
 from tendency.learning.run import RunSpec, seed_dir
 from tendency.learning.signals import StopSignals, mark_stop_requested, stop_requested
@@ -88,12 +88,14 @@ def _run_parallel(out: pathlib.Path, spec: RunSpec, jobs: int, show_progress: bo
         mark_stop_requested()
         stop_file.touch()
 
-    old = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
-    try:
-        # the workers' progress bars would not reach this terminal (Ray does not forward worker output here)
-        tasks = [(out, spec, seed, k % jobs, False) for k, seed in enumerate(spec.seeds)]
-        return map_tasks(_seed_task, tasks, jobs=jobs, address=address)
-    finally:
-        for s, h in old.items():
-            signal.signal(s, h)
-        stop_file.unlink(missing_ok=True)
+    with ray_session(jobs, address):
+        # after ray.init, which installs its own (aborting) SIGTERM handler in this process
+        old = {s: signal.signal(s, forward) for s in (signal.SIGINT, signal.SIGTERM)}
+        try:
+            # the workers' progress bars would not reach this terminal (Ray does not forward worker output here)
+            tasks = [(out, spec, seed, k % jobs, False) for k, seed in enumerate(spec.seeds)]
+            return map_tasks(_seed_task, tasks, jobs=jobs, address=address)
+        finally:
+            for s, h in old.items():
+                signal.signal(s, h)
+            stop_file.unlink(missing_ok=True)
