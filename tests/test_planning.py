@@ -414,3 +414,24 @@ def test_step_data__a_car_riding_on_the_lane_line_behind_is_constrained_not_left
     own_step = planner.step_data(own, Objective(planner.lane_targets(own, planner.select(own)).target,
                                                 tendency_lane_weights(0.0, 3)), planner.select(own))
     assert np.all(own_step.obstacles[:, :, 0] == -300.0)
+
+
+def test_stopping_rows_every_step__keep_a_gap_the_emergency_brake_can_stop_in():
+    from tendency.errors import ConfigError
+    from tendency.planning.config import PlannerConfig
+    from tendency.planning.nmpc import TendencyPlanner
+
+    cfg = PlannerConfig(stopping_rows="every-step", lead_brake_decel=9.0)
+    rss = TendencyPlanner(cfg)
+    # closing at 12 m/s on a leader doing 10 m/s, 30 m ahead: the plan may close in, but never nearer than the
+    # ego braking at 6 m/s^2 can stop behind the leader braking at 9 m/s^2
+    scene = make_scene([0, 3.5, 0, 12], [[30.0, 3.5, 0, 10.0]])
+    result, _ = plan_for(rss, scene, 0.0)
+    assert result.rung == Rung.NOMINAL, result.failures
+    gap = cfg.safety_distance + cfg.geometry.length
+    lead_s = 30.0 + 10.0 * cfg.dt * np.arange(1, cfg.horizon + 1)
+    v = result.controls[:, 0]
+    stop_ego = result.states[1:, 0] + v**2 / (2 * cfg.emergency_decel)
+    assert np.all(stop_ego <= lead_s + 10.0**2 / (2 * 9.0) - gap + 1e-3)
+    with pytest.raises(ConfigError, match="planner.stopping_rows"):
+        PlannerConfig(stopping_rows="sometimes")

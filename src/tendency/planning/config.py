@@ -12,6 +12,7 @@ LANE_GOALS = ("reach", "interaction")
 STEP_BUDGET_SHARES = (0.4, 0.15, 0.25)
 CODEGEN = ("none", "jit")
 BUDGET_CLOCKS = ("cpu", "wall")
+STOPPING_ROWS = ("terminal", "every-step")
 
 
 @dataclass(frozen=True)
@@ -49,6 +50,11 @@ class PlannerConfig:
     emergency_steer_rate: float = 0.776  # steering rate the emergency plan may use [rad/s] (twice the normal)
     safety_distance: float = 5.0  # d_s [m], bumper to bumper, to the front vehicle of the ego's lane
     lead_brake_decel: float = 6.0  # [m/s^2] braking the lead is assumed capable of (terminal stopping constraint)
+    # Where the ego must be able to stop behind the leader of its lane (docs/design.md, "Stopping rows"):
+    # "terminal" = at the end of the plan, braking at accel_rate (the paper-calibrated default); "every-step" =
+    # also at every step of the plan, braking at emergency_decel behind a leader braking at lead_brake_decel
+    # (responsibility-sensitive-safety style: the emergency plan can always stop)
+    stopping_rows: str = "terminal"
     collision_margin: float = 0.1  # [m] added to 2R in the two-circle constraint, sideways
     collision_margin_along: float = 0.8  # [m] added to 2R along the road (anisotropic margin, see nmpc.py)
     relaxed_min_clearance: float = 0.3  # [m] exact box distance a relaxed (rung 2) plan must keep
@@ -102,6 +108,8 @@ class PlannerConfig:
         if not 0 <= self.collision_margin <= self.collision_margin_along:
             raise ConfigError(f"planner.collision_margin_along: must be >= collision_margin={self.collision_margin} "
                               f">= 0, got {self.collision_margin_along}")
+        if self.stopping_rows not in STOPPING_ROWS:
+            raise ConfigError(f"planner.stopping_rows: '{self.stopping_rows}'; allowed: {', '.join(STOPPING_ROWS)}")
         if self.step_budget_clock not in BUDGET_CLOCKS:
             raise ConfigError(f"planner.step_budget_clock: '{self.step_budget_clock}'; allowed: {', '.join(BUDGET_CLOCKS)}")
         if self.step_budget_ms is not None and not self.step_budget_ms > 0:

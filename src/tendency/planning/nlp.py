@@ -9,6 +9,7 @@ Problem (multiple shooting, s measured from the ego so numbers stay small):
          ||c_e^a(i) - c_p^b(i)||^2 >= (2R + margin)^2          two circles each, every selected vehicle, every step
          s_i <= s_lead,i - gap                                safety following in the ego's lane
          s_N + v_N^2 / (2 a) <= s_lead,N + v_lead^2 / (2 a_lead) - gap   can still stop behind the lead
+         s_i + v_i^2 / (2 a_e) <= s_lead,i + v_lead^2 / (2 a_lead) - gap  every step (stopping_rows: every-step)
          s_i <= s_tlead,i - gap,  s_N + v_N^2 / (2 a) <= stop_t          the same two behind the leader of the
                                                                           target lane (the objective's heaviest)
          box inside the road edges
@@ -159,6 +160,14 @@ def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int,
 
     # the leader of the ego's lane
     add_following(P["lead_s"], P["lead_s"][N - 1] + P["lead_v"] ** 2 / (2 * cfg.lead_brake_decel) - follow_gap)
+    if cfg.stopping_rows == "every-step":
+        # at every step the emergency plan (emergency_decel) could still stop behind the leader braking at
+        # lead_brake_decel: no closing in on a leader faster than a hard brake of its own would allow
+        for i in range(1, N + 1):
+            v_i = U[0, min(i - 1, Nc - 1)]
+            expr = (X[0, i] + v_i**2 / (2 * cfg.emergency_decel)
+                    - (P["lead_s"][i - 1] + P["lead_v"] ** 2 / (2 * cfg.lead_brake_decel) - follow_gap))
+            add(expr - slack[i - 1] if relaxed else expr, -ca.inf, 0.0)
     # A lane change keeps the following distance behind the target lane's leader at every step (once the ego
     # is in that lane these are its own following rows: entering closer than d_s leaves the next step
     # infeasible) and must end where it can stop behind it. Parked far ahead when the objective aims at the
