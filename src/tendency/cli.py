@@ -145,6 +145,8 @@ def build_parser() -> argparse.ArgumentParser:
                     help="injected solver faults per solver call in the faults family (default: %(default)s)")
     st.add_argument("--prediction", choices=LATERAL_PREDICTIONS, default=None,
                     help="the planner's lateral prediction of traffic (default: the planner's setting)")
+    st.add_argument("--config", type=pathlib.Path, default=None,
+                    help="YAML whose `planner:` section overrides the planner's settings")
     st.add_argument("--jobs", type=int, default=2,
                     help="episodes in parallel as Ray tasks on a local Ray (default: %(default)s; 1: serial, no Ray)")
     st.add_argument("--ray-address", default=None, metavar="ADDR",
@@ -238,7 +240,12 @@ def _stress(args: argparse.Namespace) -> int:
     from tendency.stress.suite import run_stress
 
     chosen = families(args.families)
-    planner = (("lateral_prediction", args.prediction),) if args.prediction else ()
+    from tendency.resolve import read_config_sections
+
+    planner_settings = dict(read_config_sections(args.config, ("planner",)).get("planner") or {}) if args.config else {}
+    if args.prediction:
+        planner_settings["lateral_prediction"] = args.prediction
+    planner = tuple(planner_settings.items())
     if args.checkpoint is not None and args.agent not in (TENDENCY, END_TO_END):
         raise ConfigError(f"--checkpoint: only applies to --agent {TENDENCY} or {END_TO_END}")
     choice = AgentChoice(args.agent, str(args.checkpoint) if args.checkpoint else None, planner)
