@@ -117,6 +117,11 @@ class TendencyPlanner:
             if not step.target_enterable(cfg):
                 deferred = step.target_lane
                 step = step.with_objective(self._keep_lane(scene, step.objective), cfg)
+            if cfg.stopping_rows == "every-step" and not step.stopping_reachable(cfg):
+                # the leader is (predicted to be) closer than braking at the rate limit can make safe: the
+                # emergency plan brakes harder than any NLP plan may (the rule's premise), so it answers at once
+                failures.append("nominal:stopping distance behind the leader unreachable (pre-check)")
+                return self._emergency(scene, step.objective, t0, iterations, failures, step)
             guesses = hot_starts(cfg, L, step, lane_rollout, self._prev_z)
             order = rank(self._nominal, guesses, step.p)
             attempts: list[tuple[Rung, Problem, np.ndarray, bool]] = []

@@ -153,6 +153,18 @@ class StepData:
         path, _ = self.braking(cfg, cfg.accel_rate)
         return bool(np.min(self.lead_s - (cfg.safety_distance + cfg.geometry.length) - path) >= -1e-3)
 
+    def stopping_reachable(self, cfg: PlannerConfig) -> bool:
+        """The every-step stopping rows (``stopping_rows: every-step``) with the ego braking at the rate limit:
+        at every step its emergency stop (``emergency_decel``) must end ``d_s`` behind the leader's hard stop
+        (``lead_brake_decel``). False: only braking harder than the NLP can (the emergency plan) keeps the rule."""
+        if self.lead_v <= 0.0 and np.all(self.lead_s >= NO_LEADER):
+            return True
+        path, _ = self.braking(cfg, cfg.accel_rate)
+        v = np.maximum(float(self.u_prev[0]) - cfg.accel_rate * cfg.dt * np.arange(1, cfg.horizon + 1), 0.0)
+        ego_stop = path + v**2 / (2 * cfg.emergency_decel)
+        lead_stop = self.lead_s + self.lead_v**2 / (2 * cfg.lead_brake_decel) - (cfg.safety_distance + cfg.geometry.length)
+        return bool(np.min(lead_stop - ego_stop) >= -1e-3)
+
     def clearance_profile(self, states: np.ndarray, cfg: PlannerConfig) -> np.ndarray:
         """(N_p,) exact box distance [m] at every horizon step between ``states`` (s relative to the ego's, as
         in the NLP) and the step's predicted selected vehicles."""
