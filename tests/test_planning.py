@@ -354,17 +354,30 @@ def test_step_budget__stops_every_rung_at_its_share_and_logs_it():
     from tendency.planning.config import PlannerConfig
     from tendency.planning.nmpc import TendencyPlanner
 
-    cfg = PlannerConfig(step_budget_ms=1.0)  # far below one solve: every rung's solver runs out of time
-    budgeted = TendencyPlanner(cfg)
-    result, _ = plan_for(budgeted, _all_rungs_infeasible_scene(), 0.0)
-    assert result.rung == Rung.EMERGENCY and np.all(np.isfinite(result.control)) and result.control[0] < 12.0
-    assert any("time budget" in f for f in result.failures), result.failures
-    # the solver looks at the clock between iterations: a handful, not the iteration caps
-    assert result.iterations <= 3 * 3
+    for clock in ("cpu", "wall"):
+        cfg = PlannerConfig(step_budget_ms=1.0, step_budget_clock=clock)  # far below one solve: out of time
+        budgeted = TendencyPlanner(cfg)
+        result, _ = plan_for(budgeted, _all_rungs_infeasible_scene(), 0.0)
+        assert result.rung == Rung.EMERGENCY and np.all(np.isfinite(result.control)) and result.control[0] < 12.0
+        assert any("time budget" in f for f in result.failures), result.failures
+        # the solver looks at the clock between iterations: a handful, not the iteration caps
+        assert result.iterations <= 3 * 3
     # an easy scene still gets its nominal plan once the budget fits a solve
     easy = TendencyPlanner(dataclasses.replace(cfg, step_budget_ms=5000.0))
     ok, _ = plan_for(easy, make_scene([0, 3.5, 0, 10], [[80, 3.5, 0, 10.0]]), 0.0)
     assert ok.rung == Rung.NOMINAL and not ok.failures
+
+
+def test_step_budget__leaves_the_golden_plan_alone_when_it_does_not_fire():
+    from tendency.planning.config import PlannerConfig
+    from tendency.planning.nmpc import TendencyPlanner
+
+    budgeted = TendencyPlanner(PlannerConfig(step_budget_ms=5000.0))
+    result, _ = plan_for(budgeted, golden_scene(), 0.7)
+    golden = np.load(GOLDEN)
+    assert result.rung == Rung.NOMINAL and not result.failures
+    np.testing.assert_allclose(result.states, golden["states"], atol=2e-2)
+    np.testing.assert_allclose(result.controls, golden["controls"], atol=2e-3)
 
 
 def test_step_budget__must_be_positive():
@@ -373,3 +386,5 @@ def test_step_budget__must_be_positive():
 
     with pytest.raises(ConfigError, match="planner.step_budget_ms"):
         PlannerConfig(step_budget_ms=0.0)
+    with pytest.raises(ConfigError, match="planner.step_budget_clock.*allowed: cpu, wall"):
+        PlannerConfig(step_budget_ms=25.0, step_budget_clock="gps")
