@@ -44,7 +44,8 @@ class StepData:
     lane_d: float  # [m] centre of the ego's lane
     ego_lane: int
     lane_centres: np.ndarray  # (m,)
-    lane_width: float  # [m]
+    lane_width: float  # [m] (mean width on a road of lanes with their own widths)
+    lane_widths: np.ndarray  # (m,) [m] each lane's own width
     leader_index: np.ndarray  # (m,) each lane's nearest vehicle ahead (-1: none)
     leader_v: np.ndarray  # (m,) its speed (nan: none)
     leader_s: np.ndarray  # (m, N_p) its predicted s at steps 1..N_p (nan: none)
@@ -115,7 +116,7 @@ class StepData:
         step = cls(s0=s0, x0=x0, u_prev=u_prev, obstacles=obst, obstacle_size=slot_size, lead_s=lead_s, lead_v=lead_v, objective=objective,
                    targets=np.empty((0, 3)), edges=(lanes.right_edge, lanes.left_edge),
                    lane_d=lanes.centres[ego_lane], ego_lane=ego_lane, lane_centres=lanes.centres,
-                   lane_width=lanes.lane_width, leader_index=leader_index, leader_v=leader_v, leader_s=leader_s, target_lane=ego_lane, p=np.empty(0))
+                   lane_width=lanes.lane_width, lane_widths=np.asarray(lanes.widths, dtype=float), leader_index=leader_index, leader_v=leader_v, leader_s=leader_s, target_lane=ego_lane, p=np.empty(0))
         return step.with_objective(objective, cfg)
 
     def with_objective(self, objective: Objective, cfg: PlannerConfig) -> StepData:
@@ -197,8 +198,8 @@ class StepData:
         """
         s_n, d_n = float(states[-1, 0]), float(states[-1, 1])
         stop_pos = s_n + v_n**2 / (2 * cfg.accel_rate)
-        half_overlap = 0.5 * self.lane_width + 0.5 * cfg.geometry.width
         for j in range(len(self.leader_index)):
+            half_overlap = 0.5 * self.lane_widths[j] + 0.5 * cfg.geometry.width
             if j == self.ego_lane or abs(d_n - self.lane_centres[j]) >= half_overlap:
                 continue
             if stop_pos > self.stop_limit(j, cfg, ends_at=s_n) + 1e-3:
