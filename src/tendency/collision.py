@@ -131,16 +131,8 @@ def boxes_distance(box: np.ndarray, boxes: np.ndarray, length: float, width: flo
     widths = np.broadcast_to(np.asarray(width if widths is None else widths, dtype=float), boxes.shape[:1])
     if boxes.shape[0] == 0:
         return np.zeros(0)
-    overlap = boxes_overlap(box, boxes, length, width, lengths, widths)
-    a = box_corners(np.asarray(box[:2], dtype=float), box[2], length, width)  # (4, 2)
-    b = box_corners(boxes[:, :2], boxes[:, 2], lengths, widths)  # (n, 4, 2)
-    a_next, b_next = np.roll(a, -1, axis=0), np.roll(b, -1, axis=1)
-    # a's corners to b's edges, and b's corners to a's edges: (n, 4, 4) each.
-    d_ab = _point_segment_distance(a[None, :, None, :], b[:, None, :, :], b_next[:, None, :, :])
-    d_ba = _point_segment_distance(b[:, :, None, :], a[None, None, :, :], a_next[None, None, :, :])
-    dist = np.minimum(d_ab.min(axis=(1, 2)), d_ba.min(axis=(1, 2)))
-    dist[overlap] = 0.0
-    return dist
+    one = np.broadcast_to(np.asarray(box, dtype=float)[:3], boxes.shape)
+    return paired_box_distance(one, boxes, [length, width], np.stack([lengths, widths], axis=1))
 
 
 def min_box_distance(box: np.ndarray, boxes: np.ndarray, length: float, width: float,
@@ -169,8 +161,9 @@ def paired_box_distance(a: np.ndarray, b: np.ndarray, a_size: np.ndarray, b_size
     """Exact distance [m] between boxes ``a[k]`` and ``b[k]`` for every k at once (0 where they overlap).
 
     ``a``, ``b``: (n, 3) ``[s, d, heading]``; ``a_size``, ``b_size``: ``[length, width]``, (2,) or (n, 2).
-    The same geometry as :func:`boxes_distance` (separating axes, then vertex-to-edge distances both ways),
-    vectorised over pairs: the planner checks a whole horizon against every predicted vehicle in one call.
+    Separating axes, then (for disjoint boxes) vertex-to-edge distances both ways, vectorised over pairs: the
+    planner checks a whole horizon against every predicted vehicle in one call, and :func:`boxes_distance` is
+    one box against many.
     """
     a, b = np.asarray(a, dtype=float).reshape(-1, 3), np.asarray(b, dtype=float).reshape(-1, 3)
     a_size = np.broadcast_to(np.asarray(a_size, dtype=float), (a.shape[0], 2))

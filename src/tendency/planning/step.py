@@ -141,16 +141,16 @@ class StepData:
     def finite(self) -> bool:
         return bool(np.all(np.isfinite(self.p)))
 
-    def braking(self, cfg: PlannerConfig, decel: float) -> tuple[np.ndarray, float]:
+    def braking(self, cfg: PlannerConfig, decel: float) -> tuple[np.ndarray, np.ndarray]:
         """The ego braking at ``decel`` [m/s^2] from now on: (N_p,) its s at steps 1..N_p (relative, along its
-        heading) and its speed at the end."""
+        heading) and (N_p,) its speed at those steps."""
         v, s = float(self.u_prev[0]), 0.0
-        path = np.empty(cfg.horizon)
+        path, speeds = np.empty(cfg.horizon), np.empty(cfg.horizon)
         for i in range(cfg.horizon):
             v = max(v - decel * cfg.dt, 0.0)
             s += v * cfg.dt * np.cos(float(self.x0[2]))
-            path[i] = s
-        return path, v
+            path[i], speeds[i] = s, v
+        return path, speeds
 
     def following_reachable(self, cfg: PlannerConfig) -> bool:
         """Can the ego keep the following distance at all? Brake at the rate limit vs the predicted leader."""
@@ -163,8 +163,7 @@ class StepData:
         (``lead_brake_decel``). False: only braking harder than the NLP can (the emergency plan) keeps the rule."""
         if self.lead_v <= 0.0 and np.all(self.lead_s >= NO_LEADER):
             return True
-        path, _ = self.braking(cfg, cfg.accel_rate)
-        v = np.maximum(float(self.u_prev[0]) - cfg.accel_rate * cfg.dt * np.arange(1, cfg.horizon + 1), 0.0)
+        path, v = self.braking(cfg, cfg.accel_rate)
         ego_stop = path + v**2 / (2 * cfg.emergency_decel)
         lead_stop = self.lead_s + self.lead_v**2 / (2 * cfg.lead_brake_decel) - (cfg.safety_distance + cfg.geometry.length)
         return bool(np.min(lead_stop - ego_stop) >= -1e-3)
@@ -225,9 +224,9 @@ class StepData:
         lane = self.target_lane
         if lane == self.ego_lane or int(self.leader_index[lane]) < 0:
             return True
-        path, v = self.braking(cfg, ENTER_BRAKE_FRACTION * cfg.accel_rate)
+        path, speeds = self.braking(cfg, ENTER_BRAKE_FRACTION * cfg.accel_rate)
         keeps_distance = np.all(path <= self.leader_s[lane] - (cfg.safety_distance + cfg.geometry.length) + 1e-3)
-        return bool(keeps_distance and path[-1] + v**2 / (2 * cfg.accel_rate) <= self.stop_limit(lane, cfg))
+        return bool(keeps_distance and path[-1] + speeds[-1]**2 / (2 * cfg.accel_rate) <= self.stop_limit(lane, cfg))
 
 
 def obstacle_circles(sizes: np.ndarray, cfg: PlannerConfig) -> np.ndarray:

@@ -2,8 +2,8 @@
 
 It is the same plant the highway-env backend drives: highway-env's kinematic bicycle with slip
 (:class:`highway_env.vehicle.kinematics.Vehicle`, no road attached), with the same conversion of the planner's
-``[v, delta_f]`` and the same clipping of raw plant inputs as
-:meth:`~tendency.scenarios.highway.HighwaySimulator.apply_control` / ``apply_plant_input``, so an agent meets
+``[v, delta_f]`` and the same clipping of raw plant inputs (:func:`act_on_command`, :func:`act_on_plant_input`,
+which the highway-env backend calls for its own ego), so an agent meets
 one vehicle whatever moves the traffic. Frames as in :mod:`tendency.scenarios.highway`: ``x = s``, ``y = -d``,
 highway-env's heading and steering negated.
 """
@@ -14,6 +14,30 @@ from highway_env.vehicle.kinematics import Vehicle
 
 from tendency.scenarios.config import ScenarioConfig
 from tendency.scenarios.control import acceleration_for_speed, plant_steering_for_bicycle
+
+
+def act_on_command(config: ScenarioConfig, ego: Vehicle, v_command: float, delta_f: float) -> None:
+    """Set ``ego``'s plant inputs for the next policy step from the planner's ``[v, delta_f]``."""
+    accel = acceleration_for_speed(v_command, ego.speed, config.dt, config.max_accel, config.max_decel)
+    # Our heading is highway-env's negated, so is the steering angle.
+    steering = -plant_steering_for_bicycle(delta_f, config.vehicle.wheelbase, ego.LENGTH)
+    ego.act({"acceleration": accel, "steering": steering})
+
+
+def act_on_plant_input(config: ScenarioConfig, ego: Vehicle, accel: float, steering: float) -> tuple[float, float]:
+    """Set ``ego``'s raw plant inputs for the next policy step (no planner command in between).
+
+    ``accel`` [m/s^2] is clipped to ``[-max_decel, max_accel]`` and, as a brake holds a car at a standstill (no
+    reverse gear), to ``>= -speed / dt``; ``steering`` [rad] is the plant's wheel angle in our frame (positive =
+    turn left), clipped to the angle with the same yaw rate as the bicycle's ``max_steer``, and negated for
+    highway-env. Returns the ``(accel, steering)`` applied, our frame.
+    """
+    c = config
+    accel = float(np.clip(accel, max(-c.max_decel, -max(ego.speed, 0.0) / c.dt), c.max_accel))
+    bound = plant_steering_for_bicycle(c.max_steer, c.vehicle.wheelbase, ego.LENGTH)
+    steering = float(np.clip(steering, -bound, bound))
+    ego.act({"acceleration": accel, "steering": -steering})
+    return accel, steering
 
 
 def _wrap(angle: float) -> float:
@@ -32,19 +56,11 @@ class EgoPlant:
 
     def apply_control(self, v_command: float, delta_f: float) -> None:
         """Plant inputs for the next policy step from the planner's ``[v, delta_f]``."""
-        c, ego = self.config, self.vehicle
-        accel = acceleration_for_speed(v_command, ego.speed, c.dt, c.max_accel, c.max_decel)
-        steering = -plant_steering_for_bicycle(delta_f, c.vehicle.wheelbase, ego.LENGTH)
-        ego.act({"acceleration": accel, "steering": steering})
+        act_on_command(self.config, self.vehicle, v_command, delta_f)
 
     def apply_plant_input(self, accel: float, steering: float) -> tuple[float, float]:
-        """Raw plant inputs, clipped as :meth:`HighwaySimulator.apply_plant_input` clips them; returns them."""
-        c, ego = self.config, self.vehicle
-        accel = float(np.clip(accel, max(-c.max_decel, -max(ego.speed, 0.0) / c.dt), c.max_accel))
-        bound = plant_steering_for_bicycle(c.max_steer, c.vehicle.wheelbase, ego.LENGTH)
-        steering = float(np.clip(steering, -bound, bound))
-        ego.act({"acceleration": accel, "steering": -steering})
-        return accel, steering
+        """Raw plant inputs, clipped (:func:`act_on_plant_input`); returns them."""
+        return act_on_plant_input(self.config, self.vehicle, accel, steering)
 
     def advance(self) -> None:
         """One policy step: ``substeps`` integration steps of ``1 / sim_frequency``."""

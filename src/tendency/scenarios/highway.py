@@ -27,7 +27,7 @@ from highway_env.vehicle.objects import Landmark, Obstacle, RoadObject
 
 from tendency.scenarios import cut_in
 from tendency.scenarios.config import ScenarioConfig
-from tendency.scenarios.control import acceleration_for_speed, plant_steering_for_bicycle
+from tendency.scenarios.ego import act_on_command, act_on_plant_input
 from tendency.scenarios.placement import CUT_IN_FREE_GAP, SPAWN_JAM_GAP, FixedVehicle, free_slot, spawn_traffic
 from tendency.scenarios.simulator import uniform_lane_map
 
@@ -487,26 +487,12 @@ class HighwaySimulator:
 
     def apply_control(self, v_command: float, delta_f: float) -> None:
         """Set the ego's plant inputs for the next policy step from the planner's ``[v, delta_f]``."""
-        c, ego = self.config, self.ego
-        accel = acceleration_for_speed(v_command, ego.speed, c.dt, c.max_accel, c.max_decel)
-        # Our heading is highway-env's negated, so is the steering angle.
-        steering = -plant_steering_for_bicycle(delta_f, c.vehicle.wheelbase, ego.LENGTH)
-        ego.act({"acceleration": accel, "steering": steering})
+        act_on_command(self.config, self.ego, v_command, delta_f)
 
     def apply_plant_input(self, accel: float, steering: float) -> tuple[float, float]:
-        """Set the ego's raw plant inputs for the next policy step (no planner command in between).
-
-        ``accel`` [m/s^2] is clipped to ``[-max_decel, max_accel]`` and, as a brake holds a car at a
-        standstill (no reverse gear), to ``>= -speed / dt``; ``steering`` [rad] is the plant's wheel angle
-        in our frame (positive = turn left), clipped to the angle with the same yaw rate as the bicycle's
-        ``max_steer``, and negated for highway-env. Returns the ``(accel, steering)`` applied, our frame.
-        """
-        c, ego = self.config, self.ego
-        accel = float(np.clip(accel, max(-c.max_decel, -max(ego.speed, 0.0) / c.dt), c.max_accel))
-        bound = plant_steering_for_bicycle(c.max_steer, c.vehicle.wheelbase, ego.LENGTH)
-        steering = float(np.clip(steering, -bound, bound))
-        ego.act({"acceleration": accel, "steering": -steering})
-        return accel, steering
+        """Set the ego's raw plant inputs for the next policy step (:func:`~tendency.scenarios.ego.act_on_plant_input`);
+        returns the ``(accel, steering)`` applied, our frame."""
+        return act_on_plant_input(self.config, self.ego, accel, steering)
 
     def advance(self) -> None:
         """One policy step: ``substeps`` physics steps, then recycling of far-away traffic."""
