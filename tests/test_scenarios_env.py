@@ -363,6 +363,23 @@ def test_cut_in__shadows_an_accelerating_ego_and_stays_avoidable():
         assert abs(env.unwrapped.scene.traffic[0, 1] - 3.5) < 0.3  # and it did cut in
 
 
+@pytest.mark.parametrize("gap_m", [3.0, 10.0])
+def test_cut_in__cuts_in_at_the_drawn_gap_however_late(gap_m):
+    # The shadowing must hold the gap it was given (the stress families draw it): a late cut-in, beside an ego
+    # that follows its lane's traffic, still starts from that bumper gap at the ego's speed (within the lag of its
+    # speed loop while the ego speeds up at 3 m/s²).
+    env = make_scenario("cut-in", cut_in_gap_m=gap_m, cut_in_time_s=12.0, duration_s=14.0)
+    for seed in range(2):
+        env.reset(seed=seed)
+        for _ in range(119):
+            v = lane_following_speed(env.unwrapped.scene, 15.0)
+            env.step(np.array([v, 0.0], dtype=np.float32))
+        scene = env.unwrapped.scene
+        assert abs(scene.traffic[0, 1] - scene.ego[1]) > 3.0  # not cut in yet
+        assert scene.traffic[0, 0] - scene.ego[0] - GEO.length == pytest.approx(gap_m, abs=1.0)
+        assert scene.traffic[0, 3] == pytest.approx(scene.ego[3], abs=0.6)
+
+
 def test_cut_in__waits_while_the_target_lane_is_occupied_alongside():
     # Shadowing at a 0 m gap keeps it alongside the ego's front bumper: it must not merge into the ego.
     env = make_scenario("cut-in", n_traffic=0, cut_in_gap_m=0.0, duration_s=12.0)

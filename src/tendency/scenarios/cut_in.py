@@ -33,11 +33,7 @@ def lane_clear_alongside(own_s: float, own_length: float, neighbours: list[tuple
 def shadow_speed(ego_speed: float, gap: float, config: ScenarioConfig) -> float:
     """[m/s] the speed that closes the bumper gap error to ``cut_in_gap_m`` while shadowing the ego: slower
     than the ego when too far ahead of it, faster when too close (the error decays as ``exp(-gain t)``).
-
-    (The highway-env backend's ``CutInVehicle`` has its own law, ``ego_speed + gain * (gap - cut_in_gap_m)``
-    with the ego's acceleration fed forward: it starts at zero error and holds it over the 5.6 s of the
-    scenario, but an error grows there as ``exp(+gain t)``; it is kept as it is so that its episodes stay
-    the same.)"""
+    Both backends use it (highway-env feeds the ego's acceleration forward on top of it)."""
     return max(ego_speed - CUT_IN_GAP_GAIN * (gap - config.cut_in_gap_m), 0.0)
 
 

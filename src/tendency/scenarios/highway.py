@@ -230,7 +230,6 @@ class CutInVehicle(TrafficVehicle):
         self.enable_lane_change = False
         self.ego = ego
         self.config = config
-        self.cut_in_gap = config.cut_in_gap_m
         self.lateral_time = config.cut_in_lateral_time_s
         self.frequency = config.sim_frequency
         self.substeps = 0
@@ -260,8 +259,7 @@ class CutInVehicle(TrafficVehicle):
         steering = float(np.clip(self.steering_control(self.target_lane_index),
                                  -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE))
         gap = float(self.position[0] - self.ego.position[0]) - (self.LENGTH + self.ego.LENGTH) / 2.0
-        # (this backend's own law; see cut_in.shadow_speed for the one the SUMO backend uses)
-        v_ref = max(self.ego.speed + cut_in.CUT_IN_GAP_GAIN * (gap - self.cut_in_gap), 0.0)
+        v_ref = cut_in.shadow_speed(self.ego.speed, gap, self.config)
         # Shadow the ego until the cut-in is due; after that hold speed while waiting for a clear lane.
         accel = 0.0 if due else float(self.ego.action["acceleration"]) + self.KP_A * (v_ref - self.speed)
         front, _ = self.road.neighbour_vehicles(self, self.lane_index)
