@@ -398,8 +398,13 @@ def test_cut_in__waits_while_the_target_lane_is_occupied_alongside():
     ([96.0, 3.5, 0.0, 12.0], 0.5, True),  # ... but it had just cut in in front of that car
     ([104.0, 3.5, 0.0, 8.0], 5.0, True),  # ran into its leader
     ([100.0, 1.8, 0.0, 10.0], 5.0, True),  # side contact
+    ([97.0, 1.6, 0.1, 12.0], 5.0, False),  # a car behind changing into its lane hits its rear side
+    ([97.0, 1.6, 0.1, 12.0], 0.5, True),  # ... but the ego had just changed lane itself
+    ([97.0, 1.6, 0.0, 12.0], 5.0, True),  # a car behind in the next lane, not moving over: the ego's side swerved
+    ([97.0, 1.6, -0.1, 12.0], 5.0, True),  # ... or moving away
+    ([102.0, 1.6, 0.1, 12.0], 5.0, True),  # a car cutting in ahead: the ego's front side, its fault
 ])
-def test_at_fault__only_being_rear_ended_in_a_held_lane_is_excused(other, lane_held_s, at_fault):
+def test_at_fault__only_being_hit_from_behind_in_a_held_lane_is_excused(other, lane_held_s, at_fault):
     from tendency.perception.scene import LaneMap
 
     env = make_scenario("dense-highway").unwrapped

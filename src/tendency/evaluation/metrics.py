@@ -23,7 +23,7 @@ def aggregate(logs: list[EpisodeLog]) -> dict:
         "episodes": n,
         "collisions": int(sum(s["collided"] for s in summaries)),
         "collision_rate": float(np.mean([s["collided"] for s in summaries])) if n else 0.0,
-        # episodes with a contact the ego is to blame for (every contact but being rear-ended in its lane)
+        # episodes with a contact the ego is to blame for (every contact but being hit from behind in a held lane)
         "at_fault_collisions": int(sum(s["at_fault_collision"] for s in summaries)),
         "at_fault_collision_rate": float(np.mean([s["at_fault_collision"] for s in summaries])) if n else 0.0,
         "off_road_rate": float(np.mean([s["off_road"] for s in summaries])) if n else 0.0,

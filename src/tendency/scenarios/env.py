@@ -27,6 +27,8 @@ _OBS_LATERAL_MARGIN = 50.0  # [m] beyond the road edges
 # A contact is not the ego's fault when it is rear-ended in its own lane after holding that lane this long
 # (it did not cut in in front of the other car): see DrivingEnv.at_fault.
 REAR_END_LANE_HOLD_S = 2.0
+# [m/s] lateral speed toward the ego above which a vehicle behind it counts as changing into its lane
+MERGING_LATERAL_SPEED = 0.2
 
 
 class DrivingEnv(gym.Env):
@@ -200,12 +202,14 @@ class DrivingEnv(gym.Env):
     def at_fault(self, scene: Scene) -> bool:
         """Whether the ego's contact in ``scene`` counts against it.
 
-        Rule: every contact is the ego's fault except being rear-ended in its own lane — each vehicle its box
-        overlaps has its centre behind the ego's and within half a lane of the ego's lateral position — after
-        the ego has held that lane for ``REAR_END_LANE_HOLD_S`` (so it did not just cut in in front of it; the
-        lane it starts in counts as held from the start).
-        Being hit from behind while keeping its lane and its following distance is the follower's fault; a
-        side or front contact is the ego's."""
+        Rule: every contact is the ego's fault except being hit from behind in its own lane after the ego has
+        held that lane for ``REAR_END_LANE_HOLD_S`` (so it did not just cut in in front of the other car; the
+        lane it starts in counts as held from the start). Hit from behind: each vehicle its box overlaps has its
+        centre behind the ego's and is either within half a lane of the ego's lateral position (a follower in
+        its lane) or moving sideways toward the ego by more than ``MERGING_LATERAL_SPEED`` (a car behind it
+        changing into its lane: its front meets the ego's rear or rear side).
+        A vehicle ahead of the ego's centre — the ego's front or front side involved — is always the ego's
+        fault, a car cutting in ahead included."""
         geo = self.config.vehicle
         if scene.traffic.shape[0] == 0:
             return False
@@ -215,7 +219,10 @@ class DrivingEnv(gym.Env):
         if others.shape[0] == 0:
             return False
         half_lane = 0.5 * self.lane_map.widths[scene.ego_lane]
-        behind = (others[:, 0] < scene.ego[0]) & (np.abs(others[:, D] - scene.ego[D]) < half_lane)
+        offset = others[:, D] - scene.ego[D]
+        in_lane = np.abs(offset) < half_lane
+        toward = -np.sign(offset) * others[:, SPEED] * np.sin(others[:, HEADING]) > MERGING_LATERAL_SPEED
+        behind = (others[:, 0] < scene.ego[0]) & (in_lane | toward)
         held = scene.ego_lane == self._lane and scene.time - self._lane_since >= REAR_END_LANE_HOLD_S - 1e-9
         return not (bool(behind.all()) and held)
 

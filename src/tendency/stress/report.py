@@ -14,7 +14,7 @@ def stress_markdown(stress: dict[str, Any], records: list[dict[str, Any]], agent
                     seed: int, duration_s: float, fault_rate: float) -> str:
     lines = [f"# Stress suite: `{agent}`", "",
              f"Seed {seed}; episodes of {duration_s:g} s; solver fault rate {fault_rate:g} per call (`faults` family). "
-             "A collision is at fault unless the ego was rear-ended in its own lane after holding it for 2 s.", "",
+             "A collision is at fault unless the ego was hit from behind (by a follower in its lane or a car behind it changing into its lane) after holding its lane for 2 s.", "",
              "| family | episodes | collisions | at fault | off road | min gap [m] | retry / relaxed / emergency steps "
              "| worst step [ms] | injected faults | unhandled |",
              "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
