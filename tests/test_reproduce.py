@@ -128,6 +128,13 @@ def test_reproduce__resume_after_an_interrupt_gives_the_uninterrupted_numbers(fi
         _numbers(json.loads((finished / "comparison.json").read_text()))
 
 
+def test_reproduce__on_ray_gives_the_serial_numbers(finished, tmp_path):
+    out = tmp_path / "r"
+    reproduce(REQUEST, out, preset=TINY, show_progress=False, jobs=2)
+    assert _numbers(json.loads((out / "comparison.json").read_text())) == \
+        _numbers(json.loads((finished / "comparison.json").read_text()))
+
+
 # --- refusals ---------------------------------------------------------------------------------------
 def _one_line_error(capsys) -> str:
     err = capsys.readouterr().err.strip()

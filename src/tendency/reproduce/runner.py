@@ -1,8 +1,9 @@
 """``tendency reproduce``: resolve the plan, check the directory, run the unfinished jobs under one progress
 bar, then write the outputs (:func:`redraw`).
 
-With ``jobs > 1`` the training runs train their seeds in that many processes and the evaluations run in a
-process pool of that size (each evaluation in one process, reporting its episodes through a queue).
+With ``jobs > 1`` the training runs train their seeds as that many Ray tasks and the evaluations run as Ray
+tasks on a local Ray of that size (each evaluation one task, reporting its episodes through a Ray queue), as
+everything else that fans out does (:mod:`tendency.fanout`).
 """
 from __future__ import annotations
 
@@ -95,30 +96,41 @@ def _stopping(on_unit):
 
 
 def _run_parallel(plan: Plan, out: pathlib.Path, todo: list[Job], jobs: int, bar: _Progress) -> None:
-    import multiprocessing as mp
-    import queue as queue_mod
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+    """Training runs first, each with its seeds as Ray tasks; then every evaluation as one Ray task of a local
+    Ray with ``jobs`` CPUs (:func:`tendency.fanout.ray_session`), its episodes reported through a Ray queue."""
+    from tendency.fanout import ray_session
 
     for job in [j for j in todo if j.kind == "train"]:  # first, each with its seeds in parallel
         bar.start(job)
         run_job(out, job, on_unit=bar.unit, jobs=jobs)
         bar.job_done(job)
-    ctx = mp.get_context("spawn")
-    with ctx.Manager() as manager, ProcessPoolExecutor(max_workers=jobs, mp_context=ctx) as pool:
-        events = manager.Queue()
-        pending = {pool.submit(_worker, out, job, _checkpoint(plan, out, job), events): job
-                   for job in todo if job.kind != "train"}
-        while pending:
-            done, _ = wait(pending, timeout=0.5, return_when=FIRST_COMPLETED)
-            try:
+    evaluations = [j for j in todo if j.kind != "train"]
+    if not evaluations:
+        return
+    with ray_session(jobs) as ray:
+        from ray.util.queue import Empty, Queue
+
+        events = Queue()
+        remote = ray.remote(num_cpus=1, max_retries=0)(_worker)
+        refs = {remote.remote(out, job, _checkpoint(plan, out, job), events): job for job in evaluations}
+        pending = list(refs)
+        try:
+            while pending:
+                # a timeout, so that progress shows and this process's signal handlers run while it waits
+                done, pending = ray.wait(pending, num_returns=1, timeout=0.5)
                 while True:
-                    name, units = events.get_nowait()
+                    try:
+                        name, units = events.get_nowait()
+                    except Empty:
+                        break
                     bar.unit(plan.job(name), units)
-            except queue_mod.Empty:
-                pass
-            for fut in done:
-                fut.result()  # a failed job fails the reproduction (finished jobs stay finished)
-                bar.job_done(pending.pop(fut))
+                for ref in done:
+                    ray.get(ref)  # a failed job fails the reproduction (finished jobs stay finished)
+                    bar.job_done(refs[ref])
+        except BaseException:  # Ctrl-C, SIGTERM or a failed job: the other jobs are not left running
+            for ref in pending:
+                ray.cancel(ref, force=True)
+            raise
 
 
 def _worker(out: pathlib.Path, job: Job, checkpoint: pathlib.Path | None, events) -> str:
