@@ -156,6 +156,21 @@ def test_emergency_plan__brakes_at_the_emergency_rate(planner):
     assert abs(result.states[-1, 1] - 3.5) < abs(3.9 - 3.5)  # heads back toward the lane centre
 
 
+def test_emergency_plan__ramps_from_a_lower_speed_command_still_in_flight(planner):
+    # With actuator delay the measured speed lags the commands: braking must go on from the last command
+    # (a ramp from the measured speed would command speeds already passed, and brake at half the rate).
+    from tendency.planning.emergency import emergency_plan
+
+    scene = make_scene([0, 3.5, 0.0, 10], [])
+    lagging, _, _ = emergency_plan(planner.config, scene, None, speed_command=9.4)
+    np.testing.assert_allclose(lagging[:3, 0], [8.8, 8.2, 7.6], atol=1e-9)
+    on_time, _, _ = emergency_plan(planner.config, scene, None, speed_command=10.0 - 1e-6)
+    np.testing.assert_allclose(on_time[:3, 0], [9.4, 8.8, 8.2], atol=1e-9)  # the plant kept up: as before
+    planner.reset()
+    first = planner._emergency(scene, Objective(np.zeros((3, 3)), np.ones(3) / 3), 0.0, 0, ["test"])
+    assert planner._speed_command == pytest.approx(first.control[0])  # remembered for the next step
+
+
 def golden_scene():
     return make_scene([100.0, 3.5, 0.0, 9.0], [[118, 3.5, 0, 7.0], [110, 7.0, 0, 11.0], [88, 0.0, 0, 10.0],
                                                 [135, 0.0, 0, 8.0]])

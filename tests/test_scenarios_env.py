@@ -380,6 +380,28 @@ def test_cut_in__cuts_in_at_the_drawn_gap_however_late(gap_m):
         assert scene.traffic[0, 3] == pytest.approx(scene.ego[3], abs=0.6)
 
 
+def test_cut_in__starts_only_from_the_drawn_gap_at_about_the_ego_speed():
+    from tendency.scenarios import cut_in
+    from tendency.scenarios.config import ScenarioConfig
+
+    c = ScenarioConfig(cut_in_gap_m=5.0)
+    assert cut_in.in_position(4.6, 10.0, 10.5, c)
+    assert not cut_in.in_position(4.0, 10.0, 10.0, c)  # closer than drawn
+    assert not cut_in.in_position(6.0, 8.0, 10.0, c)  # held back: the ego closes in at 2 m/s
+    env = make_scenario("cut-in", cut_in_gap_m=5.0, cut_in_time_s=4.0, duration_s=10.0)
+    started = 0
+    for seed in range(3):
+        env.reset(seed=seed)
+        for _ in range(100):
+            v = lane_following_speed(env.unwrapped.scene, 15.0)
+            env.step(np.array([v, 0.0], dtype=np.float32))
+        event = env.unwrapped._sim.cut_in_event()
+        if event is not None:
+            started += 1
+            assert event["time_s"] >= 4.0 and event["gap_m"] >= 4.5 and event["closing_speed_mps"] <= 1.0
+    assert started >= 2
+
+
 def test_cut_in__waits_while_the_target_lane_is_occupied_alongside():
     # Shadowing at a 0 m gap keeps it alongside the ego's front bumper: it must not merge into the ego.
     env = make_scenario("cut-in", n_traffic=0, cut_in_gap_m=0.0, duration_s=12.0)

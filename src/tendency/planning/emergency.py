@@ -18,15 +18,18 @@ from tendency.planning.model import bicycle_rollout
 from tendency.planning.step import StepData
 
 EMERGENCY_SWITCH_STEPS = 3  # [steps] how much later another emergency candidate must meet the traffic to replace braking
+IN_FLIGHT_TOLERANCE = 0.05  # [m/s] see start_speed
 EMERGENCY_SWITCH_GAIN_M = 0.3  # [m] ... or, when no candidate meets it, how much more clearance it must keep
 
 
-def emergency_plan(cfg: PlannerConfig, scene: Scene, step: StepData | None
+def emergency_plan(cfg: PlannerConfig, scene: Scene, step: StepData | None, speed_command: float | None = None
                    ) -> tuple[np.ndarray, np.ndarray, str]:
     """``(controls (N_p, 2), states (N_p + 1, 3) with absolute s, candidate name)`` of the emergency plan.
-    ``step``: this step's data, for the candidates' clearances (``None``: no usable prediction, brake)."""
+    ``step``: this step's data, for the candidates' clearances (``None``: no usable prediction, brake).
+    ``speed_command``: the speed the planner commanded last step (see :func:`start_speed`)."""
     candidates = [("brake", -cfg.emergency_decel), ("hold", 0.0), ("accelerate", cfg.accel_rate)]
-    rollouts = [emergency_rollout(cfg, scene, accel) for _, accel in candidates]
+    v0 = start_speed(scene, speed_command)
+    rollouts = [emergency_rollout(cfg, scene, accel, v0) for _, accel in candidates]
     choice = 0
     clearances = emergency_clearances(cfg, scene, rollouts, step)
     if clearances is not None:
@@ -41,9 +44,21 @@ def emergency_plan(cfg: PlannerConfig, scene: Scene, step: StepData | None
     return controls, states, candidates[choice][0]
 
 
-def emergency_rollout(cfg: PlannerConfig, scene: Scene, accel: float) -> tuple[np.ndarray, np.ndarray]:
+def start_speed(scene: Scene, speed_command: float | None) -> float:
+    """[m/s] the speed the emergency candidates ramp from: the measured one, or last step's speed command where
+    that is lower by more than ``IN_FLIGHT_TOLERANCE``. The plant reaches a speed command within the step, so
+    the two agree unless the vehicle lags its commands (actuator delay): then the measured speed is one step
+    old, a ramp from it would re-command speeds already passed, and the braking would halve."""
+    v = max(float(np.nan_to_num(scene.ego[SPEED])), 0.0)
+    if speed_command is not None and np.isfinite(speed_command) and speed_command < v - IN_FLIGHT_TOLERANCE:
+        return max(float(speed_command), 0.0)
+    return v
+
+
+def emergency_rollout(cfg: PlannerConfig, scene: Scene, accel: float, v0: float | None = None
+                      ) -> tuple[np.ndarray, np.ndarray]:
     """Controls and states of one emergency candidate: speed changing at ``accel`` [m/s^2] (within
-    ``[0, max_speed]``), steering heading first toward the lane centre.
+    ``[0, max_speed]``) from ``v0`` (default: the measured speed), steering heading first toward the lane centre.
 
     Heading first: a car that brakes hard while still pointing out of its lane drifts sideways, so the
     lateral loop asks for at most 0.08 rad toward the centre and the heading loop closes in about 0.5 s,
@@ -53,7 +68,7 @@ def emergency_rollout(cfg: PlannerConfig, scene: Scene, accel: float) -> tuple[n
     lane_d = scene.lane_map.centres[scene.ego_lane]
     ego = np.nan_to_num(np.asarray(scene.ego, dtype=float))
     state = np.array([ego[S], ego[D], ego[HEADING]])
-    v = max(ego[SPEED], 0.0)
+    v = max(ego[SPEED], 0.0) if v0 is None else v0
     steer = float(np.nan_to_num(scene.ego_control[1]))
     dsteer = cfg.emergency_steer_rate * cfg.dt
     controls = np.empty((n, 2))

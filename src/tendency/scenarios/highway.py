@@ -234,6 +234,7 @@ class CutInVehicle(TrafficVehicle):
         self.frequency = config.sim_frequency
         self.substeps = 0
         self.has_cut_in = False
+        self.cut_in_event: dict[str, float] | None = None  # when, from which gap and closing speed it cut in
 
     def _cut_in_lane(self) -> int:
         return cut_in.cut_in_lane(self.lane_index[2], self.ego.lane_index[2], self.config)
@@ -241,27 +242,31 @@ class CutInVehicle(TrafficVehicle):
     def _lane_clear_alongside(self, lane: int) -> bool:
         return _clear_alongside(self, self.road.neighbour_vehicles(self, (ROAD_START, ROAD_END, lane)))
 
-    def _start_cut_in(self) -> None:
+    def _start_cut_in(self, gap: float) -> None:
         self.target_lane_index = (ROAD_START, ROAD_END, self._cut_in_lane())
         self.target_speed = cut_in.settled_speed(self.speed, self.config)
         self.KP_LATERAL = 1.0 / self.lateral_time
         self.has_cut_in = True
+        self.cut_in_event = {"time_s": self.substeps / self.frequency, "gap_m": gap,
+                             "closing_speed_mps": float(self.ego.speed - self.speed)}
 
     def act(self, action: dict | str | None = None) -> None:
         if self.crashed:
             return
+        gap = float(self.position[0] - self.ego.position[0]) - (self.LENGTH + self.ego.LENGTH) / 2.0
         due = cut_in.cut_in_due(self.substeps / self.frequency, self.config)
-        if due and not self.has_cut_in and self._lane_clear_alongside(self._cut_in_lane()):
-            self._start_cut_in()
+        in_position = due and cut_in.in_position(gap, self.speed, self.ego.speed, self.config)
+        if in_position and not self.has_cut_in and self._lane_clear_alongside(self._cut_in_lane()):
+            self._start_cut_in(gap)
         if self.has_cut_in:
             super().act()
             return
         steering = float(np.clip(self.steering_control(self.target_lane_index),
                                  -self.MAX_STEERING_ANGLE, self.MAX_STEERING_ANGLE))
-        gap = float(self.position[0] - self.ego.position[0]) - (self.LENGTH + self.ego.LENGTH) / 2.0
         v_ref = cut_in.shadow_speed(self.ego.speed, gap, self.config)
-        # Shadow the ego until the cut-in is due; after that hold speed while waiting for a clear lane.
-        accel = 0.0 if due else float(self.ego.action["acceleration"]) + self.KP_A * (v_ref - self.speed)
+        # Shadow the ego until the cut-in is due and it is in position; in position, hold speed while waiting
+        # for a clear lane.
+        accel = 0.0 if in_position else float(self.ego.action["acceleration"]) + self.KP_A * (v_ref - self.speed)
         front, _ = self.road.neighbour_vehicles(self, self.lane_index)
         if front is not None:
             # IDM's interaction term only (no desired-speed cap: it is matching the ego's speed).
@@ -479,6 +484,12 @@ class HighwaySimulator:
     def time(self) -> float:
         """[s] simulated since reset."""
         return self._substeps / self.config.sim_frequency
+
+    def cut_in_event(self) -> dict[str, float] | None:
+        """When, from which bumper gap and at which closing speed the scripted cut-in started (None: not yet,
+        or no cut-in vehicle)."""
+        scripted = [v for v in self.traffic if isinstance(v, CutInVehicle)]
+        return scripted[0].cut_in_event if scripted else None
 
     def close(self) -> None:
         """Nothing to release (the road lives in Python)."""
