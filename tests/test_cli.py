@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import json
+import pathlib
 import subprocess
 import sys
 
@@ -113,3 +114,18 @@ def test_plot__redraws_figures_from_a_run(tmp_path):
                      "episode_000_trajectory.png"]
     p = run_cli("plot", str(tmp_path / "nothing"))
     assert p.returncode == 2 and "not a run directory" in p.stderr
+
+
+@pytest.mark.parametrize("path", sorted((pathlib.Path(__file__).resolve().parents[1] / "configs").glob("*.yaml")),
+                         ids=lambda p: p.name)
+def test_shipped_config_files__resolve(path):
+    # Every config file the docs point users at must pass the --config checks (sections, names, values).
+    from tendency.config import read_yaml
+    from tendency.resolve import resolve_configs
+
+    sections = read_yaml(path)
+    resolved = resolve_configs("dense-highway", "paper", sections={k: v for k, v in sections.items()
+                                                                   if k in ("scenario", "planner")})
+    for key, value in sections.get("planner", {}).items():
+        if not isinstance(value, dict):
+            assert getattr(resolved.planner_config, key) == value
