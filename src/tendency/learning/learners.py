@@ -1,7 +1,7 @@
 """The learners ``tendency train --agent`` trains, keyed by agent name, and what a learner provides.
 
 Everything around the learning algorithm is shared by every learner: the seed loop (``loop.py``), the
-SB3 callback, logging, checkpoints, signals, summaries and the process pool. A learner supplies only what
+SB3 callback, logging, checkpoints, signals, summaries and the seeds' fan-out (Ray). A learner supplies only what
 differs: its environment, its SB3 model, and the per-step accounting of what its environment reports.
 
 The environment a learner builds is a gymnasium env with ``get_state() -> bytes`` / ``set_state(bytes)``

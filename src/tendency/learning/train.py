@@ -8,7 +8,7 @@ Where things live (all under ``tendency.learning``):
 - ``loop``:             one seed's ``learn`` loop (shared); ``callback``: the SB3 callback; ``progress``: its state;
 - ``seed_checkpoint``:  saving / restoring one seed (resume safety); ``sb3_logging``: resumable CSV/TensorBoard;
 - ``signals``:          SIGINT/SIGTERM; ``summary``: episodes.csv, training_summary.json, the learning curve;
-- ``parallel``:         every seed of a run, sequentially or in a process pool.
+- ``parallel``:         every seed of a run, sequentially or as Ray tasks.
 """
 from __future__ import annotations
 
