@@ -180,7 +180,9 @@ class _Progress:
         self.done_units[job.name] = done
         if self.bar is not None:
             self.bar.set_description_str(f"{job.name} {done}/{job.units}", refresh=False)
-            self.bar.update(job.cost_s() * (done - before) / max(job.units, 1))
+            # clamped: a job's estimated cost is not its measured one, and tqdm warns when the bar runs past its total
+            step = job.cost_s() * (done - before) / max(job.units, 1)
+            self.bar.update(max(min(step, self.bar.total - self.bar.n), -self.bar.n))
             self._postfix()
 
     def job_done(self, job: Job) -> None:
