@@ -12,6 +12,8 @@ from __future__ import annotations
 
 import logging
 import os
+import signal
+import threading
 from collections.abc import Callable, Sequence
 from typing import Any, TypeVar
 
@@ -85,6 +87,7 @@ class ray_session:
     def __init__(self, jobs: int, address: str | None = None) -> None:
         self.jobs, self.address = jobs, address
         self._started = False
+        self._sigterm: Any = None
 
     def __enter__(self):
         import ray
@@ -94,11 +97,20 @@ class ray_session:
             os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
             kwargs: dict[str, Any] = dict(include_dashboard=False, log_to_driver=False,
                                           logging_level=logging.ERROR, configure_logging=True)
+            in_main_thread = threading.current_thread() is threading.main_thread()
+            before = signal.getsignal(signal.SIGTERM) if in_main_thread else None
             if self.address is not None:
                 ray.init(address=self.address, **kwargs)
             else:
                 ray.init(num_cpus=self.jobs, **kwargs)
             self._started = True
+            if in_main_thread:
+                # Ray's driver answers SIGTERM with a stack dump and an abort; keep the caller's handler (a
+                # training run's stop file), or make SIGTERM an interrupt like Ctrl-C, so that the tasks are
+                # cancelled, Ray is shut down and the command ends with its one-line "interrupted".
+                custom = callable(before) and before is not signal.default_int_handler
+                signal.signal(signal.SIGTERM, before if custom else _sigterm_as_interrupt)
+                self._sigterm = before
         return ray
 
     def __exit__(self, *exc) -> bool:
@@ -106,4 +118,10 @@ class ray_session:
             import ray
 
             ray.shutdown()
+            if self._sigterm is not None:
+                signal.signal(signal.SIGTERM, self._sigterm)
         return False
+
+
+def _sigterm_as_interrupt(signum, frame) -> None:
+    raise KeyboardInterrupt(f"signal {signum}")
