@@ -37,3 +37,19 @@ def test_check_jobs__one_line_errors():
     with pytest.raises(ConfigError, match="--jobs: must be >= 1, got 0"):
         check_jobs(0)
     check_jobs(2)
+
+
+def test_ray__sigterm_is_an_interrupt_and_the_handler_comes_back():
+    # Ray's driver would answer SIGTERM with a stack dump and an abort; the commands need a clean interrupt.
+    import os
+    import signal
+    import time
+
+    from tendency.fanout import ray_session
+
+    before = signal.getsignal(signal.SIGTERM)
+    with pytest.raises(KeyboardInterrupt):
+        with ray_session(1):
+            os.kill(os.getpid(), signal.SIGTERM)
+            time.sleep(5)
+    assert signal.getsignal(signal.SIGTERM) == before
