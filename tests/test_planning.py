@@ -149,6 +149,7 @@ def test_plan__nan_in_scene_never_reaches_the_vehicle(planner):
 
 
 def test_emergency_plan__brakes_at_the_emergency_rate(planner):
+    planner.reset()  # no speed command of an earlier test in flight
     scene = make_scene([0, 3.9, 0.02, 10], [])
     result = planner._emergency(scene, Objective(np.zeros((3, 3)), np.ones(3) / 3), 0.0, 0, ["test"])
     assert result.rung == Rung.EMERGENCY
@@ -188,6 +189,7 @@ def test_plan__matches_golden_solution(planner):
 def test_emergency_plan__straightens_up_before_leaving_the_road(planner):
     """Taken over mid-swerve (heading 0.25 rad, wheels 0.18 rad left, near the left lane), it stays on the road."""
     scene = make_scene([0, 5.6, 0.25, 9.5], [], control=[9.5, 0.18])
+    planner.reset()
     result = planner._emergency(scene, Objective(np.zeros((3, 3)), np.ones(3) / 3), 0.0, 0, ["test"])
     half_extent = 0.5 * GEO.length * np.abs(np.sin(result.states[:, 2])) + 0.5 * GEO.width * np.cos(result.states[:, 2])
     assert np.all(result.states[:, 1] + half_extent <= scene.lane_map.left_edge)
@@ -211,6 +213,7 @@ def _emergency_for(planner, scene):
     lt = planner.lane_targets(scene, impact)
     objective = Objective(lt.target, tendency_lane_weights(0.0, 3))
     step = planner.step_data(scene, objective, impact)
+    planner.reset()  # no speed command of an earlier test in flight
     return planner._emergency(scene, objective, 0.0, 0, ["test"], step)
 
 

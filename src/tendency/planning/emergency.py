@@ -55,10 +55,9 @@ def start_speed(scene: Scene, speed_command: float | None) -> float:
     return v
 
 
-def emergency_rollout(cfg: PlannerConfig, scene: Scene, accel: float, v0: float | None = None
-                      ) -> tuple[np.ndarray, np.ndarray]:
+def emergency_rollout(cfg: PlannerConfig, scene: Scene, accel: float, v0: float) -> tuple[np.ndarray, np.ndarray]:
     """Controls and states of one emergency candidate: speed changing at ``accel`` [m/s^2] (within
-    ``[0, max_speed]``) from ``v0`` (default: the measured speed), steering heading first toward the lane centre.
+    ``[0, max_speed]``) from ``v0`` (:func:`start_speed`), steering heading first toward the lane centre.
 
     Heading first: a car that brakes hard while still pointing out of its lane drifts sideways, so the
     lateral loop asks for at most 0.08 rad toward the centre and the heading loop closes in about 0.5 s,
@@ -68,7 +67,7 @@ def emergency_rollout(cfg: PlannerConfig, scene: Scene, accel: float, v0: float 
     lane_d = scene.lane_map.centres[scene.ego_lane]
     ego = np.nan_to_num(np.asarray(scene.ego, dtype=float))
     state = np.array([ego[S], ego[D], ego[HEADING]])
-    v = max(ego[SPEED], 0.0) if v0 is None else v0
+    v = v0
     steer = float(np.nan_to_num(scene.ego_control[1]))
     dsteer = cfg.emergency_steer_rate * cfg.dt
     controls = np.empty((n, 2))

@@ -85,8 +85,9 @@ class TendencyPlanner:
         self._prev_z: np.ndarray | None = None
         self._prev_lam_g: np.ndarray | None = None
         self._prev_lam_x: np.ndarray | None = None
-        self._speed_command: float | None = None  # the last speed this planner commanded
-        self._in_flight: float | None = None  # ... as this step started (the emergency plan reads it)
+        # the last speed this planner commanded: until this step's result is built, last step's (the
+        # emergency plan reads it)
+        self._speed_command: float | None = None
 
     def lane_targets(self, scene: Scene, impact: ImpactSet) -> LaneTargets:
         """The interaction model (Algorithm 1) with this planner's horizon, desired speed and braking limit."""
@@ -108,7 +109,6 @@ class TendencyPlanner:
         """One control step. Never raises for numerical trouble: the ladder ends in an emergency plan."""
         cfg, L = self.config, self.layout
         t0 = time.perf_counter()
-        self._in_flight = self._speed_command
         clock = time.process_time if cfg.step_budget_clock == "cpu" else time.perf_counter
         budget_t0 = clock()
         failures: list[str] = []
@@ -219,7 +219,7 @@ class TendencyPlanner:
                    step: StepData | None = None) -> PlanResult:
         """The last rung (:func:`~tendency.planning.emergency.emergency_plan`); ``step``: this step's data, for
         the candidates' clearances (``None``: brake)."""
-        controls, states, choice = emergency_plan(self.config, scene, step, self._in_flight)
+        controls, states, choice = emergency_plan(self.config, scene, step, self._speed_command)
         self.reset()  # the next step starts from the interaction model again
         self._speed_command = float(controls[0, 0])
         return PlanResult(control=controls[0].copy(), states=states, controls=controls, rung=Rung.EMERGENCY,

@@ -35,6 +35,12 @@ def in_position(gap: float, own_speed: float, ego_speed: float, config: Scenario
     return gap >= config.cut_in_gap_m - GAP_TOLERANCE_M and own_speed >= ego_speed - CLOSING_SPEED_TOLERANCE
 
 
+def may_start(time: float, gap: float, own_speed: float, ego_speed: float, config: ScenarioConfig) -> bool:
+    """Whether the cut-in may start at episode time ``time`` [s]: it is due and the car is in position (the lane
+    being clear alongside is the backend's check)."""
+    return cut_in_due(time, config) and in_position(gap, own_speed, ego_speed, config)
+
+
 def lane_clear_alongside(own_s: float, own_length: float, neighbours: list[tuple[float, float]]) -> bool:
     """Whether no vehicle of the target lane (``neighbours``: ``(centre s, length)`` of its nearest front and rear
     vehicles) is alongside: each ``SIDE_CLEARANCE`` bumper to bumper ahead or behind (each vehicle's own length)."""

@@ -254,8 +254,7 @@ class CutInVehicle(TrafficVehicle):
         if self.crashed:
             return
         gap = float(self.position[0] - self.ego.position[0]) - (self.LENGTH + self.ego.LENGTH) / 2.0
-        due = cut_in.cut_in_due(self.substeps / self.frequency, self.config)
-        in_position = due and cut_in.in_position(gap, self.speed, self.ego.speed, self.config)
+        in_position = cut_in.may_start(self.substeps / self.frequency, gap, self.speed, self.ego.speed, self.config)
         if in_position and not self.has_cut_in and self._lane_clear_alongside(self._cut_in_lane()):
             self._start_cut_in(gap)
         if self.has_cut_in:

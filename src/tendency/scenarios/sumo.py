@@ -260,7 +260,7 @@ class SumoSimulator:
         own_lane = int(self.lane_map.lane_of(d))
         ego_lane = int(self.lane_map.lane_of(self._ego.state()[1]))
         gap = s - ego_s - c.vehicle.length
-        if not (cut_in.cut_in_due(self.time, c) and cut_in.in_position(gap, speed, ego_speed, c)):
+        if not cut_in.may_start(self.time, gap, speed, ego_speed, c):
             # shadow the ego cut_in_gap_m ahead; SUMO keeps it safe behind its own leader
             veh.setSpeed(vid, cut_in.shadow_speed(ego_speed, gap, c))
             return
