@@ -226,6 +226,17 @@ def test_emergency_plan__does_not_brake_into_a_car_closing_in_from_behind(planne
     assert result.controls[0, 0] >= 8.0
 
 
+def test_emergency_plan__keeps_its_offset_from_a_car_merging_in_from_the_lane_centres_side(planner):
+    """The ego sits 0.7 m right of its lane centre; a car alongside-ahead in the left lane is changing into the
+    ego's lane (the NGSIM US-101 case): braking back to the lane centre steers into its rear side, braking
+    where the ego is lets it pass in front."""
+    scene = make_scene([0, 2.8, 0, 16.5], [[1.5, 6.7, -0.065, 14.7]])
+    result = _emergency_for(planner, scene)
+    assert result.status == "emergency (brake, keep offset)"
+    assert np.all(result.states[:, 1] < 2.85)  # never toward the merging car
+    assert result.controls[0, 0] < 16.5
+
+
 def test_emergency_plan__brakes_for_a_threat_ahead(planner):
     scene = make_scene([0, 3.5, 0, 10], [[9.0, 3.5, 0.0, 0.0]])  # stopped car 4 m ahead (bumper gap)
     result = _emergency_for(planner, scene)

@@ -1,12 +1,16 @@
-"""The failure ladder's last rung: a fixed manoeuvre toward the current lane's centre, pure numpy, cannot fail.
+"""The failure ladder's last rung: a fixed manoeuvre, pure numpy, cannot fail.
 
-Three longitudinal candidates share one lateral law: brake at ``emergency_decel`` (the default), hold the
-speed, or speed up at ``accel_rate``. Braking is right for a threat ahead and wrong for one closing in from
-behind or the side (a car cutting in diagonally alongside the ego); so when the predicted traffic of this step
-is at hand, each candidate is rolled out against it, and another one replaces braking only if it meets the
-predicted traffic at least ``EMERGENCY_SWITCH_STEPS`` steps later (a predicted contact is pessimistic:
-traffic brakes too, and the next step plans again), or, when none meets it, keeps
-``EMERGENCY_SWITCH_GAIN_M`` more exact box clearance.
+Three longitudinal laws — brake at ``emergency_decel`` (the default), hold the speed, or speed up at
+``accel_rate`` — each with two lateral laws: steer back to the current lane's centre (the default), or keep
+the lateral position the ego has now (straighten up where it is). Braking is right for a threat ahead and wrong
+for one closing in from behind or the side (a car cutting in diagonally alongside the ego); steering back to
+the lane centre is right unless the car closing in comes from the side the centre lies on (a car merging in
+from the neighbouring lane while the ego sits off-centre toward the other edge). So when the predicted traffic
+of this step is at hand, each candidate is rolled out against it, and another one replaces braking to the
+lane centre only if it meets the predicted traffic at least ``EMERGENCY_SWITCH_STEPS`` steps later (a
+predicted contact is pessimistic: traffic brakes too, and the next step plans again), or, when none meets it,
+keeps ``EMERGENCY_SWITCH_GAIN_M`` more exact box clearance; among those, the latest contact and then the most
+clearance wins, the lane-centre variants first on a tie.
 """
 from __future__ import annotations
 
@@ -27,9 +31,9 @@ def emergency_plan(cfg: PlannerConfig, scene: Scene, step: StepData | None, spee
     """``(controls (N_p, 2), states (N_p + 1, 3) with absolute s, candidate name)`` of the emergency plan.
     ``step``: this step's data, for the candidates' clearances (``None``: no usable prediction, brake).
     ``speed_command``: the speed the planner commanded last step (see :func:`start_speed`)."""
-    candidates = [("brake", -cfg.emergency_decel), ("hold", 0.0), ("accelerate", cfg.accel_rate)]
     v0 = start_speed(scene, speed_command)
-    rollouts = [emergency_rollout(cfg, scene, accel, v0) for _, accel in candidates]
+    candidates = emergency_candidates(cfg)
+    rollouts = [emergency_rollout(cfg, scene, accel, v0, lateral) for _, accel, lateral in candidates]
     choice = 0
     clearances = emergency_clearances(cfg, scene, rollouts, step)
     if clearances is not None:
@@ -44,6 +48,13 @@ def emergency_plan(cfg: PlannerConfig, scene: Scene, step: StepData | None, spee
     return controls, states, candidates[choice][0]
 
 
+def emergency_candidates(cfg: PlannerConfig) -> list[tuple[str, float, str]]:
+    """``(name, acceleration [m/s^2], lateral law)`` of every candidate, braking to the lane centre first."""
+    longitudinal = [("brake", -cfg.emergency_decel), ("hold", 0.0), ("accelerate", cfg.accel_rate)]
+    return ([(name, accel, "centre") for name, accel in longitudinal]
+            + [(f"{name}, keep offset", accel, "keep") for name, accel in longitudinal])
+
+
 def start_speed(scene: Scene, speed_command: float | None) -> float:
     """[m/s] the speed the emergency candidates ramp from: the measured one, or last step's speed command where
     that is lower by more than ``IN_FLIGHT_TOLERANCE``. The plant reaches a speed command within the step, so
@@ -55,17 +66,19 @@ def start_speed(scene: Scene, speed_command: float | None) -> float:
     return v
 
 
-def emergency_rollout(cfg: PlannerConfig, scene: Scene, accel: float, v0: float) -> tuple[np.ndarray, np.ndarray]:
+def emergency_rollout(cfg: PlannerConfig, scene: Scene, accel: float, v0: float, lateral: str = "centre"
+                      ) -> tuple[np.ndarray, np.ndarray]:
     """Controls and states of one emergency candidate: speed changing at ``accel`` [m/s^2] (within
-    ``[0, max_speed]``) from ``v0`` (:func:`start_speed`), steering heading first toward the lane centre.
+    ``[0, max_speed]``) from ``v0`` (:func:`start_speed`), steering heading first toward the lane centre
+    (``lateral="centre"``) or toward the ego's present lateral position (``"keep"``).
 
     Heading first: a car that brakes hard while still pointing out of its lane drifts sideways, so the
     lateral loop asks for at most 0.08 rad toward the centre and the heading loop closes in about 0.5 s,
     with the steering allowed to move at ``emergency_steer_rate``.
     """
     n = cfg.horizon
-    lane_d = scene.lane_map.centres[scene.ego_lane]
     ego = np.nan_to_num(np.asarray(scene.ego, dtype=float))
+    lane_d = scene.lane_map.centres[scene.ego_lane] if lateral == "centre" else ego[D]
     state = np.array([ego[S], ego[D], ego[HEADING]])
     v = v0
     steer = float(np.nan_to_num(scene.ego_control[1]))
