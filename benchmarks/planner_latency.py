@@ -1,25 +1,26 @@
 """Closed-loop planner latency on dense-highway, next to a naive reference measured in the same run.
 
-The production planner (multiple shooting, hot start from the shifted plan / interaction model, dual
-warm start; ``--codegen`` picks whether IPOPT evaluates CasADi's virtual machine or generated, compiled code)
-drives the ego. With ``--codegen jit`` or ``--step-budget-ms`` today's configuration is timed on every step
+The production planner (hot start from the shifted plan / interaction model; IPOPT on multiple shooting with a
+dual warm start, or ``--solver sqp``; ``--codegen`` picks whether the solver evaluates CasADi's virtual machine or
+generated, compiled code) drives the ego. With any option, today's configuration is timed on every step
 beside it. On every ``--reference-every``-th step the *same* scene and objective are also handed to the naive
 reference (the same NLP in single shooting, cold start, no generated code), so all are timed on identical
 problems on the same machine at the same time.
 
     python benchmarks/planner_latency.py [--episodes 2] [--steps 300] [--seed 0] [--reference-every 5]
-                                         [--codegen none|jit] [--step-budget-ms MS] [--json FILE]
+                                         [--solver ipopt|sqp] [--codegen none|jit] [--step-budget-ms MS]
+                                         [--json FILE]
 
-``--step-budget-ms`` gives the production planner a worst-case step budget (``planner.step_budget_ms``); with it
-or with ``--codegen jit``, today's configuration (no budget, no generated code) is timed beside it on the same
-steps. Last, the worst-case path: a scene where every NLP rung is infeasible (all of them run out of iterations
+``--solver sqp`` drives with the Gauss-Newton SQP (``planner.solver: sqp``); ``--step-budget-ms`` gives the
+production planner a worst-case step budget (``planner.step_budget_ms``); with any of these or with ``--codegen jit``,
+today's configuration (IPOPT, no budget, no generated code) is timed beside it on the same steps. Last, the worst-case path: a scene where every NLP rung is infeasible (all of them run out of iterations
 or time before the emergency plan answers), timed ``--worst-repeats`` times for both configurations.
 
 ``--json FILE`` writes ``median_ms, p95_ms, p99_ms, max_ms`` (production configuration, every step),
 ``naive_median_ms``, ``speedup_median`` (naive / production, median over the reference steps), ``failures``
 (failed solver attempts, each answered by the next rung) and ``unhandled`` (steps whose control was not finite),
-plus the settings, the worst-case path (``worst_median_ms``, ``worst_max_ms``) and, with ``--codegen jit`` or
-``--step-budget-ms``, today's configuration's numbers (``today_*``).
+plus the settings, the worst-case path (``worst_median_ms``, ``worst_max_ms``) and, with any option, today's
+configuration's numbers (``today_*``).
 """
 from __future__ import annotations
 
@@ -33,7 +34,7 @@ import time
 import numpy as np
 
 from tendency.evaluation.rollout import episode_seeds
-from tendency.planning.config import CODEGEN
+from tendency.planning.config import CODEGEN, SOLVERS
 from tendency.planning.nmpc import Objective, Rung, TendencyPlanner
 from tendency.planning.weights import tendency_lane_weights
 from tendency.resolve import planner_limits_from
@@ -108,6 +109,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--reference-every", type=int, default=5)
     ap.add_argument("--codegen", choices=CODEGEN, default="none",
                     help="production planner: CasADi's virtual machine (none, today's) or compiled code (jit)")
+    ap.add_argument("--solver", choices=SOLVERS, default="ipopt",
+                    help="production planner: IPOPT (today's) or the Gauss-Newton SQP (planner.solver: sqp)")
     ap.add_argument("--step-budget-ms", type=float, default=None,
                     help="production planner: worst-case wall-clock budget of a step (planner.step_budget_ms)")
     ap.add_argument("--worst-repeats", type=int, default=20, help="timings of the worst-case path")
@@ -116,14 +119,15 @@ def main(argv: list[str] | None = None) -> int:
 
     env = make_scenario("dense-highway", duration_s=args.steps * 0.1)
     cfg = planner_limits_from(env.unwrapped.config)
-    prod_cfg = dataclasses.replace(cfg, codegen=args.codegen, step_budget_ms=args.step_budget_ms)
+    prod_cfg = dataclasses.replace(cfg, codegen=args.codegen, step_budget_ms=args.step_budget_ms, solver=args.solver)
     budget = "" if args.step_budget_ms is None else f", budget {args.step_budget_ms:g} ms"
-    prod = Timed(f"hot-started multiple shooting, {args.codegen}{budget}", TendencyPlanner(prod_cfg))
+    label = "hot-started multiple shooting" if args.solver == "ipopt" else "Gauss-Newton SQP, single shooting"
+    prod = Timed(f"{label}, {args.codegen}{budget}", TendencyPlanner(prod_cfg))
     # today's configuration beside a new one, on the same steps (without options it is the production one)
-    today_cfg = dataclasses.replace(prod_cfg, codegen="none", step_budget_ms=None)
-    today = Timed("  today's: no budget, no generated code", TendencyPlanner(today_cfg)) if today_cfg != prod_cfg else None
+    today_cfg = dataclasses.replace(prod_cfg, codegen="none", step_budget_ms=None, solver="ipopt")
+    today = Timed("  today's: IPOPT, no budget, no codegen", TendencyPlanner(today_cfg)) if today_cfg != prod_cfg else None
     naive = Timed("naive: single shooting, cold", TendencyPlanner(
-        dataclasses.replace(cfg, transcription="single", hot_start=False, codegen="none")))
+        dataclasses.replace(cfg, transcription="single", hot_start=False, codegen="none", solver="ipopt")))
     prod_paired: list[float] = []
 
     for ep_seed in episode_seeds(args.seed, args.episodes):
@@ -154,13 +158,14 @@ def main(argv: list[str] | None = None) -> int:
     speedup = n["median_ms"] / fp["median_ms"] if fp["n"] else float("nan")
     compiled = prod.planner.compiled
     print(f"planner latency, closed loop on dense-highway ({args.episodes} episodes, tendency {args.tendency}, "
-          f"codegen {args.codegen}{'' if compiled or args.codegen == 'none' else ': NOT compiled, fell back'})")
+          f"solver {args.solver}, codegen {args.codegen}"
+          f"{'' if compiled or args.codegen == 'none' else ': NOT compiled, fell back'})")
     print(f"{'':38s}{'n':>6s}{'median':>9s}{'p95':>9s}{'p99':>9s}{'max':>9s}  failures  fallbacks")
     print(row(prod.label, f, prod))
     out = {"median_ms": f["median_ms"], "p95_ms": f["p95_ms"], "p99_ms": f["p99_ms"], "max_ms": f["max_ms"],
            "naive_median_ms": n["median_ms"], "speedup_median": speedup, "failures": prod.failures,
            "unhandled": prod.unhandled, "steps": f["n"], "fallbacks": prod.fallbacks, "codegen": args.codegen,
-           "compiled": compiled, "episodes": args.episodes, "seed": args.seed, "tendency": args.tendency,
+           "compiled": compiled, "solver": args.solver, "episodes": args.episodes, "seed": args.seed, "tendency": args.tendency,
            "step_budget_ms": args.step_budget_ms}
     if today is not None:
         t = stats(today.ms)

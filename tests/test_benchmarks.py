@@ -40,3 +40,15 @@ def test_planner_profile__shares_add_up(tmp_path):
     shares = [result[k] for k in ("share_function_evaluations", "share_solver_rest", "share_python_outside_solver")]
     assert all(0.0 <= s <= 1.0 for s in shares) and abs(sum(shares) - 1.0) < 1e-6
     assert result["steps"] == 5 and result["solves_per_step_mean"] >= 1.0
+
+
+def test_planner_latency__times_the_sqp_beside_today_s_configuration(tmp_path, capsys):
+    bench = load_script("benchmarks/planner_latency.py")
+    out = tmp_path / "latency.json"
+    assert bench.main(["--episodes", "1", "--steps", "3", "--solver", "sqp", "--worst-repeats", "1",
+                       "--json", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["solver"] == "sqp" and result["unhandled"] == 0 and result["today_unhandled"] == 0
+    for field in (*FIELDS, "today_median_ms", "ratio_today_median", "worst_max_ms", "today_worst_max_ms"):
+        assert math.isfinite(result[field]), field
+    assert "Gauss-Newton SQP" in capsys.readouterr().out

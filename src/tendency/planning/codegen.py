@@ -55,6 +55,20 @@ def compiled_solver(solver: ca.Function, name: str, opts: dict) -> tuple[ca.Func
         return solver, False
 
 
+def compiled_functions(functions: tuple[ca.Function, ...], name: str) -> tuple[tuple[ca.Function, ...], bool]:
+    """``functions`` (plain CasADi functions, e.g. the SQP's) loaded from one compiled library, and whether that
+    worked; otherwise the functions themselves, with a logged warning."""
+    try:
+        gen = ca.CodeGenerator(f"{name}.c")
+        for fn in functions:
+            gen.add(fn)
+        library = compiled_source(gen.dump(), name)
+        return tuple(ca.external(fn.name(), str(library)) for fn in functions), True
+    except (CodegenUnavailable, OSError, RuntimeError) as exc:
+        log.warning("planner.codegen=jit: %s; using the uncompiled functions", exc)
+        return functions, False
+
+
 def generated_code(solver: ca.Function, name: str) -> str:
     """C source of ``solver``'s NLP (the functions ``nlp``, ``nlp_f``, ``nlp_g``, ``nlp_grad_f``, ...)."""
     gen = ca.CodeGenerator(f"{name}.c")
@@ -66,7 +80,11 @@ def generated_code(solver: ca.Function, name: str) -> str:
 
 def compiled_library(solver: ca.Function, name: str) -> pathlib.Path:
     """Path of the shared library with ``solver``'s NLP functions, compiled now unless already cached."""
-    source = generated_code(solver, name)
+    return compiled_source(generated_code(solver, name), name)
+
+
+def compiled_source(source: str, name: str) -> pathlib.Path:
+    """Path of the shared library compiled from C ``source``, compiled now unless already cached."""
     key = hashlib.sha256("\0".join([ca.__version__, *FLAGS, source]).encode()).hexdigest()[:20]
     library = cache_dir() / f"{name}_{key}.so"
     if library.is_file():

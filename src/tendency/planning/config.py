@@ -12,6 +12,7 @@ LANE_GOALS = ("reach", "interaction")
 # plan, the checks and one solver iteration of overshoot (the solver looks at the clock between iterations)
 STEP_BUDGET_SHARES = (0.4, 0.15, 0.25)
 CODEGEN = ("none", "jit")
+SOLVERS = ("ipopt", "sqp")
 BUDGET_CLOCKS = ("cpu", "wall")
 STOPPING_ROWS = ("terminal", "every-step")
 
@@ -68,6 +69,9 @@ class PlannerConfig:
     lane_goal: str = "reach"
     weights: CostWeights = field(default_factory=CostWeights)
     transcription: str = "multiple"  # "multiple" shooting (states are variables) or "single" (inputs only)
+    # solver of the hard problem (rungs 0 and 1): "ipopt", or "sqp" = Gauss-Newton SQP with daqp QPs
+    # (planning/sqp.py; single shooting, whatever ``transcription`` says); the relaxed rung is always IPOPT
+    solver: str = "ipopt"
     hot_start: bool = True  # warm start from the shifted plan / interaction model with dual warm start
     # "jit": IPOPT evaluates the problem's functions from generated C, compiled once and cached
     # (planning/codegen.py); falls back to "none" (CasADi's virtual machine) with a warning where no compiler works
@@ -108,6 +112,8 @@ class PlannerConfig:
             raise ConfigError(f"planner.lane_change_time_constant_s: must be > 0 s, got {self.lane_change_time_constant_s}")
         if self.transcription not in ("multiple", "single"):
             raise ConfigError(f"planner.transcription: '{self.transcription}'; allowed: multiple, single")
+        if self.solver not in SOLVERS:
+            raise ConfigError(f"planner.solver: '{self.solver}'; allowed: {', '.join(SOLVERS)}")
         if self.codegen not in CODEGEN:
             raise ConfigError(f"planner.codegen: '{self.codegen}'; allowed: {', '.join(CODEGEN)}")
         if not 1 <= self.control_horizon <= self.horizon:

@@ -14,10 +14,11 @@ class Layout:
     Parameter vector: see ``p_slices`` (packed by :meth:`tendency.planning.step.StepData.build`).
     """
 
-    def __init__(self, cfg: PlannerConfig, n_lanes: int):
+    def __init__(self, cfg: PlannerConfig, n_lanes: int, single: bool | None = None):
         self.N, self.Nc, self.m = cfg.horizon, cfg.control_horizon, n_lanes
         self.K = 2 * n_lanes  # obstacle slots: front and rear of each lane
-        self.single = cfg.transcription == "single"
+        # single shooting if asked, or as configured (the SQP works on inputs only)
+        self.single = (cfg.transcription == "single" or cfg.solver == "sqp") if single is None else single
         self.dt, self.wheelbase = cfg.dt, cfg.geometry.wheelbase
         # multiple shooting: states and inputs are decision variables; single shooting: inputs only
         self.nx = 2 * self.Nc if self.single else 3 * (self.N + 1) + 2 * self.Nc
@@ -48,6 +49,13 @@ class Layout:
         if self.single:
             return controls[: self.Nc].ravel().copy()
         return np.concatenate([states.ravel(), controls[: self.Nc].ravel()])
+
+    def convert(self, z: np.ndarray, x0: np.ndarray, other: Layout) -> np.ndarray:
+        """Decision vector ``z`` of this layout (slack ignored) in ``other``'s layout."""
+        if other.single == self.single:
+            return z[: self.nx].copy()
+        states, controls = self.unpack(z, x0)  # single shooting: the inputs' roll-out
+        return other.pack(states, controls)
 
     def held(self, controls: np.ndarray) -> np.ndarray:
         """(N_c, 2) inputs -> (N_p, 2): the last input is held to the end of the horizon."""

@@ -23,15 +23,17 @@ softens the following rows with an L1-penalised slack and the circle rows with a
 """
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, replace
 
 import casadi as ca
 import numpy as np
 
-from tendency.planning.codegen import compiled_solver
+from tendency.planning.codegen import compiled_functions, compiled_solver
 from tendency.planning.config import PlannerConfig
 from tendency.planning.layout import Layout
 from tendency.planning.model import bicycle_step_casadi
+from tendency.planning.sqp import GaussNewtonSqp, sqp_functions
 
 SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
@@ -40,8 +42,8 @@ SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 class Problem:
     """One built NLP: IPOPT solver, merit function (cost and constraint values), bounds."""
 
-    solver: ca.Function
-    merit: ca.Function  # (z, p) -> (cost, g), uncompiled: ranks hot starts
+    solver: ca.Function | GaussNewtonSqp
+    merit: ca.Function | Callable  # (z, p) -> (cost, g), uncompiled: ranks hot starts
     lbg: np.ndarray
     ubg: np.ndarray
     lbx: np.ndarray
@@ -49,6 +51,8 @@ class Problem:
     relaxed: bool
     n_slack: int  # slack variables after the layout's ``nx`` (relaxed problem only)
     compiled: bool  # whether the solver evaluates generated, compiled code
+    layout: Layout  # where states and inputs sit in this problem's decision vector
+    kind: str = "ipopt"  # "ipopt" or "sqp" (planning/sqp.py)
 
 
 @dataclass(frozen=True)
@@ -85,6 +89,10 @@ def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int,
         for k in range(N):
             cols.append(bicycle_step_casadi(cols[-1], U[:, min(k, Nc - 1)], cfg.dt, geo.wheelbase))
         X = ca.horzcat(*cols)
+        if cfg.solver == "sqp" and not relaxed:
+            # the SQP condenses: rows and residuals are built on free state symbols, their Jacobians taken with
+            # respect to states and inputs separately and chained with the roll-out's sensitivity (planning/sqp.py)
+            X_of_z, X = X, ca.SX.sym("X", 3, N + 1)
     else:
         X = ca.reshape(z[: 3 * (N + 1)], 3, N + 1)  # column k = state k
         U = ca.reshape(z[3 * (N + 1):], 2, Nc)
@@ -129,6 +137,8 @@ def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int,
     # constants above for a vehicle of the ego's size and stretch the circles into ellipses for long ones
     circles = ca.reshape(P["obst_circles"], 3, K)
     cost_obstacle = 0
+    # the cost as residuals, J = ||r||^2 term by term (the Gauss-Newton SQP's form; IPOPT gets J as written)
+    residuals = []
     for i in range(1, N + 1):
         s, d, h = X[0, i], X[1, i], X[2, i]
         ego_c = [(s + sgn * off * ca.cos(h), d + sgn * off * ca.sin(h)) for sgn in (1, -1)]
@@ -143,6 +153,7 @@ def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int,
             add(pairs, r_min2, ca.inf)
             centre2 = (s - o[0]) ** 2 + (d - o[1]) ** 2
             cost_obstacle += (1.0 / (centre2 + 1.0)) ** 2
+            residuals.append(np.sqrt(w.obstacle) / (centre2 + 1.0))
 
     # safety following behind a leader, and the terminal stopping condition; the relaxed problem shares one
     # slack per step (and one for the stop) among every leader's rows
@@ -188,10 +199,15 @@ def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int,
     for j in range(m):
         err = (zN - targets[:, j]) / scale
         cost_terminal += P["weights"][j] * ca.dot(err, err)
+        residuals.append(ca.sqrt(w.terminal * P["weights"][j]) * err)
     u_scale = np.array([cfg.max_speed, cfg.max_steer])
     cost_input = sum(ca.sumsqr(U[:, k] / u_scale) for k in range(Nc))
     cost_rate = sum(ca.sumsqr((U[:, k] - (u_prev if k == 0 else U[:, k - 1])) / du_max) for k in range(Nc))
     cost_heading = ca.sumsqr(X[2, 1:] / 0.1) / N
+    for k in range(Nc):
+        residuals.append(np.sqrt(w.input) * U[:, k] / u_scale)
+        residuals.append(np.sqrt(w.input_rate) * (U[:, k] - (u_prev if k == 0 else U[:, k - 1])) / du_max)
+    residuals.append(np.sqrt(w.heading / N) * X[2, 1:].T / 0.1)
     J = (w.terminal * cost_terminal + w.obstacle * cost_obstacle + w.input * cost_input
          + w.input_rate * cost_rate + w.heading * cost_heading)
 
@@ -226,13 +242,22 @@ def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int,
     if max_time_ms is not None:
         opts["ipopt.max_cpu_time" if cfg.step_budget_clock == "cpu" else "ipopt.max_wall_time"] = max_time_ms / 1e3
     name = "tendency_nmpc" + ("_relaxed" if relaxed else "")
+    lbg, ubg = np.array(lbg), np.array(ubg)
+    if cfg.solver == "sqp" and not relaxed:
+        functions = sqp_functions(z, p, ca.vec(X), ca.vec(X_of_z), ca.vertcat(*residuals), gg, name + "_sqp")
+        compiled = False
+        if cfg.codegen == "jit":
+            functions, compiled = compiled_functions(functions, name + "_sqp")
+        solver = GaussNewtonSqp(*functions, max_iter=max_iter, max_time_ms=max_time_ms, clock=cfg.step_budget_clock)
+        return Problem(solver=solver, merit=solver.merit, lbg=lbg, ubg=ubg, lbx=lbx, ubx=ubx, relaxed=False, n_slack=0,
+                       compiled=compiled, layout=L, kind="sqp")
+    merit = ca.Function("merit", [x_all, p], [J, gg])
     solver = ca.nlpsol(name, "ipopt", {"x": x_all, "p": p, "f": J, "g": gg}, opts)
     compiled = False
     if cfg.codegen == "jit":
         solver, compiled = compiled_solver(solver, name, opts)
-    merit = ca.Function("merit", [x_all, p], [J, gg])
-    return Problem(solver=solver, merit=merit, lbg=np.array(lbg), ubg=np.array(ubg), lbx=lbx, ubx=ubx,
-                   relaxed=relaxed, n_slack=n_slack, compiled=compiled)
+    return Problem(solver=solver, merit=merit, lbg=lbg, ubg=ubg, lbx=lbx, ubx=ubx,
+                   relaxed=relaxed, n_slack=n_slack, compiled=compiled, layout=L)
 
 
 def solve(problem: Problem, L: Layout, z0: np.ndarray, p: np.ndarray,

@@ -63,7 +63,10 @@ class TendencyPlanner:
                                       max_time_ms=shares[Rung.NOMINAL])
         self._retry = build_problem(cfg, self.layout, relaxed=False, max_iter=cfg.max_iter_retry,
                                     max_time_ms=shares[Rung.RETRY])
-        self._relaxed = build_problem(cfg, self.layout, relaxed=True, max_iter=cfg.max_iter_relaxed,
+        # the relaxed rung is IPOPT's, on multiple shooting unless single shooting is asked for: with the SQP
+        # (single shooting) its guesses and solution change layout (IPOPT's single shooting is slow here)
+        relaxed_layout = Layout(cfg, n_lanes, single=cfg.transcription == "single")
+        self._relaxed = build_problem(cfg, relaxed_layout, relaxed=True, max_iter=cfg.max_iter_relaxed,
                                       max_time_ms=shares[Rung.RELAXED])
         self.reset()
 
@@ -149,16 +152,16 @@ class TendencyPlanner:
                         break
                 if keep_guesses is not None:  # an earlier solution ended where it could not stop: keep the lane
                     z0 = keep_guesses[0] if rung != Rung.RETRY or len(keep_guesses) < 2 else keep_guesses[1]
-                attempt = self._attempt(problem, z0, step, use_duals)
+                attempt = self._attempt(problem, L.convert(z0, step.x0, problem.layout), step, use_duals)
                 iterations += attempt.iterations
                 if attempt.ok:
                     hard = not problem.relaxed  # only a hard solution's duals fit the next nominal solve
-                    self._remember(attempt.z[: L.nx], attempt.lam_g if hard else None,
+                    self._remember(problem.layout.convert(attempt.z, step.x0, L), attempt.lam_g if hard else None,
                                    attempt.lam_x[: L.nx] if hard else None)
                     if deferred is not None:
                         attempt = replace(attempt, status=f"{attempt.status} (lane change to {deferred} "
                                                           f"deferred: cannot keep the distance behind its leader)")
-                    return self._result(step, attempt, rung, t0, iterations, failures)
+                    return self._result(step, attempt, problem.layout, rung, t0, iterations, failures)
                 failures.append(f"{rung.name.lower()}:{attempt.status}")
                 if keep_guesses is None and attempt.lane_conflict is not None:
                     step = step.with_objective(self._keep_lane(scene, step.objective), cfg)
@@ -172,7 +175,7 @@ class TendencyPlanner:
     # ------------------------------------------------------------------ helpers
     def _attempt(self, problem: Problem, z0: np.ndarray, step: StepData, use_duals: bool) -> SolveAttempt:
         """One rung's solve, and the checks of its solution that the NLP does not contain."""
-        cfg, L = self.config, self.layout
+        cfg, L = self.config, problem.layout
         duals = None
         if use_duals and cfg.hot_start and self._prev_lam_g is not None and not problem.relaxed:
             duals = (self._prev_lam_g, self._prev_lam_x)
@@ -202,9 +205,8 @@ class TendencyPlanner:
         self._prev_lam_g = lam_g
         self._prev_lam_x = lam_x
 
-    def _result(self, step: StepData, attempt: SolveAttempt, rung: Rung, t0: float, iterations: int,
+    def _result(self, step: StepData, attempt: SolveAttempt, L: Layout, rung: Rung, t0: float, iterations: int,
                 failures: list[str]) -> PlanResult:
-        L = self.layout
         states, controls = L.unpack(attempt.z, step.x0)
         held = L.held(controls)
         states = states.copy()

@@ -1,0 +1,231 @@
+"""Gauss-Newton SQP for the NMPC's hard problem (``planner.solver: sqp``), single shooting, daqp QPs.
+
+The NLP of :mod:`tendency.planning.nlp` in single shooting has 30 decision variables (``N_c`` inputs) and about
+900 inequality rows, and every term of its cost is a square: ``J(z) = ||r(z)||^2`` (terminal errors, the
+obstacle cost ``1 / (dist^2 + 1)``, inputs, input rates, heading). So a Gauss-Newton SQP needs no Hessian of
+the Lagrangian: each iteration solves the QP
+
+    min  1/2 dz' (2 Jr'Jr + eps I) dz + (2 Jr'r)' dz
+    s.t. lbg - g(z) <= Jg dz <= ubg - g(z),   lbx - z <= dz <= ubx - z
+
+with the dense active-set solver daqp, then takes the longest step of 1, 1/2, 1/4, ... that decreases the L1
+merit ``J + mu * violation`` enough (Armijo). Nearly all circle rows are metres away from their bound, so the
+QP holds only the rows whose bound a bounded step can reach (*screening*); its solution is checked against
+every other row's linearisation and the rows it breaks are added and the QP solved again, so the screened QP
+has the full QP's solution. The residuals, constraints and both Jacobians come from one CasADi function (with
+``planner.codegen: jit`` compiled like IPOPT's, :mod:`tendency.planning.codegen`).
+
+The solver mimics the call of a CasADi ``nlpsol`` (``solver(x0=, p=, lbx=, ubx=, lbg=, ubg=)`` returning
+``x, f, g, lam_g, lam_x``, and ``stats()`` with ``return_status`` and ``iter_count``), so the failure ladder
+treats it like IPOPT. Statuses: ``Solve_Succeeded``; ``Infeasible_QP`` (the linearised constraints have no
+solution: the next rung answers); ``Maximum_Iterations_Exceeded``; ``Line_Search_Failed``;
+``Maximum_WallTime_Exceeded`` / ``Maximum_CpuTime_Exceeded`` (its share of ``planner.step_budget_ms``).
+Deterministic: no clock is read unless a time budget is set.
+"""
+from __future__ import annotations
+
+import time
+
+import casadi as ca
+import daqp
+import numpy as np
+import scipy.sparse
+
+GN_REGULARISATION = 1e-6  # eps of the QP's Hessian (inputs are O(1..20), so this only removes singularity)
+SCREEN_STEP = 1.0  # rows a step of at most this size in every input cannot reach are left out of the first QP
+MAX_SCREEN_ROUNDS = 6  # QP re-solves with the rows a screened solution broke (each round adds all of them)
+ARMIJO = 1e-4
+MIN_STEP = 1.0 / 64
+STEP_TOL = 1e-4  # converged when the accepted step moves no input by more than this ...
+FEAS_TOL = 1e-6  # ... and no row is violated by more than this (row units)
+COST_TOL = 1e-8  # ... or the merit no longer decreases (relative)
+DAQP_OPTIMAL = (1, 2)
+DAQP_INF = 1e30  # daqp's infinite bound  # daqp exit flags of a solution (2: soft optimal)
+
+
+class GaussNewtonSqp:
+    """Callable like an IPOPT ``nlpsol``; see the module docstring."""
+
+    def __init__(self, rollout: ca.Function, rollout_sensitivity: ca.Function, evaluate: ca.Function,
+                 merit: ca.Function, *, max_iter: int, max_time_ms: float | None = None, clock: str = "wall"):
+        self._rollout = Buffered(rollout)  # (z, p) -> X
+        self._rollout_sensitivity = Buffered(rollout_sensitivity)  # (z, p) -> (X, dX/dz)
+        self._evaluate = Buffered(evaluate)  # (X, z, p) -> (r, dr/dX, dr/dz, g, dg/dX, dg/dz), dense
+        self._merit = Buffered(merit)  # (X, z, p) -> (r, g)
+        self.max_iter = max_iter
+        self.max_time_ms = max_time_ms
+        self._clock = time.process_time if clock == "cpu" else time.perf_counter
+        self._stats: dict = {}
+
+    def stats(self) -> dict:
+        return dict(self._stats)
+
+    def merit(self, z: np.ndarray, p: np.ndarray) -> tuple[float, np.ndarray]:
+        """``(cost, rows)`` at ``z`` (ranks hot starts without a CasADi call through DM)."""
+        r, g = self._merit_eval(np.asarray(z, dtype=float), np.asarray(p, dtype=float))
+        return float(r @ r), g
+
+    def __call__(self, *, x0, p, lbx, ubx, lbg, ubg, lam_g0=None, lam_x0=None) -> dict:
+        z = np.array(x0, dtype=float).ravel()
+        p = np.asarray(p, dtype=float).ravel()
+        lbx, ubx = np.asarray(lbx, dtype=float), np.asarray(ubx, dtype=float)
+        lbg, ubg = np.asarray(lbg, dtype=float), np.asarray(ubg, dtype=float)
+        z = np.clip(z, lbx, ubx)
+        t0 = self._clock() if self.max_time_ms is not None else 0.0
+        n = z.size
+        mu = 10.0
+        lam = np.zeros(n + lbg.size)
+        status, it = "Maximum_Iterations_Exceeded", 0
+        r, Jr, g, Jg = self._eval(z, p)
+        for it in range(1, self.max_iter + 1):
+            if self.max_time_ms is not None and (self._clock() - t0) * 1e3 > self.max_time_ms:
+                status = "Maximum_CpuTime_Exceeded" if self._clock is time.process_time else "Maximum_WallTime_Exceeded"
+                it -= 1
+                break
+            H = 2.0 * (Jr.T @ Jr)
+            H[np.diag_indices(n)] += GN_REGULARISATION
+            grad = 2.0 * (Jr.T @ r)
+            dz, lam_qp, ok = self._qp(H, grad, Jg, lbg - g, ubg - g, lbx - z, ubx - z)
+            if not ok:
+                status = "Infeasible_QP"
+                break
+            lam = lam_qp
+            mu = max(mu, 2.0 * float(np.max(np.abs(lam_qp), initial=0.0)))
+            f0 = float(r @ r)
+            viol0 = violation(g, lbg, ubg)
+            phi0 = f0 + mu * viol0
+            slope = float(grad @ dz) - mu * viol0  # directional derivative of the merit along dz
+            alpha, accepted = 1.0, False
+            while alpha >= MIN_STEP:
+                z_try = z + alpha * dz
+                r_t, g_t = self._merit_eval(z_try, p)
+                phi = float(r_t @ r_t) + mu * violation(g_t, lbg, ubg)
+                if np.isfinite(phi) and phi <= phi0 + ARMIJO * alpha * min(slope, 0.0):
+                    accepted = True
+                    break
+                alpha *= 0.5
+            if not accepted:
+                status = "Line_Search_Failed"
+                break
+            z, r, g = z_try, r_t, g_t
+            small_step = float(np.max(np.abs(alpha * dz), initial=0.0)) < STEP_TOL
+            stalled = abs(phi0 - phi) <= COST_TOL * max(1.0, abs(phi0))
+            if (small_step or stalled) and violation_max(g, lbg, ubg) <= FEAS_TOL:
+                status = "Solve_Succeeded"
+                break
+            if it < self.max_iter:  # derivatives only where another iteration follows
+                r, Jr, g, Jg = self._eval(z, p)
+        self._stats = {"return_status": status, "iter_count": it, "success": status == "Solve_Succeeded"}
+        # multipliers in CasADi's sign convention (positive at an upper bound): daqp's are the same
+        return {"x": z, "f": float(r @ r), "g": g, "lam_g": lam[n:], "lam_x": lam[:n]}
+
+    # ------------------------------------------------------------------ pieces
+    def _eval(self, z, p):
+        """Residuals, rows and their Jacobians at ``z``, condensed: d/dz = d/dX dX/dz + partial d/dz."""
+        X, S = self._rollout_sensitivity(z, p)
+        S = S.dense()
+        r, rX, rz, g, gX, gz = self._evaluate(X, z, p)
+        return r, rX.chain(S, rz), g, gX.chain(S, gz)
+
+    def _merit_eval(self, z, p):
+        (X,) = self._rollout(z, p)
+        return self._merit(X, z, p)
+
+    @staticmethod
+    def _qp(H, grad, A, lo, hi, dlo, dhi):
+        """Solve the QP on the screened rows; ``(dz, multipliers (bounds, every row), solved)``."""
+        n = grad.size
+        reach = SCREEN_STEP * np.abs(A).sum(axis=1)
+        rows = np.flatnonzero((lo > -reach) | (hi < reach))
+        for _ in range(MAX_SCREEN_ROUNDS):
+            bu = np.minimum(np.concatenate([dhi, hi[rows]]), DAQP_INF)
+            bl = np.maximum(np.concatenate([dlo, lo[rows]]), -DAQP_INF)
+            dz, _, flag, info = daqp.solve(H, grad, np.ascontiguousarray(A[rows]), bu, bl,
+                                           np.zeros(n + rows.size, dtype=np.int32))
+            if flag not in DAQP_OPTIMAL or not np.all(np.isfinite(dz)):
+                return None, None, False
+            lin = A @ dz
+            broken = np.flatnonzero((lin < lo - FEAS_TOL) | (lin > hi + FEAS_TOL))
+            broken = np.setdiff1d(broken, rows, assume_unique=True)
+            if broken.size == 0:
+                lam = np.zeros(n + A.shape[0])
+                lam[:n] = info["lam"][:n]
+                lam[n + rows] = info["lam"][n:]
+                return dz, lam, True
+            rows = np.union1d(rows, broken)
+        return None, None, False
+
+
+class Buffered:
+    """A CasADi function evaluated in place on numpy arrays (``Function.buffer``): no DM conversions, which
+    cost more than the evaluation itself at this size. Vector outputs come back as copies; matrix outputs
+    (sparse Jacobians) as :class:`Sparse` views of the function's output buffer, valid until the next call."""
+
+    def __init__(self, fn: ca.Function):
+        self.fn = fn
+        self._buf, self._call = fn.buffer()
+        self._args = [np.zeros(fn.nnz_in(i)) for i in range(fn.n_in())]
+        self._res = [np.zeros(fn.nnz_out(i)) for i in range(fn.n_out())]
+        self._out = []
+        for i, r in enumerate(self._res):
+            sp = fn.sparsity_out(i)
+            if sp.size2() == 1:
+                if not sp.is_dense():
+                    raise ValueError(f"{fn.name()}: vector output {i} must be dense")
+                self._out.append(None)
+            else:
+                self._out.append(Sparse(sp, r))
+        for i, a in enumerate(self._args):
+            self._buf.set_arg(i, memoryview(a))
+        for i, r in enumerate(self._res):
+            self._buf.set_res(i, memoryview(r))
+
+    def __call__(self, *args: np.ndarray) -> tuple:
+        for dst, src in zip(self._args, args):
+            dst[:] = src
+        self._call()
+        return tuple(r.copy() if out is None else out for r, out in zip(self._res, self._out))
+
+
+class Sparse:
+    """A CasADi sparse matrix output as a scipy CSC matrix whose data is the output buffer (no copy)."""
+
+    def __init__(self, sp: ca.Sparsity, data: np.ndarray):
+        rows, cols = sp.get_triplet()
+        self.rows, self.cols = np.asarray(rows, dtype=np.intp), np.asarray(cols, dtype=np.intp)
+        self.shape = (sp.size1(), sp.size2())
+        self.matrix = scipy.sparse.csc_matrix((data, np.asarray(sp.row()), np.asarray(sp.colind())),
+                                              shape=self.shape, copy=False)
+        self.data = data
+        assert self.matrix.data is data or np.shares_memory(self.matrix.data, data)
+
+    def chain(self, sensitivity: np.ndarray, partial: Sparse) -> np.ndarray:
+        """``self @ sensitivity + partial`` as a dense array (the condensed Jacobian)."""
+        out = self.matrix @ sensitivity
+        out[partial.rows, partial.cols] += partial.data
+        return out
+
+    def dense(self) -> np.ndarray:
+        out = np.zeros(self.shape)
+        out[self.rows, self.cols] = self.data
+        return out
+
+
+def violation(g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> float:
+    """Summed constraint violation (L1, row units)."""
+    return float(np.sum(np.maximum(lbg - g, 0.0)) + np.sum(np.maximum(g - ubg, 0.0)))
+
+
+def violation_max(g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> float:
+    return float(max(np.max(lbg - g, initial=0.0), np.max(g - ubg, initial=0.0)))
+
+
+def sqp_functions(z: ca.SX, p: ca.SX, X: ca.SX, X_of_z: ca.SX, residuals: ca.SX, g: ca.SX, name: str
+                  ) -> tuple[ca.Function, ...]:
+    """The SQP's CasADi functions, in :class:`GaussNewtonSqp`'s order. ``X``: the free state symbols the residuals
+    and rows are written in, ``X_of_z``: the states as the roll-out of the inputs (both column-stacked)."""
+    return (ca.Function(f"{name}_rollout", [z, p], [X_of_z]),
+            ca.Function(f"{name}_rollout_sens", [z, p], [X_of_z, ca.jacobian(X_of_z, z)]),
+            ca.Function(f"{name}_eval", [X, z, p], [residuals, ca.jacobian(residuals, X), ca.jacobian(residuals, z),
+                                                   g, ca.jacobian(g, X), ca.jacobian(g, z)]),
+            ca.Function(f"{name}_merit", [X, z, p], [residuals, g]))

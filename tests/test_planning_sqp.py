@@ -1,0 +1,134 @@
+"""planner.solver: sqp — the Gauss-Newton SQP against IPOPT, its condensed derivatives, its failures."""
+from __future__ import annotations
+
+import casadi as ca
+import numpy as np
+import pytest
+from conftest import make_scene
+from test_planning import GOLDEN, golden_scene, plan_for
+
+from tendency.errors import ConfigError
+from tendency.planning import sqp
+from tendency.planning.config import PlannerConfig
+from tendency.planning.nlp import solve
+from tendency.planning.nmpc import Objective, Rung, TendencyPlanner
+from tendency.planning.weights import tendency_lane_weights
+
+
+@pytest.fixture(scope="module")
+def sqp_planner():
+    return TendencyPlanner(PlannerConfig(solver="sqp"))
+
+
+def test_planner_config__solver_takes_ipopt_or_sqp():
+    assert PlannerConfig().solver == "ipopt"
+    with pytest.raises(ConfigError, match=r"planner.solver: 'osqp'; allowed: ipopt, sqp"):
+        PlannerConfig(solver="osqp")
+
+
+def test_sqp__reaches_the_optimum_ipopt_reaches_with_a_tight_tolerance(sqp_planner):
+    # The golden plan is IPOPT's at its default tolerance (1e-4), itself 2.5e-3 from the optimum in the inputs;
+    # the SQP (converged when no input moves by 1e-4) lands within 1e-4 of the optimum.
+    tight = TendencyPlanner(PlannerConfig(tol=1e-10, max_iter=200))
+    tight.reset()
+    reference, _ = plan_for(tight, golden_scene(), 0.7)
+    sqp_planner.reset()
+    result, _ = plan_for(sqp_planner, golden_scene(), 0.7)
+    assert result.rung == Rung.NOMINAL and result.status == "Solve_Succeeded"
+    np.testing.assert_allclose(result.controls, reference.controls, atol=1e-4)
+    np.testing.assert_allclose(result.states, reference.states, atol=1e-3)
+    assert result.cost == pytest.approx(reference.cost, rel=1e-6)
+    golden = np.load(GOLDEN)
+    np.testing.assert_allclose(result.states, golden["states"], atol=2e-2)
+    np.testing.assert_allclose(result.controls, golden["controls"], atol=3e-3)
+
+
+def test_sqp__condensed_jacobians_equal_casadis_single_shooting_jacobians(sqp_planner):
+    """d/dz = d/dX dX/dz + partial d/dz, against the Jacobian of the rolled-out expressions."""
+    solver = sqp_planner._nominal.solver
+    z_sym = ca.SX.sym("z", sqp_planner.layout.nx)
+    p_sym = ca.SX.sym("p", sqp_planner.layout.np)
+    X = solver._rollout.fn(z_sym, p_sym)
+    r, g = solver._merit.fn(X, z_sym, p_sym)
+    direct = ca.Function("direct", [z_sym, p_sym], [ca.jacobian(r, z_sym), ca.jacobian(g, z_sym)])
+    rng = np.random.default_rng(3)
+    sqp_planner.reset()
+    scene = golden_scene()
+    impact = sqp_planner.select(scene)
+    lt = sqp_planner.lane_targets(scene, impact)
+    step = sqp_planner.step_data(scene, Objective(lt.target, tendency_lane_weights(0.7, 3)), impact)
+    for _ in range(3):
+        z = np.tile([9.0, 0.0], sqp_planner.layout.Nc) + rng.normal(scale=[1.0, 0.05] * sqp_planner.layout.Nc)
+        _, Jr, _, Jg = solver._eval(z, step.p)
+        Jr_ref, Jg_ref = (np.asarray(m) for m in direct(z, step.p))
+        np.testing.assert_allclose(Jr, Jr_ref, rtol=1e-9, atol=1e-9)
+        np.testing.assert_allclose(Jg, Jg_ref, rtol=1e-9, atol=1e-9)
+
+
+def test_sqp__screened_qp_has_the_full_qps_solution():
+    """Rows left out of the first QP that its solution breaks are added back: the same step as the full QP."""
+    rng = np.random.default_rng(0)
+    n = 6
+    M = rng.normal(size=(n, n))
+    H = M @ M.T + np.eye(n)
+    grad = rng.normal(size=n) * 5
+    A = rng.normal(size=(40, n))
+    lo = np.full(40, -np.inf)
+    hi = rng.uniform(0.5, 50.0, size=40)  # most rows far from their bound
+    bounds = np.full(n, 10.0)
+    dz, _, ok = sqp.GaussNewtonSqp._qp(H, grad, A, lo, hi, -bounds, bounds)
+    import daqp
+
+    full, _, flag, _ = daqp.solve(H, grad, A, np.concatenate([bounds, hi]), np.concatenate([-bounds, np.full(40, -1e30)]),
+                                  np.zeros(n + 40, dtype=np.int32))
+    assert ok and flag == 1
+    np.testing.assert_allclose(dz, full, atol=1e-8)
+
+
+def test_sqp__an_infeasible_problem_goes_down_the_ladder_and_stays_finite(sqp_planner):
+    """Closing at 12 m/s on a stopped car 1.5 m ahead, cars alongside: no hard rung has a solution."""
+    from tendency.perception.scene import LaneMap, Scene
+
+    traffic = np.array([[6.5, 3.5, 0, 0.0], [0.0, 0.0, 0, 12.0], [0.0, 7.0, 0, 12.0]])
+    scene = Scene(time=0.0, ego=np.array([0.0, 3.5, 0.0, 12.0]), traffic=traffic, lane_map=LaneMap(),
+                  traffic_ids=np.arange(3), ego_control=np.array([12.0, 0.0]))
+    sqp_planner.reset()
+    result, _ = plan_for(sqp_planner, scene, 0.0)
+    assert result.rung in (Rung.RELAXED, Rung.EMERGENCY)
+    assert np.all(np.isfinite(result.control)) and result.control[0] < 12.0
+    # the hard problem handed to the SQP directly: it says so instead of returning a plan
+    impact = sqp_planner.select(scene)
+    lt = sqp_planner.lane_targets(scene, impact)
+    step = sqp_planner.step_data(scene, Objective(lt.target, tendency_lane_weights(0.0, 3)), impact)
+    z0 = np.tile([12.0, 0.0], sqp_planner.layout.Nc)
+    attempt = solve(sqp_planner._nominal, sqp_planner.layout, z0, step.p)
+    assert not attempt.ok and attempt.status in ("Infeasible_QP", "Line_Search_Failed", "Maximum_Iterations_Exceeded")
+
+
+def test_sqp__closed_loop_steps_are_deterministic_and_safe(sqp_planner):
+    """A few closed-loop steps behind a slower car: every plan from a hard rung, the same twice over."""
+    def drive():
+        sqp_planner.reset()
+        controls = []
+        for k in range(5):
+            scene = make_scene([100.0 + 1.0 * k, 3.5, 0.0, 10.0], [[125.0 + 0.8 * k, 3.5, 0, 8.0],
+                                                                  [105.0, 7.0, 0, 10.0]])
+            result, _ = plan_for(sqp_planner, scene, 0.0)
+            assert result.rung in (Rung.NOMINAL, Rung.RETRY) and np.all(np.isfinite(result.control))
+            controls.append(result.control)
+        return np.array(controls)
+
+    np.testing.assert_array_equal(drive(), drive())
+
+
+def test_sqp_jit__without_a_compiler_falls_back_to_the_uncompiled_functions(tmp_path, monkeypatch, caplog):
+    import logging
+
+    from tendency.planning import codegen
+
+    monkeypatch.setenv(codegen.CACHE_ENV, str(tmp_path))
+    monkeypatch.setenv(codegen.COMPILER_ENV, "no-such-c-compiler")
+    with caplog.at_level(logging.WARNING, logger=codegen.__name__):
+        problem = TendencyPlanner(PlannerConfig(solver="sqp", codegen="jit"))._nominal
+    assert problem.kind == "sqp" and not problem.compiled and "uncompiled functions" in caplog.text
+    assert not list(tmp_path.glob("*.so"))
