@@ -132,3 +132,33 @@ def test_sqp_jit__without_a_compiler_falls_back_to_the_uncompiled_functions(tmp_
         problem = TendencyPlanner(PlannerConfig(solver="sqp", codegen="jit"))._nominal
     assert problem.kind == "sqp" and not problem.compiled and "uncompiled functions" in caplog.text
     assert not list(tmp_path.glob("*.so"))
+
+
+def test_sqp__elastic_qp_answers_contradictory_linearised_rows():
+    """x <= -1 and x >= 1 cannot both hold: the plain QP fails, the elastic one splits the violation."""
+    H, grad = np.eye(1), np.zeros(1)
+    A = np.array([[1.0], [1.0]])
+    lo, hi = np.array([-np.inf, 1.0]), np.array([-1.0, np.inf])
+    bounds = np.array([10.0])
+    _, _, ok = sqp.GaussNewtonSqp._qp(H, grad, A, lo, hi, -bounds, bounds)
+    assert not ok
+    dz, _, leftover, ok = sqp.GaussNewtonSqp._elastic_qp(H, grad, A, lo, hi, -bounds, bounds)
+    assert ok and leftover == pytest.approx(2.0, abs=1e-6) and -1.0 - 1e-6 <= dz[0] <= 1.0 + 1e-6
+
+
+def test_sqp__from_a_guess_through_the_leader_reaches_the_same_plan(sqp_planner):
+    """Hot-started at 15 m/s straight into the car ahead (every circle row of it violated), the SQP still
+    finds the plan it finds from the planner's own hot start."""
+    sqp_planner.reset()
+    scene = golden_scene()
+    good, _ = plan_for(sqp_planner, scene, 0.7)
+    impact = sqp_planner.select(scene)
+    lt = sqp_planner.lane_targets(scene, impact)
+    step = sqp_planner.step_data(scene, Objective(lt.target, tendency_lane_weights(0.7, 3,
+                                                                                    sqp_planner.config.weights.tendency_sigma)),
+                                 impact)
+    through = np.tile([15.0, 0.0], sqp_planner.layout.Nc)
+    attempt = solve(sqp_planner._nominal, sqp_planner.layout, through, step.p)
+    assert attempt.ok, attempt.status
+    _, controls = sqp_planner.layout.unpack(attempt.z, step.x0)
+    np.testing.assert_allclose(controls, good.controls[: sqp_planner.layout.Nc], atol=2e-3)

@@ -40,7 +40,8 @@ STEP_TOL = 1e-4  # converged when the accepted step moves no input by more than 
 FEAS_TOL = 1e-6  # ... and no row is violated by more than this (row units)
 COST_TOL = 1e-8  # ... or the merit no longer decreases (relative)
 DAQP_OPTIMAL = (1, 2)
-DAQP_INF = 1e30  # daqp's infinite bound  # daqp exit flags of a solution (2: soft optimal)
+DAQP_INF = 1e30  # daqp's infinite bound
+ELASTIC_PENALTY = 1e3  # [cost per row unit] of the elastic QP's row violations (see GaussNewtonSqp.__call__)  # daqp exit flags of a solution (2: soft optimal)
 
 
 class GaussNewtonSqp:
@@ -86,15 +87,26 @@ class GaussNewtonSqp:
             H[np.diag_indices(n)] += GN_REGULARISATION
             grad = 2.0 * (Jr.T @ r)
             dz, lam_qp, ok = self._qp(H, grad, Jg, lbg - g, ubg - g, lbx - z, ubx - z)
+            elastic = 0.0  # the linearised violation the step leaves (elastic QP only)
             if not ok:
-                status = "Infeasible_QP"
-                break
+                # the linearised rows contradict each other here (a guess through a car): the elastic QP takes
+                # the step that best reduces their violation, and the iterations go on from there
+                dz, lam_qp, elastic, ok = self._elastic_qp(H, grad, Jg, lbg - g, ubg - g, lbx - z, ubx - z)
+                if not ok:
+                    status = "Infeasible_QP"
+                    break
+                mu = max(mu, ELASTIC_PENALTY)
             lam = lam_qp
+            viol0 = violation(g, lbg, ubg)
+            if float(np.max(np.abs(dz), initial=0.0)) < STEP_TOL and violation_max(g, lbg, ubg) <= FEAS_TOL:
+                # the QP's step is nil at a feasible point: a KKT point already (a line search along it would
+                # only compare rounding errors)
+                status = "Solve_Succeeded"
+                break
             mu = max(mu, 2.0 * float(np.max(np.abs(lam_qp), initial=0.0)))
             f0 = float(r @ r)
-            viol0 = violation(g, lbg, ubg)
             phi0 = f0 + mu * viol0
-            slope = float(grad @ dz) - mu * viol0  # directional derivative of the merit along dz
+            slope = float(grad @ dz) - mu * (viol0 - elastic)  # predicted change of the merit along dz
             alpha, accepted = 1.0, False
             while alpha >= MIN_STEP:
                 z_try = z + alpha * dz
@@ -130,6 +142,10 @@ class GaussNewtonSqp:
     def _merit_eval(self, z, p):
         (X,) = self._rollout(z, p)
         return self._merit(X, z, p)
+
+    @staticmethod
+    def _elastic_qp(H, grad, A, lo, hi, dlo, dhi):
+        return _elastic_qp_solve(H, grad, A, lo, hi, dlo, dhi)
 
     @staticmethod
     def _qp(H, grad, A, lo, hi, dlo, dhi):
@@ -209,6 +225,46 @@ class Sparse:
         out = np.zeros(self.shape)
         out[self.rows, self.cols] = self.data
         return out
+
+
+def _elastic_qp_solve(H, grad, A, lo, hi, dlo, dhi):
+    """The elastic QP ``min 1/2 dz'H dz + grad'dz + ELASTIC_PENALTY sum(e)`` subject to the linearised rows
+    widened by ``e >= 0`` (screened like :meth:`GaussNewtonSqp._qp`); ``(dz, multipliers, sum(e), solved)``."""
+    n = grad.size
+    reach = SCREEN_STEP * np.abs(A).sum(axis=1)
+    rows = np.flatnonzero((lo > -reach) | (hi < reach))
+    for _ in range(MAX_SCREEN_ROUNDS):
+        m = rows.size
+        He = np.zeros((n + m, n + m))
+        He[:n, :n] = H
+        He[np.arange(n, n + m), np.arange(n, n + m)] = GN_REGULARISATION
+        fe = np.concatenate([grad, np.full(m, ELASTIC_PENALTY)])
+        big, bu, bl = _elastic_rows(A, lo, hi, dlo, dhi, rows)
+        x, _, flag, info = daqp.solve(He, fe, big, bu, bl, np.zeros(bu.size, dtype=np.int32))
+        if flag not in DAQP_OPTIMAL or not np.all(np.isfinite(x)):
+            return None, None, 0.0, False
+        dz, e = x[:n], x[n:]
+        lin = A @ dz
+        broken = np.setdiff1d(np.flatnonzero((lin < lo - FEAS_TOL) | (lin > hi + FEAS_TOL)), rows, assume_unique=True)
+        if broken.size == 0:
+            lam = np.zeros(n + A.shape[0])
+            lam[:n] = info["lam"][:n]
+            lam[n + rows] = info["lam"][n + m: n + 2 * m] + info["lam"][n + 2 * m:]
+            return dz, lam, float(np.sum(e)), True
+        rows = np.union1d(rows, broken)
+    return None, None, 0.0, False
+
+
+def _elastic_rows(A, lo, hi, dlo, dhi, rows):
+    """daqp's arguments of the elastic QP over ``rows``: variables ``[dz, e]`` (one ``e >= 0`` per row),
+    rows ``A dz - e <= hi`` and ``A dz + e >= lo``."""
+    n, m = A.shape[1], rows.size
+    eye = np.eye(m)
+    Ar = A[rows]
+    big = np.vstack([np.hstack([Ar, -eye]), np.hstack([Ar, eye])])
+    bu = np.concatenate([dhi, np.full(m, DAQP_INF), hi[rows], np.full(m, DAQP_INF)])
+    bl = np.concatenate([dlo, np.zeros(m), np.full(m, -DAQP_INF), lo[rows]])
+    return np.ascontiguousarray(big), np.minimum(bu, DAQP_INF), np.maximum(bl, -DAQP_INF)
 
 
 def violation(g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> float:
