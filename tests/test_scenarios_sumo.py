@@ -92,6 +92,9 @@ def test_sumo__cut_in_shadows_then_cuts_into_the_ego_lane():
     assert scene.lane_map.lane_of(cutter[1]) == c.cut_in_lane
     assert cutter[0] - ego[0] - c.vehicle.length == pytest.approx(c.cut_in_gap_m, abs=1.5)  # shadowing
     assert scene.lane_map.lane_of(after[1]) == c.ego_start_lane and abs(after[1] - scene.ego[1]) < 0.3
+    event = env.unwrapped.cut_in_event()  # recorded as on the highway backend
+    assert event is not None and c.cut_in_time_s - 1e-9 <= event["time_s"] < 9.0
+    assert event["gap_m"] == pytest.approx(c.cut_in_gap_m, abs=1.5)
     env.close()
 
 

@@ -167,6 +167,10 @@ class DrivingEnv(gym.Env):
         """The backend that moves the world."""
         return self._sim
 
+    def cut_in_event(self) -> dict[str, float] | None:
+        """What the scripted cut-in realised (:meth:`Simulator.cut_in_event`); None without one."""
+        return self._sim.cut_in_event()
+
     def human_reference(self) -> dict[str, np.ndarray] | None:
         """A replay's recorded drive of the human the ego replaces (``ReplaySimulator.human_reference``);
         None for the generated scenarios."""

@@ -112,6 +112,10 @@ class ReplaySimulator:
         self._step = min(self._step + 1, self.recording.n_steps - 1)
         self._select_present()
 
+    def cut_in_event(self) -> None:
+        """A replay has no scripted cut-in."""
+        return None
+
     def close(self) -> None:
         """Nothing to release."""
 

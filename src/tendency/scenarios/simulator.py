@@ -63,6 +63,11 @@ class Simulator(Protocol):
     def traffic_sizes(self) -> np.ndarray:
         """(n, 2) traffic ``[length, width]`` [m]."""
 
+    def cut_in_event(self) -> dict[str, float] | None:
+        """When (``time_s``), from which bumper gap (``gap_m``) and at which closing speed
+        (``closing_speed_mps``) the scenario's scripted cut-in started; None if it has none or it has not
+        started."""
+
     def close(self) -> None:
         """Release what the backend holds (a SUMO simulation); the simulator may be reset again afterwards."""
 

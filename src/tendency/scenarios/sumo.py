@@ -143,6 +143,7 @@ class SumoSimulator:
             fixed.append(FixedVehicle(c.cut_in_lane, length + c.cut_in_gap_m, c.ego_initial_speed, CUT_IN_FREE_GAP))
         placed: list[Spawned] = []
         self._cut_in, self._cut_in_done = None, False
+        self._cut_in_event: dict[str, float] | None = None
         if c.cut_in_time_s is not None:
             placed.append(Spawned(c.cut_in_lane, fixed[1].s, fixed[1].speed, length, width))
         placed += spawn_traffic(rng, c, fixed)
@@ -282,6 +283,10 @@ class SumoSimulator:
         veh.setMaxSpeed(vid, max(cut_in.settled_speed(speed, c), 0.1))
         veh.changeLane(vid, target, c.duration_s)
         self._cut_in_done = True
+        self._cut_in_event = {"time_s": self.time, "gap_m": float(gap), "closing_speed_mps": float(ego_speed - speed)}
+
+    def cut_in_event(self) -> dict[str, float] | None:
+        return self._cut_in_event
 
     def _recycle(self) -> None:
         """Move traffic far behind (or far ahead) of the ego to a free slot ahead of it (placement.free_slot)."""

@@ -140,8 +140,7 @@ def run_stress_episode(task: EpisodeTask) -> dict[str, Any]:
             remove_solver_faults(planner)
     sizes = env.scene.traffic_sizes(config.vehicle.length, config.vehicle.width)
     if config.cut_in_time_s is not None:  # what the scripted cut-in realised (None: it never got in position)
-        cut_in_event = getattr(env._sim, "cut_in_event", None)
-        record["cut_in"] = cut_in_event() if cut_in_event is not None else None
+        record["cut_in"] = env.unwrapped.cut_in_event()
     record.update(family=task.family, index=task.index, seed=traffic_seed, drawn=dict(setup.drawn),
                   vehicles=int(np.sum(~env.traffic_static)), long_vehicles=int(np.sum(sizes[:, 0] > config.vehicle.length)),
                   driver=driver_label(task.agent, config.n_lanes))
