@@ -147,8 +147,9 @@ def test_sqp__elastic_qp_answers_contradictory_linearised_rows():
 
 
 def test_sqp__from_a_guess_through_the_leader_reaches_the_same_plan(sqp_planner):
-    """Hot-started at 15 m/s straight into the car ahead (every circle row of it violated), the SQP still
-    finds the plan it finds from the planner's own hot start."""
+    """Hot-started at 13 m/s straight into the car ahead (78 rows violated: the linearised rows contradict
+    each other, the elastic QP takes over), the SQP still finds the plan it finds from the planner's own hot
+    start."""
     sqp_planner.reset()
     scene = golden_scene()
     good, _ = plan_for(sqp_planner, scene, 0.7)
@@ -157,7 +158,7 @@ def test_sqp__from_a_guess_through_the_leader_reaches_the_same_plan(sqp_planner)
     step = sqp_planner.step_data(scene, Objective(lt.target, tendency_lane_weights(0.7, 3,
                                                                                     sqp_planner.config.weights.tendency_sigma)),
                                  impact)
-    through = np.tile([15.0, 0.0], sqp_planner.layout.Nc)
+    through = np.tile([13.0, 0.0], sqp_planner.layout.Nc)
     attempt = solve(sqp_planner._nominal, sqp_planner.layout, through, step.p)
     assert attempt.ok, attempt.status
     _, controls = sqp_planner.layout.unpack(attempt.z, step.x0)

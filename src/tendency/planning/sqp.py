@@ -41,7 +41,9 @@ FEAS_TOL = 1e-6  # ... and no row is violated by more than this (row units)
 COST_TOL = 1e-8  # ... or the merit no longer decreases (relative)
 DAQP_OPTIMAL = (1, 2)
 DAQP_INF = 1e30  # daqp's infinite bound
-ELASTIC_PENALTY = 1e3  # [cost per row unit] of the elastic QP's row violations (see GaussNewtonSqp.__call__)  # daqp exit flags of a solution (2: soft optimal)
+ELASTIC_PENALTY = 1e3  # [cost per row unit] of the elastic QP's row violations (GaussNewtonSqp.__call__)
+MAX_ELASTIC_QPS = 3  # elastic QPs per solve; one more needed: the rung fails (each is a larger QP)
+MAX_ELASTIC_ROWS = 120  # more rows violated at the linearisation point: the rung fails (the next one answers)  # daqp exit flags of a solution (2: soft optimal)
 
 
 class GaussNewtonSqp:
@@ -77,6 +79,7 @@ class GaussNewtonSqp:
         mu = 10.0
         lam = np.zeros(n + lbg.size)
         status, it = "Maximum_Iterations_Exceeded", 0
+        elastic_left = MAX_ELASTIC_QPS
         r, Jr, g, Jg = self._eval(z, p)
         for it in range(1, self.max_iter + 1):
             if self.max_time_ms is not None and (self._clock() - t0) * 1e3 > self.max_time_ms:
@@ -88,7 +91,8 @@ class GaussNewtonSqp:
             grad = 2.0 * (Jr.T @ r)
             dz, lam_qp, ok = self._qp(H, grad, Jg, lbg - g, ubg - g, lbx - z, ubx - z)
             elastic = 0.0  # the linearised violation the step leaves (elastic QP only)
-            if not ok:
+            if not ok and elastic_left > 0:
+                elastic_left -= 1
                 # the linearised rows contradict each other here (a guess through a car): the elastic QP takes
                 # the step that best reduces their violation, and the iterations go on from there
                 dz, lam_qp, elastic, ok = self._elastic_qp(H, grad, Jg, lbg - g, ubg - g, lbx - z, ubx - z)
@@ -96,6 +100,9 @@ class GaussNewtonSqp:
                     status = "Infeasible_QP"
                     break
                 mu = max(mu, ELASTIC_PENALTY)
+            if not ok:
+                status = "Infeasible_QP"
+                break
             lam = lam_qp
             viol0 = violation(g, lbg, ubg)
             if float(np.max(np.abs(dz), initial=0.0)) < STEP_TOL and violation_max(g, lbg, ubg) <= FEAS_TOL:
@@ -228,43 +235,44 @@ class Sparse:
 
 
 def _elastic_qp_solve(H, grad, A, lo, hi, dlo, dhi):
-    """The elastic QP ``min 1/2 dz'H dz + grad'dz + ELASTIC_PENALTY sum(e)`` subject to the linearised rows
-    widened by ``e >= 0`` (screened like :meth:`GaussNewtonSqp._qp`); ``(dz, multipliers, sum(e), solved)``."""
+    """The elastic QP: each row the linearisation point violates gets its own widening ``e_i >= 0`` (at most
+    ``MAX_ELASTIC_ROWS`` of them, so the QP stays small), every other row stays hard;
+    ``min 1/2 dz'H dz + grad'dz + ELASTIC_PENALTY sum(e)``, screened like :meth:`GaussNewtonSqp._qp`.
+    Returns ``(dz, multipliers, sum(e): the linearised violation left, solved)``."""
     n = grad.size
+    soft = np.flatnonzero((lo > 0.0) | (hi < 0.0))
+    if soft.size == 0 or soft.size > MAX_ELASTIC_ROWS:
+        return None, None, 0.0, False
+    k = soft.size
     reach = SCREEN_STEP * np.abs(A).sum(axis=1)
-    rows = np.flatnonzero((lo > -reach) | (hi < reach))
+    screened = np.flatnonzero((lo > -reach) | (hi < reach))
+    hard = np.setdiff1d(screened, soft, assume_unique=True)
+    He = np.zeros((n + k, n + k))
+    He[:n, :n] = H
+    He[np.arange(n, n + k), np.arange(n, n + k)] = GN_REGULARISATION
+    fe = np.concatenate([grad, np.full(k, ELASTIC_PENALTY)])
+    As, eye = A[soft], np.eye(k)
     for _ in range(MAX_SCREEN_ROUNDS):
-        m = rows.size
-        He = np.zeros((n + m, n + m))
-        He[:n, :n] = H
-        He[np.arange(n, n + m), np.arange(n, n + m)] = GN_REGULARISATION
-        fe = np.concatenate([grad, np.full(m, ELASTIC_PENALTY)])
-        big, bu, bl = _elastic_rows(A, lo, hi, dlo, dhi, rows)
-        x, _, flag, info = daqp.solve(He, fe, big, bu, bl, np.zeros(bu.size, dtype=np.int32))
+        m = hard.size
+        big = np.vstack([np.hstack([As, -eye]), np.hstack([As, eye]), np.hstack([A[hard], np.zeros((m, k))])])
+        bu = np.concatenate([dhi, np.full(k, DAQP_INF), hi[soft], np.full(k, DAQP_INF), hi[hard]])
+        bl = np.concatenate([dlo, np.zeros(k), np.full(k, -DAQP_INF), lo[soft], lo[hard]])
+        x, _, flag, info = daqp.solve(He, fe, np.ascontiguousarray(big), np.minimum(bu, DAQP_INF),
+                                      np.maximum(bl, -DAQP_INF), np.zeros(bu.size, dtype=np.int32))
         if flag not in DAQP_OPTIMAL or not np.all(np.isfinite(x)):
             return None, None, 0.0, False
         dz, e = x[:n], x[n:]
         lin = A @ dz
-        broken = np.setdiff1d(np.flatnonzero((lin < lo - FEAS_TOL) | (lin > hi + FEAS_TOL)), rows, assume_unique=True)
+        broken = np.flatnonzero((lin < lo - FEAS_TOL) | (lin > hi + FEAS_TOL))
+        broken = np.setdiff1d(np.setdiff1d(broken, soft, assume_unique=True), hard, assume_unique=True)
         if broken.size == 0:
             lam = np.zeros(n + A.shape[0])
             lam[:n] = info["lam"][:n]
-            lam[n + rows] = info["lam"][n + m: n + 2 * m] + info["lam"][n + 2 * m:]
+            lam[n + soft] = info["lam"][n + k: n + 2 * k] + info["lam"][n + 2 * k: n + 3 * k]
+            lam[n + hard] = info["lam"][n + 3 * k:]
             return dz, lam, float(np.sum(e)), True
-        rows = np.union1d(rows, broken)
+        hard = np.union1d(hard, broken)
     return None, None, 0.0, False
-
-
-def _elastic_rows(A, lo, hi, dlo, dhi, rows):
-    """daqp's arguments of the elastic QP over ``rows``: variables ``[dz, e]`` (one ``e >= 0`` per row),
-    rows ``A dz - e <= hi`` and ``A dz + e >= lo``."""
-    n, m = A.shape[1], rows.size
-    eye = np.eye(m)
-    Ar = A[rows]
-    big = np.vstack([np.hstack([Ar, -eye]), np.hstack([Ar, eye])])
-    bu = np.concatenate([dhi, np.full(m, DAQP_INF), hi[rows], np.full(m, DAQP_INF)])
-    bl = np.concatenate([dlo, np.zeros(m), np.full(m, -DAQP_INF), lo[rows]])
-    return np.ascontiguousarray(big), np.minimum(bu, DAQP_INF), np.maximum(bl, -DAQP_INF)
 
 
 def violation(g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> float:
