@@ -9,11 +9,16 @@ from conftest import load_script
 FIELDS = ("median_ms", "p95_ms", "p99_ms", "max_ms", "naive_median_ms", "speedup_median", "failures", "unhandled")
 
 
-def test_planner_latency__writes_the_json_fields(tmp_path, capsys):
+def run_latency(tmp_path, *args: str) -> dict:
+    """``benchmarks/planner_latency.py ARGS --json FILE`` on one episode; the JSON it wrote."""
     bench = load_script("benchmarks/planner_latency.py")
     out = tmp_path / "latency.json"
-    assert bench.main(["--episodes", "1", "--steps", "5", "--json", str(out)]) == 0
-    result = json.loads(out.read_text())
+    assert bench.main(["--episodes", "1", *args, "--json", str(out)]) == 0
+    return json.loads(out.read_text())
+
+
+def test_planner_latency__writes_the_json_fields(tmp_path, capsys):
+    result = run_latency(tmp_path, "--steps", "5")
     for field in FIELDS:
         assert isinstance(result[field], (int, float)) and math.isfinite(result[field]), field
     assert result["steps"] == 5 and result["unhandled"] == 0 and result["codegen"] == "none"
@@ -21,11 +26,7 @@ def test_planner_latency__writes_the_json_fields(tmp_path, capsys):
 
 
 def test_planner_latency__times_a_step_budget_beside_today_s_configuration(tmp_path, capsys):
-    bench = load_script("benchmarks/planner_latency.py")
-    out = tmp_path / "latency.json"
-    assert bench.main(["--episodes", "1", "--steps", "3", "--step-budget-ms", "25", "--worst-repeats", "2",
-                       "--json", str(out)]) == 0
-    result = json.loads(out.read_text())
+    result = run_latency(tmp_path, "--steps", "3", "--step-budget-ms", "25", "--worst-repeats", "2")
     assert result["step_budget_ms"] == 25.0 and result["unhandled"] == 0 and result["today_unhandled"] == 0
     for field in ("worst_median_ms", "worst_max_ms", "today_worst_median_ms", "today_median_ms"):
         assert math.isfinite(result[field]), field
@@ -43,11 +44,7 @@ def test_planner_profile__shares_add_up(tmp_path):
 
 
 def test_planner_latency__times_the_sqp_beside_today_s_configuration(tmp_path, capsys):
-    bench = load_script("benchmarks/planner_latency.py")
-    out = tmp_path / "latency.json"
-    assert bench.main(["--episodes", "1", "--steps", "3", "--solver", "sqp", "--worst-repeats", "1",
-                       "--json", str(out)]) == 0
-    result = json.loads(out.read_text())
+    result = run_latency(tmp_path, "--steps", "3", "--solver", "sqp", "--worst-repeats", "1")
     assert result["solver"] == "sqp" and result["unhandled"] == 0 and result["today_unhandled"] == 0
     for field in (*FIELDS, "today_median_ms", "ratio_today_median", "worst_max_ms", "today_worst_max_ms"):
         assert math.isfinite(result[field]), field

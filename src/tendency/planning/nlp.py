@@ -40,7 +40,8 @@ SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
 @dataclass(frozen=True)
 class Problem:
-    """One built NLP: IPOPT solver, merit function (cost and constraint values), bounds."""
+    """One built NLP: its solver (IPOPT, or the Gauss-Newton SQP), merit function (cost and constraint values),
+    bounds."""
 
     solver: ca.Function | GaussNewtonSqp
     merit: ca.Function | Callable  # (z, p) -> (cost, g), uncompiled: ranks hot starts

@@ -12,7 +12,8 @@ with the dense active-set solver daqp, then takes the longest step of 1, 1/2, 1/
 merit ``J + mu * violation`` enough (Armijo). Nearly all circle rows are metres away from their bound, so the
 QP holds only the rows whose bound a bounded step can reach (*screening*); its solution is checked against
 every other row's linearisation and the rows it breaks are added and the QP solved again, so the screened QP
-has the full QP's solution. The residuals, constraints and both Jacobians come from one CasADi function (with
+has the full QP's solution. The residuals, rows and their Jacobians come from CasADi functions written on
+free state symbols, condensed with the roll-out's sensitivity (see :meth:`GaussNewtonSqp._eval`; with
 ``planner.codegen: jit`` compiled like IPOPT's, :mod:`tendency.planning.codegen`).
 
 The solver mimics the call of a CasADi ``nlpsol`` (``solver(x0=, p=, lbx=, ubx=, lbg=, ubg=)`` returning
@@ -39,11 +40,11 @@ MIN_STEP = 1.0 / 64
 STEP_TOL = 1e-4  # converged when the accepted step moves no input by more than this ...
 FEAS_TOL = 1e-6  # ... and no row is violated by more than this (row units)
 COST_TOL = 1e-8  # ... or the merit no longer decreases (relative)
-DAQP_OPTIMAL = (1, 2)
+DAQP_OPTIMAL = (1, 2)  # daqp exit flags of a solution (2: soft optimal)
 DAQP_INF = 1e30  # daqp's infinite bound
 ELASTIC_PENALTY = 1e3  # [cost per row unit] of the elastic QP's row violations (GaussNewtonSqp.__call__)
 MAX_ELASTIC_QPS = 3  # elastic QPs per solve; one more needed: the rung fails (each is a larger QP)
-MAX_ELASTIC_ROWS = 120  # more rows violated at the linearisation point: the rung fails (the next one answers)  # daqp exit flags of a solution (2: soft optimal)
+MAX_ELASTIC_ROWS = 120  # more rows violated at the linearisation point: the rung fails (the next one answers)
 
 
 class GaussNewtonSqp:
@@ -53,7 +54,7 @@ class GaussNewtonSqp:
                  merit: ca.Function, *, max_iter: int, max_time_ms: float | None = None, clock: str = "wall"):
         self._rollout = Buffered(rollout)  # (z, p) -> X
         self._rollout_sensitivity = Buffered(rollout_sensitivity)  # (z, p) -> (X, dX/dz)
-        self._evaluate = Buffered(evaluate)  # (X, z, p) -> (r, dr/dX, dr/dz, g, dg/dX, dg/dz), dense
+        self._evaluate = Buffered(evaluate)  # (X, z, p) -> (r, dr/dX, dr/dz, g, dg/dX, dg/dz), sparse Jacobians
         self._merit = Buffered(merit)  # (X, z, p) -> (r, g)
         self.max_iter = max_iter
         self.max_time_ms = max_time_ms
@@ -96,9 +97,6 @@ class GaussNewtonSqp:
                 # the linearised rows contradict each other here (a guess through a car): the elastic QP takes
                 # the step that best reduces their violation, and the iterations go on from there
                 dz, lam_qp, elastic, ok = self._elastic_qp(H, grad, Jg, lbg - g, ubg - g, lbx - z, ubx - z)
-                if not ok:
-                    status = "Infeasible_QP"
-                    break
                 mu = max(mu, ELASTIC_PENALTY)
             if not ok:
                 status = "Infeasible_QP"
@@ -158,8 +156,7 @@ class GaussNewtonSqp:
     def _qp(H, grad, A, lo, hi, dlo, dhi):
         """Solve the QP on the screened rows; ``(dz, multipliers (bounds, every row), solved)``."""
         n = grad.size
-        reach = SCREEN_STEP * np.abs(A).sum(axis=1)
-        rows = np.flatnonzero((lo > -reach) | (hi < reach))
+        rows = screened_rows(A, lo, hi)
         for _ in range(MAX_SCREEN_ROUNDS):
             bu = np.minimum(np.concatenate([dhi, hi[rows]]), DAQP_INF)
             bl = np.maximum(np.concatenate([dlo, lo[rows]]), -DAQP_INF)
@@ -167,9 +164,7 @@ class GaussNewtonSqp:
                                            np.zeros(n + rows.size, dtype=np.int32))
             if flag not in DAQP_OPTIMAL or not np.all(np.isfinite(dz)):
                 return None, None, False
-            lin = A @ dz
-            broken = np.flatnonzero((lin < lo - FEAS_TOL) | (lin > hi + FEAS_TOL))
-            broken = np.setdiff1d(broken, rows, assume_unique=True)
+            broken = broken_rows(A, dz, lo, hi, rows)
             if broken.size == 0:
                 lam = np.zeros(n + A.shape[0])
                 lam[:n] = info["lam"][:n]
@@ -244,9 +239,7 @@ def _elastic_qp_solve(H, grad, A, lo, hi, dlo, dhi):
     if soft.size == 0 or soft.size > MAX_ELASTIC_ROWS:
         return None, None, 0.0, False
     k = soft.size
-    reach = SCREEN_STEP * np.abs(A).sum(axis=1)
-    screened = np.flatnonzero((lo > -reach) | (hi < reach))
-    hard = np.setdiff1d(screened, soft, assume_unique=True)
+    hard = np.setdiff1d(screened_rows(A, lo, hi), soft, assume_unique=True)
     He = np.zeros((n + k, n + k))
     He[:n, :n] = H
     He[np.arange(n, n + k), np.arange(n, n + k)] = GN_REGULARISATION
@@ -262,9 +255,7 @@ def _elastic_qp_solve(H, grad, A, lo, hi, dlo, dhi):
         if flag not in DAQP_OPTIMAL or not np.all(np.isfinite(x)):
             return None, None, 0.0, False
         dz, e = x[:n], x[n:]
-        lin = A @ dz
-        broken = np.flatnonzero((lin < lo - FEAS_TOL) | (lin > hi + FEAS_TOL))
-        broken = np.setdiff1d(np.setdiff1d(broken, soft, assume_unique=True), hard, assume_unique=True)
+        broken = np.setdiff1d(broken_rows(A, dz, lo, hi, hard), soft, assume_unique=True)
         if broken.size == 0:
             lam = np.zeros(n + A.shape[0])
             lam[:n] = info["lam"][:n]
@@ -273,6 +264,19 @@ def _elastic_qp_solve(H, grad, A, lo, hi, dlo, dhi):
             return dz, lam, float(np.sum(e)), True
         hard = np.union1d(hard, broken)
     return None, None, 0.0, False
+
+
+def screened_rows(A: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
+    """Rows whose linearised bound a step of at most ``SCREEN_STEP`` in every input can reach."""
+    reach = SCREEN_STEP * np.abs(A).sum(axis=1)
+    return np.flatnonzero((lo > -reach) | (hi < reach))
+
+
+def broken_rows(A: np.ndarray, dz: np.ndarray, lo: np.ndarray, hi: np.ndarray, held: np.ndarray) -> np.ndarray:
+    """Rows outside ``held`` (the QP's) whose linearisation the step ``dz`` breaks."""
+    lin = A @ dz
+    broken = np.flatnonzero((lin < lo - FEAS_TOL) | (lin > hi + FEAS_TOL))
+    return np.setdiff1d(broken, held, assume_unique=True)
 
 
 def violation(g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> float:
