@@ -1,5 +1,5 @@
-# The hard rungs of the failure ladder on the Gauss-Newton SQP (planning/sqp.py: single shooting, daqp QPs
-# on screened rows) instead of IPOPT; the relaxed rung stays IPOPT's. docs/design.md, "Solvers".
+# Every NLP rung of the failure ladder on the Gauss-Newton SQP (planning/sqp.py: single shooting, daqp QPs on
+# screened rows; the relaxed rung's soft rows as an exact L1 penalty) instead of IPOPT. docs/design.md, "Solvers".
 #   tendency evaluate --agent tendency --scenario dense-highway --variant paper --config configs/solver_sqp.yaml ...
 #   python benchmarks/planner_latency.py --solver sqp
 planner:

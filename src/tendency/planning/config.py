@@ -69,8 +69,8 @@ class PlannerConfig:
     lane_goal: str = "reach"
     weights: CostWeights = field(default_factory=CostWeights)
     transcription: str = "multiple"  # "multiple" shooting (states are variables) or "single" (inputs only)
-    # solver of the hard problem (rungs 0 and 1): "ipopt", or "sqp" = Gauss-Newton SQP with daqp QPs
-    # (planning/sqp.py; single shooting, whatever ``transcription`` says); the relaxed rung is always IPOPT
+    # solver of the NLP rungs: "ipopt", or "sqp" = Gauss-Newton SQP with daqp QPs (planning/sqp.py; single
+    # shooting, whatever ``transcription`` says; the relaxed rung's soft rows as an exact L1 penalty)
     solver: str = "ipopt"
     hot_start: bool = True  # warm start from the shifted plan / interaction model with dual warm start
     # "jit": IPOPT evaluates the problem's functions from generated C, compiled once and cached

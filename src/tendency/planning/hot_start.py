@@ -39,9 +39,9 @@ def hot_starts(cfg: PlannerConfig, L: Layout, step: StepData, lane_rollout: Lane
     # limit to what the increment constraint admits, so the guess is close to feasible
     dv = cfg.accel_rate * cfg.dt
     v_lim = np.empty(L.N)
-    prev = v0
-    for k in range(L.N):
-        prev = float(np.clip(v_plan[k], prev - dv, prev + dv))
+    prev = float(v0)
+    for k, v in enumerate(v_plan.tolist()):
+        prev = min(max(v, prev - dv), prev + dv)  # np.clip's value, without a ufunc call per step
         v_lim[k] = max(prev, 0.0)
     # steer toward the lane centre with a smooth lateral profile, then roll the model to stay consistent;
     # a second profile moves only in the horizon's second half (first pass or drop behind, then merge)

@@ -1,6 +1,8 @@
 """Kinematic bicycle model (paper Eq. 16-17): state [s, d, heading], input [v, delta_f], Euler at dt."""
 from __future__ import annotations
 
+import math
+
 import casadi as ca
 import numpy as np
 
@@ -17,13 +19,15 @@ def bicycle_step_casadi(state: ca.SX, control: ca.SX, dt: float, wheelbase: floa
 
 def bicycle_rollout(state: np.ndarray, controls: np.ndarray, dt: float, wheelbase: float) -> np.ndarray:
     """Roll the model out over ``controls`` (n, 2); returns states (n + 1, 3)."""
-    out = np.empty((len(controls) + 1, 3))
-    out[0] = state[:3]
-    for k, (v, steer) in enumerate(controls):
-        s, d, heading = out[k]
-        out[k + 1] = (
-            s + dt * v * np.cos(heading),
-            d + dt * v * np.sin(heading),
-            heading + dt * v * np.tan(steer) / wheelbase,
-        )
-    return out
+    # Python floats in the loop (numpy scalars cost several times more per operation); math.cos / math.sin give
+    # numpy's values bit for bit, tan does not, so it comes from numpy (one vectorised call)
+    controls = np.asarray(controls, dtype=float)
+    speeds = controls[:, 0].tolist()
+    tan_steer = np.tan(controls[:, 1]).tolist()
+    s, d, heading = (float(x) for x in state[:3])
+    rows = [(s, d, heading)]
+    for v, tan_k in zip(speeds, tan_steer):
+        s, d, heading = (s + dt * v * math.cos(heading), d + dt * v * math.sin(heading),
+                         heading + dt * v * tan_k / wheelbase)
+        rows.append((s, d, heading))
+    return np.array(rows)

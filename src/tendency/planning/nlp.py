@@ -16,7 +16,8 @@ Problem (multiple shooting, s measured from the ego so numbers stay small):
 
 Inputs after ``N_c`` are held. The tendency only changes the weights ``w_j`` (parameters), so one
 built problem serves every tendency and the MPC baseline alike. The relaxed variant (failure-ladder rung 2)
-softens the following rows with an L1-penalised slack and the circle rows with a 10x heavier one.
+softens the following rows with an L1-penalised slack and the circle rows with a 10x heavier one (IPOPT: slack
+variables; the SQP: the same L1 penalty on the rows' violation, planning/sqp.py).
 
 ``planner.codegen: jit`` evaluates the problem's functions from generated, compiled C
 (:mod:`tendency.planning.codegen`) instead of CasADi's virtual machine.
@@ -33,7 +34,7 @@ from tendency.planning.codegen import compiled_functions, compiled_solver
 from tendency.planning.config import PlannerConfig
 from tendency.planning.layout import Layout
 from tendency.planning.model import bicycle_step_casadi
-from tendency.planning.sqp import GaussNewtonSqp, sqp_functions
+from tendency.planning.sqp import GaussNewtonSqp, SoftRows, sqp_functions
 
 SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
@@ -90,16 +91,17 @@ def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int,
         for k in range(N):
             cols.append(bicycle_step_casadi(cols[-1], U[:, min(k, Nc - 1)], cfg.dt, geo.wheelbase))
         X = ca.horzcat(*cols)
-        if cfg.solver == "sqp" and not relaxed:
+        if cfg.solver == "sqp":
             # the SQP condenses: rows and residuals are built on free state symbols, their Jacobians taken with
             # respect to states and inputs separately and chained with the roll-out's sensitivity (planning/sqp.py)
             X_of_z, X = X, ca.SX.sym("X", 3, N + 1)
     else:
         X = ca.reshape(z[: 3 * (N + 1)], 3, N + 1)  # column k = state k
         U = ca.reshape(z[3 * (N + 1):], 2, Nc)
-    # relaxed problem: slack on the following rows (N + 1) and on each (vehicle, step) collision block (K * N)
+    # relaxed problem: slack on the following rows (N + 1) and on each (vehicle, step) collision block (K * N).
+    # IPOPT gets them as variables; the SQP as an L1 penalty on the rows' violation (planning/sqp.py, SoftRows)
     n_slack = (N + 1 + K * N) if relaxed else 0
-    slack = ca.SX.sym("slack", n_slack) if relaxed else None
+    slack = ca.SX.sym("slack", n_slack) if relaxed and cfg.solver != "sqp" else None
     obst = ca.reshape(P["obst"], 3, K * N)  # column (p * N + i) = obstacle p at step i + 1
     targets = ca.reshape(P["targets"], 3, m)
     u_prev = P["u_prev"]
@@ -108,12 +110,18 @@ def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int,
         return U[:, min(k, Nc - 1)]
 
     g, lbg, ubg = [], [], []
+    row_slack: list[int] = []  # per row: the relaxed problem's slack index that softens it, -1 for a hard row
 
-    def add(expr, lo, hi):
+    def add(expr, lo, hi, soft: int | None = None):
+        """Rows ``lo <= expr <= hi``; ``soft``: the relaxed problem's slack index that softens them (one finite
+        bound: a lower-bounded row gets ``+ slack``, an upper-bounded one ``- slack``)."""
+        if soft is not None and slack is not None:
+            expr = expr + slack[soft] if hi == ca.inf else expr - slack[soft]
         g.append(expr)
         n = expr.shape[0]
         lbg.extend([lo] * n if np.isscalar(lo) else list(lo))
         ubg.extend([hi] * n if np.isscalar(hi) else list(hi))
+        row_slack.extend([soft if relaxed and soft is not None else -1] * n)
 
     if L.single:  # states are expressions: their heading bound becomes a constraint
         add(X[2, 1:].T, -cfg.max_heading, cfg.max_heading)
@@ -149,9 +157,7 @@ def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int,
             obs_c = [(o[0] + sgn * off_q * ca.cos(o[2]), o[1] + sgn * off_q * ca.sin(o[2])) for sgn in (1, -1)]
             pairs = ca.vertcat(*[scale_q * ((along_q * (es - os_)) ** 2 + (ed - od) ** 2)
                                  for es, ed in ego_c for os_, od in obs_c])
-            if relaxed:
-                pairs = pairs + slack[N + 1 + q * N + i - 1]
-            add(pairs, r_min2, ca.inf)
+            add(pairs, r_min2, ca.inf, soft=N + 1 + q * N + i - 1)
             centre2 = (s - o[0]) ** 2 + (d - o[1]) ** 2
             cost_obstacle += (1.0 / (centre2 + 1.0)) ** 2
             residuals.append(np.sqrt(w.obstacle) / (centre2 + 1.0))
@@ -164,11 +170,11 @@ def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int,
     def add_following(lead_s: ca.SX, stop_limit: ca.SX) -> None:
         for i in range(1, N + 1):
             expr = X[0, i] - (lead_s[i - 1] - follow_gap)
-            add(expr - slack[i - 1] if relaxed else expr, -ca.inf, 0.0)
+            add(expr, -ca.inf, 0.0, soft=i - 1)
         # the stopping point is rebuilt per leader on purpose: one shared subexpression changes the order in
         # which CasADi evaluates the derivatives, hence IPOPT's iterates and the plans
         expr = X[0, N] + v_N**2 / (2 * cfg.accel_rate) - stop_limit
-        add(expr - slack[N] if relaxed else expr, -ca.inf, 0.0)
+        add(expr, -ca.inf, 0.0, soft=N)
 
     # the leader of the ego's lane
     add_following(P["lead_s"], P["lead_s"][N - 1] + P["lead_v"] ** 2 / (2 * cfg.lead_brake_decel) - follow_gap)
@@ -179,7 +185,7 @@ def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int,
             v_i = U[0, min(i - 1, Nc - 1)]
             expr = (X[0, i] + v_i**2 / (2 * cfg.emergency_decel)
                     - (P["lead_s"][i - 1] + P["lead_v"] ** 2 / (2 * cfg.lead_brake_decel) - follow_gap))
-            add(expr - slack[i - 1] if relaxed else expr, -ca.inf, 0.0)
+            add(expr, -ca.inf, 0.0, soft=i - 1)
     # A lane change keeps the following distance behind the target lane's leader at every step (once the ego
     # is in that lane these are its own following rows: entering closer than d_s leaves the next step
     # infeasible) and must end where it can stop behind it. Parked far ahead when the objective aims at the
@@ -222,11 +228,14 @@ def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int,
     lbx[v_idx + 1], ubx[v_idx + 1] = -cfg.max_steer, cfg.max_steer
 
     x_all = z
+    slack_weights = np.concatenate([np.full(N + 1, w.follow_slack), np.full(K * N, w.collision_slack)])
     if relaxed:
         # resolve the conflict in lane (yield), as a driver would: swerving does not shorten the gap
         J = J + w.relaxed_lane_keeping * ca.sumsqr((X[1, 1:] - P["lane_d"]) / 0.7) / N
-        J = J + w.follow_slack * ca.sum1(slack[: N + 1]) + w.collision_slack * ca.sum1(slack[N + 1:])
-        x_all = ca.vertcat(z, slack)
+        residuals.append(np.sqrt(w.relaxed_lane_keeping / N) * (X[1, 1:].T - P["lane_d"]) / 0.7)
+        if slack is not None:
+            J = J + w.follow_slack * ca.sum1(slack[: N + 1]) + w.collision_slack * ca.sum1(slack[N + 1:])
+            x_all = ca.vertcat(z, slack)
         lbx = np.concatenate([lbx, np.zeros(n_slack)])
         ubx = np.concatenate([ubx, np.full(n_slack, np.inf)])
     gg = ca.vertcat(*g)
@@ -244,14 +253,16 @@ def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int,
         opts["ipopt.max_cpu_time" if cfg.step_budget_clock == "cpu" else "ipopt.max_wall_time"] = max_time_ms / 1e3
     name = "tendency_nmpc" + ("_relaxed" if relaxed else "")
     lbg, ubg = np.array(lbg), np.array(ubg)
-    if cfg.solver == "sqp" and not relaxed:
+    if cfg.solver == "sqp":
         functions = sqp_functions(z, p, ca.vec(X), ca.vec(X_of_z), ca.vertcat(*residuals), gg, name + "_sqp")
         compiled = False
         if cfg.codegen == "jit":
             functions, compiled = compiled_functions(functions, name + "_sqp")
-        solver = GaussNewtonSqp(*functions, max_iter=max_iter, max_time_ms=max_time_ms, clock=cfg.step_budget_clock)
-        return Problem(solver=solver, merit=solver.merit, lbg=lbg, ubg=ubg, lbx=lbx, ubx=ubx, relaxed=False, n_slack=0,
-                       compiled=compiled, layout=L, kind="sqp")
+        soft = SoftRows(np.array(row_slack), lbg, ubg, slack_weights) if relaxed else None
+        solver = GaussNewtonSqp(*functions, max_iter=max_iter, max_time_ms=max_time_ms, clock=cfg.step_budget_clock,
+                                soft=soft)
+        return Problem(solver=solver, merit=solver.merit, lbg=lbg, ubg=ubg, lbx=lbx, ubx=ubx, relaxed=relaxed,
+                       n_slack=n_slack, compiled=compiled, layout=L, kind="sqp")
     merit = ca.Function("merit", [x_all, p], [J, gg])
     solver = ca.nlpsol(name, "ipopt", {"x": x_all, "p": p, "f": J, "g": gg}, opts)
     compiled = False

@@ -63,9 +63,9 @@ class TendencyPlanner:
                                       max_time_ms=shares[Rung.NOMINAL])
         self._retry = build_problem(cfg, self.layout, relaxed=False, max_iter=cfg.max_iter_retry,
                                     max_time_ms=shares[Rung.RETRY])
-        # the relaxed rung is IPOPT's, on multiple shooting unless single shooting is asked for: with the SQP
-        # (single shooting) its guesses and solution change layout (IPOPT's single shooting is slow here)
-        relaxed_layout = Layout(cfg, n_lanes, single=cfg.transcription == "single")
+        # the relaxed rung uses the same solver: the SQP's (its soft rows an exact L1 penalty, planning/sqp.py) or
+        # IPOPT's with slack variables, on the layout the transcription asks for
+        relaxed_layout = self.layout
         self._relaxed = build_problem(cfg, relaxed_layout, relaxed=True, max_iter=cfg.max_iter_relaxed,
                                       max_time_ms=shares[Rung.RELAXED])
         self.reset()

@@ -45,13 +45,17 @@ DAQP_INF = 1e30  # daqp's infinite bound
 ELASTIC_PENALTY = 1e3  # [cost per row unit] of the elastic QP's row violations (GaussNewtonSqp.__call__)
 MAX_ELASTIC_QPS = 3  # elastic QPs per solve; one more needed: the rung fails (each is a larger QP)
 MAX_ELASTIC_ROWS = 120  # more rows violated at the linearisation point: the rung fails (the next one answers)
+MAX_SOFT_ROUNDS = 10  # relaxed problem: QP re-solves with broken rows or more slack blocks (SoftRows.qp)
 
 
 class GaussNewtonSqp:
     """Callable like an IPOPT ``nlpsol``; see the module docstring."""
 
     def __init__(self, rollout: ca.Function, rollout_sensitivity: ca.Function, evaluate: ca.Function,
-                 merit: ca.Function, *, max_iter: int, max_time_ms: float | None = None, clock: str = "wall"):
+                 merit: ca.Function, *, max_iter: int, max_time_ms: float | None = None, clock: str = "wall",
+                 soft: SoftRows | None = None):
+        self._n = rollout.nnz_in(0)  # inputs; a relaxed problem's x0 / lbx / ubx also carry its slack after them
+        self.soft = soft  # the relaxed problem's L1-penalised rows (None: every row is hard)
         self._rollout = Buffered(rollout)  # (z, p) -> X
         self._rollout_sensitivity = Buffered(rollout_sensitivity)  # (z, p) -> (X, dX/dz)
         self._evaluate = Buffered(evaluate)  # (X, z, p) -> (r, dr/dX, dr/dz, g, dg/dX, dg/dz), sparse Jacobians
@@ -66,17 +70,20 @@ class GaussNewtonSqp:
 
     def merit(self, z: np.ndarray, p: np.ndarray) -> tuple[float, np.ndarray]:
         """``(cost, rows)`` at ``z`` (ranks hot starts without a CasADi call through DM)."""
-        r, g = self._merit_eval(np.asarray(z, dtype=float), np.asarray(p, dtype=float))
+        r, g = self._merit_eval(np.asarray(z, dtype=float).ravel()[: self._n], np.asarray(p, dtype=float))
         return float(r @ r), g
 
     def __call__(self, *, x0, p, lbx, ubx, lbg, ubg, lam_g0=None, lam_x0=None) -> dict:
-        z = np.array(x0, dtype=float).ravel()
+        n, soft = self._n, self.soft
+        z = np.array(x0, dtype=float).ravel()[:n]
         p = np.asarray(p, dtype=float).ravel()
-        lbx, ubx = np.asarray(lbx, dtype=float), np.asarray(ubx, dtype=float)
+        lbx, ubx = np.asarray(lbx, dtype=float)[:n], np.asarray(ubx, dtype=float)[:n]
         lbg, ubg = np.asarray(lbg, dtype=float), np.asarray(ubg, dtype=float)
+        # the hard rows' bounds: a relaxed problem's soft rows count in its penalty, not in the violation
+        lbh, ubh = (lbg, ubg) if soft is None else soft.hard_bounds(lbg, ubg)
+        penalty = (lambda g: 0.0) if soft is None else (lambda g: soft.penalty(g, lbg, ubg))
         z = np.clip(z, lbx, ubx)
         t0 = self._clock() if self.max_time_ms is not None else 0.0
-        n = z.size
         mu = 10.0
         lam = np.zeros(n + lbg.size)
         status, it = "Maximum_Iterations_Exceeded", 0
@@ -90,9 +97,13 @@ class GaussNewtonSqp:
             H = 2.0 * (Jr.T @ Jr)
             H[np.diag_indices(n)] += GN_REGULARISATION
             grad = 2.0 * (Jr.T @ r)
-            dz, lam_qp, ok = self._qp(H, grad, Jg, lbg - g, ubg - g, lbx - z, ubx - z)
+            penalty_qp = 0.0  # the soft rows' linearised penalty after the step (relaxed problem)
+            if soft is None:
+                dz, lam_qp, ok = self._qp(H, grad, Jg, lbg - g, ubg - g, lbx - z, ubx - z)
+            else:
+                dz, lam_qp, penalty_qp, ok = soft.qp(H, grad, Jg, lbg - g, ubg - g, lbx - z, ubx - z)
             elastic = 0.0  # the linearised violation the step leaves (elastic QP only)
-            if not ok and elastic_left > 0:
+            if not ok and elastic_left > 0 and soft is None:
                 elastic_left -= 1
                 # the linearised rows contradict each other here (a guess through a car): the elastic QP takes
                 # the step that best reduces their violation, and the iterations go on from there
@@ -102,21 +113,22 @@ class GaussNewtonSqp:
                 status = "Infeasible_QP"
                 break
             lam = lam_qp
-            viol0 = violation(g, lbg, ubg)
-            if float(np.max(np.abs(dz), initial=0.0)) < STEP_TOL and violation_max(g, lbg, ubg) <= FEAS_TOL:
+            viol0 = violation(g, lbh, ubh)
+            if float(np.max(np.abs(dz), initial=0.0)) < STEP_TOL and violation_max(g, lbh, ubh) <= FEAS_TOL:
                 # the QP's step is nil at a feasible point: a KKT point already (a line search along it would
                 # only compare rounding errors)
                 status = "Solve_Succeeded"
                 break
             mu = max(mu, 2.0 * float(np.max(np.abs(lam_qp), initial=0.0)))
-            f0 = float(r @ r)
+            f0 = float(r @ r) + penalty(g)
             phi0 = f0 + mu * viol0
-            slope = float(grad @ dz) - mu * (viol0 - elastic)  # predicted change of the merit along dz
+            # predicted change of the merit along dz
+            slope = float(grad @ dz) + (penalty_qp - penalty(g) if soft is not None else 0.0) - mu * (viol0 - elastic)
             alpha, accepted = 1.0, False
             while alpha >= MIN_STEP:
                 z_try = z + alpha * dz
                 r_t, g_t = self._merit_eval(z_try, p)
-                phi = float(r_t @ r_t) + mu * violation(g_t, lbg, ubg)
+                phi = float(r_t @ r_t) + penalty(g_t) + mu * violation(g_t, lbh, ubh)
                 if np.isfinite(phi) and phi <= phi0 + ARMIJO * alpha * min(slope, 0.0):
                     accepted = True
                     break
@@ -127,14 +139,20 @@ class GaussNewtonSqp:
             z, r, g = z_try, r_t, g_t
             small_step = float(np.max(np.abs(alpha * dz), initial=0.0)) < STEP_TOL
             stalled = abs(phi0 - phi) <= COST_TOL * max(1.0, abs(phi0))
-            if (small_step or stalled) and violation_max(g, lbg, ubg) <= FEAS_TOL:
+            if (small_step or stalled) and violation_max(g, lbh, ubh) <= FEAS_TOL:
                 status = "Solve_Succeeded"
                 break
             if it < self.max_iter:  # derivatives only where another iteration follows
                 r, Jr, g, Jg = self._eval(z, p)
         self._stats = {"return_status": status, "iter_count": it, "success": status == "Solve_Succeeded"}
         # multipliers in CasADi's sign convention (positive at an upper bound): daqp's are the same
-        return {"x": z, "f": float(r @ r), "g": g, "lam_g": lam[n:], "lam_x": lam[:n]}
+        if soft is None:
+            return {"x": z, "f": float(r @ r), "g": g, "lam_g": lam[n:], "lam_x": lam[:n]}
+        # a relaxed problem answers like IPOPT's: its slack (each block's largest violation) after the inputs,
+        # the rows with that slack applied, the cost with the slack's penalty
+        slack = soft.slack(g, lbg, ubg)
+        return {"x": np.concatenate([z, slack]), "f": float(r @ r) + float(soft.weights @ slack),
+                "g": soft.soften(g, slack), "lam_g": lam[n:], "lam_x": np.concatenate([lam[:n], np.zeros(slack.size)])}
 
     # ------------------------------------------------------------------ pieces
     def _eval(self, z, p):
@@ -227,6 +245,110 @@ class Sparse:
         out = np.zeros(self.shape)
         out[self.rows, self.cols] = self.data
         return out
+
+
+class SoftRows:
+    """The relaxed problem's softened rows (failure-ladder rung 2) as an exact L1 penalty.
+
+    IPOPT's relaxed problem gives each block of rows (one per step for the following rows, one per (vehicle, step)
+    for the circle rows) a slack variable ``t_b >= 0`` that every row of the block may use, at a cost
+    ``w_b t_b``. At its optimum ``t_b`` is the block's largest violation, so the same problem on the inputs alone
+    is ``min J(z) + sum_b w_b max(0, max_{i in b} violation_i(z))`` s.t. the hard rows — an exact penalty, which
+    the SQP solves with the slack of the blocks its QP holds as QP variables (Sl1QP):
+
+        min  1/2 dz'H dz + grad'dz + sum_b w_b t_b
+        s.t. lo_i <= A_i dz + sign_i t_b(i) <= hi_i  (soft rows),  hard rows as before,  t >= 0
+
+    Each soft row has one finite bound: lower-bounded (circle) rows take ``+ t``, upper-bounded (following) ``- t``.
+    """
+
+    def __init__(self, slack_of_row: np.ndarray, lbg: np.ndarray, ubg: np.ndarray, weights: np.ndarray):
+        self.slack_of_row = np.asarray(slack_of_row, dtype=np.intp)  # per row: its slack block, -1 for a hard row
+        self.rows = np.flatnonzero(self.slack_of_row >= 0)
+        self.block = self.slack_of_row[self.rows]
+        lower = np.isfinite(lbg[self.rows])
+        if np.any(lower == np.isfinite(ubg[self.rows])):
+            raise ValueError("a soft row needs exactly one finite bound")
+        self.sign_of_row = np.zeros(self.slack_of_row.size)
+        self.sign_of_row[self.rows] = np.where(lower, 1.0, -1.0)
+        self.is_soft = self.slack_of_row >= 0
+        self.weights = np.asarray(weights, dtype=float)
+
+    def hard_bounds(self, lbg: np.ndarray, ubg: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The bounds with every soft row unbounded (what the hard violation reads)."""
+        lbh, ubh = lbg.copy(), ubg.copy()
+        lbh[self.rows], ubh[self.rows] = -np.inf, np.inf
+        return lbh, ubh
+
+    def slack(self, g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> np.ndarray:
+        """Each block's largest row violation (the slack IPOPT's relaxed problem would take)."""
+        rows = self.rows
+        need = np.maximum(np.maximum(lbg[rows] - g[rows], g[rows] - ubg[rows]), 0.0)
+        out = np.zeros(self.weights.size)
+        np.maximum.at(out, self.block, need)
+        return out
+
+    def penalty(self, g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> float:
+        return float(self.weights @ self.slack(g, lbg, ubg))
+
+    def soften(self, g: np.ndarray, slack: np.ndarray) -> np.ndarray:
+        """The rows as the relaxed problem writes them: each soft row with its block's slack applied."""
+        out = g.copy()
+        out[self.rows] += self.sign_of_row[self.rows] * slack[self.block]
+        return out
+
+    def qp(self, H, grad, A, lo, hi, dlo, dhi):
+        """The Sl1QP (class docstring) on screened rows. Only the blocks the linearisation point violates start
+        with a slack variable (a third of the screened blocks in a typical relaxed solve, and daqp's work grows
+        with the square of the variables); a block without one is held at zero slack, which is the Sl1QP's
+        solution as long as its rows' multipliers sum to no more than its weight. The QP is re-solved with every
+        row the solution breaks and a slack for every block whose multipliers say so, until neither is left.
+        Returns ``(dz, multipliers (bounds, every hard row), sum_b w_b t_b, solved)``."""
+        n = grad.size
+        held = screened_rows(A, lo, hi)  # a violated soft row is always held (its bound is within reach)
+        violated = (lo[self.rows] > 0.0) | (hi[self.rows] < 0.0)
+        slack_blocks = np.unique(self.block[violated])
+        for _ in range(MAX_SOFT_ROUNDS):
+            held_hard, held_soft = held[~self.is_soft[held]], held[self.is_soft[held]]
+            row_block = self.slack_of_row[held_soft]
+            with_slack = np.isin(row_block, slack_blocks, assume_unique=False)
+            k, mh, ms = slack_blocks.size, held_hard.size, held_soft.size
+            He = np.zeros((n + k, n + k))
+            He[:n, :n] = H
+            He[np.arange(n, n + k), np.arange(n, n + k)] = GN_REGULARISATION
+            fe = np.concatenate([grad, self.weights[slack_blocks]])
+            Aq = np.zeros((mh + ms, n + k))
+            Aq[:mh, :n] = A[held_hard]
+            Aq[mh:, :n] = A[held_soft]
+            slack_rows = np.flatnonzero(with_slack)
+            Aq[mh + slack_rows, n + np.searchsorted(slack_blocks, row_block[slack_rows])] = \
+                self.sign_of_row[held_soft[slack_rows]]
+            bu = np.concatenate([dhi, np.full(k, DAQP_INF), hi[held_hard], hi[held_soft]])
+            bl = np.concatenate([dlo, np.zeros(k), lo[held_hard], lo[held_soft]])
+            x, _, flag, info = daqp.solve(He, fe, Aq, np.minimum(bu, DAQP_INF), np.maximum(bl, -DAQP_INF),
+                                          np.zeros(bu.size, dtype=np.int32))
+            if flag not in DAQP_OPTIMAL or not np.all(np.isfinite(x)):
+                return None, None, 0.0, False
+            dz, t = x[:n], np.zeros(self.weights.size)
+            t[slack_blocks] = x[n:]
+            # every row's linearisation after the step, the soft ones with their block's slack
+            lin = A @ dz
+            lin[self.rows] += self.sign_of_row[self.rows] * t[self.block]
+            broken = np.flatnonzero((lin < lo - FEAS_TOL) | (lin > hi + FEAS_TOL))
+            broken = np.setdiff1d(broken, held, assume_unique=True)
+            # blocks held at zero slack whose rows' multipliers outweigh the slack's price
+            lam_rows = np.abs(info["lam"][n + k + mh:])
+            price = np.zeros(self.weights.size)
+            np.add.at(price, row_block[~with_slack], lam_rows[~with_slack])
+            dear = np.flatnonzero(price > self.weights * (1.0 + 1e-9))
+            if broken.size == 0 and dear.size == 0:
+                lam = np.zeros(n + A.shape[0])
+                lam[:n] = info["lam"][:n]
+                lam[n + held_hard] = info["lam"][n + k: n + k + mh]
+                return dz, lam, float(self.weights @ t), True
+            held = np.union1d(held, broken)
+            slack_blocks = np.union1d(slack_blocks, dear)
+        return None, None, 0.0, False
 
 
 def _elastic_qp_solve(H, grad, A, lo, hi, dlo, dhi):
