@@ -163,3 +163,100 @@ def test_sqp__from_a_guess_through_the_leader_reaches_the_same_plan(sqp_planner)
     assert attempt.ok, attempt.status
     _, controls = sqp_planner.layout.unpack(attempt.z, step.x0)
     np.testing.assert_allclose(controls, good.controls[: sqp_planner.layout.Nc], atol=2e-3)
+
+
+# ---------------------------------------------------------------- the relaxed rung (soft rows as an L1 penalty)
+def closing_on_a_slower_car():
+    """Closing at 12 m/s on a car 14 m ahead at 6 m/s, a car alongside on the left: the following rows cannot
+    hold (the pre-check sends the step to the relaxed rung), the circles can."""
+    return make_scene([100.0, 3.5, 0.0, 12.0], [[114.0, 3.5, 0, 6.0], [100.0, 7.0, 0, 12.0]])
+
+
+def relaxed_step(planner, scene):
+    from tendency.planning.hot_start import hot_starts
+
+    planner.reset()
+    impact = planner.select(scene)
+    lt = planner.lane_targets(scene, impact)
+    step = planner.step_data(scene, Objective(lt.target, tendency_lane_weights(0.0, 3)), impact)
+    return step, hot_starts(planner.config, planner.layout, step, lt, None)
+
+
+def test_sqp_relaxed__soft_qp_with_slack_on_demand_has_the_full_sl1qps_solution():
+    """Slack only for the violated blocks, more where the multipliers ask: the step and penalty of the Sl1QP
+    that gives every block a slack variable."""
+    import daqp
+
+    rng = np.random.default_rng(4)
+    n, rows, blocks = 5, 36, 9
+    M = rng.normal(size=(n, n))
+    H, grad = M @ M.T + np.eye(n), rng.normal(size=n)
+    A = rng.normal(size=(rows, n))
+    slack_of_row = np.r_[np.repeat(np.arange(blocks), 3), np.full(rows - 3 * blocks, -1)]
+    lower = rng.random(rows) < 0.5
+    lbg = np.where(lower, 0.0, -np.inf)
+    ubg = np.where(lower, np.inf, 0.0)
+    lbg[slack_of_row < 0], ubg[slack_of_row < 0] = -5.0, 5.0  # hard rows, satisfied at dz = 0
+    weights = rng.uniform(0.5, 3.0, size=blocks)
+    soft = sqp.SoftRows(slack_of_row, lbg, ubg, weights)
+    g = rng.normal(scale=1.0, size=rows)  # the rows' values at the linearisation point: some soft ones violated
+    g[slack_of_row < 0] = 0.0
+    bounds = np.full(n, 3.0)
+    dz, _, penalty, ok = soft.qp(H, grad, A, lbg - g, ubg - g, -bounds, bounds)
+    assert ok
+    # reference: every block with its slack, every row in the QP
+    He = np.zeros((n + blocks, n + blocks))
+    He[:n, :n] = H
+    He[np.arange(n, n + blocks), np.arange(n, n + blocks)] = sqp.GN_REGULARISATION
+    Aq = np.hstack([A, np.zeros((rows, blocks))])
+    soft_rows = np.flatnonzero(slack_of_row >= 0)
+    Aq[soft_rows, n + slack_of_row[soft_rows]] = np.where(lower[soft_rows], 1.0, -1.0)
+    bu = np.minimum(np.concatenate([bounds, np.full(blocks, 1e30), ubg - g]), 1e30)
+    bl = np.maximum(np.concatenate([-bounds, np.zeros(blocks), lbg - g]), -1e30)
+    x, _, flag, _ = daqp.solve(He, np.concatenate([grad, weights]), Aq, bu, bl, np.zeros(bu.size, dtype=np.int32))
+    assert flag == 1
+    np.testing.assert_allclose(dz, x[:n], atol=1e-7)
+    assert penalty == pytest.approx(float(weights @ x[n:]), abs=1e-6)
+
+
+def test_sqp_relaxed__answers_ipopts_relaxed_problem_with_its_cost_and_slack():
+    """The SQP's relaxed solution, handed to IPOPT's relaxed problem (states from the roll-out, the SQP's slack):
+    IPOPT's cost function gives the SQP's cost and every softened row holds. From IPOPT's optimum the SQP stays
+    there (IPOPT's optimum is a solution of the SQP's problem)."""
+    ipopt = TendencyPlanner(PlannerConfig(tol=1e-10, max_iter_relaxed=300))
+    sqp_planner = TendencyPlanner(PlannerConfig(solver="sqp"))
+    scene = closing_on_a_slower_car()
+    step, guesses = relaxed_step(sqp_planner, scene)
+    assert not step.following_reachable(sqp_planner.config)
+    relaxed, L = sqp_planner._relaxed, sqp_planner.layout
+    assert relaxed.kind == "sqp" and relaxed.relaxed
+    attempt = solve(relaxed, L, guesses[0], step.p)
+    assert attempt.ok and attempt.iterations <= sqp_planner.config.max_iter_relaxed, attempt.status
+    ip_relaxed = ipopt._relaxed
+    x_all = np.concatenate([L.convert(attempt.z, step.x0, ip_relaxed.layout), attempt.z[L.nx:]])
+    cost, g = (np.asarray(v).ravel() for v in ip_relaxed.merit(x_all, step.p))
+    assert float(cost[0]) == pytest.approx(attempt.cost, rel=1e-9)
+    assert np.all(g >= ip_relaxed.lbg - 1e-6) and np.all(g <= ip_relaxed.ubg + 1e-6)
+    # IPOPT's own optimum (it also steers to shorten the gap, which the Gauss-Newton model cannot see from
+    # straight ahead: its plan is the better local solution) is a fixed point of the SQP
+    ip_step, ip_guesses = relaxed_step(ipopt, scene)
+    best = solve(ip_relaxed, ip_relaxed.layout, ip_guesses[0], ip_step.p)
+    assert best.ok and best.cost <= attempt.cost
+    again = solve(relaxed, L, ip_relaxed.layout.convert(best.z, step.x0, L), step.p)
+    assert again.ok and again.iterations <= 2
+    assert again.cost == pytest.approx(best.cost, rel=1e-6)
+
+
+def test_sqp_relaxed__worst_case_path_answers_within_its_iteration_budget(sqp_planner):
+    """Every NLP rung infeasible (closing at 12 m/s on a stopped car 1.5 m ahead, cars alongside): the relaxed
+    SQP answers within its cap, its plan fails the exact-box check, the emergency plan brakes."""
+    from tendency.perception.scene import LaneMap, Scene
+
+    traffic = np.array([[6.5, 3.5, 0, 0.0], [0.0, 0.0, 0, 12.0], [0.0, 7.0, 0, 12.0]])
+    scene = Scene(time=0.0, ego=np.array([0.0, 3.5, 0.0, 12.0]), traffic=traffic, lane_map=LaneMap(),
+                  traffic_ids=np.arange(3), ego_control=np.array([12.0, 0.0]))
+    sqp_planner.reset()
+    result, _ = plan_for(sqp_planner, scene, 0.0)
+    assert result.rung == Rung.EMERGENCY and np.all(np.isfinite(result.control)) and result.control[0] < 12.0
+    assert result.iterations <= sqp_planner.config.max_iter_relaxed
+    assert any(f.startswith("relaxed:") and "box clearance" in f for f in result.failures), result.failures

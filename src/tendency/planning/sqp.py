@@ -88,6 +88,7 @@ class GaussNewtonSqp:
         lam = np.zeros(n + lbg.size)
         status, it = "Maximum_Iterations_Exceeded", 0
         elastic_left = MAX_ELASTIC_QPS
+        active = ActiveSet(n, lbg.size, 0 if soft is None else soft.weights.size)
         r, Jr, g, Jg = self._eval(z, p)
         for it in range(1, self.max_iter + 1):
             if self.max_time_ms is not None and (self._clock() - t0) * 1e3 > self.max_time_ms:
@@ -99,9 +100,9 @@ class GaussNewtonSqp:
             grad = 2.0 * (Jr.T @ r)
             penalty_qp = 0.0  # the soft rows' linearised penalty after the step (relaxed problem)
             if soft is None:
-                dz, lam_qp, ok = self._qp(H, grad, Jg, lbg - g, ubg - g, lbx - z, ubx - z)
+                dz, lam_qp, ok = self._qp(H, grad, Jg, lbg - g, ubg - g, lbx - z, ubx - z, active)
             else:
-                dz, lam_qp, penalty_qp, ok = soft.qp(H, grad, Jg, lbg - g, ubg - g, lbx - z, ubx - z)
+                dz, lam_qp, penalty_qp, ok = soft.qp(H, grad, Jg, lbg - g, ubg - g, lbx - z, ubx - z, active)
             elastic = 0.0  # the linearised violation the step leaves (elastic QP only)
             if not ok and elastic_left > 0 and soft is None:
                 elastic_left -= 1
@@ -171,17 +172,22 @@ class GaussNewtonSqp:
         return _elastic_qp_solve(H, grad, A, lo, hi, dlo, dhi)
 
     @staticmethod
-    def _qp(H, grad, A, lo, hi, dlo, dhi):
-        """Solve the QP on the screened rows; ``(dz, multipliers (bounds, every row), solved)``."""
+    def _qp(H, grad, A, lo, hi, dlo, dhi, active: ActiveSet | None = None):
+        """Solve the QP on the screened rows (warm-started from ``active``, which is updated);
+        ``(dz, multipliers (bounds, every row), solved)``."""
         n = grad.size
         rows = screened_rows(A, lo, hi)
         for _ in range(MAX_SCREEN_ROUNDS):
-            bu = np.minimum(np.concatenate([dhi, hi[rows]]), DAQP_INF)
-            bl = np.maximum(np.concatenate([dlo, lo[rows]]), -DAQP_INF)
-            dz, _, flag, info = daqp.solve(H, grad, np.ascontiguousarray(A[rows]), bu, bl,
-                                           np.zeros(n + rows.size, dtype=np.int32))
+            sense = None if active is None else np.concatenate([active.bound, active.row[rows]])
+            dz, flag, info = solve_qp(H, grad, np.ascontiguousarray(A[rows]), np.concatenate([dhi, hi[rows]]),
+                                      np.concatenate([dlo, lo[rows]]), sense)
             if flag not in DAQP_OPTIMAL or not np.all(np.isfinite(dz)):
                 return None, None, False
+            if active is not None:
+                flags = ActiveSet.flags(info["lam"])
+                active.bound[:] = flags[:n]
+                active.row[:] = 0
+                active.row[rows] = flags[n:]
             broken = broken_rows(A, dz, lo, hi, rows)
             if broken.size == 0:
                 lam = np.zeros(n + A.shape[0])
@@ -190,6 +196,38 @@ class GaussNewtonSqp:
                 return dz, lam, True
             rows = np.union1d(rows, broken)
         return None, None, False
+
+
+class ActiveSet:
+    """The QPs' last active set, kept across one solve's QPs (screening rounds and SQP iterations) to warm-start
+    daqp: consecutive QPs differ little, and a dual active-set solver started on the last working set needs a
+    few iterations where a cold start needs hundreds. Kept per constraint of the NLP (input bound, row, slack
+    block), so QPs that hold different rows still share it. Entries are daqp sense flags (0: inactive,
+    ``ACTIVE``: at the upper bound, ``ACTIVE | LOWER``: at the lower one)."""
+
+    ACTIVE, LOWER = 1, 2  # daqp's sense bits
+
+    def __init__(self, n: int, m: int, n_slack: int = 0):
+        self.bound = np.zeros(n, dtype=np.int32)
+        self.row = np.zeros(m, dtype=np.int32)
+        self.slack = np.zeros(n_slack, dtype=np.int32)
+
+    @classmethod
+    def flags(cls, lam: np.ndarray) -> np.ndarray:
+        out = np.where(lam != 0.0, cls.ACTIVE, 0).astype(np.int32)
+        out[lam < 0.0] |= cls.LOWER
+        return out
+
+
+def solve_qp(H, f, A, bu, bl, sense: np.ndarray | None):
+    """daqp from the working set ``sense`` (None: cold); a warm start that fails is repeated cold, so a stale
+    working set can cost time but never the answer. Returns daqp's ``(x, flag, info)``."""
+    bu, bl = np.minimum(bu, DAQP_INF), np.maximum(bl, -DAQP_INF)
+    cold = np.zeros(bu.size, dtype=np.int32)
+    x, _, flag, info = daqp.solve(H, f, A, bu, bl, cold if sense is None else sense.copy())
+    if sense is not None and np.any(sense) and (flag not in DAQP_OPTIMAL or not np.all(np.isfinite(x))):
+        x, _, flag, info = daqp.solve(H, f, A, bu, bl, cold)
+    return x, flag, info
 
 
 class Buffered:
@@ -297,7 +335,7 @@ class SoftRows:
         out[self.rows] += self.sign_of_row[self.rows] * slack[self.block]
         return out
 
-    def qp(self, H, grad, A, lo, hi, dlo, dhi):
+    def qp(self, H, grad, A, lo, hi, dlo, dhi, active: ActiveSet | None = None):
         """The Sl1QP (class docstring) on screened rows. Only the blocks the linearisation point violates start
         with a slack variable (a third of the screened blocks in a typical relaxed solve, and daqp's work grows
         with the square of the variables); a block without one is held at zero slack, which is the Sl1QP's
@@ -325,10 +363,19 @@ class SoftRows:
                 self.sign_of_row[held_soft[slack_rows]]
             bu = np.concatenate([dhi, np.full(k, DAQP_INF), hi[held_hard], hi[held_soft]])
             bl = np.concatenate([dlo, np.zeros(k), lo[held_hard], lo[held_soft]])
-            x, _, flag, info = daqp.solve(He, fe, Aq, np.minimum(bu, DAQP_INF), np.maximum(bl, -DAQP_INF),
-                                          np.zeros(bu.size, dtype=np.int32))
+            sense = None if active is None else np.concatenate([active.bound, active.slack[slack_blocks],
+                                                                active.row[held_hard], active.row[held_soft]])
+            x, flag, info = solve_qp(He, fe, Aq, bu, bl, sense)
             if flag not in DAQP_OPTIMAL or not np.all(np.isfinite(x)):
                 return None, None, 0.0, False
+            if active is not None:
+                flags = ActiveSet.flags(info["lam"])
+                active.bound[:] = flags[:n]
+                active.slack[:] = 0
+                active.slack[slack_blocks] = flags[n: n + k]
+                active.row[:] = 0
+                active.row[held_hard] = flags[n + k: n + k + mh]
+                active.row[held_soft] = flags[n + k + mh:]
             dz, t = x[:n], np.zeros(self.weights.size)
             t[slack_blocks] = x[n:]
             # every row's linearisation after the step, the soft ones with their block's slack
