@@ -18,7 +18,8 @@ free state symbols, condensed with the roll-out's sensitivity (see :meth:`GaussN
 
 The solver mimics the call of a CasADi ``nlpsol`` (``solver(x0=, p=, lbx=, ubx=, lbg=, ubg=)`` returning
 ``x, f, g, lam_g, lam_x``, and ``stats()`` with ``return_status`` and ``iter_count``), so the failure ladder
-treats it like IPOPT. Statuses: ``Solve_Succeeded``; ``Infeasible_QP`` (the linearised constraints have no
+treats it like IPOPT. Statuses: ``Solve_Succeeded``; ``Solved_To_Acceptable_Level`` (feasible, and the QPs
+promise almost no decrease several iterations in a row); ``Infeasible_QP`` (the linearised constraints have no
 solution: the next rung answers); ``Maximum_Iterations_Exceeded``; ``Line_Search_Failed``;
 ``Maximum_WallTime_Exceeded`` / ``Maximum_CpuTime_Exceeded`` (its share of ``planner.step_budget_ms``).
 Deterministic: no clock is read unless a time budget is set.
@@ -40,6 +41,8 @@ MIN_STEP = 1.0 / 64
 STEP_TOL = 1e-4  # converged when the accepted step moves no input by more than this ...
 FEAS_TOL = 1e-6  # ... and no row is violated by more than this (row units)
 COST_TOL = 1e-8  # ... or the merit no longer decreases (relative)
+ACCEPTABLE_TOL = 1e-4  # acceptable: feasible and the QP step predicts less than this decrease (relative) ...
+ACCEPTABLE_ITER = 5  # ... this many iterations in a row (IPOPT's acceptable_tol / acceptable_iter, the same roles)
 DAQP_OPTIMAL = (1, 2)  # daqp exit flags of a solution (2: soft optimal)
 DAQP_INF = 1e30  # daqp's infinite bound
 ELASTIC_PENALTY = 1e3  # [cost per row unit] of the elastic QP's row violations (GaussNewtonSqp.__call__)
@@ -88,6 +91,7 @@ class GaussNewtonSqp:
         lam = np.zeros(n + lbg.size)
         status, it = "Maximum_Iterations_Exceeded", 0
         elastic_left = MAX_ELASTIC_QPS
+        acceptable = 0  # acceptable iterations in a row
         active = ActiveSet(n, lbg.size, 0 if soft is None else soft.weights.size)
         r, Jr, g, Jg = self._eval(z, p)
         for it in range(1, self.max_iter + 1):
@@ -140,12 +144,21 @@ class GaussNewtonSqp:
             z, r, g = z_try, r_t, g_t
             small_step = float(np.max(np.abs(alpha * dz), initial=0.0)) < STEP_TOL
             stalled = abs(phi0 - phi) <= COST_TOL * max(1.0, abs(phi0))
-            if (small_step or stalled) and violation_max(g, lbh, ubh) <= FEAS_TOL:
+            feasible = violation_max(g, lbh, ubh) <= FEAS_TOL
+            if (small_step or stalled) and feasible:
                 status = "Solve_Succeeded"
+                break
+            # IPOPT's "acceptable level", the SQP's way: feasible, and the model promised almost nothing, several
+            # iterations in a row (Gauss-Newton creeps along a flat valley where the residuals bend: seen 42
+            # iterations of full steps, each 4e-6 of the cost)
+            acceptable = acceptable + 1 if feasible and -slope <= ACCEPTABLE_TOL * max(1.0, abs(phi0)) else 0
+            if acceptable >= ACCEPTABLE_ITER:
+                status = "Solved_To_Acceptable_Level"
                 break
             if it < self.max_iter:  # derivatives only where another iteration follows
                 r, Jr, g, Jg = self._eval(z, p)
-        self._stats = {"return_status": status, "iter_count": it, "success": status == "Solve_Succeeded"}
+        self._stats = {"return_status": status, "iter_count": it,
+                       "success": status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")}
         # multipliers in CasADi's sign convention (positive at an upper bound): daqp's are the same
         if soft is None:
             return {"x": z, "f": float(r @ r), "g": g, "lam_g": lam[n:], "lam_x": lam[:n]}
