@@ -8,10 +8,11 @@ reference (the same NLP in single shooting, cold start, no generated code), so a
 problems on the same machine at the same time.
 
     python benchmarks/planner_latency.py [--episodes 2] [--steps 300] [--seed 0] [--reference-every 5]
-                                         [--solver ipopt|sqp] [--codegen none|jit] [--step-budget-ms MS]
+                                         [--solver sqp|ipopt] [--codegen none|jit] [--step-budget-ms MS]
                                          [--json FILE]
 
-``--solver sqp`` drives with the Gauss-Newton SQP (``planner.solver: sqp``); ``--step-budget-ms`` gives the
+``--solver sqp`` (the default) drives with the Gauss-Newton SQP (``planner.solver: sqp``), ``--solver ipopt``
+with today's default configuration; ``--step-budget-ms`` gives the
 production planner a worst-case step budget (``planner.step_budget_ms``); with any of these or with ``--codegen jit``,
 today's configuration (IPOPT, no budget, no generated code) is timed beside it on the same steps. Last, the worst-case path: a scene where every NLP rung is infeasible (all of them run out of iterations
 or time before the emergency plan answers), timed ``--worst-repeats`` times for both configurations.
@@ -109,8 +110,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--reference-every", type=int, default=5)
     ap.add_argument("--codegen", choices=CODEGEN, default="none",
                     help="production planner: CasADi's virtual machine (none, today's) or compiled code (jit)")
-    ap.add_argument("--solver", choices=SOLVERS, default="ipopt",
-                    help="production planner: IPOPT (today's) or the Gauss-Newton SQP (planner.solver: sqp)")
+    ap.add_argument("--solver", choices=SOLVERS, default="sqp",
+                    help="production planner: the Gauss-Newton SQP (planner.solver: sqp, the default here) or "
+                         "IPOPT (today's default configuration)")
     ap.add_argument("--step-budget-ms", type=float, default=None,
                     help="production planner: worst-case wall-clock budget of a step (planner.step_budget_ms)")
     ap.add_argument("--worst-repeats", type=int, default=20, help="timings of the worst-case path")
@@ -173,8 +175,9 @@ def main(argv: list[str] | None = None) -> int:
         print(row(today.label, t, today))
         print(f"{'  ratio today / production':38s}{'':6s}{ratio:9.2f}{t['p95_ms'] / f['p95_ms']:9.2f}"
               f"{t['p99_ms'] / f['p99_ms']:9.2f}{t['max_ms'] / f['max_ms']:9.2f}")
-        out.update(today_median_ms=t["median_ms"], today_p95_ms=t["p95_ms"], today_failures=today.failures,
-                   today_unhandled=today.unhandled, ratio_today_median=ratio)
+        out.update(today_median_ms=t["median_ms"], today_p95_ms=t["p95_ms"], today_p99_ms=t["p99_ms"],
+                   today_max_ms=t["max_ms"], today_failures=today.failures, today_unhandled=today.unhandled,
+                   ratio_today_median=ratio, ratio_today_p99=t["p99_ms"] / f["p99_ms"])
     print(row("  production, on the reference steps", fp))
     print(row(naive.label, n, naive))
     print(f"speed-up (naive / production, same steps): median {speedup:.1f}x, p95 {n['p95_ms'] / fp['p95_ms']:.1f}x")

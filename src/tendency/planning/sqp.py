@@ -43,6 +43,7 @@ FEAS_TOL = 1e-6  # ... and no row is violated by more than this (row units)
 COST_TOL = 1e-8  # ... or the merit no longer decreases (relative)
 ACCEPTABLE_TOL = 1e-4  # acceptable: feasible and the QP step predicts less than this decrease (relative) ...
 ACCEPTABLE_ITER = 5  # ... this many iterations in a row (IPOPT's acceptable_tol / acceptable_iter, the same roles)
+ACCEPTABLE_FEAS_TOL = 5e-4  # ... no row violated by more than this (row units; a solution must stay below 1e-3)
 DAQP_OPTIMAL = (1, 2)  # daqp exit flags of a solution (2: soft optimal)
 DAQP_INF = 1e30  # daqp's infinite bound
 ELASTIC_PENALTY = 1e3  # [cost per row unit] of the elastic QP's row violations (GaussNewtonSqp.__call__)
@@ -148,10 +149,12 @@ class GaussNewtonSqp:
             if (small_step or stalled) and feasible:
                 status = "Solve_Succeeded"
                 break
-            # IPOPT's "acceptable level", the SQP's way: feasible, and the model promised almost nothing, several
-            # iterations in a row (Gauss-Newton creeps along a flat valley where the residuals bend: seen 42
-            # iterations of full steps, each 4e-6 of the cost)
-            acceptable = acceptable + 1 if feasible and -slope <= ACCEPTABLE_TOL * max(1.0, abs(phi0)) else 0
+            # IPOPT's "acceptable level", the SQP's way: (nearly) feasible, and the model promised almost nothing,
+            # several iterations in a row. Gauss-Newton creeps along a flat valley where the residuals bend (seen:
+            # 42 iterations of full steps, each 4e-6 of the cost), and on a curved row whose linearisation each
+            # step meets while the row stays violated by a shrinking 1e-4 (50 iterations, the cap)
+            nearly_feasible = violation_max(g, lbh, ubh) <= ACCEPTABLE_FEAS_TOL
+            acceptable = acceptable + 1 if nearly_feasible and -slope <= ACCEPTABLE_TOL * max(1.0, abs(phi0)) else 0
             if acceptable >= ACCEPTABLE_ITER:
                 status = "Solved_To_Acceptable_Level"
                 break
