@@ -1,4 +1,5 @@
-"""The NMPC's nonlinear program: built once with CasADi (SX -> IPOPT, MUMPS), solved with parameters.
+"""The NMPC's nonlinear program: built once with CasADi (SX -> IPOPT with MUMPS, or the Gauss-Newton SQP of
+:mod:`tendency.planning.sqp` with ``planner.solver: sqp``), solved with parameters.
 
 Problem (multiple shooting, s measured from the ego so numbers stay small):
 

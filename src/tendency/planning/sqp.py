@@ -397,8 +397,7 @@ class SoftRows:
             # every row's linearisation after the step, the soft ones with their block's slack
             lin = A @ dz
             lin[self.rows] += self.sign_of_row[self.rows] * t[self.block]
-            broken = np.flatnonzero((lin < lo - FEAS_TOL) | (lin > hi + FEAS_TOL))
-            broken = np.setdiff1d(broken, held, assume_unique=True)
+            broken = outside(np.flatnonzero((lin < lo - FEAS_TOL) | (lin > hi + FEAS_TOL)), held, A.shape[0])
             # blocks held at zero slack whose rows' multipliers outweigh the slack's price
             lam_rows = np.abs(info["lam"][n + k + mh:])
             price = np.zeros(self.weights.size)
@@ -460,8 +459,15 @@ def screened_rows(A: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
 def broken_rows(A: np.ndarray, dz: np.ndarray, lo: np.ndarray, hi: np.ndarray, held: np.ndarray) -> np.ndarray:
     """Rows outside ``held`` (the QP's) whose linearisation the step ``dz`` breaks."""
     lin = A @ dz
-    broken = np.flatnonzero((lin < lo - FEAS_TOL) | (lin > hi + FEAS_TOL))
-    return np.setdiff1d(broken, held, assume_unique=True)
+    return outside(np.flatnonzero((lin < lo - FEAS_TOL) | (lin > hi + FEAS_TOL)), held, A.shape[0])
+
+
+def outside(rows: np.ndarray, held: np.ndarray, m: int) -> np.ndarray:
+    """The entries of ``rows`` not in ``held`` (both row indices below ``m``), in their order: ``np.setdiff1d``
+    of two sorted index sets, by a mask instead of a sort."""
+    mask = np.zeros(m, dtype=bool)
+    mask[held] = True
+    return rows[~mask[rows]]
 
 
 def violation(g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> float:
