@@ -3,7 +3,7 @@ solver fault injection, run serially or as Ray tasks, summarised per family (doc
 
 - :mod:`~tendency.stress.families`: the families and the ranges each draws from;
 - :mod:`~tendency.stress.perception`: noise, dropouts and late discovery in what the agent perceives;
-- :mod:`~tendency.stress.faults`: solver faults injected where the planner calls IPOPT;
+- :mod:`~tendency.stress.faults`: solver faults injected where the planner calls its NLP solver (IPOPT or the SQP);
 - :mod:`~tendency.stress.runner`: one episode as a task, and the per-family summary;
 - :mod:`~tendency.stress.suite`: the run (serial or Ray) and its directory; :mod:`~tendency.stress.report`: stress.md.
 """

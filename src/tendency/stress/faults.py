@@ -1,9 +1,10 @@
 """Solver fault injection: failed solves, NaN solutions and exceptions, at a set rate, inside the planner.
 
-:func:`inject_solver_faults` wraps the IPOPT ``solver`` of each of the planner's three problems (nominal, retry,
-relaxed) in a :class:`FaultySolver`. Each call draws whether a fault replaces its outcome:
+:func:`inject_solver_faults` wraps the NLP ``solver`` (IPOPT's, or the SQP's with ``planner.solver: sqp``) of
+each of the planner's three problems (nominal, retry, relaxed) in a :class:`FaultySolver`. Each call draws
+whether a fault replaces its outcome:
 
-- ``failure``: the solve runs, but its status reads ``Injected_Solver_Failure`` (as if IPOPT gave up);
+- ``failure``: the solve runs, but its status reads ``Injected_Solver_Failure`` (as if the solver gave up);
 - ``nan``: the solve runs and reports success, but its solution is NaN (the planner's finiteness check must
   reject it);
 - ``exception``: the call raises :class:`InjectedSolverFault` (the planner's catch-all must end in the
