@@ -217,7 +217,7 @@ class GaussNewtonSqp:
 class ActiveSet:
     """The QPs' last active set, kept across one solve's QPs (screening rounds and SQP iterations) to warm-start
     daqp: consecutive QPs differ little, and a dual active-set solver started on the last working set needs a
-    few iterations where a cold start needs hundreds. Kept per constraint of the NLP (input bound, row, slack
+    few iterations where a cold start needs tens (nominal) to hundreds (relaxed). Kept per constraint of the NLP (input bound, row, slack
     block), so QPs that hold different rows still share it. Entries are daqp sense flags (0: inactive,
     ``ACTIVE``: at the upper bound, ``ACTIVE | LOWER``: at the lower one)."""
 
