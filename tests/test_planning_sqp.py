@@ -260,3 +260,35 @@ def test_sqp_relaxed__worst_case_path_answers_within_its_iteration_budget(sqp_pl
     assert result.rung == Rung.EMERGENCY and np.all(np.isfinite(result.control)) and result.control[0] < 12.0
     assert result.iterations <= sqp_planner.config.max_iter_relaxed
     assert any(f.startswith("relaxed:") and "box clearance" in f for f in result.failures), result.failures
+
+
+def test_sqp_ladder__skips_the_retry_after_the_nominal_qp_is_infeasible():
+    """The SQP's Infeasible_QP on the nominal rung (inconsistent linearised hard rows) sends the step to the
+    relaxed rung without the retry; any other failure still gets the retry."""
+    import dataclasses
+
+    class Stub:
+        def __init__(self, solver, status=None):
+            self.solver, self.status, self.calls = solver, status, 0
+
+        def __call__(self, **kwargs):
+            self.calls += 1
+            out = self.solver(**kwargs)
+            self._stats = dict(self.solver.stats())
+            if self.status is not None:
+                self._stats.update(return_status=self.status, success=False)
+            return out
+
+        def stats(self):
+            return self._stats
+
+    for status, retried in (("Infeasible_QP", False), ("Maximum_Iterations_Exceeded", True)):
+        planner = TendencyPlanner(PlannerConfig(solver="sqp"))
+        planner._nominal = dataclasses.replace(planner._nominal, solver=Stub(planner._nominal.solver, status))
+        retry = Stub(planner._retry.solver)
+        planner._retry = dataclasses.replace(planner._retry, solver=retry)
+        planner.reset()
+        result, _ = plan_for(planner, golden_scene(), 0.7)
+        assert result.failures[0] == f"nominal:{status}"
+        assert retry.calls == (1 if retried else 0)
+        assert result.rung == (Rung.RETRY if retried else Rung.RELAXED) and np.all(np.isfinite(result.control))

@@ -16,7 +16,8 @@ Failure ladder (every rung is reported in :class:`PlanResult`):
     1 retry     solve from the other hot start; if a solution ended in a lane where it could not stop behind
                 that lane's leader (:meth:`StepData.terminal_conflict`, checked on every accepted solution
                 rather than inside the NLP), this rung and the next keep the ego's lane instead (the lane
-                change is called off)
+                change is called off). Not run after the SQP's ``Infeasible_QP`` on the nominal rung (the
+                linearised hard rows contradict each other; the other hot start meets the same rows)
     2 relaxed   following constraints softened with an L1-penalised slack; the circle constraints too, with a
                 10x heavier penalty, and such a plan is accepted only if the exact boxes stay apart
     3 emergency brake in lane toward the lane centre (no optimisation, cannot fail)
@@ -142,7 +143,10 @@ class TendencyPlanner:
             attempts.append((Rung.RELAXED, self._relaxed, guesses[order[0]], False))
             keep_guesses: list[np.ndarray] | None = None
             shares = self._budget_shares_ms()
+            skip_retry = False
             for rung, problem, z0, use_duals in attempts:
+                if rung == Rung.RETRY and skip_retry:
+                    continue
                 if rung != Rung.NOMINAL and shares[rung] is not None:
                     spent = (clock() - budget_t0) * 1e3
                     if spent + shares[rung] > cfg.step_budget_ms * sum(STEP_BUDGET_SHARES):
@@ -163,6 +167,10 @@ class TendencyPlanner:
                                                           f"deferred: cannot keep the distance behind its leader)")
                     return self._result(step, attempt, problem.layout, rung, t0, iterations, failures)
                 failures.append(f"{rung.name.lower()}:{attempt.status}")
+                # the SQP found the linearised hard rows inconsistent (even its elastic QPs left them violated):
+                # the retry's other hot start meets the same rows (measured: 0 of 22 such retries succeeded over
+                # the paper table's 30 episodes), so the relaxed rung answers at once
+                skip_retry = rung == Rung.NOMINAL and problem.kind == "sqp" and attempt.status == "Infeasible_QP"
                 if keep_guesses is None and attempt.lane_conflict is not None:
                     step = step.with_objective(self._keep_lane(scene, step.objective), cfg)
                     keep_guesses = hot_starts(cfg, L, step, lane_rollout, self._prev_z)
