@@ -229,7 +229,6 @@ def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int,
     lbx[v_idx + 1], ubx[v_idx + 1] = -cfg.max_steer, cfg.max_steer
 
     x_all = z
-    slack_weights = np.concatenate([np.full(N + 1, w.follow_slack), np.full(K * N, w.collision_slack)])
     if relaxed:
         # resolve the conflict in lane (yield), as a driver would: swerving does not shorten the gap
         J = J + w.relaxed_lane_keeping * ca.sumsqr((X[1, 1:] - P["lane_d"]) / 0.7) / N
@@ -259,7 +258,10 @@ def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int,
         compiled = False
         if cfg.codegen == "jit":
             functions, compiled = compiled_functions(functions, name + "_sqp")
-        soft = SoftRows(np.array(row_slack), lbg, ubg, slack_weights) if relaxed else None
+        soft = None
+        if relaxed:  # the slack's prices, as in IPOPT's cost above: per following block, then per circle block
+            slack_weights = np.concatenate([np.full(N + 1, w.follow_slack), np.full(K * N, w.collision_slack)])
+            soft = SoftRows(np.array(row_slack), lbg, ubg, slack_weights)
         solver = GaussNewtonSqp(*functions, max_iter=max_iter, max_time_ms=max_time_ms, clock=cfg.step_budget_clock,
                                 soft=soft)
         return Problem(solver=solver, merit=solver.merit, lbg=lbg, ubg=ubg, lbx=lbx, ubx=ubx, relaxed=relaxed,

@@ -64,10 +64,9 @@ class TendencyPlanner:
                                       max_time_ms=shares[Rung.NOMINAL])
         self._retry = build_problem(cfg, self.layout, relaxed=False, max_iter=cfg.max_iter_retry,
                                     max_time_ms=shares[Rung.RETRY])
-        # the relaxed rung uses the same solver: the SQP's (its soft rows an exact L1 penalty, planning/sqp.py) or
-        # IPOPT's with slack variables, on the layout the transcription asks for
-        relaxed_layout = self.layout
-        self._relaxed = build_problem(cfg, relaxed_layout, relaxed=True, max_iter=cfg.max_iter_relaxed,
+        # the relaxed rung on the same solver and layout: the SQP's (its soft rows an exact L1 penalty,
+        # planning/sqp.py) or IPOPT's with slack variables
+        self._relaxed = build_problem(cfg, self.layout, relaxed=True, max_iter=cfg.max_iter_relaxed,
                                       max_time_ms=shares[Rung.RELAXED])
         self.reset()
 
@@ -156,11 +155,11 @@ class TendencyPlanner:
                         break
                 if keep_guesses is not None:  # an earlier solution ended where it could not stop: keep the lane
                     z0 = keep_guesses[0] if rung != Rung.RETRY or len(keep_guesses) < 2 else keep_guesses[1]
-                attempt = self._attempt(problem, L.convert(z0, step.x0, problem.layout), step, use_duals)
+                attempt = self._attempt(problem, z0, step, use_duals)
                 iterations += attempt.iterations
                 if attempt.ok:
                     hard = not problem.relaxed  # only a hard solution's duals fit the next nominal solve
-                    self._remember(problem.layout.convert(attempt.z, step.x0, L), attempt.lam_g if hard else None,
+                    self._remember(attempt.z[: L.nx], attempt.lam_g if hard else None,
                                    attempt.lam_x[: L.nx] if hard else None)
                     if deferred is not None:
                         attempt = replace(attempt, status=f"{attempt.status} (lane change to {deferred} "

@@ -126,10 +126,10 @@ class GaussNewtonSqp:
                 status = "Solve_Succeeded"
                 break
             mu = max(mu, 2.0 * float(np.max(np.abs(lam_qp), initial=0.0)))
-            f0 = float(r @ r) + penalty(g)
-            phi0 = f0 + mu * viol0
+            penalty0 = penalty(g)
+            phi0 = float(r @ r) + penalty0 + mu * viol0
             # predicted change of the merit along dz
-            slope = float(grad @ dz) + (penalty_qp - penalty(g) if soft is not None else 0.0) - mu * (viol0 - elastic)
+            slope = float(grad @ dz) + (penalty_qp - penalty0 if soft is not None else 0.0) - mu * (viol0 - elastic)
             alpha, accepted = 1.0, False
             while alpha >= MIN_STEP:
                 z_try = z + alpha * dz
@@ -145,15 +145,15 @@ class GaussNewtonSqp:
             z, r, g = z_try, r_t, g_t
             small_step = float(np.max(np.abs(alpha * dz), initial=0.0)) < STEP_TOL
             stalled = abs(phi0 - phi) <= COST_TOL * max(1.0, abs(phi0))
-            feasible = violation_max(g, lbh, ubh) <= FEAS_TOL
-            if (small_step or stalled) and feasible:
+            worst_row = violation_max(g, lbh, ubh)
+            if (small_step or stalled) and worst_row <= FEAS_TOL:
                 status = "Solve_Succeeded"
                 break
             # IPOPT's "acceptable level", the SQP's way: (nearly) feasible, and the model promised almost nothing,
             # several iterations in a row. Gauss-Newton creeps along a flat valley where the residuals bend (seen:
             # 42 iterations of full steps, each 4e-6 of the cost), and on a curved row whose linearisation each
             # step meets while the row stays violated by a shrinking 1e-4 (50 iterations, the cap)
-            nearly_feasible = violation_max(g, lbh, ubh) <= ACCEPTABLE_FEAS_TOL
+            nearly_feasible = worst_row <= ACCEPTABLE_FEAS_TOL
             acceptable = acceptable + 1 if nearly_feasible and -slope <= ACCEPTABLE_TOL * max(1.0, abs(phi0)) else 0
             if acceptable >= ACCEPTABLE_ITER:
                 status = "Solved_To_Acceptable_Level"
@@ -194,16 +194,12 @@ class GaussNewtonSqp:
         n = grad.size
         rows = screened_rows(A, lo, hi)
         for _ in range(MAX_SCREEN_ROUNDS):
-            sense = None if active is None else np.concatenate([active.bound, active.row[rows]])
             dz, flag, info = solve_qp(H, grad, np.ascontiguousarray(A[rows]), np.concatenate([dhi, hi[rows]]),
-                                      np.concatenate([dlo, lo[rows]]), sense)
+                                      np.concatenate([dlo, lo[rows]]), None if active is None else active.sense(rows))
             if flag not in DAQP_OPTIMAL or not np.all(np.isfinite(dz)):
                 return None, None, False
             if active is not None:
-                flags = ActiveSet.flags(info["lam"])
-                active.bound[:] = flags[:n]
-                active.row[:] = 0
-                active.row[rows] = flags[n:]
+                active.record(info["lam"], rows)
             broken = broken_rows(A, dz, lo, hi, rows)
             if broken.size == 0:
                 lam = np.zeros(n + A.shape[0])
@@ -217,8 +213,8 @@ class GaussNewtonSqp:
 class ActiveSet:
     """The QPs' last active set, kept across one solve's QPs (screening rounds and SQP iterations) to warm-start
     daqp: consecutive QPs differ little, and a dual active-set solver started on the last working set needs a
-    few iterations where a cold start needs tens (nominal) to hundreds (relaxed). Kept per constraint of the NLP (input bound, row, slack
-    block), so QPs that hold different rows still share it. Entries are daqp sense flags (0: inactive,
+    few iterations where a cold start needs tens (nominal) to hundreds (relaxed). Kept per constraint of the NLP
+    (input bound, row, slack block), so QPs that hold different rows still share it. Entries are daqp sense flags (0: inactive,
     ``ACTIVE``: at the upper bound, ``ACTIVE | LOWER``: at the lower one)."""
 
     ACTIVE, LOWER = 1, 2  # daqp's sense bits
@@ -228,11 +224,22 @@ class ActiveSet:
         self.row = np.zeros(m, dtype=np.int32)
         self.slack = np.zeros(n_slack, dtype=np.int32)
 
-    @classmethod
-    def flags(cls, lam: np.ndarray) -> np.ndarray:
-        out = np.where(lam != 0.0, cls.ACTIVE, 0).astype(np.int32)
-        out[lam < 0.0] |= cls.LOWER
-        return out
+    def sense(self, rows: np.ndarray, blocks: np.ndarray | None = None) -> np.ndarray:
+        """The working set of a QP whose constraints are ``[input bounds, slack bounds of blocks, rows]``."""
+        slack = self.slack[blocks] if blocks is not None else self.slack[:0]
+        return np.concatenate([self.bound, slack, self.row[rows]])
+
+    def record(self, lam: np.ndarray, rows: np.ndarray, blocks: np.ndarray | None = None) -> None:
+        """Keep the active set of that QP's multipliers ``lam`` (the same constraint order as :meth:`sense`)."""
+        flags = np.where(lam != 0.0, self.ACTIVE, 0).astype(np.int32)
+        flags[lam < 0.0] |= self.LOWER
+        n, k = self.bound.size, 0 if blocks is None else blocks.size
+        self.bound[:] = flags[:n]
+        self.slack[:] = 0
+        if blocks is not None:
+            self.slack[blocks] = flags[n: n + k]
+        self.row[:] = 0
+        self.row[rows] = flags[n + k:]
 
 
 def solve_qp(H, f, A, bu, bl, sense: np.ndarray | None):
@@ -379,19 +386,13 @@ class SoftRows:
                 self.sign_of_row[held_soft[slack_rows]]
             bu = np.concatenate([dhi, np.full(k, DAQP_INF), hi[held_hard], hi[held_soft]])
             bl = np.concatenate([dlo, np.zeros(k), lo[held_hard], lo[held_soft]])
-            sense = None if active is None else np.concatenate([active.bound, active.slack[slack_blocks],
-                                                                active.row[held_hard], active.row[held_soft]])
-            x, flag, info = solve_qp(He, fe, Aq, bu, bl, sense)
+            qp_rows = np.concatenate([held_hard, held_soft])  # the QP's rows, in its order
+            x, flag, info = solve_qp(He, fe, Aq, bu, bl,
+                                     None if active is None else active.sense(qp_rows, slack_blocks))
             if flag not in DAQP_OPTIMAL or not np.all(np.isfinite(x)):
                 return None, None, 0.0, False
             if active is not None:
-                flags = ActiveSet.flags(info["lam"])
-                active.bound[:] = flags[:n]
-                active.slack[:] = 0
-                active.slack[slack_blocks] = flags[n: n + k]
-                active.row[:] = 0
-                active.row[held_hard] = flags[n + k: n + k + mh]
-                active.row[held_soft] = flags[n + k + mh:]
+                active.record(info["lam"], qp_rows, slack_blocks)
             dz, t = x[:n], np.zeros(self.weights.size)
             t[slack_blocks] = x[n:]
             # every row's linearisation after the step, the soft ones with their block's slack
@@ -423,7 +424,7 @@ def _elastic_qp_solve(H, grad, A, lo, hi, dlo, dhi):
     if soft.size == 0 or soft.size > MAX_ELASTIC_ROWS:
         return None, None, 0.0, False
     k = soft.size
-    hard = np.setdiff1d(screened_rows(A, lo, hi), soft, assume_unique=True)
+    hard = outside(screened_rows(A, lo, hi), soft, A.shape[0])
     He = np.zeros((n + k, n + k))
     He[:n, :n] = H
     He[np.arange(n, n + k), np.arange(n, n + k)] = GN_REGULARISATION
@@ -434,12 +435,11 @@ def _elastic_qp_solve(H, grad, A, lo, hi, dlo, dhi):
         big = np.vstack([np.hstack([As, -eye]), np.hstack([As, eye]), np.hstack([A[hard], np.zeros((m, k))])])
         bu = np.concatenate([dhi, np.full(k, DAQP_INF), hi[soft], np.full(k, DAQP_INF), hi[hard]])
         bl = np.concatenate([dlo, np.zeros(k), np.full(k, -DAQP_INF), lo[soft], lo[hard]])
-        x, _, flag, info = daqp.solve(He, fe, np.ascontiguousarray(big), np.minimum(bu, DAQP_INF),
-                                      np.maximum(bl, -DAQP_INF), np.zeros(bu.size, dtype=np.int32))
+        x, flag, info = solve_qp(He, fe, np.ascontiguousarray(big), bu, bl, None)
         if flag not in DAQP_OPTIMAL or not np.all(np.isfinite(x)):
             return None, None, 0.0, False
         dz, e = x[:n], x[n:]
-        broken = np.setdiff1d(broken_rows(A, dz, lo, hi, hard), soft, assume_unique=True)
+        broken = outside(broken_rows(A, dz, lo, hi, hard), soft, A.shape[0])
         if broken.size == 0:
             lam = np.zeros(n + A.shape[0])
             lam[:n] = info["lam"][:n]
