@@ -2,10 +2,12 @@
 
 The production planner (hot start from the shifted plan / interaction model; IPOPT on multiple shooting with a
 dual warm start, or ``--solver sqp``; ``--codegen`` picks whether the solver evaluates CasADi's virtual machine or
-generated, compiled code) drives the ego. With any option, today's configuration is timed on every step
-beside it. On every ``--reference-every``-th step the *same* scene and objective are also handed to the naive
-reference (the same NLP in single shooting, cold start, no generated code), so all are timed on identical
-problems on the same machine at the same time.
+generated, compiled code) drives the ego, and every step's scene and objective are kept. Then, with any option,
+today's configuration is handed the same steps (with its own warm start from its own previous plans), and on
+every ``--reference-every``-th step the naive reference (the same NLP in single shooting, cold start, no
+generated code): all are timed on identical problems on the same machine in the same run, each configuration
+running alone, as it would in the vehicle (interleaved step by step, each evicts the other's code and data
+from the caches, which slowed the SQP's median by half).
 
     python benchmarks/planner_latency.py [--episodes 2] [--steps 300] [--seed 0] [--reference-every 5]
                                          [--solver sqp|ipopt] [--codegen none|jit] [--step-budget-ms MS]
@@ -132,29 +134,40 @@ def main(argv: list[str] | None = None) -> int:
         dataclasses.replace(cfg, transcription="single", hot_start=False, codegen="none", solver="ipopt")))
     prod_paired: list[float] = []
 
+    # 1. the production planner drives; every step's inputs are kept. 2. today's configuration and 3. the naive
+    # reference are handed the same steps afterwards. Each configuration runs alone, as it would in the vehicle:
+    # interleaved on every step, each evicts the other's code and data from the caches (measured: the SQP's median
+    # 3.1 ms interleaved with IPOPT against 2.1 ms alone, on the same steps)
+    episodes: list[list[tuple]] = []
     for ep_seed in episode_seeds(args.seed, args.episodes):
         env.reset(seed=ep_seed)
-        for timed in (prod, today):
-            if timed is not None:
-                timed.planner.reset()
+        prod.planner.reset()
+        steps: list[tuple] = []
         for k in range(args.steps):
             scene = env.unwrapped.scene
             impact = prod.planner.select(scene)
             lt = prod.planner.lane_targets(scene, impact)
             objective = Objective(lt.target, tendency_lane_weights(args.tendency, scene.lane_map.n_lanes,
                                                                    cfg.weights.tendency_sigma))
-            if today is not None and k % 2:  # alternate the order, so neither always runs on a warm cache
-                today.plan(scene, objective, impact, lt)
+            steps.append((scene, objective, impact, lt))
             result = prod.plan(scene, objective, impact, lt)
-            if today is not None and not k % 2:
-                today.plan(scene, objective, impact, lt)
-            if k % args.reference_every == 0:
-                naive.planner.reset()
-                naive.plan(scene, objective, impact, lt)
-                prod_paired.append(prod.ms[-1])
             _, _, terminated, truncated, _ = env.step(result.control.astype(np.float32))
             if terminated or truncated:
                 break
+        episodes.append(steps)
+    if today is not None:
+        for steps in episodes:
+            today.planner.reset()  # its own warm start from its own previous plans, on the same scenes
+            for step in steps:
+                today.plan(*step)
+    offset = 0
+    for steps in episodes:
+        for k, step in enumerate(steps):
+            if k % args.reference_every == 0:
+                naive.planner.reset()
+                naive.plan(*step)
+                prod_paired.append(prod.ms[offset + k])
+        offset += len(steps)
 
     f, fp, n = stats(prod.ms), stats(prod_paired), stats(naive.ms)
     speedup = n["median_ms"] / fp["median_ms"] if fp["n"] else float("nan")

@@ -22,14 +22,20 @@ def hot_starts(cfg: PlannerConfig, L: Layout, step: StepData, lane_rollout: Lane
     x0 = step.x0
     v0 = step.u_prev[0]  # the current speed, >= 0
     d0 = x0[1]
+
+    def pack(controls: np.ndarray) -> np.ndarray:
+        """The guess of inputs ``controls`` (N_p rows as given, or N_c rows, the last held); single shooting
+        (the SQP's layout) holds the inputs only, so it needs no roll-out of the states."""
+        if L.single:
+            return L.pack(None, controls)
+        rolled = controls if len(controls) == L.N else L.held(controls)
+        return L.pack(bicycle_rollout(x0, rolled, cfg.dt, cfg.geometry.wheelbase), controls)
+
     if not cfg.hot_start:
-        controls = np.tile([v0, 0.0], (L.N, 1))
-        return [L.pack(bicycle_rollout(x0, controls, cfg.dt, cfg.geometry.wheelbase), controls)]
+        return [pack(np.tile([v0, 0.0], (L.N, 1)))]
     if prev_z is not None:
-        _, controls = L.unpack(prev_z, x0)
-        controls = np.vstack([controls[1:], controls[-1:]])
-        held = L.held(controls)
-        guesses.append(L.pack(bicycle_rollout(x0, held, cfg.dt, cfg.geometry.wheelbase), controls))
+        controls = L.inputs(prev_z)
+        guesses.append(pack(np.vstack([controls[1:], controls[-1:]])))
     objective = step.objective
     lane = int(np.argmax(objective.weights))
     if lane_rollout is not None:
@@ -47,15 +53,25 @@ def hot_starts(cfg: PlannerConfig, L: Layout, step: StepData, lane_rollout: Lane
     # a second profile moves only in the horizon's second half (first pass or drop behind, then merge)
     d_target = objective.targets[lane, 1]
     s_path = np.concatenate([[0.0], np.cumsum(v_lim * cfg.dt)])
+    ds_path = np.maximum(gradient(s_path), 1e-3)
+    progress = np.linspace(0.0, 1.0, L.N + 1)
     for start in (0.0, 0.5) if abs(d_target - d0) > 0.5 else (0.0,):
-        frac = np.clip((np.linspace(0.0, 1.0, L.N + 1) - start) / (1.0 - start), 0.0, 1.0)
+        frac = np.clip((progress - start) / (1.0 - start), 0.0, 1.0)
         smooth = frac**3 * (10 - 15 * frac + 6 * frac**2)  # quintic 0 -> 1
         d_path = d0 + (d_target - d0) * smooth
-        heading = np.arctan2(np.gradient(d_path), np.maximum(np.gradient(s_path), 1e-3))
+        heading = np.arctan2(gradient(d_path), ds_path)
         heading[0] = x0[2]
         steer = np.arctan(cfg.geometry.wheelbase * np.diff(heading) / np.maximum(v_lim * cfg.dt, 1e-3))
         steer = np.clip(steer, -cfg.max_steer, cfg.max_steer)
-        controls = np.stack([v_lim, steer], axis=1)
-        states = bicycle_rollout(x0, controls, cfg.dt, cfg.geometry.wheelbase)
-        guesses.append(L.pack(states, controls))
+        guesses.append(pack(np.stack([v_lim, steer], axis=1)))
     return guesses
+
+
+def gradient(f: np.ndarray) -> np.ndarray:
+    """``np.gradient(f)`` of a 1-D float array (unit spacing, first-order edges), the same values without its
+    generic n-dimensional set-up, which costs more than the arithmetic at this size."""
+    out = np.empty_like(f)
+    out[1:-1] = (f[2:] - f[:-2]) / 2.0
+    out[0] = f[1] - f[0]
+    out[-1] = f[-1] - f[-2]
+    return out

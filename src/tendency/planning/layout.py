@@ -37,6 +37,12 @@ class Layout:
             start += size
         self.np = start
 
+    def inputs(self, z: np.ndarray) -> np.ndarray:
+        """Inputs (N_c, 2) of decision vector ``z``, without the states' roll-out."""
+        if self.single:
+            return z[: self.nx].reshape(self.Nc, 2)
+        return z[3 * (self.N + 1): self.nx].reshape(self.Nc, 2)
+
     def unpack(self, z: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """States (N + 1, 3) and inputs (N_c, 2) of decision vector ``z`` (slack after ``nx`` is ignored)."""
         if self.single:

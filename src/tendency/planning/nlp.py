@@ -71,6 +71,7 @@ class SolveAttempt:
     lam_x: np.ndarray  # ... and of the bounds (warm start of the next solve)
     circle_slack: float = 0.0  # [m^2] summed slack of the circle rows (relaxed problem)
     lane_conflict: int | None = None  # rejected: ends in this lane unable to stop behind its leader
+    states: np.ndarray | None = None  # (N_p + 1, 3) the plan's states, relative s (set by the planner's checks)
 
     def rejected(self, reason: str, lane_conflict: int | None = None) -> SolveAttempt:
         """This attempt turned down after the solve (by a check of the solution)."""

@@ -198,7 +198,7 @@ class TendencyPlanner:
         conflict = step.terminal_conflict(states, float(L.held(controls)[-1, 0]), cfg)
         if conflict is not None:
             return attempt.rejected(f"ends in lane {conflict} unable to stop behind its leader", conflict)
-        return attempt
+        return replace(attempt, states=states)
 
     @staticmethod
     def _keep_lane(scene: Scene, objective: Objective) -> Objective:
@@ -214,9 +214,8 @@ class TendencyPlanner:
 
     def _result(self, step: StepData, attempt: SolveAttempt, L: Layout, rung: Rung, t0: float, iterations: int,
                 failures: list[str]) -> PlanResult:
-        states, controls = L.unpack(attempt.z, step.x0)
-        held = L.held(controls)
-        states = states.copy()
+        held = L.held(L.inputs(attempt.z))
+        states = attempt.states.copy()
         states[:, 0] += step.s0
         objective = step.objective
         self._speed_command = float(held[0, 0])

@@ -294,6 +294,7 @@ class Sparse:
         self.matrix = scipy.sparse.csc_matrix((data, np.asarray(sp.row()), np.asarray(sp.colind())),
                                               shape=self.shape, copy=False)
         self.data = data
+        self._dense = np.zeros(self.shape)
         assert self.matrix.data is data or np.shares_memory(self.matrix.data, data)
 
     def chain(self, sensitivity: np.ndarray, partial: Sparse) -> np.ndarray:
@@ -303,9 +304,10 @@ class Sparse:
         return out
 
     def dense(self) -> np.ndarray:
-        out = np.zeros(self.shape)
-        out[self.rows, self.cols] = self.data
-        return out
+        """The matrix as a dense array: a buffer of this object's, valid until the next call (the entries
+        outside the sparsity stay zero, so only the nonzeros are written)."""
+        self._dense[self.rows, self.cols] = self.data
+        return self._dense
 
 
 class SoftRows:

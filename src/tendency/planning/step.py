@@ -36,6 +36,7 @@ class StepData:
     u_prev: np.ndarray  # (2,) [speed (>= 0), last steering]: the inputs the first increment starts from
     obstacles: np.ndarray  # (K, N_p, 3) predicted selected vehicles at steps 1..N_p; unused slots parked behind
     obstacle_size: np.ndarray  # (K, 2) [length, width] [m] of each slot's vehicle (unused slots: the default)
+    circles: np.ndarray  # (K, 3) each slot's circle geometry in the NLP's rows (:func:`obstacle_circles`)
     lead_s: np.ndarray  # (N_p,) predicted s of the leader of the ego's lane (NO_LEADER without one)
     lead_v: float  # its speed (>= 0; 0 without one)
     objective: Objective  # the step's objective (absolute s)
@@ -113,7 +114,8 @@ class StepData:
                 fs = impact.front_states[j]
                 leader_v[j] = fs[SPEED]
                 leader_s[j] = fs[S] - rear_shift[leader_index[j]] - s0 + fs[SPEED] * np.cos(fs[HEADING]) * t
-        step = cls(s0=s0, x0=x0, u_prev=u_prev, obstacles=obst, obstacle_size=slot_size, lead_s=lead_s, lead_v=lead_v, objective=objective,
+        step = cls(s0=s0, x0=x0, u_prev=u_prev, obstacles=obst, obstacle_size=slot_size,
+                   circles=obstacle_circles(slot_size, cfg), lead_s=lead_s, lead_v=lead_v, objective=objective,
                    targets=np.empty((0, 3)), edges=(lanes.right_edge, lanes.left_edge),
                    lane_d=lanes.centres[ego_lane], ego_lane=ego_lane, lane_centres=lanes.centres,
                    lane_width=lanes.lane_width, lane_widths=np.asarray(lanes.widths, dtype=float), leader_index=leader_index, leader_v=leader_v, leader_s=leader_s, target_lane=ego_lane, p=np.empty(0))
@@ -127,7 +129,7 @@ class StepData:
         target_stop, target_lead_s = NO_LEADER, np.full(self.lead_s.shape, NO_LEADER)
         if target != self.ego_lane and int(self.leader_index[target]) >= 0:
             target_stop, target_lead_s = self.stop_limit(target, cfg), self.leader_s[target]
-        p = np.concatenate([self.x0, self.u_prev, self.obstacles.ravel(), obstacle_circles(self.obstacle_size, cfg).ravel(),
+        p = np.concatenate([self.x0, self.u_prev, self.obstacles.ravel(), self.circles.ravel(),
                             self.lead_s, [self.lead_v], targets.ravel(), objective.weights,
                             list(self.edges), [self.lane_d], [target_stop], target_lead_s])
         return dataclasses.replace(self, objective=objective, targets=targets, target_lane=target, p=p)
@@ -145,12 +147,14 @@ class StepData:
         """The ego braking at ``decel`` [m/s^2] from now on: (N_p,) its s at steps 1..N_p (relative, along its
         heading) and (N_p,) its speed at those steps."""
         v, s = float(self.u_prev[0]), 0.0
-        path, speeds = np.empty(cfg.horizon), np.empty(cfg.horizon)
-        for i in range(cfg.horizon):
+        along = float(np.cos(float(self.x0[2])))
+        path, speeds = [], []
+        for _ in range(cfg.horizon):
             v = max(v - decel * cfg.dt, 0.0)
-            s += v * cfg.dt * np.cos(float(self.x0[2]))
-            path[i], speeds[i] = s, v
-        return path, speeds
+            s += v * cfg.dt * along
+            path.append(s)
+            speeds.append(v)
+        return np.array(path), np.array(speeds)
 
     def following_reachable(self, cfg: PlannerConfig) -> bool:
         """Can the ego keep the following distance at all? Brake at the rate limit vs the predicted leader."""
