@@ -464,3 +464,38 @@ def test_stopping_rows_every_step__keep_a_gap_the_emergency_brake_can_stop_in():
     assert np.all(stop_ego <= lead_s + 10.0**2 / (2 * 9.0) - gap + 1e-3)
     with pytest.raises(ConfigError, match="planner.stopping_rows"):
         PlannerConfig(stopping_rows="sometimes")
+
+
+def test_clearance_profile__pruned_pairs_give_every_pair_s_minimum_bit_for_bit(planner):
+    """The profile tests exactly only the pairs whose circle bounds allow them to be a step's nearest: the result
+    equals the exact distance of every pair, minimised, on plans through, beside and far from the traffic (a
+    truck among them), for several plans at once."""
+    from tendency.collision import paired_box_distance
+
+    cfg = planner.config
+    traffic = [[12.0, 3.5, 0.0, 8.0], [4.0, 7.0, 0.05, 11.0], [-6.0, 0.2, -0.02, 13.0], [30.0, 7.2, 0.0, 6.0]]
+    scene = make_scene([0, 3.5, 0, 12], traffic, sizes=[[4.5, 2.0], [16.0, 2.5], [4.5, 2.0], [7.5, 2.4]])
+    impact = planner.select(scene)
+    step = planner.step_data(scene, Objective(planner.lane_targets(scene, impact).target,
+                                              tendency_lane_weights(0.0, 3)), impact)
+    rng = np.random.default_rng(3)
+    n = cfg.horizon
+    plans = []
+    for speed, steer in [(12.0, 0.0), (8.0, 0.03), (15.0, -0.04), (0.5, 0.0), (20.0, 0.08), (11.0, -0.01)]:
+        controls = np.column_stack([np.full(n, speed) + rng.normal(0, 0.5, n), np.full(n, steer)])
+        plans.append(bicycle_rollout(np.array([0.0, 3.5 + rng.normal(0, 1.0), 0.0]), controls, cfg.dt, GEO.wheelbase))
+    plans = np.stack(plans)
+    K = step.obstacles.shape[0]
+    ego = np.repeat(plans[:, 1:, None, :], K, axis=2).reshape(-1, 3)
+    others = np.broadcast_to(step.obstacles.transpose(1, 0, 2), (len(plans), n, K, 3)).reshape(-1, 3)
+    sizes = np.broadcast_to(step.obstacle_size, (len(plans), n, K, 2)).reshape(-1, 2)
+    every_pair = paired_box_distance(ego, others, [GEO.length, GEO.width], sizes).reshape(len(plans), n, K).min(-1)
+    profile = step.clearance_profile(plans, cfg)
+    np.testing.assert_array_equal(profile, every_pair)
+    assert np.min(profile) == 0.0 and np.max(profile) > 1.0  # some plans touch traffic, some keep clear of it
+    for plan, expected in zip(plans, every_pair):
+        np.testing.assert_array_equal(step.clearance_profile(plan, cfg), expected)
+        assert step.box_clearance(plan, cfg) == float(np.min(expected))
+    nan_plan = plans[0].copy()
+    nan_plan[5, 1] = np.nan  # a NaN state counts as touching (as every pair's exact test has it), never as clear
+    assert step.clearance_profile(nan_plan, cfg)[4] == 0.0

@@ -14,11 +14,12 @@ clearance wins, the lane-centre variants first on a tie.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from tendency.perception.scene import D, HEADING, S, SPEED, Scene
 from tendency.planning.config import PlannerConfig
-from tendency.planning.model import bicycle_rollout
 from tendency.planning.step import StepData
 
 EMERGENCY_SWITCH_STEPS = 3  # [steps] how much later another emergency candidate must meet the traffic to replace braking
@@ -76,26 +77,28 @@ def emergency_rollout(cfg: PlannerConfig, scene: Scene, accel: float, v0: float,
     lateral loop asks for at most 0.08 rad toward the centre and the heading loop closes in about 0.5 s,
     with the steering allowed to move at ``emergency_steer_rate``.
     """
-    n = cfg.horizon
+    n, dt, wheelbase = cfg.horizon, cfg.dt, cfg.geometry.wheelbase
     ego = np.nan_to_num(np.asarray(scene.ego, dtype=float))
-    lane_d = scene.lane_map.centres[scene.ego_lane] if lateral == "centre" else ego[D]
-    state = np.array([ego[S], ego[D], ego[HEADING]])
+    lane_d = float(scene.lane_map.centres[scene.ego_lane] if lateral == "centre" else ego[D])
+    s, d, heading = float(ego[S]), float(ego[D]), float(ego[HEADING])
     v = v0
     steer = float(np.nan_to_num(scene.ego_control[1]))
-    dsteer = cfg.emergency_steer_rate * cfg.dt
-    controls = np.empty((n, 2))
-    states = np.empty((n + 1, 3))
-    states[0] = state
-    for k in range(n):
-        v = float(np.clip(v + accel * cfg.dt, 0.0, cfg.max_speed))
-        desired_heading = np.clip(-0.25 * (states[k, 1] - lane_d), -0.08, 0.08)
-        yaw_rate = 2.0 * (desired_heading - states[k, 2])  # [rad/s]
-        wanted = np.clip(np.arctan(cfg.geometry.wheelbase * yaw_rate / max(v, 1.0)),
-                         -cfg.max_steer, cfg.max_steer)
-        steer = float(np.clip(wanted, steer - dsteer, steer + dsteer))
-        controls[k] = (v, steer)
-        states[k + 1] = bicycle_rollout(states[k], controls[k:k + 1], cfg.dt, cfg.geometry.wheelbase)[1]
-    return controls, states
+    dsteer = cfg.emergency_steer_rate * dt
+    controls, states = [], [(s, d, heading)]
+    # Python floats (numpy's per-scalar calls cost more than the arithmetic); min/max are np.clip's values,
+    # math.cos/sin numpy's, while arctan and tan come from numpy (libm's differ in the last bit)
+    for _ in range(n):
+        v = min(max(v + accel * dt, 0.0), cfg.max_speed)
+        desired_heading = min(max(-0.25 * (d - lane_d), -0.08), 0.08)
+        yaw_rate = 2.0 * (desired_heading - heading)  # [rad/s]
+        wanted = min(max(float(np.arctan(wheelbase * yaw_rate / max(v, 1.0))), -cfg.max_steer), cfg.max_steer)
+        steer = min(max(wanted, steer - dsteer), steer + dsteer)
+        controls.append((v, steer))
+        # one step of the bicycle model (model.bicycle_rollout's arithmetic)
+        s, d, heading = (s + dt * v * math.cos(heading), d + dt * v * math.sin(heading),
+                         heading + dt * v * float(np.tan(steer)) / wheelbase)
+        states.append((s, d, heading))
+    return np.array(controls), np.array(states)
 
 
 def emergency_clearances(cfg: PlannerConfig, scene: Scene, rollouts, step: StepData | None) -> np.ndarray | None:
@@ -104,12 +107,9 @@ def emergency_clearances(cfg: PlannerConfig, scene: Scene, rollouts, step: StepD
     if step is None or not step.finite():
         return None
     try:
-        out = []
-        for _, states in rollouts:
-            rel = states.copy()
-            rel[:, 0] -= scene.ego[S]
-            out.append(step.clearance_profile(rel, cfg))
-        clear = np.asarray(out, dtype=float)
+        rel = np.stack([states for _, states in rollouts])  # (candidates, N_p + 1, 3)
+        rel[:, :, 0] -= scene.ego[S]
+        clear = step.clearance_profile(rel, cfg)  # every candidate in one call
         return clear if np.all(np.isfinite(clear)) else None
     except Exception:  # noqa: BLE001 - choosing a candidate must never stop the emergency plan
         return None

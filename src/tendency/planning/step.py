@@ -174,15 +174,27 @@ class StepData:
 
     def clearance_profile(self, states: np.ndarray, cfg: PlannerConfig) -> np.ndarray:
         """(N_p,) exact box distance [m] at every horizon step between ``states`` (s relative to the ego's, as
-        in the NLP) and the step's predicted selected vehicles."""
+        in the NLP) and the step's predicted selected vehicles; ``states`` (C, N_p + 1, 3), several plans at
+        once: (C, N_p)."""
         geo = cfg.geometry
         K, n = self.obstacles.shape[:2]
-        ego = np.repeat(np.asarray(states, dtype=float)[1:n + 1, None, :3], K, axis=1)  # (N_p, K, 3)
-        others = self.obstacles.transpose(1, 0, 2)  # (N_p, K, 3)
-        sizes = np.broadcast_to(self.obstacle_size[None], (n, K, 2))
-        dist = paired_box_distance(ego.reshape(-1, 3), others.reshape(-1, 3), [geo.length, geo.width],
-                                   sizes.reshape(-1, 2))
-        return dist.reshape(n, K).min(axis=1)
+        states = np.asarray(states, dtype=float)
+        plans = states.reshape(-1, *states.shape[-2:])[:, 1:n + 1, :3]  # (C, N_p, 3)
+        ego = np.repeat(plans[:, :, None, :], K, axis=2)  # (C, N_p, K, 3)
+        others = np.broadcast_to(self.obstacles.transpose(1, 0, 2), ego.shape)  # (C, N_p, K, 3)
+        sizes = np.broadcast_to(self.obstacle_size, (*ego.shape[:3], 2))
+        # Only the pairs that can be a step's nearest get the exact test (paired_box_distance is elementwise, so
+        # the minimum is the same): each box lies inside its circumscribed circle and holds its inscribed one,
+        # so the circles' gaps bound a pair's distance from below and above. A NaN keeps its pair (whose exact
+        # test counts it as touching).
+        gap = np.hypot(ego[..., 0] - others[..., 0], ego[..., 1] - others[..., 1])  # (C, N_p, K) centres
+        lower = gap - np.hypot(geo.length, geo.width) / 2.0 - np.hypot(sizes[..., 0], sizes[..., 1]) / 2.0
+        upper = np.maximum(gap - min(geo.length, geo.width) / 2.0 - np.minimum(sizes[..., 0], sizes[..., 1]) / 2.0,
+                           0.0)
+        exact = ~(lower > upper.min(axis=-1, keepdims=True) + 1e-9)
+        dist = np.full(exact.shape, np.inf)
+        dist[exact] = paired_box_distance(ego[exact], others[exact], [geo.length, geo.width], sizes[exact])
+        return dist.reshape(*states.shape[:-2], n, K).min(axis=-1)
 
     def box_clearance(self, states: np.ndarray, cfg: PlannerConfig) -> float:
         """Smallest exact box-to-box distance [m] between a plan and the predicted selected vehicles."""
