@@ -40,6 +40,7 @@ from tendency.evaluation.rollout import episode_seeds
 from tendency.planning.config import CODEGEN, SOLVERS
 from tendency.planning.nmpc import Objective, Rung, TendencyPlanner
 from tendency.planning.weights import tendency_lane_weights
+from tendency.realtime import collector_off
 from tendency.resolve import planner_limits_from
 from tendency.scenarios import make_scenario
 
@@ -143,30 +144,33 @@ def main(argv: list[str] | None = None) -> int:
         env.reset(seed=ep_seed)
         prod.planner.reset()
         steps: list[tuple] = []
-        for k in range(args.steps):
-            scene = env.unwrapped.scene
-            impact = prod.planner.select(scene)
-            lt = prod.planner.lane_targets(scene, impact)
-            objective = Objective(lt.target, tendency_lane_weights(args.tendency, scene.lane_map.n_lanes,
-                                                                   cfg.weights.tendency_sigma))
-            steps.append((scene, objective, impact, lt))
-            result = prod.plan(scene, objective, impact, lt)
-            _, _, terminated, truncated, _ = env.step(result.control.astype(np.float32))
-            if terminated or truncated:
-                break
+        with collector_off():  # as in every closed-loop episode: no garbage-collector pause inside the loop
+            for k in range(args.steps):
+                scene = env.unwrapped.scene
+                impact = prod.planner.select(scene)
+                lt = prod.planner.lane_targets(scene, impact)
+                objective = Objective(lt.target, tendency_lane_weights(args.tendency, scene.lane_map.n_lanes,
+                                                                       cfg.weights.tendency_sigma))
+                steps.append((scene, objective, impact, lt))
+                result = prod.plan(scene, objective, impact, lt)
+                _, _, terminated, truncated, _ = env.step(result.control.astype(np.float32))
+                if terminated or truncated:
+                    break
         episodes.append(steps)
     if today is not None:
         for steps in episodes:
             today.planner.reset()  # its own warm start from its own previous plans, on the same scenes
-            for step in steps:
-                today.plan(*step)
+            with collector_off():
+                for step in steps:
+                    today.plan(*step)
     offset = 0
     for steps in episodes:
-        for k, step in enumerate(steps):
-            if k % args.reference_every == 0:
-                naive.planner.reset()
-                naive.plan(*step)
-                prod_paired.append(prod.ms[offset + k])
+        with collector_off():
+            for k, step in enumerate(steps):
+                if k % args.reference_every == 0:
+                    naive.planner.reset()
+                    naive.plan(*step)
+                    prod_paired.append(prod.ms[offset + k])
         offset += len(steps)
 
     f, fp, n = stats(prod.ms), stats(prod_paired), stats(naive.ms)
@@ -200,7 +204,8 @@ def main(argv: list[str] | None = None) -> int:
     for key, timed in (("worst", prod), ("today_worst", today)):
         if timed is None:
             continue
-        ms, rungs, iters = worst_case_path(timed.planner, args.worst_repeats, args.tendency)
+        with collector_off():
+            ms, rungs, iters = worst_case_path(timed.planner, args.worst_repeats, args.tendency)
         w = stats(ms)
         print(row(timed.label, w) + f"  rung {max(rungs)}, {max(iters)} iterations")
         out.update({f"{key}_median_ms": w["median_ms"], f"{key}_max_ms": w["max_ms"]})

@@ -10,6 +10,7 @@ import numpy as np
 from tendency.agents.base import Agent
 from tendency.perception.scene import SPEED
 from tendency.planning.nmpc import Rung
+from tendency.realtime import collector_off
 
 
 LANE_CENTRE_TOLERANCE_M = 1.0  # [m] "on a lane centre" (the lane-discipline requirement)
@@ -238,20 +239,21 @@ def run_episode(env, agent: Agent, seed: int, *, keep_traffic: bool = True,
     lanes = base.scene.lane_map
     log = EpisodeLog(seed=seed, n_lanes=lanes.n_lanes, lane_width=lanes.lane_width,
                      lane_centres=None if lanes.uniform_width else tuple(float(c) for c in lanes.centres))
-    while True:
-        scene = base.scene
-        decision = agent.act(scene)
-        control = np.asarray(decision.control, dtype=np.float32)
-        plant_input = getattr(decision, "plant_input", None)
-        if plant_input is None:
-            _, _, terminated, truncated, info = env.step(control)
-        else:  # raw plant inputs (the end-to-end baseline); wrappers do not forward step_plant
-            step_plant = getattr(env, "step_plant", None) or base.step_plant
-            _, _, terminated, truncated, info = step_plant(*(float(u) for u in plant_input))
-        log.record(scene, decision, control, info, keep_traffic=keep_traffic)
-        if terminated or truncated:
-            log.finish(info, truncated)
-            reference = base.human_reference() if hasattr(base, "human_reference") else None
-            if reference is not None:
-                log.pair_with_human(reference, base.config.dt)
-            return log
+    with collector_off():  # no collector pause inside the control loop (tendency.realtime)
+        while True:
+            scene = base.scene
+            decision = agent.act(scene)
+            control = np.asarray(decision.control, dtype=np.float32)
+            plant_input = getattr(decision, "plant_input", None)
+            if plant_input is None:
+                _, _, terminated, truncated, info = env.step(control)
+            else:  # raw plant inputs (the end-to-end baseline); wrappers do not forward step_plant
+                step_plant = getattr(env, "step_plant", None) or base.step_plant
+                _, _, terminated, truncated, info = step_plant(*(float(u) for u in plant_input))
+            log.record(scene, decision, control, info, keep_traffic=keep_traffic)
+            if terminated or truncated:
+                log.finish(info, truncated)
+                reference = base.human_reference() if hasattr(base, "human_reference") else None
+                if reference is not None:
+                    log.pair_with_human(reference, base.config.dt)
+                return log

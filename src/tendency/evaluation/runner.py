@@ -17,6 +17,7 @@ from tendency.errors import ConfigError
 from tendency.evaluation.agents import AgentFlags, evaluation_agent
 from tendency.evaluation.metrics import aggregate
 from tendency.evaluation.rollout import EpisodeLog, episode_seeds, run_episode
+from tendency.realtime import thaw
 from tendency.fanout import map_tasks, uses_ray
 from tendency.planning.config import PlannerConfig
 from tendency.resolve import planner_limits_from as planner_config_for  # noqa: F401 - the old name
@@ -112,12 +113,15 @@ def evaluate(*, agent: Agent, env, scenario_config, planner_config: PlannerConfi
         tasks = [(recipe, s, episode_options(k) if episode_options else None) for k, s in enumerate(seeds)]
         logs = map_tasks(run_evaluation_episode, tasks, jobs=jobs, address=ray_address, on_result=done)
     else:
-        for k, ep_seed in enumerate(seeds):
-            ep = run_episode(env, agent, ep_seed, options=episode_options(k) if episode_options else None)
-            ep.save(out / "episodes", k)
-            logs.append(ep)
-            if on_episode:
-                on_episode(k, ep)
+        try:
+            for k, ep_seed in enumerate(seeds):
+                ep = run_episode(env, agent, ep_seed, options=episode_options(k) if episode_options else None)
+                ep.save(out / "episodes", k)
+                logs.append(ep)
+                if on_episode:
+                    on_episode(k, ep)
+        finally:
+            thaw()  # this run's agent and env may go now (tendency.realtime)
     metrics = {
         "agent": agent.name,
         "scenario": scenario_config.name,

@@ -25,6 +25,7 @@ from tendency.evaluation.agents import AgentFlags, evaluation_agent
 from tendency.evaluation.rollout import EpisodeLog, end_reason
 from tendency.learning.learners import END_TO_END, TENDENCY
 from tendency.planning.results import Rung
+from tendency.realtime import collector_off
 from tendency.stress.faults import FaultLog, inject_solver_faults, remove_solver_faults
 from tendency.stress.families import BASE_SCENARIO, DEFAULT_FAULT_RATE, FAMILIES, STRESS_DURATION_S, Family
 from tendency.stress.perception import Perception
@@ -134,7 +135,8 @@ def run_stress_episode(task: EpisodeTask) -> dict[str, Any]:
     if setup.fault_rate > 0 and planner is not None:
         inject_solver_faults(planner, fault_rng, setup.fault_rate, faults)
     try:
-        record = _drive(env, agent, setup, noise_rng, faults, traffic_seed)
+        with collector_off():  # no garbage-collector pause inside the control loop (tendency.realtime)
+            record = _drive(env, agent, setup, noise_rng, faults, traffic_seed)
     finally:
         if planner is not None:
             remove_solver_faults(planner)
