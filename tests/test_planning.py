@@ -1,6 +1,7 @@
 """NMPC: geometry of the constraints, feasibility and clearance on hand-built scenes, the failure ladder."""
 from __future__ import annotations
 
+import dataclasses
 import pathlib
 
 import numpy as np
@@ -177,13 +178,20 @@ def golden_scene():
                                                 [135, 0.0, 0, 8.0]])
 
 
-def test_plan__matches_golden_solution(planner):
+@pytest.mark.parametrize("solver, controls_atol", [("sqp", 3e-3), ("ipopt", 2e-3)])
+def test_plan__matches_golden_solution(planner, solver, controls_atol):
+    """The golden plan is IPOPT's at its default tolerance (1e-4), itself 2.5e-3 from the optimum in the inputs
+    (test_planning_sqp: the SQP, the default, lands within 1e-4 of the optimum, so 3e-3 of the golden plan)."""
+    from tendency.planning.nmpc import TendencyPlanner
+
+    if solver != planner.config.solver:
+        planner = TendencyPlanner(dataclasses.replace(planner.config, solver=solver))
     planner.reset()
     result, _ = plan_for(planner, golden_scene(), 0.7)
     golden = np.load(GOLDEN)
     assert result.rung == Rung.NOMINAL
     np.testing.assert_allclose(result.states, golden["states"], atol=2e-2)
-    np.testing.assert_allclose(result.controls, golden["controls"], atol=2e-3)
+    np.testing.assert_allclose(result.controls, golden["controls"], atol=controls_atol)
 
 
 def test_emergency_plan__straightens_up_before_leaving_the_road(planner):
@@ -406,7 +414,7 @@ def test_step_budget__leaves_the_golden_plan_alone_when_it_does_not_fire():
     golden = np.load(GOLDEN)
     assert result.rung == Rung.NOMINAL and not result.failures
     np.testing.assert_allclose(result.states, golden["states"], atol=2e-2)
-    np.testing.assert_allclose(result.controls, golden["controls"], atol=2e-3)
+    np.testing.assert_allclose(result.controls, golden["controls"], atol=3e-3)  # the SQP's (matches_golden_solution)
 
 
 def test_step_budget__must_be_positive():

@@ -66,7 +66,7 @@ def test_jit__without_a_compiler_falls_back_to_the_uncompiled_solver(tmp_path, m
     monkeypatch.setenv(codegen.CACHE_ENV, str(tmp_path))  # empty cache: nothing to load
     monkeypatch.setenv(codegen.COMPILER_ENV, "no-such-c-compiler")
     with caplog.at_level(logging.WARNING, logger=codegen.__name__):
-        planner = TendencyPlanner(PlannerConfig(codegen="jit"))
+        planner = TendencyPlanner(PlannerConfig(solver="ipopt", codegen="jit"))
     assert not planner.compiled
     assert "no C compiler 'no-such-c-compiler' found" in caplog.text and "uncompiled solver" in caplog.text
     assert not list(tmp_path.glob("*.so"))
@@ -79,7 +79,7 @@ def test_jit__without_a_compiler_falls_back_to_the_uncompiled_solver(tmp_path, m
 @pytest.mark.skipif(not HAVE_COMPILER, reason="no C compiler")
 def test_jit__reproduces_the_golden_plan():
     # the user's cache: compiled (about a minute) on the first run only, then loaded
-    planner = TendencyPlanner(PlannerConfig(codegen="jit"))
+    planner = TendencyPlanner(PlannerConfig(solver="ipopt", codegen="jit"))
     assert planner.compiled
     result, _ = plan_for(planner, golden_scene(), 0.7)
     golden = np.load(GOLDEN)

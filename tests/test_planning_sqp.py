@@ -21,7 +21,7 @@ def sqp_planner():
 
 
 def test_planner_config__solver_takes_ipopt_or_sqp():
-    assert PlannerConfig().solver == "ipopt"
+    assert PlannerConfig().solver == "sqp"
     with pytest.raises(ConfigError, match=r"planner.solver: 'osqp'; allowed: ipopt, sqp"):
         PlannerConfig(solver="osqp")
 
@@ -29,7 +29,7 @@ def test_planner_config__solver_takes_ipopt_or_sqp():
 def test_sqp__reaches_the_optimum_ipopt_reaches_with_a_tight_tolerance(sqp_planner):
     # The golden plan is IPOPT's at its default tolerance (1e-4), itself 2.5e-3 from the optimum in the inputs;
     # the SQP (converged when no input moves by 1e-4) lands within 1e-4 of the optimum.
-    tight = TendencyPlanner(PlannerConfig(tol=1e-10, max_iter=200))
+    tight = TendencyPlanner(PlannerConfig(solver="ipopt", tol=1e-10, max_iter=200))
     tight.reset()
     reference, _ = plan_for(tight, golden_scene(), 0.7)
     sqp_planner.reset()
@@ -223,7 +223,7 @@ def test_sqp_relaxed__answers_ipopts_relaxed_problem_with_its_cost_and_slack():
     """The SQP's relaxed solution, handed to IPOPT's relaxed problem (states from the roll-out, the SQP's slack):
     IPOPT's cost function gives the SQP's cost and every softened row holds. From IPOPT's optimum the SQP stays
     there (IPOPT's optimum is a solution of the SQP's problem)."""
-    ipopt = TendencyPlanner(PlannerConfig(tol=1e-10, max_iter_relaxed=300))
+    ipopt = TendencyPlanner(PlannerConfig(solver="ipopt", tol=1e-10, max_iter_relaxed=300))
     sqp_planner = TendencyPlanner(PlannerConfig(solver="sqp"))
     scene = closing_on_a_slower_car()
     step, guesses = relaxed_step(sqp_planner, scene)
