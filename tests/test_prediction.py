@@ -120,3 +120,43 @@ def test_lane_progress__weighs_the_leaders_speed_not_only_its_gap():
     assert most_open_lane(long, scene.ego_lane) == 0
     np.testing.assert_allclose(lane_progress(scene, impact, lookahead_s=3.0, **kw),
                                rollout_lane_targets(scene, impact, horizon=30, **kw).target[:, 0], atol=1e-9)
+
+
+def test_idm_float__is_idm_acceleration_bit_for_bit():
+    from tendency.prediction.idm import _idm_float
+
+    rng = np.random.default_rng(0)
+    p = IdmParams()
+    for _ in range(5000):
+        v, ar = rng.uniform(-1.0, 25.0), rng.uniform(-15.0, 15.0)
+        gap = rng.choice([rng.uniform(-5.0, 150.0), np.inf, np.nan])
+        v0 = float(rng.choice([15.0, 9.0, 0.0]))
+        ours = _idm_float(v, v0, gap, ar, p)
+        ref = float(idm_acceleration(np.array([v]), v0, np.array([gap]), np.array([ar]), p)[0])
+        assert ours == ref or (np.isnan(ours) and np.isnan(ref))
+
+
+def test_rollout_lane_targets__per_lane_floats_equal_the_vectorised_loop_bit_for_bit():
+    """The roll-out runs each lane on Python floats; the same recursion vectorised over lanes (numpy) gives the
+    same numbers to the last bit: leaders close, far, alongside, and a free lane."""
+    scenes = [make_scene([100.0, 3.5, 0.0, 11.0], [[130, 3.5, 0, 8.0], [104, 7.0, 0, 12.5], [96, 0.0, 0, 10.0]]),
+              make_scene([100.0, 3.5, 0.0, 11.0], [[109, 3.5, 0, 4.0], [170, 7.0, 0, 9.0]])]  # right lane free
+    for scene in scenes:
+        impact = select_potential_impact(scene)
+        front = impact.front_states.copy()
+        alongside = ((impact.rear_index >= 0) & (np.arange(3) != scene.ego_lane)
+                     & (impact.rear_states[:, 0] > scene.ego[0] - 5.0))
+        front[alongside] = impact.rear_states[alongside]
+        has_front = (impact.front_index >= 0) | alongside
+        lead_speed = np.where(has_front, np.maximum(front[:, 3], 0.0), 0.0)
+        start_gap = np.where(has_front, front[:, 0] - scene.ego[0] - 5.0, np.inf)
+        for horizon in (30, 80):
+            ours = rollout_lane_targets(scene, impact, horizon=horizon, dt=0.1, desired_speed=15.0)
+            s, v, gap = np.full(3, scene.ego[0]), np.full(3, scene.ego[3]), start_gap.copy()
+            for _ in range(horizon):
+                accel = np.maximum(idm_acceleration(v, 15.0, gap, v - lead_speed), -3.0)
+                v_next = np.maximum(v + accel * 0.1, 0.0)
+                s, gap, v = s + v * 0.1, gap + (lead_speed - v) * 0.1, v_next
+            np.testing.assert_array_equal(ours.s_rollout[:, -1], s)
+            np.testing.assert_array_equal(ours.v_rollout[:, -1], v)
+    assert alongside.sum() == 0 and np.isinf(start_gap[0])  # the second scene's right lane is free

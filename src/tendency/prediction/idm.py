@@ -3,10 +3,11 @@
 For every lane ``j`` the ego is rolled forward ``N_p`` steps with the Intelligent Driver Model, following
 lane ``j``'s front vehicle, which is assumed to keep its speed. The terminal state gives that lane's
 target pose ``tau_j = [s_j(N_p), d_centre_j, 0]`` for the planner's terminal cost, and the whole roll-out
-serves as a hot start. All lanes are rolled out at once (numpy, vectorised over lanes).
+serves as a hot start.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -51,6 +52,22 @@ def idm_acceleration(
     )
     free = 1.0 - (v / max(desired_speed, 1e-3)) ** p.exponent
     interaction = np.where(np.isfinite(gap), (s_star / gap) ** 2, 0.0)
+    return p.max_accel * (free - interaction)
+
+
+def _maximum(a: float, b: float) -> float:
+    """``np.maximum`` of two floats (NaN if either is NaN)."""
+    return a if a >= b or a != a else b
+
+
+def _idm_float(v: float, desired_speed: float, gap: float, approach_rate: float, p: IdmParams) -> float:
+    """:func:`idm_acceleration` of one car on Python floats, bit for bit (tests/test_prediction.py)."""
+    v = _maximum(v, 0.0)
+    gap = _maximum(gap, 1e-3)
+    s_star = p.min_gap + _maximum(0.0, v * p.time_headway + v * approach_rate
+                                  / (2.0 * float(np.sqrt(p.max_accel * p.comfort_decel))))
+    free = 1.0 - float(np.power(v / max(desired_speed, 1e-3), p.exponent))
+    interaction = (s_star / gap) * (s_star / gap) if math.isfinite(gap) else 0.0
     return p.max_accel * (free - interaction)
 
 
@@ -101,20 +118,27 @@ def rollout_lane_targets(
     # bumper to bumper: centre distance less the two half lengths
     gap = np.where(has_front, front[:, S] - ego[S] - (vehicle_length + front_length) / 2.0, np.inf)
 
-    s = np.full(m, ego[S], dtype=float)
-    v = np.full(m, max(ego[SPEED], 0.0), dtype=float)
-    s_hist = np.empty((m, horizon + 1))
-    v_hist = np.empty((m, horizon + 1))
-    s_hist[:, 0], v_hist[:, 0] = s, v
-    for k in range(horizon):
-        # IDM alone would demand any deceleration behind a close leader; the ego cannot brake harder than
-        # ``max_decel`` within the planner's limits, so the roll-out (and its target) respects that.
-        accel = np.maximum(idm_acceleration(v, desired_speed, gap, v - lead_speed, params), -max_decel)
-        v_next = np.maximum(v + accel * dt, 0.0)
-        s = s + v * dt
-        gap = gap + (lead_speed - v) * dt  # inf stays inf on free lanes
-        v = v_next
-        s_hist[:, k + 1], v_hist[:, k + 1] = s, v
+    # Each lane on Python floats: numpy's per-call cost on 3-element arrays is most of the time of the vectorised
+    # loop. The same arithmetic as idm_acceleration, operation by operation (np.power kept for the exponent:
+    # libm's pow differs from numpy's in the last bit; _maximum is np.maximum's, NaN included).
+    s_rows, v_rows = [], []
+    for lane_gap, lead in zip(gap.tolist(), lead_speed.tolist()):
+        s, v = float(ego[S]), float(max(ego[SPEED], 0.0))
+        s_row, v_row = [s], [v]
+        for _ in range(horizon):
+            # IDM alone would demand any deceleration behind a close leader; the ego cannot brake harder than
+            # ``max_decel`` within the planner's limits, so the roll-out (and its target) respects that.
+            accel = _maximum(_idm_float(v, desired_speed, lane_gap, v - lead, params), -max_decel)
+            v_next = _maximum(v + accel * dt, 0.0)
+            s = s + v * dt
+            lane_gap = lane_gap + (lead - v) * dt  # inf stays inf on free lanes
+            v = v_next
+            s_row.append(s)
+            v_row.append(v)
+        s_rows.append(s_row)
+        v_rows.append(v_row)
+    s_hist = np.array(s_rows, dtype=float).reshape(m, horizon + 1)
+    v_hist = np.array(v_rows, dtype=float).reshape(m, horizon + 1)
 
     target = np.stack([s_hist[:, -1], lanes.centres, np.zeros(m)], axis=1)
     leader_s = np.where(has_front, front[:, S] + lead_speed * horizon * dt, np.inf)
