@@ -1,5 +1,6 @@
 """Where a planner step's time goes, closed loop on dense-highway: IPOPT's own timers per solve, against the
-whole step.
+whole step (the planner with ``planner.solver: ipopt``, whose solver reports these timers; the default SQP's
+pieces are measured in docs/design.md, "The Gauss-Newton SQP").
 
 Drives the tendency agent (``--tendency``, default 0.5) and wraps the planner's solve so that every IPOPT call
 records its wall time, split by CasADi's solver statistics into function evaluations (``t_wall_nlp_f`` /
@@ -41,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
 
     env = make_scenario("dense-highway", duration_s=args.steps * 0.1)
-    cfg = dataclasses.replace(planner_limits_from(env.unwrapped.config), codegen=args.codegen)
+    cfg = dataclasses.replace(planner_limits_from(env.unwrapped.config), codegen=args.codegen, solver="ipopt")
     agent = TendencyAgent(args.tendency, cfg)
 
     solves: list[dict] = []
