@@ -180,8 +180,9 @@ def golden_scene():
 
 @pytest.mark.parametrize("solver, controls_atol", [("sqp", 3e-3), ("ipopt", 2e-3)])
 def test_plan__matches_golden_solution(planner, solver, controls_atol):
-    """The golden plan is IPOPT's at its default tolerance (1e-4), itself 2.5e-3 from the optimum in the inputs
-    (test_planning_sqp: the SQP, the default, lands within 1e-4 of the optimum, so 3e-3 of the golden plan)."""
+    """Every solver against the golden plan: IPOPT's at its default tolerance (1e-4), itself 2.5e-3 from the
+    optimum in the inputs (test_planning_sqp: the SQP lands within 1e-4 of the optimum, so 3e-3 of the golden
+    plan)."""
     from tendency.planning.nmpc import TendencyPlanner
 
     if solver != planner.config.solver:
@@ -414,7 +415,7 @@ def test_step_budget__leaves_the_golden_plan_alone_when_it_does_not_fire():
     golden = np.load(GOLDEN)
     assert result.rung == Rung.NOMINAL and not result.failures
     np.testing.assert_allclose(result.states, golden["states"], atol=2e-2)
-    np.testing.assert_allclose(result.controls, golden["controls"], atol=3e-3)  # the SQP's (matches_golden_solution)
+    np.testing.assert_allclose(result.controls, golden["controls"], atol=2e-3)
 
 
 def test_step_budget__must_be_positive():

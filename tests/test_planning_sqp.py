@@ -21,7 +21,7 @@ def sqp_planner():
 
 
 def test_planner_config__solver_takes_ipopt_or_sqp():
-    assert PlannerConfig().solver == "sqp"
+    assert PlannerConfig().solver == "ipopt"
     with pytest.raises(ConfigError, match=r"planner.solver: 'osqp'; allowed: ipopt, sqp"):
         PlannerConfig(solver="osqp")
 

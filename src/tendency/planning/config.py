@@ -69,10 +69,11 @@ class PlannerConfig:
     lane_goal: str = "reach"
     weights: CostWeights = field(default_factory=CostWeights)
     transcription: str = "multiple"  # "multiple" shooting (states are variables) or "single" (inputs only)
-    # solver of the NLP rungs: "sqp" = Gauss-Newton SQP with daqp QPs (planning/sqp.py; single shooting, whatever
-    # ``transcription`` says; the relaxed rung's soft rows as an exact L1 penalty), or "ipopt" (the previous
-    # default, configs/solver_ipopt.yaml: the same NLP, ~3.7x slower per step)
-    solver: str = "sqp"
+    # solver of the NLP rungs: "ipopt", or "sqp" = Gauss-Newton SQP with daqp QPs (planning/sqp.py; single
+    # shooting, whatever ``transcription`` says; the relaxed rung's soft rows as an exact L1 penalty; ~3.7x
+    # faster per step). Not the default yet: with the default terminal stopping rows its relaxed rung answers
+    # where IPOPT's ran out of iterations and the emergency plan braked harder (docs/design.md, "The Gauss-Newton SQP")
+    solver: str = "ipopt"
     hot_start: bool = True  # warm start from the shifted plan / interaction model with dual warm start
     # "jit": IPOPT evaluates the problem's functions from generated C, compiled once and cached
     # (planning/codegen.py); falls back to "none" (CasADi's virtual machine) with a warning where no compiler works
