@@ -7,7 +7,7 @@ the ego's mean speed against the replaced human's (paired by episode, mean ± st
 bumper gaps of the ego and of the humans. ``--out/summary.json`` keeps them.
 
     python scripts/replay_windows.py --data DIR --agent mpc --out runs/ngsim-mpc
-    python scripts/replay_windows.py --data DIR --agent tendency --out runs/ngsim-tendency
+    python scripts/replay_windows.py --data DIR --agent tendency --out runs/ngsim-tendency [--config FILE]
     python scripts/replay_windows.py ... --shard 0/2 & python scripts/replay_windows.py ... --shard 1/2  # parallel
 """
 from __future__ import annotations
@@ -82,6 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data", type=pathlib.Path, required=True, help="directory of CommonRoad windows")
     ap.add_argument("--agent", required=True, help="as tendency evaluate --agent")
     ap.add_argument("--tendency", default=None, help="as tendency evaluate --tendency")
+    ap.add_argument("--config", default=None, help="as tendency evaluate --config (e.g. configs/solver_sqp.yaml)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=pathlib.Path, required=True)
     ap.add_argument("--shard", default=None, metavar="K/N",
@@ -111,6 +112,7 @@ def main(argv: list[str] | None = None) -> int:
 
                 shutil.rmtree(run)
             extra = ["--tendency", args.tendency] if args.tendency is not None else []
+            extra += ["--config", args.config] if args.config is not None else []
             code = tendency_main(["evaluate", "--agent", args.agent, *extra, "--scenario", "commonroad",
                                   "--scenario-file", str(path), "--seed", str(args.seed), "--out", str(run)])
             if code:

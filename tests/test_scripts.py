@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 
+import yaml
 from conftest import load_script
 
 
@@ -36,3 +37,11 @@ def test_replay_windows__every_window_every_tracked_vehicle_totals(tmp_path, cap
     assert summary["human_mean_speed_mps"] == pytest.approx(12.0)  # (12 + 10 + 14) / 3
     assert summary["human_distance_m"] == pytest.approx(12.0 * 0.9)  # 9 steps of 0.1 s at 12 m/s on average
     assert "3 episodes in 2 windows" in capsys.readouterr().out
+    # --config reaches every window's evaluation
+    config = tmp_path / "sqp.yaml"
+    config.write_text("planner:\n  solver: sqp\n")
+    assert script.main(["--data", str(data), "--agent", "mpc", "--config", str(config),
+                        "--out", str(tmp_path / "sqp")]) == 0
+    for window in ("DEU_A-1_1_T-1", "DEU_B-1_1_T-1"):
+        resolved = yaml.safe_load((tmp_path / "sqp" / window / "config.yaml").read_text())
+        assert resolved["planner_config"]["solver"] == "sqp"
