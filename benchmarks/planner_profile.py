@@ -1,6 +1,6 @@
 """Where a planner step's time goes, closed loop on dense-highway: IPOPT's own timers per solve, against the
-whole step (the planner with ``planner.solver: ipopt``, whose solver reports these timers; the default SQP's
-pieces are measured in docs/design.md, "The Gauss-Newton SQP").
+whole step (the planner with ``planner.solver: ipopt``, whose solver reports these timers; the SQP's pieces
+are measured in docs/design.md, "The Gauss-Newton SQP").
 
 Drives the tendency agent (``--tendency``, default 0.5) and wraps the planner's solve so that every IPOPT call
 records its wall time, split by CasADi's solver statistics into function evaluations (``t_wall_nlp_f`` /

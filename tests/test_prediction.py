@@ -123,7 +123,7 @@ def test_lane_progress__weighs_the_leaders_speed_not_only_its_gap():
 
 
 def test_idm_float__is_idm_acceleration_bit_for_bit():
-    from tendency.prediction.idm import _idm_float
+    from tendency.prediction.idm import _braking_scale, _idm_float
 
     rng = np.random.default_rng(0)
     p = IdmParams()
@@ -131,7 +131,7 @@ def test_idm_float__is_idm_acceleration_bit_for_bit():
         v, ar = rng.uniform(-1.0, 25.0), rng.uniform(-15.0, 15.0)
         gap = rng.choice([rng.uniform(-5.0, 150.0), np.inf, np.nan])
         v0 = float(rng.choice([15.0, 9.0, 0.0]))
-        ours = _idm_float(v, v0, gap, ar, p)
+        ours = _idm_float(v, v0, gap, ar, p, _braking_scale(p))
         ref = float(idm_acceleration(np.array([v]), v0, np.array([gap]), np.array([ar]), p)[0])
         assert ours == ref or (np.isnan(ours) and np.isnan(ref))
 

@@ -14,12 +14,11 @@ clearance wins, the lane-centre variants first on a tie.
 """
 from __future__ import annotations
 
-import math
-
 import numpy as np
 
 from tendency.perception.scene import D, HEADING, S, SPEED, Scene
 from tendency.planning.config import PlannerConfig
+from tendency.planning.model import bicycle_step
 from tendency.planning.step import StepData
 
 EMERGENCY_SWITCH_STEPS = 3  # [steps] how much later another emergency candidate must meet the traffic to replace braking
@@ -80,24 +79,23 @@ def emergency_rollout(cfg: PlannerConfig, scene: Scene, accel: float, v0: float,
     n, dt, wheelbase = cfg.horizon, cfg.dt, cfg.geometry.wheelbase
     ego = np.nan_to_num(np.asarray(scene.ego, dtype=float))
     lane_d = float(scene.lane_map.centres[scene.ego_lane] if lateral == "centre" else ego[D])
-    s, d, heading = float(ego[S]), float(ego[D]), float(ego[HEADING])
+    pose = (float(ego[S]), float(ego[D]), float(ego[HEADING]))
     v = v0
     steer = float(np.nan_to_num(scene.ego_control[1]))
     dsteer = cfg.emergency_steer_rate * dt
-    controls, states = [], [(s, d, heading)]
+    controls, states = [], [pose]
     # Python floats (numpy's per-scalar calls cost more than the arithmetic); min/max are np.clip's values,
-    # math.cos/sin numpy's, while arctan and tan come from numpy (libm's differ in the last bit)
+    # while arctan and tan come from numpy (libm's differ in the last bit)
     for _ in range(n):
+        _, d, heading = pose
         v = min(max(v + accel * dt, 0.0), cfg.max_speed)
         desired_heading = min(max(-0.25 * (d - lane_d), -0.08), 0.08)
         yaw_rate = 2.0 * (desired_heading - heading)  # [rad/s]
         wanted = min(max(float(np.arctan(wheelbase * yaw_rate / max(v, 1.0))), -cfg.max_steer), cfg.max_steer)
         steer = min(max(wanted, steer - dsteer), steer + dsteer)
         controls.append((v, steer))
-        # one step of the bicycle model (model.bicycle_rollout's arithmetic)
-        s, d, heading = (s + dt * v * math.cos(heading), d + dt * v * math.sin(heading),
-                         heading + dt * v * float(np.tan(steer)) / wheelbase)
-        states.append((s, d, heading))
+        pose = bicycle_step(pose, v, float(np.tan(steer)), dt, wheelbase)
+        states.append(pose)
     return np.array(controls), np.array(states)
 
 

@@ -45,11 +45,10 @@ class Layout:
 
     def unpack(self, z: np.ndarray, x0: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """States (N + 1, 3) and inputs (N_c, 2) of decision vector ``z`` (slack after ``nx`` is ignored)."""
+        controls = self.inputs(z)
         if self.single:
-            controls = z[: self.nx].reshape(self.Nc, 2)
             return bicycle_rollout(x0, self.held(controls), self.dt, self.wheelbase), controls
-        n_state = 3 * (self.N + 1)
-        return z[:n_state].reshape(self.N + 1, 3), z[n_state: self.nx].reshape(self.Nc, 2)
+        return z[: 3 * (self.N + 1)].reshape(self.N + 1, 3), controls
 
     def pack(self, states: np.ndarray, controls: np.ndarray) -> np.ndarray:
         if self.single:

@@ -24,10 +24,17 @@ def bicycle_rollout(state: np.ndarray, controls: np.ndarray, dt: float, wheelbas
     controls = np.asarray(controls, dtype=float)
     speeds = controls[:, 0].tolist()
     tan_steer = np.tan(controls[:, 1]).tolist()
-    s, d, heading = (float(x) for x in state[:3])
-    rows = [(s, d, heading)]
+    pose = tuple(float(x) for x in state[:3])
+    rows = [pose]
     for v, tan_k in zip(speeds, tan_steer):
-        s, d, heading = (s + dt * v * math.cos(heading), d + dt * v * math.sin(heading),
-                         heading + dt * v * tan_k / wheelbase)
-        rows.append((s, d, heading))
+        pose = bicycle_step(pose, v, tan_k, dt, wheelbase)
+        rows.append(pose)
     return np.array(rows)
+
+
+def bicycle_step(pose: tuple[float, float, float], v: float, tan_steer: float, dt: float, wheelbase: float
+                 ) -> tuple[float, float, float]:
+    """One Euler step of the model on Python floats: ``pose`` ``(s, d, heading)``, speed ``v``, ``tan(delta_f)``
+    (numpy's: libm's tan differs in the last bit)."""
+    s, d, heading = pose
+    return (s + dt * v * math.cos(heading), d + dt * v * math.sin(heading), heading + dt * v * tan_steer / wheelbase)

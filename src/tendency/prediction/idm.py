@@ -60,12 +60,18 @@ def _maximum(a: float, b: float) -> float:
     return a if a >= b or a != a else b
 
 
-def _idm_float(v: float, desired_speed: float, gap: float, approach_rate: float, p: IdmParams) -> float:
-    """:func:`idm_acceleration` of one car on Python floats, bit for bit (tests/test_prediction.py)."""
+def _braking_scale(p: IdmParams) -> float:
+    """``2 sqrt(a b)`` of the IDM's desired gap, as :func:`idm_acceleration` computes it."""
+    return 2.0 * float(np.sqrt(p.max_accel * p.comfort_decel))
+
+
+def _idm_float(v: float, desired_speed: float, gap: float, approach_rate: float, p: IdmParams,
+               braking_scale: float) -> float:
+    """:func:`idm_acceleration` of one car on Python floats, bit for bit (tests/test_prediction.py);
+    ``braking_scale``: :func:`_braking_scale` of ``p`` (computed once per roll-out, not per step)."""
     v = _maximum(v, 0.0)
     gap = _maximum(gap, 1e-3)
-    s_star = p.min_gap + _maximum(0.0, v * p.time_headway + v * approach_rate
-                                  / (2.0 * float(np.sqrt(p.max_accel * p.comfort_decel))))
+    s_star = p.min_gap + _maximum(0.0, v * p.time_headway + v * approach_rate / braking_scale)
     free = 1.0 - float(np.power(v / max(desired_speed, 1e-3), p.exponent))
     interaction = (s_star / gap) * (s_star / gap) if math.isfinite(gap) else 0.0
     return p.max_accel * (free - interaction)
@@ -122,13 +128,14 @@ def rollout_lane_targets(
     # loop. The same arithmetic as idm_acceleration, operation by operation (np.power kept for the exponent:
     # libm's pow differs from numpy's in the last bit; _maximum is np.maximum's, NaN included).
     s_rows, v_rows = [], []
+    braking_scale = _braking_scale(params)
     for lane_gap, lead in zip(gap.tolist(), lead_speed.tolist()):
         s, v = float(ego[S]), float(max(ego[SPEED], 0.0))
         s_row, v_row = [s], [v]
         for _ in range(horizon):
             # IDM alone would demand any deceleration behind a close leader; the ego cannot brake harder than
             # ``max_decel`` within the planner's limits, so the roll-out (and its target) respects that.
-            accel = _maximum(_idm_float(v, desired_speed, lane_gap, v - lead, params), -max_decel)
+            accel = _maximum(_idm_float(v, desired_speed, lane_gap, v - lead, params, braking_scale), -max_decel)
             v_next = _maximum(v + accel * dt, 0.0)
             s = s + v * dt
             lane_gap = lane_gap + (lead - v) * dt  # inf stays inf on free lanes
