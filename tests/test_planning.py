@@ -310,6 +310,51 @@ def test_step_data__target_lane_rows_and_the_checks_of_lane_changes(planner):
     assert far.target_enterable(cfg)
 
 
+def test_step_data__a_plan_may_not_end_slow_in_front_of_another_lanes_faster_follower(planner):
+    cfg = planner.config
+    # a car 15 m behind in the right lane doing 14 m/s; the ego at 8 m/s in the middle lane
+    scene = make_scene([0, 3.5, 0, 8], [[-15.0, 0.0, 0, 14.0]])
+    impact = planner.select(scene)
+    targets = planner.lane_targets(scene, impact).target
+    step = planner.step_data(scene, Objective(targets, np.array([1.0, 0.0, 0.0])), impact)
+    assert step.follower_index[0] == 0 and step.follower_v[0] == 14.0
+    np.testing.assert_allclose(step.follower_front[0, -1], -15.0 + 0.5 * cfg.geometry.length + 14.0 * 3.0)
+    end = np.zeros((31, 3))
+    # ending in the right lane 24 m on at 8 m/s: the follower (front bumper at 29.5 m, 24.5 m of braking at
+    # 4 m/s^2) cannot stop behind the ego's stopping point; staying in the middle lane, or ending far enough
+    # ahead, or fast enough, is fine
+    front = step.follower_front[0, -1]
+    for d_end, s_end, v_end, conflict in ((0.0, 24.0, 8.0, None),  # alongside it at the end: the circles' business
+                                          (0.0, front + 1.0, 8.0, 0), (3.5, front + 1.0, 8.0, None),
+                                          (0.0, front + 30.0, 8.0, None), (0.0, front + 6.0, 14.0, None)):
+        end[-1] = (s_end, d_end, 0.0)
+        assert step.follower_conflict(end, v_end, cfg) == conflict, (d_end, s_end, v_end)
+    # the same car as the ego's own follower is left to the circles and the follower's braking
+    own = make_scene([0, 3.5, 0, 8], [[-15.0, 3.5, 0, 14.0]])
+    own_step = planner.step_data(own, Objective(targets, np.array([0.0, 1.0, 0.0])), planner.select(own))
+    end[-1] = (front + 1.0, 3.5, 0.0)
+    assert own_step.follower_conflict(end, 8.0, cfg) is None
+
+
+def test_relaxed_rung__a_plan_that_gives_up_the_following_distance_is_turned_down(planner):
+    from tendency.planning.nlp import SolveAttempt
+
+    cfg, L = planner.config, planner.layout
+    scene = make_scene([0, 3.5, 0, 10], [[9.0, 3.5, 0, 8.0]])  # a slower car 9 m ahead: following unreachable
+    impact = planner.select(scene)
+    step = planner.step_data(scene, Objective(planner.lane_targets(scene, impact).target,
+                                              np.array([0.0, 1.0, 0.0])), impact)
+    assert not step.following_reachable(cfg)
+    result = planner.plan(scene, step.objective, impact)
+    assert result.rung == Rung.EMERGENCY, result.failures
+    assert any("follow slack" in f and "above the maximum" in f for f in result.failures), result.failures
+    # the cap is what turned it down: without one the relaxed plan is accepted
+    loose = type(planner)(dataclasses.replace(cfg, relaxed_max_follow_slack=None))
+    assert loose.plan(scene, step.objective, impact).rung == Rung.RELAXED
+    assert SolveAttempt(ok=True, z=np.zeros(L.nx), status="", iterations=0, cost=0.0, lam_g=np.zeros(0),
+                        lam_x=np.zeros(0)).follow_slack == 0.0
+
+
 # ------------------------------------------------------------------ each vehicle's own size
 def test_obstacle_circles__are_the_shared_constants_for_a_car_and_stretch_for_a_truck(planner):
     from tendency.planning.step import obstacle_circles
@@ -415,7 +460,7 @@ def test_step_budget__leaves_the_golden_plan_alone_when_it_does_not_fire():
     golden = np.load(GOLDEN)
     assert result.rung == Rung.NOMINAL and not result.failures
     np.testing.assert_allclose(result.states, golden["states"], atol=2e-2)
-    np.testing.assert_allclose(result.controls, golden["controls"], atol=2e-3)
+    np.testing.assert_allclose(result.controls, golden["controls"], atol=3e-3)  # the golden plan is IPOPT's; the SQP's tolerance
 
 
 def test_step_budget__must_be_positive():

@@ -60,6 +60,14 @@ class PlannerConfig:
     collision_margin: float = 0.1  # [m] added to 2R in the two-circle constraint, sideways
     collision_margin_along: float = 0.8  # [m] added to 2R along the road (anisotropic margin, see nmpc.py)
     relaxed_min_clearance: float = 0.3  # [m] exact box distance a relaxed (rung 2) plan must keep
+    # [m] following slack a relaxed (rung 2) plan may use, summed over the horizon (None: any). Beyond it the
+    # following distance itself is given up, and the emergency plan, which brakes harder than the NLP may,
+    # answers instead (docs/design.md, "What the relaxed rung may give up")
+    relaxed_max_follow_slack: float | None = 0.05
+    # a plan ending in another lane ahead of that lane's follower must leave it room to stop behind the ego
+    # braking at this rate [m/s^2] (MOBIL's safe braking; StepData.follower_conflict) ...
+    follower_brake_decel: float = 4.0
+    follower_gap: float = 2.0  # [m] ... this far behind the ego's rear bumper
     road_margin: float = 0.1  # [m] between the ego's box and the road edge
     desired_speed: float = 15.0  # v0 of the interaction model [m/s]
     idm: IdmParams = field(default_factory=IdmParams)
@@ -69,11 +77,11 @@ class PlannerConfig:
     lane_goal: str = "reach"
     weights: CostWeights = field(default_factory=CostWeights)
     transcription: str = "multiple"  # "multiple" shooting (states are variables) or "single" (inputs only)
-    # solver of the NLP rungs: "ipopt", or "sqp" = Gauss-Newton SQP with daqp QPs (planning/sqp.py; single
-    # shooting, whatever ``transcription`` says; the relaxed rung's soft rows as an exact L1 penalty; ~3.7x
-    # faster per step). Not the default yet: with the default terminal stopping rows its relaxed rung answers
-    # where IPOPT's ran out of iterations and the emergency plan braked harder (docs/design.md, "The Gauss-Newton SQP")
-    solver: str = "ipopt"
+    # solver of the NLP rungs: "sqp" = Gauss-Newton SQP with daqp QPs (planning/sqp.py; single shooting,
+    # whatever ``transcription`` says; the relaxed rung's soft rows as an exact L1 penalty; ~3.5x faster per
+    # step than IPOPT), or "ipopt" (CasADi's IPOPT with MUMPS, ``transcription`` as set; docs/design.md,
+    # "The Gauss-Newton SQP")
+    solver: str = "sqp"
     hot_start: bool = True  # warm start from the shifted plan / interaction model with dual warm start
     # "jit": IPOPT evaluates the problem's functions from generated C, compiled once and cached
     # (planning/codegen.py); falls back to "none" (CasADi's virtual machine) with a warning where no compiler works
@@ -120,7 +128,12 @@ class PlannerConfig:
             raise ConfigError(f"planner.codegen: '{self.codegen}'; allowed: {', '.join(CODEGEN)}")
         if not 1 <= self.control_horizon <= self.horizon:
             raise ConfigError(f"planner.control_horizon: must be in [1, horizon={self.horizon}], got {self.control_horizon}")
-        for name in ("dt", "max_speed", "max_steer", "accel_rate", "steer_rate", "emergency_decel", "desired_speed"):
+        if self.relaxed_max_follow_slack is not None and not self.relaxed_max_follow_slack >= 0:
+            raise ConfigError(f"planner.relaxed_max_follow_slack: must be >= 0 m or null (any), got {self.relaxed_max_follow_slack}")
+        if not self.follower_gap >= 0:
+            raise ConfigError(f"planner.follower_gap: must be >= 0 m, got {self.follower_gap}")
+        for name in ("dt", "max_speed", "max_steer", "accel_rate", "steer_rate", "emergency_decel", "desired_speed",
+                     "follower_brake_decel"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"planner.{name}: must be > 0, got {getattr(self, name)}")
         if not 0 <= self.collision_margin <= self.collision_margin_along:

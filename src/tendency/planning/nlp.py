@@ -70,6 +70,7 @@ class SolveAttempt:
     lam_g: np.ndarray  # multipliers of the constraints ...
     lam_x: np.ndarray  # ... and of the bounds (warm start of the next solve)
     circle_slack: float = 0.0  # [m^2] summed slack of the circle rows (relaxed problem)
+    follow_slack: float = 0.0  # [m] summed slack of the following (and stopping) rows (relaxed problem)
     lane_conflict: int | None = None  # rejected: ends in this lane unable to stop behind its leader
     states: np.ndarray | None = None  # (N_p + 1, 3) the plan's states, relative s (set by the planner's checks)
 
@@ -296,14 +297,14 @@ def solve(problem: Problem, L: Layout, z0: np.ndarray, p: np.ndarray,
     cost = float(sol["f"])
     viol = max(np.max(problem.lbg - g, initial=0.0), np.max(g - problem.ubg, initial=0.0))
     ok = status in SUCCESS and np.all(np.isfinite(z)) and np.isfinite(cost) and viol < 1e-3
-    collision = 0.0
+    collision = follow = 0.0
     if ok and problem.relaxed:
         follow = float(np.sum(z[L.nx: L.nx + L.N + 1]))
         collision = float(np.sum(z[L.nx + L.N + 1:]))
         status = f"{status} (follow slack {follow:.2f} m, circle slack {collision:.2f} m^2)"
     return SolveAttempt(ok=bool(ok), z=z, status=status, iterations=iters, cost=cost,
                         lam_g=np.asarray(sol["lam_g"]).ravel(), lam_x=np.asarray(sol["lam_x"]).ravel(),
-                        circle_slack=collision)
+                        circle_slack=collision, follow_slack=follow)
 
 
 def rank(problem: Problem, guesses: list[np.ndarray], p: np.ndarray) -> list[int]:

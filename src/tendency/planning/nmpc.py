@@ -189,15 +189,22 @@ class TendencyPlanner:
         attempt = solve(problem, L, z0, step.p, duals)
         if not attempt.ok:
             return attempt
+        if cfg.relaxed_max_follow_slack is not None and attempt.follow_slack > cfg.relaxed_max_follow_slack:
+            # the plan gives up the following distance itself: the emergency plan brakes harder instead
+            return attempt.rejected(f"follow slack {attempt.follow_slack:.2f} m above the maximum")
         states, controls = L.unpack(attempt.z, step.x0)
         if attempt.circle_slack > 1e-4:
             # circles were given up somewhere: accept only if the exact boxes keep their distance
             clearance = step.box_clearance(states, cfg)
             if clearance < cfg.relaxed_min_clearance:
                 return attempt.rejected(f"box clearance {clearance:.2f} m below the minimum")
-        conflict = step.terminal_conflict(states, float(L.held(controls)[-1, 0]), cfg)
+        v_n = float(L.held(controls)[-1, 0])
+        conflict = step.terminal_conflict(states, v_n, cfg)
         if conflict is not None:
             return attempt.rejected(f"ends in lane {conflict} unable to stop behind its leader", conflict)
+        conflict = step.follower_conflict(states, v_n, cfg)
+        if conflict is not None:
+            return attempt.rejected(f"ends in lane {conflict} too close ahead of its follower", conflict)
         return replace(attempt, states=states)
 
     @staticmethod

@@ -50,6 +50,9 @@ class StepData:
     leader_index: np.ndarray  # (m,) each lane's nearest vehicle ahead (-1: none)
     leader_v: np.ndarray  # (m,) its speed (nan: none)
     leader_s: np.ndarray  # (m, N_p) its predicted s at steps 1..N_p (nan: none)
+    follower_index: np.ndarray  # (m,) each lane's nearest vehicle behind (-1: none)
+    follower_v: np.ndarray  # (m,) its speed along the road (nan: none)
+    follower_front: np.ndarray  # (m, N_p) its front bumper's predicted s at steps 1..N_p (nan: none)
     target_lane: int  # the objective's heaviest lane
     p: np.ndarray  # the NLP's flat parameter vector (see :class:`~tendency.planning.layout.Layout`)
 
@@ -114,11 +117,22 @@ class StepData:
                 fs = impact.front_states[j]
                 leader_v[j] = fs[SPEED]
                 leader_s[j] = fs[S] - rear_shift[leader_index[j]] - s0 + fs[SPEED] * np.cos(fs[HEADING]) * t
+        # and every lane's follower, for the terminal check of a plan that ends in front of it
+        follower_index = np.asarray(impact.rear_index, dtype=int).copy()
+        follower_v = np.full(lanes.n_lanes, np.nan)
+        follower_front = np.full((lanes.n_lanes, L.N), np.nan)
+        for j in range(lanes.n_lanes):
+            if int(follower_index[j]) >= 0:
+                rs = impact.rear_states[j]
+                follower_v[j] = max(rs[SPEED] * np.cos(rs[HEADING]), 0.0)
+                follower_front[j] = rs[S] + 0.5 * sizes[follower_index[j], 0] - s0 + follower_v[j] * t
         step = cls(s0=s0, x0=x0, u_prev=u_prev, obstacles=obst, obstacle_size=slot_size,
                    circles=obstacle_circles(slot_size, cfg), lead_s=lead_s, lead_v=lead_v, objective=objective,
                    targets=np.empty((0, 3)), edges=(lanes.right_edge, lanes.left_edge),
                    lane_d=lanes.centres[ego_lane], ego_lane=ego_lane, lane_centres=lanes.centres,
-                   lane_width=lanes.lane_width, lane_widths=np.asarray(lanes.widths, dtype=float), leader_index=leader_index, leader_v=leader_v, leader_s=leader_s, target_lane=ego_lane, p=np.empty(0))
+                   lane_width=lanes.lane_width, lane_widths=np.asarray(lanes.widths, dtype=float), leader_index=leader_index, leader_v=leader_v, leader_s=leader_s,
+                   follower_index=follower_index, follower_v=follower_v, follower_front=follower_front,
+                   target_lane=ego_lane, p=np.empty(0))
         return step.with_objective(objective, cfg)
 
     def with_objective(self, objective: Objective, cfg: PlannerConfig) -> StepData:
@@ -218,6 +232,33 @@ class StepData:
             if j == self.ego_lane or abs(d_n - self.lane_centres[j]) >= half_overlap:
                 continue
             if stop_pos > self.stop_limit(j, cfg, ends_at=s_n) + 1e-3:
+                return j
+        return None
+
+    def follower_conflict(self, states: np.ndarray, v_n: float, cfg: PlannerConfig) -> int | None:
+        """The lane (other than the ego's) a plan ends in ahead of a follower that could not stay behind it, or
+        None.
+
+        The mirror of :meth:`terminal_conflict` for the car behind: the NLP's circles keep the ego clear of the
+        follower's constant-speed prediction, and nothing else stops a plan from ending, slow, in front of a
+        faster car of another lane — safe only if that car brakes for the ego, which recorded (and
+        inattentive) drivers do not. A plan whose terminal box overlaps another lane, with that lane's
+        follower still behind the ego's end, must leave it room to stop behind the ego's stopping point
+        braking at ``follower_brake_decel`` (the ego braking at the rate limit), ``follower_gap`` short of its
+        rear bumper: ``front_f,N + v_f^2 / (2 b_f) + gap <= rear_N + v_N^2 / (2 a)``. MOBIL's safety
+        criterion in stopping distances.
+        """
+        s_n, d_n = float(states[-1, 0]), float(states[-1, 1])
+        ego_rear_stop = s_n - 0.5 * cfg.geometry.length + v_n**2 / (2 * cfg.accel_rate)
+        for j in range(len(self.follower_index)):
+            half_overlap = 0.5 * self.lane_widths[j] + 0.5 * cfg.geometry.width
+            if (j == self.ego_lane or int(self.follower_index[j]) < 0
+                    or abs(d_n - self.lane_centres[j]) >= half_overlap):
+                continue
+            front_n, v_f = float(self.follower_front[j, -1]), float(self.follower_v[j])
+            if front_n >= s_n:  # alongside or ahead at the end: the circles' business
+                continue
+            if front_n + v_f**2 / (2 * cfg.follower_brake_decel) + cfg.follower_gap > ego_rear_stop + 1e-3:
                 return j
         return None
 
