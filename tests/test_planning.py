@@ -310,30 +310,39 @@ def test_step_data__target_lane_rows_and_the_checks_of_lane_changes(planner):
     assert far.target_enterable(cfg)
 
 
-def test_step_data__a_plan_may_not_end_slow_in_front_of_another_lanes_faster_follower(planner):
+def test_step_data__a_plan_may_not_move_slow_in_front_of_another_lanes_faster_follower(planner):
     cfg = planner.config
+
+    def plan(speed, d_end, d_start=3.5, s_start=0.0):  # straight ahead at ``speed``, sideways at a constant rate
+        t = 0.1 * np.arange(31)
+        states = np.stack([s_start + speed * t, d_start + (d_end - d_start) * t / 3.0, np.zeros(31)], axis=1)
+        return states, np.full(30, speed)
+
     # a car 15 m behind in the right lane doing 14 m/s; the ego at 8 m/s in the middle lane
     scene = make_scene([0, 3.5, 0, 8], [[-15.0, 0.0, 0, 14.0]])
     impact = planner.select(scene)
     targets = planner.lane_targets(scene, impact).target
     step = planner.step_data(scene, Objective(targets, np.array([1.0, 0.0, 0.0])), impact)
-    assert step.follower_index[0] == 0 and step.follower_v[0] == 14.0
-    np.testing.assert_allclose(step.follower_front[0, -1], -15.0 + 0.5 * cfg.geometry.length + 14.0 * 3.0)
-    end = np.zeros((31, 3))
-    # ending in the right lane 24 m on at 8 m/s: the follower (front bumper at 29.5 m, 24.5 m of braking at
-    # 4 m/s^2) cannot stop behind the ego's stopping point; staying in the middle lane, or ending far enough
-    # ahead, or fast enough, is fine
-    front = step.follower_front[0, -1]
-    for d_end, s_end, v_end, conflict in ((0.0, 24.0, 8.0, None),  # alongside it at the end: the circles' business
-                                          (0.0, front + 1.0, 8.0, 0), (3.5, front + 1.0, 8.0, None),
-                                          (0.0, front + 30.0, 8.0, None), (0.0, front + 6.0, 14.0, None)):
-        end[-1] = (s_end, d_end, 0.0)
-        assert step.follower_conflict(end, v_end, cfg) == conflict, (d_end, s_end, v_end)
+    assert step.follower_v[0].tolist() == [14.0] and step.follower_v[1].size == step.follower_v[2].size == 0
+    np.testing.assert_allclose(step.follower_front[0][0, -1], -15.0 + 0.5 * cfg.geometry.length + 14.0 * 3.0)
+    assert step.follower_conflict(*plan(8.0, 0.0), cfg) == 0  # into the right lane at 8 m/s: no
+    assert step.follower_conflict(*plan(8.0, 3.5), cfg) is None  # staying: yes
+    assert step.follower_conflict(*plan(14.0, 0.0), cfg) is None  # as fast as the follower, 12 m ahead of it: yes
+    assert step.follower_conflict(*plan(8.0, 0.0, s_start=30.0), cfg) is None  # far ahead of it: yes
+    # a plan that starts on the lane line already overlaps the right lane: left to the circles
+    on_line = make_scene([0, 2.2, 0, 8], [[-15.0, 0.0, 0, 14.0]])
+    line_step = planner.step_data(on_line, Objective(targets, np.array([1.0, 0.0, 0.0])), planner.select(on_line))
+    assert line_step.follower_conflict(*plan(8.0, 0.0, d_start=2.2), cfg) is None
+    # a slow car straddling the lane line in front of the fast one hides it from the selection, not from the check
+    hidden = make_scene([0, 3.5, 0, 8], [[-4.0, 1.8, 0, 2.0], [-15.0, 0.0, 0, 14.0]])
+    hidden_impact = planner.select(hidden)
+    assert hidden_impact.rear_index[0] == 0
+    hidden_step = planner.step_data(hidden, Objective(targets, np.array([1.0, 0.0, 0.0])), hidden_impact)
+    assert hidden_step.follower_conflict(*plan(8.0, 0.0, s_start=6.0), cfg) == 0
     # the same car as the ego's own follower is left to the circles and the follower's braking
     own = make_scene([0, 3.5, 0, 8], [[-15.0, 3.5, 0, 14.0]])
     own_step = planner.step_data(own, Objective(targets, np.array([0.0, 1.0, 0.0])), planner.select(own))
-    end[-1] = (front + 1.0, 3.5, 0.0)
-    assert own_step.follower_conflict(end, 8.0, cfg) is None
+    assert own_step.follower_conflict(*plan(8.0, 3.5), cfg) is None
 
 
 def test_relaxed_rung__a_plan_that_gives_up_the_following_distance_is_turned_down(planner):

@@ -198,13 +198,13 @@ class TendencyPlanner:
             clearance = step.box_clearance(states, cfg)
             if clearance < cfg.relaxed_min_clearance:
                 return attempt.rejected(f"box clearance {clearance:.2f} m below the minimum")
-        v_n = float(L.held(controls)[-1, 0])
-        conflict = step.terminal_conflict(states, v_n, cfg)
+        speeds = L.held(controls)[:, 0]
+        conflict = step.terminal_conflict(states, float(speeds[-1]), cfg)
         if conflict is not None:
             return attempt.rejected(f"ends in lane {conflict} unable to stop behind its leader", conflict)
-        conflict = step.follower_conflict(states, v_n, cfg)
+        conflict = step.follower_conflict(states, speeds, cfg)
         if conflict is not None:
-            return attempt.rejected(f"ends in lane {conflict} too close ahead of its follower", conflict)
+            return attempt.rejected(f"enters lane {conflict} too close ahead of its follower", conflict)
         return replace(attempt, states=states)
 
     @staticmethod

@@ -50,9 +50,10 @@ class StepData:
     leader_index: np.ndarray  # (m,) each lane's nearest vehicle ahead (-1: none)
     leader_v: np.ndarray  # (m,) its speed (nan: none)
     leader_s: np.ndarray  # (m, N_p) its predicted s at steps 1..N_p (nan: none)
-    follower_index: np.ndarray  # (m,) each lane's nearest vehicle behind (-1: none)
-    follower_v: np.ndarray  # (m,) its speed along the road (nan: none)
-    follower_front: np.ndarray  # (m, N_p) its front bumper's predicted s at steps 1..N_p (nan: none)
+    # every vehicle behind the ego in each lane (not only the nearest: a slow car straddling the lane line can
+    # hide a fast one behind it from the selection), for the check of a plan that moves in front of them
+    follower_v: tuple[np.ndarray, ...]  # per lane (n_j,) their speeds along the road
+    follower_front: tuple[np.ndarray, ...]  # per lane (n_j, N_p) their front bumpers' predicted s, steps 1..N_p
     target_lane: int  # the objective's heaviest lane
     p: np.ndarray  # the NLP's flat parameter vector (see :class:`~tendency.planning.layout.Layout`)
 
@@ -117,21 +118,23 @@ class StepData:
                 fs = impact.front_states[j]
                 leader_v[j] = fs[SPEED]
                 leader_s[j] = fs[S] - rear_shift[leader_index[j]] - s0 + fs[SPEED] * np.cos(fs[HEADING]) * t
-        # and every lane's follower, for the terminal check of a plan that ends in front of it
-        follower_index = np.asarray(impact.rear_index, dtype=int).copy()
-        follower_v = np.full(lanes.n_lanes, np.nan)
-        follower_front = np.full((lanes.n_lanes, L.N), np.nan)
-        for j in range(lanes.n_lanes):
-            if int(follower_index[j]) >= 0:
-                rs = impact.rear_states[j]
-                follower_v[j] = max(rs[SPEED] * np.cos(rs[HEADING]), 0.0)
-                follower_front[j] = rs[S] + 0.5 * sizes[follower_index[j], 0] - s0 + follower_v[j] * t
+        # every lane's followers (boxes overlapping the lane, as in the selection), predicted at constant speed
+        traffic = scene.traffic
+        behind = (traffic[:, S] <= s0) & (traffic[:, S] >= s0 - cfg.behind_range)
+        half = sizes[:, 1, None] / 2.0 + 0.05
+        lane_lo = lanes.boundaries[:-1]
+        in_lane = (traffic[:, D, None] + half > lane_lo) & (traffic[:, D, None] - half < lane_lo + lanes.widths)
+        along = np.maximum(traffic[:, SPEED] * np.cos(traffic[:, HEADING]), 0.0)
+        follower_v = tuple(along[in_lane[:, j] & behind] for j in range(lanes.n_lanes))
+        follower_front = tuple(
+            (traffic[rows, S] + 0.5 * sizes[rows, 0] - s0)[:, None] + along[rows, None] * t
+            for rows in (np.flatnonzero(in_lane[:, j] & behind) for j in range(lanes.n_lanes)))
         step = cls(s0=s0, x0=x0, u_prev=u_prev, obstacles=obst, obstacle_size=slot_size,
                    circles=obstacle_circles(slot_size, cfg), lead_s=lead_s, lead_v=lead_v, objective=objective,
                    targets=np.empty((0, 3)), edges=(lanes.right_edge, lanes.left_edge),
                    lane_d=lanes.centres[ego_lane], ego_lane=ego_lane, lane_centres=lanes.centres,
                    lane_width=lanes.lane_width, lane_widths=np.asarray(lanes.widths, dtype=float), leader_index=leader_index, leader_v=leader_v, leader_s=leader_s,
-                   follower_index=follower_index, follower_v=follower_v, follower_front=follower_front,
+                   follower_v=follower_v, follower_front=follower_front,
                    target_lane=ego_lane, p=np.empty(0))
         return step.with_objective(objective, cfg)
 
@@ -235,30 +238,37 @@ class StepData:
                 return j
         return None
 
-    def follower_conflict(self, states: np.ndarray, v_n: float, cfg: PlannerConfig) -> int | None:
-        """The lane (other than the ego's) a plan ends in ahead of a follower that could not stay behind it, or
-        None.
+    def follower_conflict(self, states: np.ndarray, speeds: np.ndarray, cfg: PlannerConfig) -> int | None:
+        """The lane a plan moves into in front of a follower that could not stay behind it, or None.
 
-        The mirror of :meth:`terminal_conflict` for the car behind: the NLP's circles keep the ego clear of the
-        follower's constant-speed prediction, and nothing else stops a plan from ending, slow, in front of a
-        faster car of another lane — safe only if that car brakes for the ego, which recorded (and
-        inattentive) drivers do not. A plan whose terminal box overlaps another lane, with that lane's
-        follower still behind the ego's end, must leave it room to stop behind the ego's stopping point
-        braking at ``follower_brake_decel`` (the ego braking at the rate limit), ``follower_gap`` short of its
-        rear bumper: ``front_f,N + v_f^2 / (2 b_f) + gap <= rear_N + v_N^2 / (2 a)``. MOBIL's safety
-        criterion in stopping distances.
+        The mirror of :meth:`terminal_conflict` for the car behind. The NLP's circles keep the ego clear of
+        the follower's constant-speed prediction, and nothing else stops a plan from pushing its nose, slow,
+        into another lane in front of a faster car — safe only if that car brakes for the ego, which recorded
+        (and inattentive) drivers do not. At every step of the plan (``states`` (N_p + 1, 3), relative s;
+        ``speeds`` (N_p,) the speed commanded into each step) whose box (heading included) overlaps a lane the
+        ego's box does not overlap now, every follower of that lane still behind the ego's centre must be able to stop behind the ego's stopping point braking at ``follower_brake_decel`` (the ego
+        braking at the rate limit), ``follower_gap`` short of its rear bumper:
+        ``front_f + v_f^2 / (2 b_f) + gap <= rear + v^2 / (2 a)`` — MOBIL's safety criterion in stopping
+        distances. Every car behind in that lane, not only the nearest the NLP's circles know. Lanes the ego
+        already overlaps are left to the circles: rejecting every plan there would leave the ego on the lane
+        line.
         """
-        s_n, d_n = float(states[-1, 0]), float(states[-1, 1])
-        ego_rear_stop = s_n - 0.5 * cfg.geometry.length + v_n**2 / (2 * cfg.accel_rate)
-        for j in range(len(self.follower_index)):
-            half_overlap = 0.5 * self.lane_widths[j] + 0.5 * cfg.geometry.width
-            if (j == self.ego_lane or int(self.follower_index[j]) < 0
-                    or abs(d_n - self.lane_centres[j]) >= half_overlap):
+        geo = cfg.geometry
+        s, d, heading = states[1:, 0], states[1:, 1], states[1:, 2]
+        half_extent = 0.5 * geo.length * np.abs(np.sin(heading)) + 0.5 * geo.width * np.cos(heading)
+        half_now = 0.5 * geo.length * abs(np.sin(float(self.x0[2]))) + 0.5 * geo.width * np.cos(float(self.x0[2]))
+        rear_stop = s - 0.5 * geo.length + np.asarray(speeds, dtype=float) ** 2 / (2 * cfg.accel_rate)
+        for j, (front, v_f) in enumerate(zip(self.follower_front, self.follower_v)):
+            if j == self.ego_lane or v_f.size == 0:
                 continue
-            front_n, v_f = float(self.follower_front[j, -1]), float(self.follower_v[j])
-            if front_n >= s_n:  # alongside or ahead at the end: the circles' business
+            half_lane, centre = 0.5 * self.lane_widths[j], self.lane_centres[j]
+            if abs(float(self.x0[1]) - centre) < half_lane + half_now:
                 continue
-            if front_n + v_f**2 / (2 * cfg.follower_brake_decel) + cfg.follower_gap > ego_rear_stop + 1e-3:
+            inside = np.abs(d - centre) < half_lane + half_extent  # (N_p,) steps the box overlaps the lane
+            if not inside.any():
+                continue
+            stop = front + (v_f**2 / (2 * cfg.follower_brake_decel) + cfg.follower_gap)[:, None]  # (n_j, N_p)
+            if np.any(inside & (front < s) & (stop > rear_stop + 1e-3)):
                 return j
         return None
 
