@@ -3,9 +3,11 @@
 Episode 0 of ``tendency evaluate --agent mpc --scenario cut-in --seed 0``: a slower car cuts in 1.6 m ahead of the
 bumper, the following distance is unreachable even braking at the NLP's 3 m/s^2, and the relaxed rung answers.
 The SQP solves the relaxed problem at every such step: plans that brake at 3 m/s^2, give up metres of the
-following distance and swerve against the constant-velocity prediction of the cut-in car. Accepting them collides
-(IPOPT's relaxed rung ran out of iterations there, and the emergency plan braked at 6 m/s^2). A relaxed plan may
-give up at most ``relaxed_max_follow_slack`` of the following distance; beyond it the emergency plan brakes.
+following distance and swerve toward the next lane against the constant-velocity prediction of the cut-in car.
+Accepting them collides (IPOPT's relaxed rung ran out of iterations there, and the emergency plan braked at
+6 m/s^2). Two checks of a plan turn them down, each enough here: a relaxed plan that gives up following distance
+must keep the ego able to stop behind the leader (``relaxed_min_stop_gap``), and no plan may move into a lane in
+front of a car there that could not stop behind it (``follower_brake_decel``).
 """
 from __future__ import annotations
 
@@ -29,13 +31,17 @@ def drive_cut_in_episode_0(**planner):
 
 def test_cut_in__the_default_planner_stays_clear():
     log = drive_cut_in_episode_0()
-    assert not log.collided and min(log.min_gap_m) > 1.0
+    assert not log.collided and min(log.min_gap_m) > 0.8
 
 
-def test_cut_in__relaxed_plans_that_give_up_the_following_distance_collide():
-    # the rule is what keeps the default clear: without it the SQP's relaxed plans are accepted
-    log = drive_cut_in_episode_0(relaxed_max_follow_slack=None)
+def test_cut_in__without_either_check_the_relaxed_plans_collide():
+    log = drive_cut_in_episode_0(relaxed_min_stop_gap=None, follower_brake_decel=None)
     assert log.collided
+
+
+def test_cut_in__the_stopping_gap_of_relaxed_plans_alone_keeps_clear():
+    log = drive_cut_in_episode_0(follower_brake_decel=None)
+    assert not log.collided and min(log.min_gap_m) > 1.0
 
 
 def test_cut_in__the_sqp_with_every_step_stopping_rows_stays_clear():

@@ -345,21 +345,31 @@ def test_step_data__a_plan_may_not_move_slow_in_front_of_another_lanes_faster_fo
     assert own_step.follower_conflict(*plan(8.0, 3.5), cfg) is None
 
 
-def test_relaxed_rung__a_plan_that_gives_up_the_following_distance_is_turned_down(planner):
+def test_relaxed_rung__a_plan_that_gives_up_the_following_distance_must_keep_a_stopping_gap(planner):
     from tendency.planning.nlp import SolveAttempt
 
     cfg, L = planner.config, planner.layout
-    scene = make_scene([0, 3.5, 0, 10], [[9.0, 3.5, 0, 8.0]])  # a slower car 9 m ahead: following unreachable
+    # 10 m/s, a slower car 9 m ahead (4.5 m bumper to bumper): following unreachable; braking at the NLP's
+    # 3 m/s^2 stays clear of its predicted path, but the ego could not stop behind it should it brake hard
+    scene = make_scene([0, 3.5, 0, 10], [[9.0, 3.5, 0, 6.0]])
     impact = planner.select(scene)
     step = planner.step_data(scene, Objective(planner.lane_targets(scene, impact).target,
                                               np.array([0.0, 1.0, 0.0])), impact)
     assert not step.following_reachable(cfg)
     result = planner.plan(scene, step.objective, impact)
     assert result.rung == Rung.EMERGENCY, result.failures
-    assert any("follow slack" in f and "above the maximum" in f for f in result.failures), result.failures
-    # the cap is what turned it down: without one the relaxed plan is accepted
-    loose = type(planner)(dataclasses.replace(cfg, relaxed_max_follow_slack=None))
-    assert loose.plan(scene, step.objective, impact).rung == Rung.RELAXED
+    assert any("stopping gap" in f and "below the minimum" in f for f in result.failures), result.failures
+    # the check is what turned it down: without it the relaxed plan is accepted
+    loose = type(planner)(dataclasses.replace(cfg, relaxed_min_stop_gap=None))
+    accepted = loose.plan(scene, step.objective, impact)
+    assert accepted.rung == Rung.RELAXED
+    held = accepted.states.copy()
+    held[:, 0] -= step.s0
+    assert step.stop_gap(held, accepted.controls[:, 0], cfg) < cfg.relaxed_min_stop_gap
+    # the gap is the every-step stopping rows' without d_s: bumper to bumper behind the leader's hard stop
+    still = np.zeros((L.N + 1, 3))
+    lead_stop = 9.0 + 6.0 * 0.1 * np.arange(1, L.N + 1) + 6.0**2 / (2 * cfg.lead_brake_decel) - cfg.geometry.length
+    assert step.stop_gap(still, np.zeros(L.N), cfg) == pytest.approx(lead_stop.min())
     assert SolveAttempt(ok=True, z=np.zeros(L.nx), status="", iterations=0, cost=0.0, lam_g=np.zeros(0),
                         lam_x=np.zeros(0)).follow_slack == 0.0
 

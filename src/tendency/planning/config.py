@@ -60,13 +60,14 @@ class PlannerConfig:
     collision_margin: float = 0.1  # [m] added to 2R in the two-circle constraint, sideways
     collision_margin_along: float = 0.8  # [m] added to 2R along the road (anisotropic margin, see nmpc.py)
     relaxed_min_clearance: float = 0.3  # [m] exact box distance a relaxed (rung 2) plan must keep
-    # [m] following slack a relaxed (rung 2) plan may use, summed over the horizon (None: any). Beyond it the
-    # following distance itself is given up, and the emergency plan, which brakes harder than the NLP may,
-    # answers instead (docs/design.md, "What the relaxed rung may give up")
-    relaxed_max_follow_slack: float | None = 0.05
-    # a plan ending in another lane ahead of that lane's follower must leave it room to stop behind the ego
-    # braking at this rate [m/s^2] (MOBIL's safe braking; StepData.follower_conflict) ...
-    follower_brake_decel: float = 4.0
+    # [m] a relaxed (rung 2) plan that gives up some of the following distance must keep, at every step, the
+    # ego able to stop (emergency_decel) this far behind the leader's hard stop (lead_brake_decel), bumper to
+    # bumper; None: no such check. Otherwise the emergency plan, which brakes harder than the NLP may,
+    # answers (docs/design.md, "What the relaxed rung may give up")
+    relaxed_min_stop_gap: float | None = 1.0
+    # a plan moving into another lane ahead of that lane's followers must leave them room to stop behind the
+    # ego braking at this rate [m/s^2] (MOBIL's safe braking; StepData.follower_conflict; None: no check) ...
+    follower_brake_decel: float | None = 4.0
     follower_gap: float = 2.0  # [m] ... this far behind the ego's rear bumper
     road_margin: float = 0.1  # [m] between the ego's box and the road edge
     desired_speed: float = 15.0  # v0 of the interaction model [m/s]
@@ -128,12 +129,13 @@ class PlannerConfig:
             raise ConfigError(f"planner.codegen: '{self.codegen}'; allowed: {', '.join(CODEGEN)}")
         if not 1 <= self.control_horizon <= self.horizon:
             raise ConfigError(f"planner.control_horizon: must be in [1, horizon={self.horizon}], got {self.control_horizon}")
-        if self.relaxed_max_follow_slack is not None and not self.relaxed_max_follow_slack >= 0:
-            raise ConfigError(f"planner.relaxed_max_follow_slack: must be >= 0 m or null (any), got {self.relaxed_max_follow_slack}")
+        if self.relaxed_min_stop_gap is not None and not self.relaxed_min_stop_gap >= 0:
+            raise ConfigError(f"planner.relaxed_min_stop_gap: must be >= 0 m or null (no check), got {self.relaxed_min_stop_gap}")
         if not self.follower_gap >= 0:
             raise ConfigError(f"planner.follower_gap: must be >= 0 m, got {self.follower_gap}")
-        for name in ("dt", "max_speed", "max_steer", "accel_rate", "steer_rate", "emergency_decel", "desired_speed",
-                     "follower_brake_decel"):
+        if self.follower_brake_decel is not None and not self.follower_brake_decel > 0:
+            raise ConfigError(f"planner.follower_brake_decel: must be > 0 m/s^2 or null (no check), got {self.follower_brake_decel}")
+        for name in ("dt", "max_speed", "max_steer", "accel_rate", "steer_rate", "emergency_decel", "desired_speed"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"planner.{name}: must be > 0, got {getattr(self, name)}")
         if not 0 <= self.collision_margin <= self.collision_margin_along:

@@ -9,7 +9,10 @@ Lane changes keep the following rule. The NLP holds the following and stopping r
 ego's lane and of the target lane (the objective's heaviest). Before solving, a cheap check says whether the
 target lane's rows can be met with moderate braking (:meth:`StepData.target_enterable`); if not, the lane
 change is deferred and the step aims at the ego's own lane (the result's status says so). And every accepted
-solution is checked against the leader of every other lane its terminal box overlaps.
+solution is checked against the leader of every other lane its terminal box overlaps
+(:meth:`StepData.terminal_conflict`) and against the cars behind in every lane it moves into
+(:meth:`StepData.follower_conflict`: they must be able to stop behind the ego without braking harder than
+``follower_brake_decel``).
 
 Failure ladder (every rung is reported in :class:`PlanResult`):
     0 nominal   solve from the better of the two hot starts (shifted previous plan, interaction model)
@@ -19,7 +22,10 @@ Failure ladder (every rung is reported in :class:`PlanResult`):
                 change is called off). Not run after the SQP's ``Infeasible_QP`` on the nominal rung (the
                 linearised hard rows contradict each other; the other hot start meets the same rows)
     2 relaxed   following constraints softened with an L1-penalised slack; the circle constraints too, with a
-                10x heavier penalty, and such a plan is accepted only if the exact boxes stay apart
+                10x heavier penalty, and such a plan is accepted only if the exact boxes stay apart and it
+                one that gives up some of the following distance keeps the ego able to stop behind the
+                leader at every step (``relaxed_min_stop_gap``; else the emergency plan, which brakes harder
+                than any NLP plan may, answers)
     3 emergency brake in lane toward the lane centre (no optimisation, cannot fail)
 """
 from __future__ import annotations
@@ -189,20 +195,22 @@ class TendencyPlanner:
         attempt = solve(problem, L, z0, step.p, duals)
         if not attempt.ok:
             return attempt
-        if cfg.relaxed_max_follow_slack is not None and attempt.follow_slack > cfg.relaxed_max_follow_slack:
-            # the plan gives up the following distance itself: the emergency plan brakes harder instead
-            return attempt.rejected(f"follow slack {attempt.follow_slack:.2f} m above the maximum")
         states, controls = L.unpack(attempt.z, step.x0)
+        speeds = L.held(controls)[:, 0]
+        if cfg.relaxed_min_stop_gap is not None and attempt.follow_slack > 1e-4:
+            # following distance given up: accept only if the ego can still stop behind the leader at every step
+            gap = step.stop_gap(states, speeds, cfg)
+            if gap < cfg.relaxed_min_stop_gap:
+                return attempt.rejected(f"stopping gap {gap:.2f} m behind the leader below the minimum")
         if attempt.circle_slack > 1e-4:
             # circles were given up somewhere: accept only if the exact boxes keep their distance
             clearance = step.box_clearance(states, cfg)
             if clearance < cfg.relaxed_min_clearance:
                 return attempt.rejected(f"box clearance {clearance:.2f} m below the minimum")
-        speeds = L.held(controls)[:, 0]
         conflict = step.terminal_conflict(states, float(speeds[-1]), cfg)
         if conflict is not None:
             return attempt.rejected(f"ends in lane {conflict} unable to stop behind its leader", conflict)
-        conflict = step.follower_conflict(states, speeds, cfg)
+        conflict = None if cfg.follower_brake_decel is None else step.follower_conflict(states, speeds, cfg)
         if conflict is not None:
             return attempt.rejected(f"enters lane {conflict} too close ahead of its follower", conflict)
         return replace(attempt, states=states)

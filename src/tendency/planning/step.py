@@ -189,6 +189,17 @@ class StepData:
         lead_stop = self.lead_s + self.lead_v**2 / (2 * cfg.lead_brake_decel) - (cfg.safety_distance + cfg.geometry.length)
         return bool(np.min(lead_stop - ego_stop) >= -1e-3)
 
+    def stop_gap(self, states: np.ndarray, speeds: np.ndarray, cfg: PlannerConfig) -> float:
+        """[m] smallest bumper-to-bumper gap, over the plan's steps, between the ego's emergency stop
+        (``emergency_decel`` from each step's state and commanded speed) and the leader's hard stop
+        (``lead_brake_decel`` from its predicted position there); ``inf`` without a leader. The every-step
+        stopping rows without their ``d_s``: what a relaxed plan that gives up following distance must keep."""
+        if self.lead_v <= 0.0 and np.all(self.lead_s >= NO_LEADER):
+            return float("inf")
+        ego_stop = states[1:, 0] + np.asarray(speeds, dtype=float) ** 2 / (2 * cfg.emergency_decel)
+        lead_stop = self.lead_s + self.lead_v**2 / (2 * cfg.lead_brake_decel) - cfg.geometry.length
+        return float(np.min(lead_stop - ego_stop))
+
     def clearance_profile(self, states: np.ndarray, cfg: PlannerConfig) -> np.ndarray:
         """(N_p,) exact box distance [m] at every horizon step between ``states`` (s relative to the ego's, as
         in the NLP) and the step's predicted selected vehicles; ``states`` (C, N_p + 1, 3), several plans at
