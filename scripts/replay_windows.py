@@ -82,7 +82,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--data", type=pathlib.Path, required=True, help="directory of CommonRoad windows")
     ap.add_argument("--agent", required=True, help="as tendency evaluate --agent")
     ap.add_argument("--tendency", default=None, help="as tendency evaluate --tendency")
-    ap.add_argument("--config", default=None, help="as tendency evaluate --config (e.g. configs/solver_sqp.yaml)")
+    ap.add_argument("--config", default=None, help="as tendency evaluate --config (e.g. configs/solver_ipopt.yaml)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=pathlib.Path, required=True)
     ap.add_argument("--shard", default=None, metavar="K/N",

@@ -345,6 +345,30 @@ def test_step_data__a_plan_may_not_move_slow_in_front_of_another_lanes_faster_fo
     assert own_step.follower_conflict(*plan(8.0, 3.5), cfg) is None
 
 
+def test_step_data__a_plan_that_leaves_its_lane_is_checked_against_the_follower_there(planner):
+    cfg = planner.config
+    # the ego at 6 m/s in the middle lane, its own follower 12 m behind at 14 m/s: left out of the NLP
+    scene = make_scene([0, 3.5, 0, 6], [[-12.0, 3.5, 0, 14.0]])
+    impact = planner.select(scene)
+    step = planner.step_data(scene, Objective(planner.lane_targets(scene, impact).target,
+                                              np.array([1.0, 0.0, 0.0])), impact)
+    assert np.all(step.obstacles[:, :, 0] == -300.0)  # no circle slot for it
+    np.testing.assert_allclose(step.own_follower[-1], [-12.0 + 14.0 * 3.0, 3.5, 0.0])
+    t = 0.1 * np.arange(31)
+    half_lane = 0.5 * step.lane_widths[1]
+    stay = np.stack([6.0 * t, np.full(31, 3.5), np.zeros(31)], axis=1)
+    leave = np.stack([6.0 * t, 3.5 - 3.5 * t / 3.0, np.zeros(31)], axis=1)
+    assert step.lane_excursion(stay, cfg) == pytest.approx(0.5 * cfg.geometry.width - half_lane)
+    assert step.lane_excursion(leave, cfg) > 1.0
+    # leaving at 6 m/s, the follower's prediction reaches the ego's box before it is out of the lane
+    assert step.own_follower_clearance(leave, cfg) == 0.0
+    fast = np.stack([14.0 * t, 3.5 - 3.5 * t / 3.0, np.zeros(31)], axis=1)  # as fast as it: it stays behind
+    assert step.own_follower_clearance(fast, cfg) > 5.0
+    no_follower = make_scene([0, 3.5, 0, 6], [])
+    lone = planner.step_data(no_follower, step.objective, planner.select(no_follower))
+    assert lone.own_follower is None and lone.own_follower_clearance(leave, cfg) == np.inf
+
+
 def test_relaxed_rung__a_plan_that_gives_up_the_following_distance_must_keep_a_stopping_gap(planner):
     from tendency.planning.nlp import SolveAttempt
 
@@ -356,6 +380,7 @@ def test_relaxed_rung__a_plan_that_gives_up_the_following_distance_must_keep_a_s
     step = planner.step_data(scene, Objective(planner.lane_targets(scene, impact).target,
                                               np.array([0.0, 1.0, 0.0])), impact)
     assert not step.following_reachable(cfg)
+    planner.reset()
     result = planner.plan(scene, step.objective, impact)
     assert result.rung == Rung.EMERGENCY, result.failures
     assert any("stopping gap" in f and "below the minimum" in f for f in result.failures), result.failures

@@ -12,7 +12,9 @@ change is deferred and the step aims at the ego's own lane (the result's status 
 solution is checked against the leader of every other lane its terminal box overlaps
 (:meth:`StepData.terminal_conflict`) and against the cars behind in every lane it moves into
 (:meth:`StepData.follower_conflict`: they must be able to stop behind the ego without braking harder than
-``follower_brake_decel``).
+``follower_brake_decel``). A plan that leaves the ego's lane must keep its boxes clear of the predicted
+follower of that lane too (:meth:`StepData.own_follower_clearance`), which the NLP leaves out: it brakes for
+an ego that stays in front of it, not for one whose rear swings across its path.
 
 Failure ladder (every rung is reported in :class:`PlanResult`):
     0 nominal   solve from the better of the two hot starts (shifted previous plan, interaction model)
@@ -50,6 +52,10 @@ from tendency.prediction.lane_choice import lane_progress
 
 __all__ = ["EMERGENCY_SWITCH_GAIN_M", "EMERGENCY_SWITCH_STEPS", "FAR_AWAY", "Layout", "Objective", "PlanResult",
            "Rung", "StepData", "TendencyPlanner", "first_contact", "interaction_progress", "two_circle_clearance"]
+
+
+# [m] how much farther out of its lane than it starts a plan may reach and still count as keeping it
+LANE_TOLERANCE_M = 0.1
 
 
 def interaction_progress(config: PlannerConfig, scene: Scene, impact: ImpactSet, lookahead_s: float) -> np.ndarray:
@@ -213,6 +219,12 @@ class TendencyPlanner:
         conflict = None if cfg.follower_brake_decel is None else step.follower_conflict(states, speeds, cfg)
         if conflict is not None:
             return attempt.rejected(f"enters lane {conflict} too close ahead of its follower", conflict)
+        if step.lane_excursion(states[1:], cfg) > max(step.lane_excursion(step.x0[None, :], cfg), 0.0) + LANE_TOLERANCE_M:
+            # the plan leaves the ego's lane: the follower there no longer brakes for the ego
+            clearance = step.own_follower_clearance(states, cfg)
+            if clearance < cfg.relaxed_min_clearance:
+                return attempt.rejected(f"leaves its lane across its follower's path ({clearance:.2f} m)",
+                                        step.ego_lane)
         return replace(attempt, states=states)
 
     @staticmethod

@@ -50,6 +50,10 @@ class StepData:
     leader_index: np.ndarray  # (m,) each lane's nearest vehicle ahead (-1: none)
     leader_v: np.ndarray  # (m,) its speed (nan: none)
     leader_s: np.ndarray  # (m, N_p) its predicted s at steps 1..N_p (nan: none)
+    # the follower in the ego's own lane, left out of the NLP (it brakes for the ego), predicted at steps 1..N_p:
+    # (N_p, 3) [s relative, d, heading], or None; and its [length, width]
+    own_follower: np.ndarray | None
+    own_follower_size: np.ndarray
     # every vehicle behind the ego in each lane (not only the nearest: a slow car straddling the lane line can
     # hide a fast one behind it from the selection), for the check of a plan that moves in front of them
     follower_v: tuple[np.ndarray, ...]  # per lane (n_j,) their speeds along the road
@@ -70,6 +74,7 @@ class StepData:
         sizes = scene.traffic_sizes(geo.length, geo.width)
         slots, slot_size = [], np.tile([geo.length, geo.width], (L.K, 1))
         seen: set[int] = set()
+        own_state, own_size = None, np.array([geo.length, geo.width])
         for kind, index, states in (("front", impact.front_index, impact.front_states),
                                     ("rear", impact.rear_index, impact.rear_states)):
             for j in range(L.m):
@@ -79,23 +84,30 @@ class StepData:
                 # centred in the ego's lane, though: one centred in the next lane that merely overlaps the ego's
                 # (a wide truck riding on the lane line) passes alongside, and the ego must not steer into it.
                 own_follower = kind == "rear" and j == ego_lane and idx >= 0 and lanes.lane_of(states[j][D]) == ego_lane
+                if own_follower:
+                    own_state, own_size = states[j], sizes[idx]
                 if idx < 0 or idx in seen or own_follower:
                     slots.append(None)
                     continue
                 seen.add(idx)
                 slot_size[len(slots)] = sizes[idx]
                 slots.append(states[j])
+        def predict(st: np.ndarray) -> np.ndarray:
+            """(N_p, 3) a vehicle's predicted [s relative, d, heading] at steps 1..N_p."""
+            out = np.empty((L.N, 3))
+            d, heading = predict_lateral(st, t, lanes, cfg.lateral_prediction,
+                                         time_constant_s=cfg.lane_change_time_constant_s)
+            out[:, 0] = st[S] - s0 + st[SPEED] * np.cos(st[HEADING]) * t
+            out[:, 1] = np.clip(d, lanes.right_edge, lanes.left_edge)
+            out[:, 2] = heading
+            return out
+
         obst = np.empty((L.K, L.N, 3))
         for q, st in enumerate(slots):
             if st is None:
                 obst[q] = (-FAR_AWAY, scene.ego[D], 0.0)
-                continue
-            vs = st[SPEED] * np.cos(st[HEADING])
-            d, heading = predict_lateral(st, t, lanes, cfg.lateral_prediction,
-                                         time_constant_s=cfg.lane_change_time_constant_s)
-            obst[q, :, 0] = st[S] - s0 + vs * t
-            obst[q, :, 1] = np.clip(d, lanes.right_edge, lanes.left_edge)
-            obst[q, :, 2] = heading
+            else:
+                obst[q] = predict(st)
         # The following rows and checks measure centre to centre with a gap for two default-length cars: a
         # leader of another length enters them at the centre a default car with the same rear bumper would have.
         rear_shift = 0.5 * (sizes[:, 0] - geo.length)
@@ -134,6 +146,7 @@ class StepData:
                    targets=np.empty((0, 3)), edges=(lanes.right_edge, lanes.left_edge),
                    lane_d=lanes.centres[ego_lane], ego_lane=ego_lane, lane_centres=lanes.centres,
                    lane_width=lanes.lane_width, lane_widths=np.asarray(lanes.widths, dtype=float), leader_index=leader_index, leader_v=leader_v, leader_s=leader_s,
+                   own_follower=None if own_state is None else predict(own_state), own_follower_size=own_size,
                    follower_v=follower_v, follower_front=follower_front,
                    target_lane=ego_lane, p=np.empty(0))
         return step.with_objective(objective, cfg)
@@ -188,6 +201,28 @@ class StepData:
         ego_stop = path + v**2 / (2 * cfg.emergency_decel)
         lead_stop = self.lead_s + self.lead_v**2 / (2 * cfg.lead_brake_decel) - (cfg.safety_distance + cfg.geometry.length)
         return bool(np.min(lead_stop - ego_stop) >= -1e-3)
+
+    def lane_excursion(self, states: np.ndarray, cfg: PlannerConfig) -> float:
+        """[m] how far the ego's box (heading included) reaches beyond the edges of its lane, at worst over
+        ``states`` (rows ``[s, d, heading]``); <= 0 inside."""
+        geo = cfg.geometry
+        d, heading = np.asarray(states, dtype=float)[:, 1], np.asarray(states, dtype=float)[:, 2]
+        half_extent = 0.5 * geo.length * np.abs(np.sin(heading)) + 0.5 * geo.width * np.cos(heading)
+        half_lane = 0.5 * float(self.lane_widths[self.ego_lane])
+        return float(np.max(np.abs(d - self.lane_d) + half_extent - half_lane))
+
+    def own_follower_clearance(self, states: np.ndarray, cfg: PlannerConfig) -> float:
+        """[m] smallest exact box distance between a plan (``states`` (N_p + 1, 3), relative s) and the
+        predicted follower of the ego's own lane (``inf`` without one). The NLP leaves that car out (it brakes
+        for the ego); a plan that leaves the lane is checked against it: the car no longer follows the ego
+        then, and the ego's rear swings across its path."""
+        if self.own_follower is None:
+            return float("inf")
+        geo = cfg.geometry
+        n = self.own_follower.shape[0]
+        return float(np.min(paired_box_distance(np.asarray(states, dtype=float)[1:n + 1, :3], self.own_follower,
+                                                np.array([geo.length, geo.width]),
+                                                np.broadcast_to(self.own_follower_size, (n, 2)))))
 
     def stop_gap(self, states: np.ndarray, speeds: np.ndarray, cfg: PlannerConfig) -> float:
         """[m] smallest bumper-to-bumper gap, over the plan's steps, between the ego's emergency stop
