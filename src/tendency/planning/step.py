@@ -207,7 +207,7 @@ class StepData:
         ``states`` (rows ``[s, d, heading]``); <= 0 inside."""
         geo = cfg.geometry
         d, heading = np.asarray(states, dtype=float)[:, 1], np.asarray(states, dtype=float)[:, 2]
-        half_extent = 0.5 * geo.length * np.abs(np.sin(heading)) + 0.5 * geo.width * np.cos(heading)
+        half_extent = lateral_half_extent(heading, geo)
         half_lane = 0.5 * float(self.lane_widths[self.ego_lane])
         return float(np.max(np.abs(d - self.lane_d) + half_extent - half_lane))
 
@@ -301,8 +301,8 @@ class StepData:
         """
         geo = cfg.geometry
         s, d, heading = states[1:, 0], states[1:, 1], states[1:, 2]
-        half_extent = 0.5 * geo.length * np.abs(np.sin(heading)) + 0.5 * geo.width * np.cos(heading)
-        half_now = 0.5 * geo.length * abs(np.sin(float(self.x0[2]))) + 0.5 * geo.width * np.cos(float(self.x0[2]))
+        half_extent = lateral_half_extent(heading, geo)
+        half_now = lateral_half_extent(float(self.x0[2]), geo)
         rear_stop = s - 0.5 * geo.length + np.asarray(speeds, dtype=float) ** 2 / (2 * cfg.accel_rate)
         for j, (front, v_f) in enumerate(zip(self.follower_front, self.follower_v)):
             if j == self.ego_lane or v_f.size == 0:
@@ -340,6 +340,11 @@ class StepData:
         path, speeds = self.braking(cfg, ENTER_BRAKE_FRACTION * cfg.accel_rate)
         keeps_distance = np.all(path <= self.leader_s[lane] - (cfg.safety_distance + cfg.geometry.length) + 1e-3)
         return bool(keeps_distance and path[-1] + speeds[-1]**2 / (2 * cfg.accel_rate) <= self.stop_limit(lane, cfg))
+
+
+def lateral_half_extent(heading, geo) -> np.ndarray:
+    """[m] half the sideways extent of the ego's box at ``heading`` [rad] (scalar or array) relative to the road."""
+    return 0.5 * geo.length * np.abs(np.sin(heading)) + 0.5 * geo.width * np.cos(heading)
 
 
 def obstacle_circles(sizes: np.ndarray, cfg: PlannerConfig) -> np.ndarray:
