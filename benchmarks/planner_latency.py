@@ -199,16 +199,21 @@ def main(argv: list[str] | None = None) -> int:
     print(row(naive.label, n, naive))
     print(f"speed-up (naive / production, same steps): median {speedup:.1f}x, p95 {n['p95_ms'] / fp['p95_ms']:.1f}x")
     print(f"real-time budget 100 ms per step; non-finite controls reaching the vehicle: {prod.unhandled}")
-    # the worst-case path: every NLP rung infeasible, the emergency plan answers
+    # the worst-case path: every NLP rung infeasible, the emergency plan answers. As configured, the pre-check of
+    # the stopping gap sees that no relaxed plan can pass and skips its solve; without that check (the second
+    # rows) the relaxed rung is solved to its end: the longest a step's NLP rungs can take
     print(f"worst-case path (every NLP rung infeasible), {args.worst_repeats} repeats:")
-    for key, timed in (("worst", prod), ("today_worst", today)):
+    for key, timed, solved_label in (("worst", prod, "  the same, relaxed rung solved"),
+                                     ("today_worst", today, "  today's, relaxed rung solved")):
         if timed is None:
             continue
-        with collector_off():
-            ms, rungs, iters = worst_case_path(timed.planner, args.worst_repeats, args.tendency)
-        w = stats(ms)
-        print(row(timed.label, w) + f"  rung {max(rungs)}, {max(iters)} iterations")
-        out.update({f"{key}_median_ms": w["median_ms"], f"{key}_max_ms": w["max_ms"]})
+        unchecked = TendencyPlanner(dataclasses.replace(timed.planner.config, relaxed_min_stop_gap=None))
+        for suffix, planner, label in (("", timed.planner, timed.label), ("_solved", unchecked, solved_label)):
+            with collector_off():
+                ms, rungs, iters = worst_case_path(planner, args.worst_repeats, args.tendency)
+            w = stats(ms)
+            print(row(label, w) + f"  rung {max(rungs)}, {max(iters)} iterations")
+            out.update({f"{key}{suffix}_median_ms": w["median_ms"], f"{key}{suffix}_max_ms": w["max_ms"]})
     if args.json is not None:
         args.json.write_text(json.dumps(out, indent=2) + "\n")
         print(f"wrote {args.json}")

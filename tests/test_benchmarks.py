@@ -28,7 +28,8 @@ def test_planner_latency__writes_the_json_fields(tmp_path, capsys):
 def test_planner_latency__times_a_step_budget_beside_today_s_configuration(tmp_path, capsys):
     result = run_latency(tmp_path, "--steps", "3", "--step-budget-ms", "25", "--worst-repeats", "2")
     assert result["step_budget_ms"] == 25.0 and result["unhandled"] == 0 and result["today_unhandled"] == 0
-    for field in ("worst_median_ms", "worst_max_ms", "today_worst_median_ms", "today_median_ms"):
+    for field in ("worst_median_ms", "worst_max_ms", "worst_solved_max_ms", "today_worst_median_ms",
+                  "today_worst_solved_median_ms", "today_median_ms"):
         assert math.isfinite(result[field]), field
     assert "worst-case path" in capsys.readouterr().out
 

@@ -380,10 +380,17 @@ def test_relaxed_rung__a_plan_that_gives_up_the_following_distance_must_keep_a_s
     step = planner.step_data(scene, Objective(planner.lane_targets(scene, impact).target,
                                               np.array([0.0, 1.0, 0.0])), impact)
     assert not step.following_reachable(cfg)
+    # no plan of the NLP can keep the gap (braking at the rate limit keeps the largest): the pre-check sees it
+    # and the emergency plan answers without a relaxed solve
+    assert step.braking_stop_gap(cfg) < cfg.relaxed_min_stop_gap
     planner.reset()
     result = planner.plan(scene, step.objective, impact)
-    assert result.rung == Rung.EMERGENCY, result.failures
-    assert any("stopping gap" in f and "below the minimum" in f for f in result.failures), result.failures
+    assert result.rung == Rung.EMERGENCY and result.iterations == 0, result.failures
+    assert any(f.startswith("relaxed:stopping gap") and "unreachable (pre-check" in f for f in result.failures)
+    # the relaxed rung's own check turns down the same plan after the solve (the pre-check only saves the solve)
+    from tendency.planning.hot_start import hot_starts
+    attempt = planner._attempt(planner._relaxed, hot_starts(cfg, L, step, None, None)[0], step, False)
+    assert not attempt.ok and "stopping gap" in attempt.status and "below the minimum" in attempt.status
     # the check is what turned it down: without it the relaxed plan is accepted
     loose = type(planner)(dataclasses.replace(cfg, relaxed_min_stop_gap=None))
     accepted = loose.plan(scene, step.objective, impact)
@@ -482,7 +489,9 @@ def test_step_budget__stops_every_rung_at_its_share_and_logs_it():
     from tendency.planning.nmpc import TendencyPlanner
 
     for clock in ("cpu", "wall"):
-        cfg = PlannerConfig(step_budget_ms=1.0, step_budget_clock=clock)  # far below one solve: out of time
+        # far below one solve: out of time (without the stopping-gap check, whose pre-check would answer this
+        # scene before any relaxed solve)
+        cfg = PlannerConfig(step_budget_ms=1.0, step_budget_clock=clock, relaxed_min_stop_gap=None)
         budgeted = TendencyPlanner(cfg)
         result, _ = plan_for(budgeted, _all_rungs_infeasible_scene(), 0.0)
         assert result.rung == Rung.EMERGENCY and np.all(np.isfinite(result.control)) and result.control[0] < 12.0

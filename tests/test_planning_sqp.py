@@ -250,9 +250,9 @@ def test_sqp_relaxed__answers_ipopts_relaxed_problem_with_its_cost_and_slack():
 
 
 def test_sqp_relaxed__worst_case_path_answers_within_its_iteration_budget(sqp_planner):
-    """Every NLP rung infeasible (closing at 12 m/s on a stopped car 1.5 m ahead, cars alongside): the relaxed
-    SQP answers within its cap, its plan gives up the following distance without a stopping gap (and fails the
-    exact-box check), the emergency plan brakes."""
+    """Every NLP rung infeasible (closing at 12 m/s on a stopped car 1.5 m ahead, cars alongside): the pre-check
+    sees that no plan can keep a stopping gap and the emergency plan brakes at once; without that check the
+    relaxed SQP answers within its cap, its plan fails the exact-box check, and the emergency plan brakes."""
     from tendency.perception.scene import LaneMap, Scene
 
     traffic = np.array([[6.5, 3.5, 0, 0.0], [0.0, 0.0, 0, 12.0], [0.0, 7.0, 0, 12.0]])
@@ -261,12 +261,13 @@ def test_sqp_relaxed__worst_case_path_answers_within_its_iteration_budget(sqp_pl
     sqp_planner.reset()
     result, _ = plan_for(sqp_planner, scene, 0.0)
     assert result.rung == Rung.EMERGENCY and np.all(np.isfinite(result.control)) and result.control[0] < 12.0
-    assert result.iterations <= sqp_planner.config.max_iter_relaxed
-    assert any(f.startswith("relaxed:") and "stopping gap" in f and "below the minimum" in f
+    assert result.iterations == 0
+    assert any(f.startswith("relaxed:stopping gap") and "unreachable (pre-check" in f
                for f in result.failures), result.failures
     loose = TendencyPlanner(dataclasses.replace(sqp_planner.config, relaxed_min_stop_gap=None))
     result, _ = plan_for(loose, scene, 0.0)
     assert result.rung == Rung.EMERGENCY and result.control[0] < 12.0
+    assert 0 < result.iterations <= sqp_planner.config.max_iter_relaxed
     assert any(f.startswith("relaxed:") and "box clearance" in f for f in result.failures), result.failures
 
 

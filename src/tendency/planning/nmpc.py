@@ -24,10 +24,11 @@ Failure ladder (every rung is reported in :class:`PlanResult`):
                 change is called off). Not run after the SQP's ``Infeasible_QP`` on the nominal rung (the
                 linearised hard rows contradict each other; the other hot start meets the same rows)
     2 relaxed   following constraints softened with an L1-penalised slack; the circle constraints too, with a
-                10x heavier penalty, and such a plan is accepted only if the exact boxes stay apart and it
-                one that gives up some of the following distance keeps the ego able to stop behind the
-                leader at every step (``relaxed_min_stop_gap``; else the emergency plan, which brakes harder
-                than any NLP plan may, answers)
+                10x heavier penalty, and such a plan is accepted only if the exact boxes stay apart and, if
+                it gives up some of the following distance, keeps the ego able to stop behind the leader at
+                every step (``relaxed_min_stop_gap``; else the emergency plan, which brakes harder
+                than any NLP plan may, answers). Not run when even braking at the rate limit cannot keep that
+                gap (:meth:`StepData.braking_stop_gap`): its plan would be turned down after the solve
     3 emergency brake in lane toward the lane centre (no optimisation, cannot fail)
 """
 from __future__ import annotations
@@ -158,6 +159,13 @@ class TendencyPlanner:
             for rung, problem, z0, use_duals in attempts:
                 if rung == Rung.RETRY and skip_retry:
                     continue
+                if rung == Rung.RELAXED and self._relaxed_hopeless(step):
+                    # no hard plan was found, so a relaxed one gives up following distance, and then it must keep
+                    # the stopping gap, which even braking at the rate limit cannot: it would be turned down after
+                    # the solve, so the emergency plan answers now
+                    failures.append(f"relaxed:stopping gap behind the leader unreachable (pre-check, "
+                                    f"{step.braking_stop_gap(cfg):.2f} m braking at the rate limit)")
+                    break
                 if rung != Rung.NOMINAL and shares[rung] is not None:
                     spent = (clock() - budget_t0) * 1e3
                     if spent + shares[rung] > cfg.step_budget_ms * sum(STEP_BUDGET_SHARES):
@@ -226,6 +234,14 @@ class TendencyPlanner:
                 return attempt.rejected(f"leaves its lane across its follower's path ({clearance:.2f} m)",
                                         step.ego_lane)
         return replace(attempt, states=states)
+
+    def _relaxed_hopeless(self, step: StepData) -> bool:
+        """Whether no relaxed plan could pass the stopping-gap check: the ego cannot keep ``relaxed_min_stop_gap``
+        behind the leader even braking at the rate limit (:meth:`StepData.braking_stop_gap`). Asked only once
+        the hard rungs found no plan (or the following distance is out of reach), so a relaxed plan would give
+        up following distance and be held to that gap."""
+        cfg = self.config
+        return cfg.relaxed_min_stop_gap is not None and step.braking_stop_gap(cfg) < cfg.relaxed_min_stop_gap
 
     @staticmethod
     def _keep_lane(scene: Scene, objective: Objective) -> Objective:

@@ -195,12 +195,18 @@ class StepData:
         """The every-step stopping rows (``stopping_rows: every-step``) with the ego braking at the rate limit:
         at every step its emergency stop (``emergency_decel``) must end ``d_s`` behind the leader's hard stop
         (``lead_brake_decel``). False: only braking harder than the NLP can (the emergency plan) keeps the rule."""
+        return self.braking_stop_gap(cfg) >= cfg.safety_distance - 1e-3
+
+    def braking_stop_gap(self, cfg: PlannerConfig) -> float:
+        """[m] :meth:`stop_gap` of the ego braking at the rate limit from now on: the largest stopping gap any
+        plan of the NLP can keep behind the leader (braking at the rate limit keeps both its position and its
+        speed smallest at every step); ``inf`` without a leader."""
         if self.lead_v <= 0.0 and np.all(self.lead_s >= NO_LEADER):
-            return True
+            return float("inf")
         path, v = self.braking(cfg, cfg.accel_rate)
         ego_stop = path + v**2 / (2 * cfg.emergency_decel)
-        lead_stop = self.lead_s + self.lead_v**2 / (2 * cfg.lead_brake_decel) - (cfg.safety_distance + cfg.geometry.length)
-        return bool(np.min(lead_stop - ego_stop) >= -1e-3)
+        lead_stop = self.lead_s + self.lead_v**2 / (2 * cfg.lead_brake_decel) - cfg.geometry.length
+        return float(np.min(lead_stop - ego_stop))
 
     def lane_excursion(self, states: np.ndarray, cfg: PlannerConfig) -> float:
         """[m] how far the ego's box (heading included) reaches beyond the edges of its lane, at worst over
