@@ -39,9 +39,14 @@ def test_planner_profile__shares_add_up(tmp_path):
     out = tmp_path / "profile.json"
     assert profile.main(["--episodes", "1", "--steps", "5", "--json", str(out)]) == 0
     result = json.loads(out.read_text())
-    shares = [result[k] for k in ("share_function_evaluations", "share_solver_rest", "share_python_outside_solver")]
+    shares = [result[k] for k in ("share_function_evaluations", "share_qp", "share_solver_rest",
+                                  "share_python_outside_solver")]
     assert all(0.0 <= s <= 1.0 for s in shares) and abs(sum(shares) - 1.0) < 1e-6
-    assert result["steps"] == 5 and result["solves_per_step_mean"] >= 1.0
+    assert result["steps"] == 5 and result["solves_per_step_mean"] >= 1.0 and result["solver"] == "sqp"
+    assert result["share_qp"] > 0.0 and result["share_function_evaluations"] > 0.0  # the SQP's pieces are timed
+    assert profile.main(["--solver", "ipopt", "--episodes", "1", "--steps", "3", "--json", str(out)]) == 0
+    result = json.loads(out.read_text())
+    assert result["solver"] == "ipopt" and result["share_qp"] == 0.0 and result["share_function_evaluations"] > 0.0
 
 
 def test_planner_latency__times_the_sqp_beside_today_s_configuration(tmp_path, capsys):
