@@ -198,9 +198,10 @@ class StepData:
         return self.braking_stop_gap(cfg) >= cfg.safety_distance - 1e-3
 
     def braking_stop_gap(self, cfg: PlannerConfig) -> float:
-        """[m] :meth:`stop_gap` of the ego braking at the rate limit from now on: the largest stopping gap any
-        plan of the NLP can keep behind the leader (braking at the rate limit keeps both its position and its
-        speed smallest at every step); ``inf`` without a leader."""
+        """[m] :meth:`stop_gap` of the ego braking at the rate limit from now on, along its current heading: the
+        largest stopping gap a plan of the NLP can keep behind the leader (braking at the rate limit keeps both
+        its position and its speed smallest at every step; only a sharper heading would shorten the path, by
+        its cosine, as in :meth:`following_reachable`); ``inf`` without a leader."""
         if self.lead_v <= 0.0 and np.all(self.lead_s >= NO_LEADER):
             return float("inf")
         path, v = self.braking(cfg, cfg.accel_rate)
