@@ -29,6 +29,17 @@ class ImpactSet(NamedTuple):
         return np.unique(idx[idx >= 0])
 
 
+def lane_membership(scene: Scene, vehicle_width: float = 2.0) -> np.ndarray:
+    """(n, m) whether each traffic vehicle belongs to each lane: its box overlaps the lane laterally. The box's
+    own width (a truck is wider; ``vehicle_width`` for a scene without sizes), slightly padded; heading ignored
+    (a 0.1 rad heading adds < 0.3 m)."""
+    lanes = scene.lane_map
+    half = scene.traffic_sizes(0.0, vehicle_width)[:, 1, None] / 2.0 + 0.05
+    lane_lo = lanes.boundaries[:-1]
+    d = scene.traffic[:, D, None]
+    return (d + half > lane_lo) & (d - half < lane_lo + lanes.widths)
+
+
 def select_potential_impact(
     scene: Scene,
     *,
@@ -46,12 +57,7 @@ def select_potential_impact(
     rear_index = np.full(m, -1, dtype=int)
     if len(traffic):
         ds = traffic[:, S] - scene.ego[S]
-        # Lateral extent of each box, its own width (a truck is wider; heading ignored: a 0.1 rad heading adds
-        # < 0.3 m), slightly padded. ``vehicle_width`` for a scene without sizes.
-        half = scene.traffic_sizes(0.0, vehicle_width)[:, 1, None] / 2.0 + 0.05
-        lane_lo = lanes.boundaries[:-1]
-        lane_hi = lane_lo + lanes.widths
-        in_lane = (traffic[:, D, None] + half > lane_lo) & (traffic[:, D, None] - half < lane_hi)  # (n, m)
+        in_lane = lane_membership(scene, vehicle_width)
         ahead = (ds > 0) & (ds <= ahead_range)
         behind = (ds <= 0) & (ds >= -behind_range)
         for j in range(m):

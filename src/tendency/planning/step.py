@@ -13,7 +13,7 @@ import numpy as np
 
 from tendency.collision import paired_box_distance
 from tendency.perception.scene import D, HEADING, S, SPEED, Scene
-from tendency.perception.selection import ImpactSet
+from tendency.perception.selection import ImpactSet, lane_membership
 from tendency.planning.config import PlannerConfig
 from tendency.planning.layout import Layout
 from tendency.planning.results import Objective
@@ -133,9 +133,7 @@ class StepData:
         # every lane's followers (boxes overlapping the lane, as in the selection), predicted at constant speed
         traffic = scene.traffic
         behind = (traffic[:, S] <= s0) & (traffic[:, S] >= s0 - cfg.behind_range)
-        half = sizes[:, 1, None] / 2.0 + 0.05
-        lane_lo = lanes.boundaries[:-1]
-        in_lane = (traffic[:, D, None] + half > lane_lo) & (traffic[:, D, None] - half < lane_lo + lanes.widths)
+        in_lane = lane_membership(scene, geo.width)
         along = np.maximum(traffic[:, SPEED] * np.cos(traffic[:, HEADING]), 0.0)
         follower_v = tuple(along[in_lane[:, j] & behind] for j in range(lanes.n_lanes))
         follower_front = tuple(
