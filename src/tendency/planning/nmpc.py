@@ -159,12 +159,13 @@ class TendencyPlanner:
             for rung, problem, z0, use_duals in attempts:
                 if rung == Rung.RETRY and skip_retry:
                     continue
-                if rung == Rung.RELAXED and self._relaxed_hopeless(step):
+                gap = self._unreachable_stop_gap(step) if rung == Rung.RELAXED else None
+                if gap is not None:
                     # no hard plan was found, so a relaxed one gives up following distance, and then it must keep
                     # the stopping gap, which even braking at the rate limit cannot: it would be turned down after
                     # the solve, so the emergency plan answers now
                     failures.append(f"relaxed:stopping gap behind the leader unreachable (pre-check, "
-                                    f"{step.braking_stop_gap(cfg):.2f} m braking at the rate limit)")
+                                    f"{gap:.2f} m braking at the rate limit)")
                     break
                 if rung != Rung.NOMINAL and shares[rung] is not None:
                     spent = (clock() - budget_t0) * 1e3
@@ -235,13 +236,16 @@ class TendencyPlanner:
                                         step.ego_lane)
         return replace(attempt, states=states)
 
-    def _relaxed_hopeless(self, step: StepData) -> bool:
-        """Whether no relaxed plan could pass the stopping-gap check: the ego cannot keep ``relaxed_min_stop_gap``
-        behind the leader even braking at the rate limit (:meth:`StepData.braking_stop_gap`). Asked only once
-        the hard rungs found no plan (or the following distance is out of reach), so a relaxed plan would give
-        up following distance and be held to that gap."""
+    def _unreachable_stop_gap(self, step: StepData) -> float | None:
+        """The stopping gap [m] braking at the rate limit keeps (:meth:`StepData.braking_stop_gap`) when it is
+        below ``relaxed_min_stop_gap``, so no relaxed plan could pass the stopping-gap check; else None. Asked
+        only once the hard rungs found no plan (or the following distance is out of reach), so a relaxed plan
+        would give up following distance and be held to that gap."""
         cfg = self.config
-        return cfg.relaxed_min_stop_gap is not None and step.braking_stop_gap(cfg) < cfg.relaxed_min_stop_gap
+        if cfg.relaxed_min_stop_gap is None:
+            return None
+        gap = step.braking_stop_gap(cfg)
+        return gap if gap < cfg.relaxed_min_stop_gap else None
 
     @staticmethod
     def _keep_lane(scene: Scene, objective: Objective) -> Objective:

@@ -200,18 +200,15 @@ class StepData:
         largest stopping gap a plan of the NLP can keep behind the leader (braking at the rate limit keeps both
         its position and its speed smallest at every step; only a sharper heading would shorten the path, by
         its cosine, as in :meth:`following_reachable`); ``inf`` without a leader."""
-        if self.lead_v <= 0.0 and np.all(self.lead_s >= NO_LEADER):
-            return float("inf")
         path, v = self.braking(cfg, cfg.accel_rate)
-        ego_stop = path + v**2 / (2 * cfg.emergency_decel)
-        lead_stop = self.lead_s + self.lead_v**2 / (2 * cfg.lead_brake_decel) - cfg.geometry.length
-        return float(np.min(lead_stop - ego_stop))
+        return self._stop_gap(path, v, cfg)
 
     def lane_excursion(self, states: np.ndarray, cfg: PlannerConfig) -> float:
         """[m] how far the ego's box (heading included) reaches beyond the edges of its lane, at worst over
         ``states`` (rows ``[s, d, heading]``); <= 0 inside."""
         geo = cfg.geometry
-        d, heading = np.asarray(states, dtype=float)[:, 1], np.asarray(states, dtype=float)[:, 2]
+        states = np.asarray(states, dtype=float)
+        d, heading = states[:, 1], states[:, 2]
         half_extent = lateral_half_extent(heading, geo)
         half_lane = 0.5 * float(self.lane_widths[self.ego_lane])
         return float(np.max(np.abs(d - self.lane_d) + half_extent - half_lane))
@@ -234,9 +231,13 @@ class StepData:
         (``emergency_decel`` from each step's state and commanded speed) and the leader's hard stop
         (``lead_brake_decel`` from its predicted position there); ``inf`` without a leader. The every-step
         stopping rows without their ``d_s``: what a relaxed plan that gives up following distance must keep."""
+        return self._stop_gap(states[1:, 0], np.asarray(speeds, dtype=float), cfg)
+
+    def _stop_gap(self, ego_s: np.ndarray, speeds: np.ndarray, cfg: PlannerConfig) -> float:
+        """:meth:`stop_gap` of the ego at ``ego_s`` (N_p,) with ``speeds`` (N_p,) at steps 1..N_p."""
         if self.lead_v <= 0.0 and np.all(self.lead_s >= NO_LEADER):
             return float("inf")
-        ego_stop = states[1:, 0] + np.asarray(speeds, dtype=float) ** 2 / (2 * cfg.emergency_decel)
+        ego_stop = ego_s + speeds**2 / (2 * cfg.emergency_decel)
         lead_stop = self.lead_s + self.lead_v**2 / (2 * cfg.lead_brake_decel) - cfg.geometry.length
         return float(np.min(lead_stop - ego_stop))
 
@@ -297,8 +298,9 @@ class StepData:
         into another lane in front of a faster car — safe only if that car brakes for the ego, which recorded
         (and inattentive) drivers do not. At every step of the plan (``states`` (N_p + 1, 3), relative s;
         ``speeds`` (N_p,) the speed commanded into each step) whose box (heading included) overlaps a lane the
-        ego's box does not overlap now, every follower of that lane still behind the ego's centre must be able to stop behind the ego's stopping point braking at ``follower_brake_decel`` (the ego
-        braking at the rate limit), ``follower_gap`` short of its rear bumper:
+        ego's box does not overlap now, every follower of that lane still behind the ego's centre must be able
+        to stop behind the ego's stopping point braking at ``follower_brake_decel`` (the ego braking at the rate
+        limit), ``follower_gap`` short of its rear bumper:
         ``front_f + v_f^2 / (2 b_f) + gap <= rear + v^2 / (2 a)`` — MOBIL's safety criterion in stopping
         distances. Every car behind in that lane, not only the nearest the NLP's circles know. Lanes the ego
         already overlaps are left to the circles: rejecting every plan there would leave the ego on the lane
