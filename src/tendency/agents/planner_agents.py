@@ -107,6 +107,9 @@ class TendencyAgent:
         tendency source's for this step (the learner's env commands it). ``impact``: ``planner.select(scene)``
         if the caller already has it."""
         planner = self.planner
+        compensated = planner.compensate(scene)
+        if compensated is not scene:  # an actuator delay: plan from where the commands in flight lead
+            scene, impact = compensated, None
         if impact is None:
             impact = planner.select(scene)
         cfg = planner.config
@@ -148,6 +151,7 @@ class MpcAgent:
 
     def act(self, scene: Scene) -> Decision:
         planner, cfg = self.planner, self.planner.config
+        scene = planner.compensate(scene)  # an actuator delay: plan from where the commands in flight lead
         impact = planner.select(scene)
         m = scene.lane_map.n_lanes
         if self._start_lane is None:

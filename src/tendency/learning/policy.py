@@ -37,6 +37,7 @@ from tendency.learning.learners import END_TO_END, TENDENCY
 from tendency.learning.reward import reward_terms
 from tendency.learning.summary import SUMMARY
 from tendency.perception.scene import SPEED, Scene
+from tendency.planning.config import SAFETY_ENVELOPE
 
 if TYPE_CHECKING:
     from tendency.e2e.agent import E2EAgent
@@ -293,7 +294,7 @@ def learned_tendency(resolved: ResolvedCheckpoint, scenario_config, *, online: b
 
         windowed = LaneWindowTendency(LearnedTendency(model, features, **geometry), window=trained_lanes)
         # the planner as trained, within the recording's limits (its desired speed, not the training road's)
-        trained = {k: v for k, v in resolved.meta.get("planner_config", {}).items() if k not in SCENARIO_PLANNER_LIMITS}
+        trained = {k: v for k, v in trained_planner_settings(resolved.meta).items() if k not in SCENARIO_PLANNER_LIMITS}
         return LearnedSource(source=windowed, resolved=resolved, planner_config=trained, online=False)
     if online:
         import torch
@@ -305,8 +306,15 @@ def learned_tendency(resolved: ResolvedCheckpoint, scenario_config, *, online: b
         source: LearnedTendency = OnlineTendencyLearner(model, features, learning.reward, **geometry)
     else:
         source = LearnedTendency(model, features, **geometry)
-    return LearnedSource(source=source, resolved=resolved, planner_config=resolved.meta.get("planner_config", {}),
+    return LearnedSource(source=source, resolved=resolved, planner_config=trained_planner_settings(resolved.meta),
                          online=online)
+
+
+def trained_planner_settings(meta: dict[str, Any]) -> dict[str, Any]:
+    """The planner settings a checkpoint's policy drives with: those it was trained through, less the safety
+    envelope (``planning.config.SAFETY_ENVELOPE``), which is the deployment's choice — a model file never
+    loosens the stopping rule or the checks of a plan the run would otherwise use."""
+    return {k: v for k, v in meta.get("planner_config", {}).items() if k not in SAFETY_ENVELOPE}
 
 
 @dataclass

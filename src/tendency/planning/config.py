@@ -15,6 +15,12 @@ CODEGEN = ("none", "jit")
 SOLVERS = ("ipopt", "sqp")
 BUDGET_CLOCKS = ("cpu", "wall")
 STOPPING_ROWS = ("terminal", "every-step")
+# The safety envelope: settings a deployment chooses, never a trained model. A checkpoint's recorded planner
+# settings (the cost weights and lane choice its policy was trained through) apply when it drives, except these,
+# which come from the defaults or the run's own ``planner:`` section (tendency.learning.policy).
+SAFETY_ENVELOPE = ("stopping_rows", "lead_brake_decel", "emergency_decel", "emergency_steer_rate", "collision_margin",
+                   "collision_margin_along", "relaxed_min_clearance", "relaxed_min_stop_gap", "follower_brake_decel",
+                   "follower_gap", "road_margin")
 
 
 @dataclass(frozen=True)
@@ -51,12 +57,15 @@ class PlannerConfig:
     emergency_decel: float = 6.0  # braking of the emergency plan [m/s^2]
     emergency_steer_rate: float = 0.776  # steering rate the emergency plan may use [rad/s] (twice the normal)
     safety_distance: float = 5.0  # d_s [m], bumper to bumper, to the front vehicle of the ego's lane
-    lead_brake_decel: float = 6.0  # [m/s^2] braking the lead is assumed capable of (terminal stopping constraint)
+    # [m/s^2] the hardest braking any leader is assumed capable of (the RSS-style worst case: a car's emergency
+    # brake on dry asphalt); the stopping rows keep the ego able to stop behind a leader braking this hard
+    lead_brake_decel: float = 9.0
     # Where the ego must be able to stop behind the leader of its lane (docs/design.md, "Stopping rows"):
-    # "terminal" = at the end of the plan, braking at accel_rate (the paper-calibrated default); "every-step" =
-    # also at every step of the plan, braking at emergency_decel behind a leader braking at lead_brake_decel
-    # (responsibility-sensitive-safety style: the emergency plan can always stop)
-    stopping_rows: str = "terminal"
+    # "every-step" (the default) = at every step of the plan, braking at emergency_decel behind a leader braking at
+    # lead_brake_decel, and at the end of the plan braking at accel_rate (responsibility-sensitive-safety style: the
+    # emergency plan can always stop); "terminal" = at the end of the plan only (the paper's reading; leaders
+    # braking harder than the assumption between two plans can then be hit: docs/stress.md)
+    stopping_rows: str = "every-step"
     collision_margin: float = 0.1  # [m] added to 2R in the two-circle constraint, sideways
     collision_margin_along: float = 0.8  # [m] added to 2R along the road (anisotropic margin, see nmpc.py)
     relaxed_min_clearance: float = 0.3  # [m] exact box distance a relaxed (rung 2) plan must keep
@@ -84,6 +93,9 @@ class PlannerConfig:
     # "The Gauss-Newton SQP")
     solver: str = "sqp"
     hot_start: bool = True  # warm start from the shifted plan / interaction model with dual warm start
+    # detect an actuator delay from the applied control the vehicle reports and plan from the state the commands
+    # still in flight bring about (planning/latency.py); without a delay it changes nothing
+    latency_compensation: bool = True
     # "jit": IPOPT evaluates the problem's functions from generated C, compiled once and cached
     # (planning/codegen.py); falls back to "none" (CasADi's virtual machine) with a warning where no compiler works
     codegen: str = "none"

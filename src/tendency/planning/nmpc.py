@@ -44,6 +44,7 @@ from tendency.planning.config import STEP_BUDGET_SHARES, PlannerConfig
 from tendency.planning.emergency import (EMERGENCY_SWITCH_GAIN_M, EMERGENCY_SWITCH_STEPS, emergency_plan,
                                          first_contact)
 from tendency.planning.hot_start import hot_starts
+from tendency.planning.latency import LatencyCompensator
 from tendency.planning.layout import Layout
 from tendency.planning.nlp import Problem, SolveAttempt, build_problem, rank, solve
 from tendency.planning.results import Objective, PlanResult, Rung
@@ -81,6 +82,7 @@ class TendencyPlanner:
         # planning/sqp.py) or IPOPT's with slack variables
         self._relaxed = build_problem(cfg, self.layout, relaxed=True, max_iter=cfg.max_iter_relaxed,
                                       max_time_ms=shares[Rung.RELAXED])
+        self.latency = LatencyCompensator(cfg.dt, cfg.geometry.wheelbase) if cfg.latency_compensation else None
         self.reset()
 
     def _budget_shares_ms(self) -> dict[Rung, float | None]:
@@ -96,7 +98,18 @@ class TendencyPlanner:
 
     # ------------------------------------------------------------------ per step
     def reset(self) -> None:
-        """Forget the previous plan (call at the start of an episode)."""
+        """Forget the previous plan and the commands sent (call at the start of an episode)."""
+        self._forget_plan()
+        if self.latency is not None:
+            self.latency.reset()
+
+    def compensate(self, scene: Scene) -> Scene:
+        """The scene to plan from: ``scene`` rolled forward through the commands still in flight to the vehicle,
+        if it applies them late (:mod:`~tendency.planning.latency`); ``scene`` itself otherwise."""
+        return scene if self.latency is None else self.latency.compensate(scene)
+
+    def _forget_plan(self) -> None:
+        """Drop the warm start and last step's speed command: the next step starts from the interaction model."""
         # the warm start is plain data on purpose: the training env's checkpoints save it (bit-exact resume)
         self._prev_z: np.ndarray | None = None
         self._prev_lam_g: np.ndarray | None = None
@@ -266,6 +279,8 @@ class TendencyPlanner:
         states[:, 0] += step.s0
         objective = step.objective
         self._speed_command = float(held[0, 0])
+        if self.latency is not None:
+            self.latency.sent(held[0])
         return PlanResult(control=held[0].copy(), states=states, controls=held, rung=rung, status=attempt.status,
                           solve_ms=(time.perf_counter() - t0) * 1e3, iterations=iterations, cost=attempt.cost,
                           lane_weights=objective.weights, targets=objective.targets, failures=tuple(failures))
@@ -275,8 +290,10 @@ class TendencyPlanner:
         """The last rung (:func:`~tendency.planning.emergency.emergency_plan`); ``step``: this step's data, for
         the candidates' clearances (``None``: brake)."""
         controls, states, choice = emergency_plan(self.config, scene, step, self._speed_command)
-        self.reset()  # the next step starts from the interaction model again
+        self._forget_plan()  # the next step starts from the interaction model again
         self._speed_command = float(controls[0, 0])
+        if self.latency is not None:
+            self.latency.sent(controls[0])
         return PlanResult(control=controls[0].copy(), states=states, controls=controls, rung=Rung.EMERGENCY,
                           status=f"emergency ({choice})",
                           solve_ms=(time.perf_counter() - t0) * 1e3, iterations=iterations,
