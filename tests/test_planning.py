@@ -372,6 +372,17 @@ def test_step_data__a_plan_that_leaves_its_lane_is_checked_against_the_follower_
 def test_relaxed_rung__a_plan_that_gives_up_the_following_distance_must_keep_a_stopping_gap(planner):
     from tendency.planning.nlp import SolveAttempt
 
+    # the default (every-step stopping rows) answers the scene below with the emergency plan before any rung: the
+    # ego cannot stop behind the leader braking hard even braking at the rate limit
+    scene = make_scene([0, 3.5, 0, 10], [[9.0, 3.5, 0, 6.0]])
+    impact = planner.select(scene)
+    planner.reset()
+    first = planner.plan(scene, Objective(planner.lane_targets(scene, impact).target, np.array([0.0, 1.0, 0.0])),
+                         impact)
+    assert first.rung == Rung.EMERGENCY and first.iterations == 0
+    assert first.failures == ("nominal:stopping distance behind the leader unreachable (pre-check)",)
+    # the relaxed rung's own checks, with stopping rows at the end of the plan only (configs/stopping_rows_terminal.yaml)
+    planner = type(planner)(dataclasses.replace(planner.config, stopping_rows="terminal", lead_brake_decel=6.0))
     cfg, L = planner.config, planner.layout
     # 10 m/s, a slower car 9 m ahead (4.5 m bumper to bumper): following unreachable; braking at the NLP's
     # 3 m/s^2 stays clear of its predicted path, but the ego could not stop behind it should it brake hard
