@@ -62,7 +62,7 @@ def test_merge_order__checkpoint_planner_then_planner_section():
     (dict(scenario="cut-in", duration_s=0.0), "--duration: must be > 0"),
     (dict(scenario="cut-in", sections={"rewards": {}}), "config: unknown section 'rewards'; allowed: planner, scenario"),
     (dict(scenario="cut-in", sections={"planner": [1]}), "section 'planner' must be a mapping"),
-    (dict(scenario="cut-in", sections={"scenario": {"max_decel": -1}}), "'max_decel'"),
+    (dict(scenario="cut-in", sections={"scenario": {"max_decel": -1}}), "'scenario.max_decel'"),
     (dict(scenario="cut-in", sections={"planner": {"horizon_steps": 3}}), "'planner.horizon_steps'"),
 ])
 def test_resolve_configs__bad_input_is_one_line(kwargs, needle):

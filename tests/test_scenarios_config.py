@@ -58,7 +58,7 @@ def test_make_scenario__overrides_duration_and_config():
     ("obstacle_rows", ((50.0, (5,)),)),
 ])
 def test_config__invalid_value_names_the_field(field, value):
-    with pytest.raises(ConfigError, match=f"'{field}'"):
+    with pytest.raises(ConfigError, match=f"'scenario.{field}'"):
         ScenarioConfig(**{field: value})
 
 

@@ -24,6 +24,7 @@ from typing import Any
 from tendency.config import from_dict, read_yaml
 from tendency.errors import ConfigError
 from tendency.planning.config import PlannerConfig
+from tendency.validation import fail
 
 # The config-file sections every command understands; train adds its learning sections.
 SCENARIO_PLANNER_SECTIONS = ("planner", "scenario")
@@ -75,7 +76,27 @@ def resolve_configs(scenario: str, variant: str = "default", *, duration_s: floa
                                    where="checkpoint planner_config", base=planner_config)
     if sections.get("planner"):
         planner_config = from_dict(PlannerConfig, sections["planner"], where="planner", base=planner_config)
+    check_planner_against_scenario(planner_config, scenario_config)
     return ResolvedConfigs(scenario_config=scenario_config, planner_config=planner_config)
+
+
+def check_planner_against_scenario(planner: PlannerConfig, scenario) -> None:
+    """The rules between the planner's and the scenario's settings (one line naming the planner setting):
+    the planner steps as the scenario does, plans for a box at least the vehicle's, and that box fits in the
+    narrowest lane with the planner's road margin on both sides."""
+    if abs(planner.dt - scenario.dt) > 1e-9:
+        raise fail("planner.dt", planner.dt, f"must equal the scenario's step scenario.dt = {scenario.dt:g} s")
+    for name in ("length", "width"):
+        own, vehicle = getattr(planner.geometry, name), getattr(scenario.vehicle, name)
+        if own < vehicle - 1e-9:
+            raise fail(f"planner.geometry.{name}", own,
+                       f"must be at least the vehicle's, scenario.vehicle.{name} = {vehicle:g} m")
+    narrowest = min(scenario.lane_widths) if scenario.lane_widths is not None else scenario.lane_width
+    room = planner.geometry.width + 2 * planner.road_margin
+    if not narrowest > room:
+        raise fail("planner.road_margin", planner.road_margin,
+                   f"must leave the planner's {planner.geometry.width:g} m wide box room in the narrowest lane "
+                   f"({narrowest:g} m): width + 2 road_margin < lane width")
 
 
 def resolve_scenario_config(scenario: str, variant: str = "default", *, duration_s: float | None = None,

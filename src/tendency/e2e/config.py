@@ -7,12 +7,11 @@ one-line :class:`~tendency.errors.ConfigError` naming the field.
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from typing import Any
 
 from tendency.config import from_dict, to_dict
-from tendency.errors import ConfigError
+from tendency.validation import Bound, check_fields, count, fail, non_negative, positive, register
 
 LATERAL_REFERENCES = ("road", "ego")
 
@@ -100,29 +99,36 @@ class E2EConfig:
 def _validate(c: E2EConfig) -> None:
     def check(ok: bool, name: str, why: str) -> None:
         if not ok:
-            raise ConfigError(f"e2e.{name} = {getattr(c, name)!r}: {why}")
+            raise fail(f"e2e.{name}", getattr(c, name), why)
 
-    def number(value: Any) -> bool:
-        return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
-
-    for name in ("preview_time_s", "lateral_range_m", "heading_speed_floor", "lookahead_s", "speed_lookahead_s",
-                 "max_distance_m", "jerk_scale", "steer_rate_scale"):
-        check(number(getattr(c, name)) and getattr(c, name) > 0, name, "must be a positive number")
-    for name in ("edge_margin_m", "speed_weight", "jerk_weight", "steer_rate_weight", "lane_centre_weight",
-                 "collision_penalty", "off_road_penalty"):
-        check(number(getattr(c, name)) and getattr(c, name) >= 0, name, "must be a non-negative number")
+    for name in ("lateral_pid", "heading_pid", "speed_pid"):
+        check(isinstance(getattr(c, name), PIDGains), name, "must be a mapping of kp, ki, kd, integral_limit")
+    check_fields(c, "e2e")
     check(c.lateral_reference in LATERAL_REFERENCES, "lateral_reference",
           f"allowed: {', '.join(LATERAL_REFERENCES)}")
     if c.accel_range is not None:
-        ok = (len(c.accel_range) == 2 and all(number(v) for v in c.accel_range)
-              and c.accel_range[0] < 0 < c.accel_range[1])
-        check(ok, "accel_range", "must be null or (a_min, a_max) with a_min < 0 < a_max [m/s^2]")
-    check(isinstance(c.plan_horizon, int) and not isinstance(c.plan_horizon, bool) and c.plan_horizon >= 1,
-          "plan_horizon", "must be a positive integer [steps]")
-    for name in ("lateral_pid", "heading_pid", "speed_pid"):
-        g = getattr(c, name)
-        check(isinstance(g, PIDGains), name, "must be a mapping of kp, ki, kd, integral_limit")
-        for key in ("kp", "ki", "kd", "integral_limit"):
-            value = getattr(g, key)
-            if not (number(value) and value >= 0):
-                raise ConfigError(f"e2e.{name}.{key} = {value!r}: must be a non-negative number")
+        check(c.accel_range[0] < 0 < c.accel_range[1], "accel_range",
+              "must be null or (a_min, a_max) with a_min < 0 < a_max [m/s^2]")
+
+
+# Bounds of every numeric setting (tendency.validation); accel_range's sign rule is in _validate.
+register(PIDGains, {name: non_negative() for name in ("kp", "ki", "kd", "integral_limit")})
+register(E2EConfig, {
+    "preview_time_s": positive("s"),
+    "lateral_range_m": positive("m"),
+    "edge_margin_m": non_negative("m"),
+    "accel_range": Bound(pair=True, optional=True, unit="m/s^2", null_means="the scenario's"),
+    "heading_speed_floor": positive("m/s"),
+    "lookahead_s": positive("s"),
+    "speed_lookahead_s": positive("s"),
+    "max_distance_m": positive("m"),
+    "speed_weight": non_negative(),
+    "jerk_weight": non_negative(),
+    "jerk_scale": positive("m/s^3"),
+    "steer_rate_weight": non_negative(),
+    "steer_rate_scale": positive("rad/s"),
+    "lane_centre_weight": non_negative(),
+    "collision_penalty": non_negative(),
+    "off_road_penalty": non_negative(),
+    "plan_horizon": count(1, 1000, "steps"),
+})

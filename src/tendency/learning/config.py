@@ -16,6 +16,7 @@ from tendency.config import from_dict
 from tendency.e2e.config import E2EConfig
 from tendency.errors import ConfigError
 from tendency.resolve import SCENARIO_PLANNER_SECTIONS, read_config_sections
+from tendency.validation import Bound, check_fields, count, fail, finite, non_negative, positive, register
 
 LEARNING_SECTIONS = ("features", "reward", "sac", "training", "e2e")
 OTHER_SECTIONS = SCENARIO_PLANNER_SECTIONS
@@ -108,49 +109,64 @@ def read_training_file(path: str | pathlib.Path) -> dict[str, Any]:
 
 def _check(ok: bool, key: str, value: Any, why: str) -> None:
     if not ok:
-        raise ConfigError(f"config key '{key}' = {value!r}: {why}")
+        raise fail(key, value, why)
 
 
 def validate(cfg: LearningConfig) -> None:
-    """Range checks; the first violation raises a ConfigError naming the dotted key."""
-
-    def positive(section: str, obj: Any, *names: str) -> None:
-        for n in names:
-            v = getattr(obj, n)
-            _check(math.isfinite(v) and v > 0, f"{section}.{n}", v, "must be > 0")
-
-    def finite(section: str, obj: Any, *names: str) -> None:
-        for n in names:
-            v = getattr(obj, n)
-            _check(math.isfinite(v), f"{section}.{n}", v, "must be a finite number")
-
-    f, r, s, t = cfg.features, cfg.reward, cfg.sac, cfg.training
-    positive("features", f, "max_distance_m", "progress_lookahead_s", "progress_scale_m")
-    finite("reward", r, "speed_weight", "proximity_weight", "tendency_weight")
-    positive("reward", r, "proximity_min_distance_m")
-    _check(math.isfinite(r.tendency_scale) and r.tendency_scale >= 0, "reward.tendency_scale", r.tendency_scale,
-           "must be >= 0")
+    """Range checks (the tables below, then the rules between fields); the first violation raises a
+    ConfigError naming the dotted key."""
+    for section in ("features", "reward", "sac", "training"):
+        check_fields(getattr(cfg, section), section)
+    r, s = cfg.reward, cfg.sac
     _check(r.open_lane_rule in OPEN_LANE_RULES, "reward.open_lane_rule", r.open_lane_rule,
            f"allowed: {', '.join(OPEN_LANE_RULES)}")
-    positive("reward", r, "lookahead_s")
-    for n in ("lane_change_margin_m", "enter_gap_m", "progress_margin_m"):
-        v = getattr(r, n)
-        _check(math.isfinite(v) and v >= 0, f"reward.{n}", v, "must be >= 0")
-    positive("sac", s, "learning_rate", "buffer_size", "batch_size", "train_freq", "gradient_steps")
-    _check(0 < s.tau <= 1, "sac.tau", s.tau, "must be in (0, 1]")
-    _check(0 <= s.gamma < 1, "sac.gamma", s.gamma, "must be in [0, 1)")
-    _check(s.learning_starts >= 0, "sac.learning_starts", s.learning_starts, "must be >= 0")
-    for n in ("actor_layers", "critic_layers"):
-        v = getattr(s, n)
-        _check(len(v) > 0 and all(w > 0 for w in v), f"sac.{n}", v, "must be a non-empty list of positive widths")
     _check(_valid_ent_coef(s.ent_coef), "sac.ent_coef", s.ent_coef, "must be 'auto', 'auto_<init>' or a number > 0")
-    if s.target_entropy is not None:
-        finite("sac", s, "target_entropy")
-    positive("training", t, "total_steps", "episode_duration_s", "checkpoint_every", "log_every", "torch_threads",
-             "moving_average_episodes")
-    _check(0 < t.plateau_fraction <= 1, "training.plateau_fraction", t.plateau_fraction, "must be in (0, 1]")
-    _check(0 < t.converge_tolerance < 1, "training.converge_tolerance", t.converge_tolerance, "must be in (0, 1)")
     _check(s.batch_size <= s.buffer_size, "sac.batch_size", s.batch_size, "must not exceed sac.buffer_size")
+
+
+# Bounds of every numeric setting (tendency.validation). SB3's replay buffer allocates buffer_size
+# transitions up front (observation, next observation, action, reward, done: ~200 bytes each with the
+# default features), so its bound keeps that allocation at a few GB.
+MAX_BUFFER_SIZE = 10_000_000
+register(FeatureConfig, {
+    "max_distance_m": positive("m"),
+    "progress_lookahead_s": Bound(gt=0, le=60, unit="s"),
+    "progress_scale_m": positive("m"),
+})
+register(RewardConfig, {
+    "speed_weight": finite(),
+    "proximity_weight": finite("m^2"),
+    "proximity_min_distance_m": positive("m"),
+    "tendency_weight": finite(),
+    "tendency_scale": non_negative(),
+    "lookahead_s": Bound(gt=0, le=60, unit="s"),
+    "progress_margin_m": non_negative("m"),
+    "lane_change_margin_m": non_negative("m"),
+    "enter_gap_m": non_negative("m"),
+})
+register(SacSettings, {
+    "learning_rate": Bound(gt=0, le=1),
+    "buffer_size": count(1, MAX_BUFFER_SIZE, "transitions"),
+    "learning_starts": count(0, 10**9, "steps"),
+    "batch_size": count(1, 100_000),
+    "tau": Bound(gt=0, le=1),
+    "gamma": Bound(ge=0, lt=1),
+    "train_freq": count(1, 10**6, "steps"),
+    "gradient_steps": count(1, 10_000),
+    "actor_layers": Bound(ge=1, le=4096, integer=True, items=True),
+    "critic_layers": Bound(ge=1, le=4096, integer=True, items=True),
+    "target_entropy": finite(optional=True, null_means="-dim(action)"),
+})
+register(TrainingSettings, {
+    "total_steps": count(1, 10**9, "steps"),
+    "episode_duration_s": Bound(gt=0, le=3600, unit="s"),
+    "checkpoint_every": count(1, 10**9, "steps"),
+    "log_every": count(1, 10**9, "steps"),
+    "torch_threads": count(1, 1024),
+    "moving_average_episodes": count(1, 10**6, "episodes"),
+    "plateau_fraction": Bound(gt=0, le=1),
+    "converge_tolerance": Bound(gt=0, lt=1),
+})
 
 
 def _valid_ent_coef(value: str | float) -> bool:

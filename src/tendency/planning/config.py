@@ -6,6 +6,7 @@ from dataclasses import dataclass, field
 from tendency.geometry import VehicleGeometry
 from tendency.prediction.idm import IdmParams
 from tendency.prediction.motion import LATERAL_PREDICTIONS
+from tendency.validation import Bound, check_fields, check_vehicle, count, non_negative, positive, register
 
 LANE_GOALS = ("reach", "interaction")
 # share of ``step_budget_ms`` each NLP rung may use (nominal, retry, relaxed); the rest is kept for the emergency
@@ -110,17 +111,13 @@ class PlannerConfig:
     def __post_init__(self) -> None:
         from tendency.errors import ConfigError
 
+        check_fields(self, "planner")
+        check_vehicle(self.geometry, "planner.geometry")
         if self.lane_goal not in LANE_GOALS:
             raise ConfigError(f"planner.lane_goal: '{self.lane_goal}'; allowed: {', '.join(LANE_GOALS)}")
-        if not self.weights.lane_commitment_hold_s >= 0:
-            raise ConfigError(f"planner.weights.lane_commitment_hold_s: must be >= 0 s, got {self.weights.lane_commitment_hold_s}")
-        if not 0 <= self.weights.lane_commitment < 0.5:
-            raise ConfigError(f"planner.weights.lane_commitment: must be in [0, 0.5) lanes, got {self.weights.lane_commitment}")
         if self.lateral_prediction not in LATERAL_PREDICTIONS:
             raise ConfigError(f"planner.lateral_prediction: '{self.lateral_prediction}'; "
                               f"allowed: {', '.join(LATERAL_PREDICTIONS)}")
-        if not self.lane_change_time_constant_s > 0:
-            raise ConfigError(f"planner.lane_change_time_constant_s: must be > 0 s, got {self.lane_change_time_constant_s}")
         if self.transcription not in ("multiple", "single"):
             raise ConfigError(f"planner.transcription: '{self.transcription}'; allowed: multiple, single")
         if self.solver not in SOLVERS:
@@ -129,15 +126,6 @@ class PlannerConfig:
             raise ConfigError(f"planner.codegen: '{self.codegen}'; allowed: {', '.join(CODEGEN)}")
         if not 1 <= self.control_horizon <= self.horizon:
             raise ConfigError(f"planner.control_horizon: must be in [1, horizon={self.horizon}], got {self.control_horizon}")
-        if self.relaxed_min_stop_gap is not None and not self.relaxed_min_stop_gap >= 0:
-            raise ConfigError(f"planner.relaxed_min_stop_gap: must be >= 0 m or null (no check), got {self.relaxed_min_stop_gap}")
-        if not self.follower_gap >= 0:
-            raise ConfigError(f"planner.follower_gap: must be >= 0 m, got {self.follower_gap}")
-        if self.follower_brake_decel is not None and not self.follower_brake_decel > 0:
-            raise ConfigError(f"planner.follower_brake_decel: must be > 0 m/s^2 or null (no check), got {self.follower_brake_decel}")
-        for name in ("dt", "max_speed", "max_steer", "accel_rate", "steer_rate", "emergency_decel", "desired_speed"):
-            if not getattr(self, name) > 0:
-                raise ConfigError(f"planner.{name}: must be > 0, got {getattr(self, name)}")
         if not 0 <= self.collision_margin <= self.collision_margin_along:
             raise ConfigError(f"planner.collision_margin_along: must be >= collision_margin={self.collision_margin} "
                               f">= 0, got {self.collision_margin_along}")
@@ -145,8 +133,52 @@ class PlannerConfig:
             raise ConfigError(f"planner.stopping_rows: '{self.stopping_rows}'; allowed: {', '.join(STOPPING_ROWS)}")
         if self.step_budget_clock not in BUDGET_CLOCKS:
             raise ConfigError(f"planner.step_budget_clock: '{self.step_budget_clock}'; allowed: {', '.join(BUDGET_CLOCKS)}")
-        if self.step_budget_ms is not None and not self.step_budget_ms > 0:
-            raise ConfigError(f"planner.step_budget_ms: must be > 0 ms or null (no budget), got {self.step_budget_ms}")
-        for name in ("max_iter", "max_iter_retry", "max_iter_relaxed"):
-            if getattr(self, name) < 1:
-                raise ConfigError(f"planner.{name}: must be >= 1, got {getattr(self, name)}")
+
+
+# Bounds of every numeric setting (tendency.validation); the rules between fields are in __post_init__.
+register(CostWeights, {
+    "terminal": positive(),  # without it the plan has no goal
+    "terminal_scale_s": positive("m"),  # the scales divide the errors
+    "terminal_scale_d": positive("m"),
+    "terminal_scale_heading": positive("rad"),
+    "obstacle": non_negative(),
+    "input": non_negative(),
+    "input_rate": non_negative(),
+    "heading": non_negative(),
+    "tendency_sigma": positive("lanes"),
+    "lane_commitment": Bound(ge=0, lt=0.5, unit="lanes"),
+    "lane_commitment_hold_s": non_negative("s"),
+    "follow_slack": positive("1/m"),  # a free slack would make the relaxed rows no constraint at all
+    "collision_slack": positive("1/m^2"),
+    "relaxed_lane_keeping": non_negative(),
+})
+register(PlannerConfig, {
+    "horizon": count(1, 200, "steps"),  # the NLP's size grows with it
+    "control_horizon": count(1, 200, "steps"),
+    "dt": Bound(gt=0, le=1, unit="s"),
+    "max_speed": Bound(gt=0, le=100, unit="m/s"),
+    "max_steer": Bound(gt=0, lt=1.5708, unit="rad"),
+    "max_heading": Bound(gt=0, lt=1.5708, unit="rad"),
+    "accel_rate": positive("m/s^2"),
+    "steer_rate": positive("rad/s"),
+    "emergency_decel": positive("m/s^2"),
+    "emergency_steer_rate": positive("rad/s"),
+    "safety_distance": positive("m"),
+    "lead_brake_decel": positive("m/s^2"),
+    "collision_margin": non_negative("m"),
+    "collision_margin_along": non_negative("m"),
+    "relaxed_min_clearance": non_negative("m"),
+    "relaxed_min_stop_gap": non_negative("m", optional=True, null_means="no check"),
+    "follower_brake_decel": positive("m/s^2", optional=True, null_means="no check"),
+    "follower_gap": non_negative("m"),
+    "road_margin": non_negative("m"),
+    "desired_speed": Bound(gt=0, le=100, unit="m/s"),
+    "max_iter": count(1, 10_000),
+    "max_iter_retry": count(1, 10_000),
+    "max_iter_relaxed": count(1, 10_000),
+    "tol": positive(),
+    "step_budget_ms": positive("ms", optional=True, null_means="no budget"),
+    "lane_change_time_constant_s": positive("s"),
+    "ahead_range": positive("m"),
+    "behind_range": positive("m"),
+})

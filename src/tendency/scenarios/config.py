@@ -12,6 +12,7 @@ from typing import Any
 
 from tendency.errors import ConfigError
 from tendency.geometry import VehicleGeometry
+from tendency.validation import Bound, check_fields, check_vehicle, count, fail, non_negative, positive, register
 
 # An obstacle row: (s [m] of the obstacles' centres, lanes it closes).
 ObstacleRow = tuple[float, tuple[int, ...]]
@@ -157,88 +158,96 @@ def _plain(value: Any) -> Any:
 
 def _validate(c: ScenarioConfig) -> None:
     def bad(name: str, why: str) -> ConfigError:
-        return ConfigError(f"scenario setting {name!r} = {getattr(c, name)!r}: {why}")
+        return fail(f"scenario.{name}", getattr(c, name), why)
 
-    for name in ("duration_s", "dt", "lane_width", "route_length", "v_max", "max_steer", "max_accel",
-                 "max_decel", "traffic_ahead_m", "spawn_gap_factor", "standstill_time_s",
-                 "cut_in_lateral_time_s"):
-        value = getattr(c, name)
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-            raise bad(name, "must be a positive number")
-    for name in ("traffic_behind_m", "ego_free_gap_m", "obstacle_jitter_m", "standstill_speed",
-                 "standstill_block_range_m", "cut_in_gap_m", "ego_initial_speed", "ego_desired_speed"):
-        value = getattr(c, name)
-        if not (isinstance(value, (int, float)) and math.isfinite(value) and value >= 0):
-            raise bad(name, "must be a non-negative number")
+    check_fields(c, "scenario")
+    check_vehicle(c.vehicle, "scenario.vehicle")
     if c.simulator not in SIMULATORS:
         raise bad("simulator", f"allowed: {', '.join(SIMULATORS)}")
     if (c.simulator == "replay") != (c.scenario_file is not None):
         raise bad("scenario_file", "a replay needs a scenario file, and only a replay reads one")
     if c.lane_widths is not None:
-        if len(c.lane_widths) != c.n_lanes or not all(math.isfinite(w) and w > 0 for w in c.lane_widths):
-            raise bad("lane_widths", f"must be n_lanes = {c.n_lanes} positive widths [m], or None")
-    if not isinstance(c.sim_frequency, int) or c.sim_frequency < 1:
-        raise bad("sim_frequency", "must be a positive integer [Hz]")
+        if len(c.lane_widths) != c.n_lanes:
+            raise bad("lane_widths", f"must be n_lanes = {c.n_lanes} widths [m], or null")
     steps = c.sim_frequency * c.dt
     if steps < 1 - 1e-9 or abs(steps - round(steps)) > 1e-6:
         raise bad("sim_frequency", f"must be a multiple of 1/dt = {1 / c.dt:g} Hz")
-    if not isinstance(c.n_lanes, int) or c.n_lanes < 1:
-        raise bad("n_lanes", "must be a positive integer")
     if not (isinstance(c.ego_start_lane, int) and 0 <= c.ego_start_lane < c.n_lanes):
         raise bad("ego_start_lane", f"must be a lane id in 0..{c.n_lanes - 1}")
     if c.ego_initial_speed > c.v_max:
         raise bad("ego_initial_speed", f"must not exceed v_max = {c.v_max}")
-    if not isinstance(c.n_traffic, int) or c.n_traffic < 0:
-        raise bad("n_traffic", "must be a non-negative integer")
-    if not isinstance(c.max_observed, int) or c.max_observed < 0:
-        raise bad("max_observed", "must be a non-negative integer")
-    lo, hi = c.traffic_speed_range
-    if not (0 < lo <= hi):
-        raise bad("traffic_speed_range", "must be (low, high) with 0 < low <= high [m/s]")
-    lo, hi = c.recycle_slot_m
-    if not (0 <= lo <= hi):
-        raise bad("recycle_slot_m", "must be (near, far) with 0 <= near <= far [m]")
-    if not (c.recycle_ahead_m > hi and c.recycle_behind_m > 0):
-        raise bad("recycle_ahead_m", "must exceed the far end of recycle_slot_m; recycle_behind_m must be > 0")
-    if not (0 < c.cut_in_speed_ratio <= 1.5):
-        raise bad("cut_in_speed_ratio", "must be in (0, 1.5]")
+    if not c.recycle_ahead_m > c.recycle_slot_m[1]:
+        raise bad("recycle_ahead_m", f"must be more than the far end of recycle_slot_m ({c.recycle_slot_m[1]} m)")
     if c.cut_in_time_s is not None:
-        if not c.cut_in_time_s > 0:
-            raise bad("cut_in_time_s", "must be positive or None")
         if not (isinstance(c.cut_in_lane, int) and 0 <= c.cut_in_lane < c.n_lanes
                 and abs(c.cut_in_lane - c.ego_start_lane) == 1):
             raise bad("cut_in_lane", "must be a lane next to ego_start_lane")
     if c.lead_gap_m is not None:
-        if not (math.isfinite(c.lead_gap_m) and c.lead_gap_m >= 0):
-            raise bad("lead_gap_m", "must be a non-negative number or None")
-        if not (math.isfinite(c.lead_speed) and c.lead_speed >= 0):
-            raise bad("lead_speed", "must be a non-negative number")
         if c.cut_in_time_s is not None:
             raise bad("lead_gap_m", "a scripted leader and a scripted cut-in do not go together")
-    if c.lead_brake_time_s is not None and not c.lead_brake_time_s >= 0:
-        raise bad("lead_brake_time_s", "must be non-negative or None")
-    if not (math.isfinite(c.lead_brake_decel) and c.lead_brake_decel > 0):
-        raise bad("lead_brake_decel", "must be a positive number [m/s^2]")
-    if c.lead_cut_out_gap_m is not None and not c.lead_cut_out_gap_m > 0:
-        raise bad("lead_cut_out_gap_m", "must be positive or None")
-    if not c.lead_cut_out_lateral_time_s > 0:
-        raise bad("lead_cut_out_lateral_time_s", "must be a positive number")
     if not isinstance(c.n_trucks, int) or not 0 <= c.n_trucks <= c.n_traffic:
         raise bad("n_trucks", "must be an integer in 0..n_traffic")
     if c.n_trucks and c.simulator != "highway":
         raise bad("n_trucks", "long vehicles and scripted leaders run on the highway simulator only")
     if c.lead_gap_m is not None and c.simulator != "highway":
         raise bad("lead_gap_m", "long vehicles and scripted leaders run on the highway simulator only")
-    lo, hi = c.truck_length_range
-    if not (0 < lo <= hi):
-        raise bad("truck_length_range", "must be (low, high) with 0 < low <= high [m]")
-    lo, hi = c.truck_speed_range
-    if not (0 < lo <= hi):
-        raise bad("truck_speed_range", "must be (low, high) with 0 < low <= high [m/s]")
-    if not (0 < c.truck_width < c.lane_width):
-        raise bad("truck_width", "must be positive and narrower than a lane")
+    if not c.truck_width < c.lane_width:
+        raise bad("truck_width", f"must be narrower than a lane ({c.lane_width:g} m)")
+    narrowest = min(c.lane_widths) if c.lane_widths is not None else c.lane_width
+    if not narrowest > c.vehicle.width:
+        raise fail("scenario.vehicle.width", c.vehicle.width,
+                   f"must be narrower than the narrowest lane ({narrowest:g} m)")
     for s, lanes in c.obstacle_rows:
         if not all(isinstance(j, int) and 0 <= j < c.n_lanes for j in lanes) or not lanes:
             raise bad("obstacle_rows", f"each row's lanes must be lane ids in 0..{c.n_lanes - 1}")
         if not math.isfinite(s):
             raise bad("obstacle_rows", "each row's s must be finite")
+
+
+# Bounds of every numeric setting (tendency.validation); the rules between fields are in _validate.
+register(ScenarioConfig, {
+    "duration_s": Bound(gt=0, le=3600, unit="s"),
+    "dt": Bound(gt=0, le=1, unit="s"),
+    "sim_frequency": count(1, 1000, "Hz"),
+    "n_lanes": count(1, 20),
+    "lane_width": Bound(gt=0, le=10, unit="m"),
+    "route_length": positive("m"),
+    "lane_widths": Bound(gt=0, le=10, items=True, optional=True, unit="m", null_means="every lane lane_width wide"),
+    "ego_start_lane": count(0, 19),
+    "ego_initial_speed": Bound(ge=0, le=100, unit="m/s"),
+    "ego_desired_speed": Bound(gt=0, le=100, unit="m/s"),  # the planner's desired speed, which must be > 0
+    "v_max": Bound(gt=0, le=100, unit="m/s"),
+    "max_steer": Bound(gt=0, lt=1.5708, unit="rad"),
+    "max_accel": positive("m/s^2"),
+    "max_decel": positive("m/s^2"),
+    "n_traffic": count(0, 1000),
+    "traffic_ahead_m": positive("m"),
+    "traffic_behind_m": non_negative("m"),
+    "traffic_speed_range": Bound(gt=0, le=100, pair=True, unit="m/s"),
+    "spawn_gap_factor": positive(),
+    "ego_free_gap_m": non_negative("m"),
+    "recycle_behind_m": positive("m"),
+    "recycle_ahead_m": positive("m"),
+    "recycle_slot_m": non_negative("m", pair=True),
+    "obstacle_jitter_m": non_negative("m"),
+    "standstill_speed": non_negative("m/s"),
+    "standstill_time_s": positive("s"),
+    "standstill_block_range_m": non_negative("m"),
+    "cut_in_time_s": positive("s", optional=True, null_means="no cut-in"),
+    "cut_in_lane": count(0, 19),
+    "cut_in_gap_m": non_negative("m"),
+    "cut_in_speed_ratio": Bound(gt=0, le=1.5),
+    "cut_in_lateral_time_s": positive("s"),
+    "lead_gap_m": non_negative("m", optional=True, null_means="no scripted leader"),
+    "lead_speed": Bound(ge=0, le=100, unit="m/s"),
+    "lead_free_gap_m": non_negative("m"),
+    "lead_brake_time_s": non_negative("s", optional=True, null_means="it does not brake"),
+    "lead_brake_decel": positive("m/s^2"),
+    "lead_cut_out_gap_m": positive("m", optional=True, null_means="it does not cut out"),
+    "lead_cut_out_lateral_time_s": positive("s"),
+    "n_trucks": count(0, 1000),
+    "truck_length_range": Bound(gt=0, le=30, pair=True, unit="m"),
+    "truck_width": Bound(gt=0, le=5, unit="m"),
+    "truck_speed_range": Bound(gt=0, le=100, pair=True, unit="m/s"),
+    "max_observed": count(0, 1000),
+})
