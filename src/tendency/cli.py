@@ -38,6 +38,20 @@ def _finite_float(text: str) -> float:
     return value
 
 
+MAX_SEED = 2**32 - 1  # numpy's SeedSequence takes no negative seed; torch and the run records take this range
+MAX_EPISODES = 10_000  # per run (or per stress family): every episode's log is held for the metrics
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer seed in [0, {MAX_SEED}], got '{text}'") from None
+    if not 0 <= value <= MAX_SEED:
+        raise argparse.ArgumentTypeError(f"expected an integer seed in [0, {MAX_SEED}], got '{text}'")
+    return value
+
+
 def _tendency_value(text: str) -> float | str:
     if text == "greedy":
         return text
@@ -61,7 +75,7 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("--episodes", type=int, default=None,
                     help="number of episodes (>= 1); with --scenario commonroad at most one per recorded vehicle "
                          "tracked over the whole window (default there: all of them)")
-    ev.add_argument("--seed", type=int, required=True, help="run seed; episode seeds derive from it")
+    ev.add_argument("--seed", type=_seed, required=True, help="run seed; episode seeds derive from it")
     ev.add_argument("--duration", type=_finite_float, default=None, help="episode length [s] (default: scenario's)")
     ev.add_argument("--simulator", default=None,
                     help="backend that moves the traffic: highway (highway-env, default) or sumo (dense-highway and "
@@ -93,7 +107,7 @@ def build_parser() -> argparse.ArgumentParser:
     tr.add_argument("--scenario", default=None, help="scenario name (see `tendency scenarios`)")
     tr.add_argument("--variant", default="default", help="scenario variant (default: %(default)s)")
     tr.add_argument("--steps", type=int, default=None, help="training steps per seed (default: 10000)")
-    tr.add_argument("--seeds", type=int, nargs="+", default=None, help="seeds, trained one after another (default: 0)")
+    tr.add_argument("--seeds", type=_seed, nargs="+", default=None, help="seeds, trained one after another (default: 0)")
     tr.add_argument("--config", type=pathlib.Path, default=None,
                     help="YAML with optional features/reward/sac/training/planner/scenario sections")
     tr.add_argument("--jobs", type=int, default=1,
@@ -125,7 +139,7 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("--variant", default="paper", help="its variant (default: %(default)s)")
     rp.add_argument("--retrain", action="store_true",
                     help="train the tendency and sac-e2e models with the preset's budget instead of the shipped ones")
-    rp.add_argument("--seed", type=int, default=0, help="run seed; every agent drives its episodes (default: 0)")
+    rp.add_argument("--seed", type=_seed, default=0, help="run seed; every agent drives its episodes (default: 0)")
     rp.add_argument("--jobs", type=int, default=1, help="jobs (and training seeds) in parallel processes (default: 1)")
     rp.add_argument("--out", type=pathlib.Path, required=True,
                     help="the reproduction directory; the same command on it again continues where it stopped")
@@ -138,7 +152,7 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--families", nargs="+", default=None, metavar="F",
                     help=f"families to run (default: all): {', '.join(STRESS_FAMILIES)}")
     st.add_argument("--episodes-per-family", type=int, required=True, help="episodes of each family (>= 1)")
-    st.add_argument("--seed", type=int, required=True, help="run seed; every episode's draw and traffic derive from it")
+    st.add_argument("--seed", type=_seed, required=True, help="run seed; every episode's draw and traffic derive from it")
     st.add_argument("--duration", type=_finite_float, default=STRESS_DURATION_S,
                     help="episode length [s] (default: %(default)s; >= 10)")
     st.add_argument("--fault-rate", type=_finite_float, default=DEFAULT_FAULT_RATE,
@@ -240,11 +254,17 @@ def _stress(args: argparse.Namespace) -> int:
     from tendency.stress.suite import run_stress
 
     chosen = families(args.families)
+    if args.episodes_per_family > MAX_EPISODES:
+        raise ConfigError(f"--episodes-per-family: must be >= 1 and <= {MAX_EPISODES}, got {args.episodes_per_family}")
     from tendency.resolve import read_config_sections
 
     planner_settings = dict(read_config_sections(args.config, ("planner",)).get("planner") or {}) if args.config else {}
     if args.prediction:
         planner_settings["lateral_prediction"] = args.prediction
+    if planner_settings:  # the planner section checked before the run directory exists (one line)
+        from tendency.resolve import resolve_configs
+
+        resolve_configs("dense-highway", "paper", sections={"planner": planner_settings})
     planner = tuple(planner_settings.items())
     if args.checkpoint is not None and args.agent not in (TENDENCY, END_TO_END):
         raise ConfigError(f"--checkpoint: only applies to --agent {TENDENCY} or {END_TO_END}")
@@ -293,8 +313,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     from tendency.resolve import read_config_sections
     from tendency.scenarios import make_scenario
 
-    if args.episodes is not None and args.episodes < 1:
-        raise ConfigError(f"--episodes: must be >= 1, got {args.episodes}")
+    if args.episodes is not None and not 1 <= args.episodes <= MAX_EPISODES:
+        raise ConfigError(f"--episodes: must be >= 1 and <= {MAX_EPISODES}, got {args.episodes}")
     settings = _scenario_settings(args)
     check_out_dir(args.out)
     check_jobs(args.jobs, args.ray_address)
@@ -346,6 +366,10 @@ def _evaluate(args: argparse.Namespace) -> int:
         env.close()
     bar.close()
     _print_summary(metrics, args.out)
+    from tendency.evaluation.metrics import emergency_warning
+
+    if (warning := emergency_warning(metrics)) is not None:
+        print(f"tendency: warning: {warning}", file=sys.stderr)
     return 0
 
 

@@ -37,6 +37,9 @@ def aggregate(logs: list[EpisodeLog]) -> dict:
         "lane_keeping": _weighted(summaries, "lane_keeping", "lane_keeping_steps"),
         "lane_changes": int(sum(s["lane_changes"] for s in summaries)),
         "mean_tendency": float(np.nanmean(tend)) if tend.size and np.isfinite(tend).any() else None,
+        # share of all steps answered by each rung of the failure ladder (nominal, retry, relaxed, emergency):
+        # a run whose steps are mostly emergency plans says little about the planner it was meant to test
+        "rung_share": rung_share(rungs),
         "planner": {
             "median_ms": pct(50),
             "p95_ms": pct(95),
@@ -52,6 +55,25 @@ def aggregate(logs: list[EpisodeLog]) -> dict:
         **_paired_with_humans(summaries),
         "per_episode": summaries,
     }
+
+
+def rung_share(rungs: np.ndarray) -> dict[str, float]:
+    """Share of the steps ``rungs`` (one ``Rung`` per step) each rung answered; zeros for no steps."""
+    rungs = np.asarray(rungs, dtype=int)
+    return {r.name.lower(): float(np.mean(rungs == r)) if rungs.size else 0.0 for r in Rung}
+
+
+# Above this share of emergency plans, ``tendency evaluate`` warns that the planner's settings may be unusable.
+EMERGENCY_WARNING_SHARE = 0.5
+
+
+def emergency_warning(metrics: dict) -> str | None:
+    """The warning for a run whose steps were mostly emergency plans, or None."""
+    share = metrics.get("rung_share", {}).get("emergency", 0.0)
+    if share <= EMERGENCY_WARNING_SHARE:
+        return None
+    return (f"{100 * share:.0f} % of all {metrics.get('steps', 0)} steps were emergency plans (the NLP rungs found "
+            f"no plan): the planner's settings may be unusable; see metrics.json rung_share")
 
 
 def _paired_with_humans(summaries: list[dict]) -> dict:

@@ -41,6 +41,13 @@ from tendency.perception.scene import D, HEADING, S, SPEED, LaneMap
 SUFFIXES = (".xml", ".xml.gz")
 SAME_LANE_M = 1.0  # [m] lanelet centre lines closer than this in d belong to one lane (lanes are >= 3 m wide)
 DESIRED_SPEED_PERCENTILE = 85.0  # [%] the ego's desired speed: the recorded traffic's 85th-percentile speed
+# Bounds checked before the file is parsed or arrays are allocated (a recorded highway window is a few MB,
+# some hundred vehicles and some hundred time steps):
+MAX_XML_BYTES = 64 * 2**20  # [bytes] of XML, read from disk or decompressed from .xml.gz (stopped at the cap)
+MAX_TIME_STEPS = 10_000  # time steps of the window (the last time value plus one)
+MAX_VEHICLES = 5_000  # recorded dynamic obstacles
+MAX_STATE_ROWS = 5_000_000  # vehicles x time steps of the state array (32 bytes each)
+_CHUNK = 2**20
 
 
 @dataclass(frozen=True)
@@ -117,7 +124,16 @@ def _load(path: str, mtime_ns: int) -> Recording:
     obstacles = sorted(scenario.dynamic_obstacles, key=lambda o: o.obstacle_id)
     if not obstacles:
         raise ConfigError(f"--scenario-file: '{path}' records no vehicles")
+    if len(obstacles) > MAX_VEHICLES:
+        raise ConfigError(f"--scenario-file: '{path}' records {len(obstacles)} vehicles; at most {MAX_VEHICLES}")
     n_steps = 1 + max(_final_step(o) for o in obstacles)
+    first = min(int(o.initial_state.time_step) for o in obstacles)
+    if first < 0 or n_steps > MAX_TIME_STEPS:
+        raise ConfigError(f"--scenario-file: '{path}' has time steps {first}..{n_steps - 1}; allowed: 0.."
+                          f"{MAX_TIME_STEPS - 1}")
+    if len(obstacles) * n_steps > MAX_STATE_ROWS:
+        raise ConfigError(f"--scenario-file: '{path}' records {len(obstacles)} vehicles over {n_steps} time steps; "
+                          f"at most {MAX_STATE_ROWS} vehicle-steps")
     states = np.full((len(obstacles), n_steps, 4), np.nan)
     sizes = np.empty((len(obstacles), 2))
     for i, obstacle in enumerate(obstacles):
@@ -135,7 +151,7 @@ def _load(path: str, mtime_ns: int) -> Recording:
         states[i, steps, D] = d - offset
         states[i, steps, HEADING] = _wrap(np.array([st.orientation for st in recorded]) - direction)
         states[i, steps, SPEED] = [st.velocity for st in recorded]
-    return Recording(scenario_id=str(scenario.scenario_id), dt=float(scenario.dt), lane_map=lane_map,
+    return Recording(scenario_id=str(scenario.scenario_id), dt=_time_step(scenario, path), lane_map=lane_map,
                      ids=np.array([o.obstacle_id for o in obstacles], dtype=int), sizes=sizes, states=states)
 
 
@@ -144,15 +160,46 @@ def _read_scenario(path: pathlib.Path):
         from commonroad.common.file_reader import CommonRoadFileReader
     except ImportError:
         raise ConfigError("--scenario commonroad: needs commonroad-io; install tendency[commonroad]") from None
-    raw = gzip.open(path) if path.name.endswith(".gz") else path.open("rb")
+    data = read_capped(path)
     try:
-        with raw:
-            data = raw.read()
         scenario, _ = CommonRoadFileReader(io.BytesIO(data)).open()
     except Exception as exc:  # noqa: BLE001 - any parse failure of a user's file is one line, not a traceback
         raise ConfigError(f"--scenario-file: cannot read '{path}' as a CommonRoad scenario "
                           f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+    _time_step(scenario, path)  # before anything is built from the file
     return scenario
+
+
+def read_capped(path: pathlib.Path, limit: int = MAX_XML_BYTES) -> bytes:
+    """The XML of ``path``: a ``.xml`` file's bytes, or a ``.xml.gz`` file decompressed as a stream; a file
+    (or its decompressed content) over ``limit`` bytes is refused as soon as the limit is passed."""
+    gz = path.name.endswith(".gz")
+    try:
+        if not gz and path.stat().st_size > limit:
+            raise ConfigError(f"--scenario-file: '{path}' is {path.stat().st_size} bytes; at most {limit} bytes of XML")
+        parts, size = [], 0
+        with (gzip.open(path) if gz else path.open("rb")) as raw:
+            while chunk := raw.read(_CHUNK):
+                size += len(chunk)
+                if size > limit:
+                    raise ConfigError(f"--scenario-file: '{path}' decompresses to more than {limit} bytes; "
+                                      f"at most {limit} bytes of XML")
+                parts.append(chunk)
+    except (OSError, EOFError, gzip.BadGzipFile) as exc:
+        raise ConfigError(f"--scenario-file: cannot read '{path}' ({type(exc).__name__}: {exc})") from None
+    return b"".join(parts)
+
+
+def _time_step(scenario, path) -> float:
+    """The scenario's ``timeStepSize`` [s] if it is a finite number > 0; else a one-line ``ConfigError``."""
+    try:
+        dt = float(scenario.dt)
+    except (TypeError, ValueError):
+        dt = math.nan
+    if not (math.isfinite(dt) and 0 < dt <= 10):
+        raise ConfigError(f"--scenario-file: '{path}' has timeStepSize {scenario.dt!r}; allowed: a finite "
+                          f"number of seconds in (0, 10]")
+    return dt
 
 
 def _final_step(obstacle) -> int:

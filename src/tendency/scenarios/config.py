@@ -191,12 +191,12 @@ def _validate(c: ScenarioConfig) -> None:
         raise bad("n_trucks", "long vehicles and scripted leaders run on the highway simulator only")
     if c.lead_gap_m is not None and c.simulator != "highway":
         raise bad("lead_gap_m", "long vehicles and scripted leaders run on the highway simulator only")
-    if not c.truck_width < c.lane_width:
-        raise bad("truck_width", f"must be narrower than a lane ({c.lane_width:g} m)")
     narrowest = min(c.lane_widths) if c.lane_widths is not None else c.lane_width
     if not narrowest > c.vehicle.width:
         raise fail("scenario.vehicle.width", c.vehicle.width,
                    f"must be narrower than the narrowest lane ({narrowest:g} m)")
+    if not c.truck_width < c.lane_width:
+        raise bad("truck_width", f"must be narrower than a lane ({c.lane_width:g} m)")
     for s, lanes in c.obstacle_rows:
         if not all(isinstance(j, int) and 0 <= j < c.n_lanes for j in lanes) or not lanes:
             raise bad("obstacle_rows", f"each row's lanes must be lane ids in 0..{c.n_lanes - 1}")
