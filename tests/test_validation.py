@@ -272,6 +272,19 @@ def test_commonroad__huge_time_value_refused_before_allocating(tmp_path, good_xm
     _load_refused(path, "time steps 0..1000000; allowed: 0..9999")
 
 
+@pytest.mark.parametrize("old,new,needle", [
+    ("<velocity><exact>10.000000</exact></velocity>", "<velocity><exact>nan</exact></velocity>", "non-finite"),
+    ("<width>1.8</width>", "<width>-1.8</width>", "has size"),
+    ("<time><exact>0</exact></time>", "<time><intervalStart>0</intervalStart><intervalEnd>2</intervalEnd></time>",
+     "has a time step that is not exact"),  # the initial state's (commonroad-io refuses one in a trajectory)
+])
+def test_commonroad__recorded_values_must_be_exact_and_finite(tmp_path, good_xml, old, new, needle):
+    assert old in good_xml
+    path = tmp_path / "DEU_Odd-1_1_T-1.xml"
+    path.write_text(good_xml.replace(old, new, 1))
+    _load_refused(path, needle)
+
+
 def test_commonroad__gzip_bomb_stops_at_the_decompressed_cap(tmp_path, good_xml):
     from tendency.scenarios.commonroad import MAX_XML_BYTES
 

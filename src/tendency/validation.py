@@ -56,7 +56,8 @@ class Bound:
             span = " ".join(limits)
         one = f"{kind} {span}".rstrip()
         if self.pair:
-            one = f"2 {'integers' if self.integer else 'finite numbers'} [low, high], low <= high, each {span}".rstrip(", ")
+            each = f", each {span}" if span else ""
+            one = f"2 {'integers' if self.integer else 'finite numbers'} [low, high], low <= high{each}"
         elif self.items:
             one = f"a non-empty list of {'integers' if self.integer else 'finite numbers'} {span}".rstrip()
         unit = f" [{self.unit}]" if self.unit else ""

@@ -126,8 +126,8 @@ def _load(path: str, mtime_ns: int) -> Recording:
         raise ConfigError(f"--scenario-file: '{path}' records no vehicles")
     if len(obstacles) > MAX_VEHICLES:
         raise ConfigError(f"--scenario-file: '{path}' records {len(obstacles)} vehicles; at most {MAX_VEHICLES}")
-    n_steps = 1 + max(_final_step(o) for o in obstacles)
-    first = min(int(o.initial_state.time_step) for o in obstacles)
+    n_steps = 1 + max(_final_step(o, path) for o in obstacles)
+    first = min(_first_step(o, path) for o in obstacles)
     if first < 0 or n_steps > MAX_TIME_STEPS:
         raise ConfigError(f"--scenario-file: '{path}' has time steps {first}..{n_steps - 1}; allowed: 0.."
                           f"{MAX_TIME_STEPS - 1}")
@@ -140,17 +140,33 @@ def _load(path: str, mtime_ns: int) -> Recording:
         shape = obstacle.obstacle_shape
         if not (hasattr(shape, "length") and hasattr(shape, "width")):
             raise ConfigError(f"--scenario-file: obstacle {obstacle.obstacle_id} in '{path}' is not a rectangle")
-        sizes[i] = shape.length, shape.width
         recorded = [obstacle.initial_state]
         if obstacle.prediction is not None:
             recorded += list(obstacle.prediction.trajectory.state_list)
-        steps = np.array([st.time_step for st in recorded], dtype=int)
-        xy = np.array([st.position for st in recorded], dtype=float)
+        try:
+            sizes[i] = float(shape.length), float(shape.width)
+            steps = np.array([st.time_step for st in recorded], dtype=int)
+            xy = np.array([st.position for st in recorded], dtype=float).reshape(-1, 2)
+            orientation = np.array([st.orientation for st in recorded], dtype=float)
+            speed = np.array([st.velocity for st in recorded], dtype=float)
+        except (TypeError, ValueError, AttributeError):  # e.g. an interval or a shape instead of an exact value
+            raise ConfigError(f"--scenario-file: obstacle {obstacle.obstacle_id} in '{path}' has a state that is not "
+                              "exact (time step, position, orientation, velocity)") from None
+        # NaN marks a step without the vehicle, so a recorded value must be finite; sizes > 0; steps in the window
+        if not (np.all(np.isfinite(sizes[i])) and np.all(sizes[i] > 0)):
+            raise ConfigError(f"--scenario-file: obstacle {obstacle.obstacle_id} in '{path}' has size "
+                              f"{sizes[i].tolist()}; allowed: finite length and width > 0 m")
+        if not (np.isfinite(xy).all() and np.isfinite(orientation).all() and np.isfinite(speed).all()):
+            raise ConfigError(f"--scenario-file: obstacle {obstacle.obstacle_id} in '{path}' has a non-finite "
+                              "position, orientation or velocity")
+        if steps.min() < 0 or steps.max() >= n_steps:
+            raise ConfigError(f"--scenario-file: obstacle {obstacle.obstacle_id} in '{path}' has time steps "
+                              f"{steps.min()}..{steps.max()}; allowed: 0..{n_steps - 1}")
         s, d, direction = reference.to_frenet(xy)
         states[i, steps, S] = s
         states[i, steps, D] = d - offset
-        states[i, steps, HEADING] = _wrap(np.array([st.orientation for st in recorded]) - direction)
-        states[i, steps, SPEED] = [st.velocity for st in recorded]
+        states[i, steps, HEADING] = _wrap(orientation - direction)
+        states[i, steps, SPEED] = speed
     return Recording(scenario_id=str(scenario.scenario_id), dt=_time_step(scenario, path), lane_map=lane_map,
                      ids=np.array([o.obstacle_id for o in obstacles], dtype=int), sizes=sizes, states=states)
 
@@ -202,10 +218,22 @@ def _time_step(scenario, path) -> float:
     return dt
 
 
-def _final_step(obstacle) -> int:
-    if obstacle.prediction is None:
+def _final_step(obstacle, path) -> int:
+    try:
+        if obstacle.prediction is None:
+            return int(obstacle.initial_state.time_step)
+        return int(obstacle.prediction.final_time_step)
+    except (TypeError, ValueError, AttributeError):  # an interval of time steps: not a recording
+        raise ConfigError(f"--scenario-file: obstacle {obstacle.obstacle_id} in '{path}' has a time step that is "
+                          "not exact") from None
+
+
+def _first_step(obstacle, path) -> int:
+    try:
         return int(obstacle.initial_state.time_step)
-    return int(obstacle.prediction.final_time_step)
+    except (TypeError, ValueError, AttributeError):
+        raise ConfigError(f"--scenario-file: obstacle {obstacle.obstacle_id} in '{path}' has a time step that is "
+                          "not exact") from None
 
 
 def _wrap(angle: np.ndarray) -> np.ndarray:
