@@ -196,6 +196,8 @@ def test_cli__bad_setting_is_one_line_exit_2_and_writes_nothing(tmp_path, capsys
     (["stress", "--agent", "mpc", "--episodes-per-family", "1", "--seed", "-1"], "--seed"),
     (["stress", "--agent", "mpc", "--episodes-per-family", "10000000", "--seed", "0"], "--episodes-per-family"),
     (["reproduce", "--seed", "-1"], "--seed"),
+    (["stress", "--agent", "mpc", "--episodes-per-family", "1", "--seed", "0", "--duration", "1e9"],
+     "scenario.duration_s"),
 ])
 def test_cli__bad_seed_or_episode_count_is_one_line_exit_2(tmp_path, capsys, argv, needle):
     out = tmp_path / "out"

@@ -261,11 +261,11 @@ def _stress(args: argparse.Namespace) -> int:
     planner_settings = dict(read_config_sections(args.config, ("planner",)).get("planner") or {}) if args.config else {}
     if args.prediction:
         planner_settings["lateral_prediction"] = args.prediction
-    if planner_settings:  # the planner section checked before the run directory exists (one line)
-        from tendency.resolve import resolve_configs
-        from tendency.stress.families import BASE_SCENARIO
+    from tendency.resolve import resolve_configs
+    from tendency.stress.families import BASE_SCENARIO
 
-        resolve_configs(*BASE_SCENARIO, sections={"planner": planner_settings})
+    # the planner section and the episode length checked before the run directory exists (one line)
+    resolve_configs(*BASE_SCENARIO, duration_s=args.duration, sections={"planner": planner_settings})
     planner = tuple(planner_settings.items())
     if args.checkpoint is not None and args.agent not in (TENDENCY, END_TO_END):
         raise ConfigError(f"--checkpoint: only applies to --agent {TENDENCY} or {END_TO_END}")
