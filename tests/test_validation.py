@@ -244,16 +244,19 @@ def good_xml():
     pytest.importorskip("commonroad", reason="the CommonRoad reader needs commonroad-io (tendency[commonroad])")
     from commonroad_files import Road, constant_speed, scenario_xml
 
+    import tendency.scenarios.commonroad  # noqa: F401 - imported here, so the refusals below time the reading only
+    import commonroad.common.file_reader  # noqa: F401
     return scenario_xml(Road(), [constant_speed(1, 20.0, 0.0, 10.0, 30), constant_speed(2, 50.0, 3.6, 10.0, 30)])
 
 
 def _load_refused(path: pathlib.Path, needle: str) -> None:
     from tendency.scenarios.commonroad import load_recording
 
-    started = time.perf_counter()
+    # CPU time of this process, not wall time: other processes on a busy machine do not count
+    started = time.process_time()
     with pytest.raises(ConfigError) as err:
         load_recording(path)
-    elapsed = time.perf_counter() - started
+    elapsed = time.process_time() - started
     message = str(err.value)
     assert needle in message and str(path.name) in message and "\n" not in message, message
     assert elapsed < 1.0, elapsed
