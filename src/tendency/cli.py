@@ -116,6 +116,9 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("run", type=pathlib.Path, help="a run directory written by `tendency evaluate`")
     pl.add_argument("--episode", type=int, nargs="+", default=None, help="episode indices (default: all)")
     pl.add_argument("--out", type=pathlib.Path, default=None, help="figure directory (default: RUN/figures)")
+    pl.add_argument("--force", action="store_true",
+                    help="overwrite figures already in the figure directory (without it such a directory is "
+                         "refused and nothing is drawn; other files there are never touched)")
     rp = sub.add_parser("reproduce", help="the paper's Section VI in one command: every agent on the same "
                                           "episodes, the table, figures, videos and report.html")
     rp.add_argument("--preset", choices=tuple(PRESETS), default="quick",
@@ -198,7 +201,22 @@ def _plot(args: argparse.Namespace) -> int:
         done = redraw(args.run)
         print(f"{len(done['figures'])} figures in {args.run / 'figures'}; report: {done['report']}")
         return 0
-    written = draw_run(args.run, args.out or args.run / "figures", args.episode)
+    from tendency.outdir import check_writable
+    from tendency.reporting.figures import figure_paths
+
+    out = args.out or args.run / "figures"
+    if out.suffix.lower() in (".png", ".pdf", ".svg", ".jpg", ".jpeg"):
+        raise ConfigError(f"--out '{out}': names a figure file; --out is the directory the figures are written to")
+    planned = figure_paths(args.run, out, args.episode)  # checks the run and --episode
+    check_writable(out)
+    existing = [p for p in planned if p.exists()]
+    if existing and not args.force:
+        raise ConfigError(f"--out '{out}' already holds {len(existing)} of the {len(planned)} figures to draw "
+                          f"({existing[0].name}{', ...' if len(existing) > 1 else ''}); pass --force to "
+                          f"overwrite them, or choose another --out")
+    written = draw_run(args.run, out, args.episode)
+    replaced = f", replacing {len(existing)} that were there" if existing else ""
+    print(f"tendency: wrote {len(written)} figures to {out}{replaced}", file=sys.stderr)
     print(f"{len(written)} figures in {written[0].parent}")
     return 0
 
@@ -296,10 +314,13 @@ def _evaluate(args: argparse.Namespace) -> int:
     if args.episodes is not None and args.episodes < 1:
         raise ConfigError(f"--episodes: must be >= 1, got {args.episodes}")
     settings = _scenario_settings(args)
-    check_out_dir(args.out)
+    check_out_dir(args.out, resumable=True)  # an interrupted run of the same command is continued
     check_jobs(args.jobs, args.ray_address)
     if args.online and uses_ray(args.jobs, args.ray_address):
         raise ConfigError("--online: one network keeps learning from episode to episode; run it with --jobs 1")
+    if args.online and (args.out / "config.yaml").exists():
+        raise ConfigError(f"--out '{args.out}' holds an unfinished evaluation; --online cannot continue one "
+                          f"(the network's learning is not saved with the episodes); choose a new directory")
     flags = AgentFlags(agent=args.agent, tendency=args.tendency, checkpoint=args.checkpoint, online=args.online,
                        seed=args.seed)
     sections = read_config_sections(args.config) if args.config else {}
@@ -335,13 +356,26 @@ def _evaluate(args: argparse.Namespace) -> int:
         bar.set_postfix(collided=s["collided"], speed=f"{s['mean_speed_mps']:.2f}", fallbacks=s["fallbacks"])
         bar.update()
 
+    def on_resume(done: int) -> None:
+        print(f"tendency: note: continuing the unfinished evaluation in {args.out}: {done} of {episodes} "
+              f"episodes are there; driving the other {episodes - done}", file=sys.stderr)
+        bar.update(done)
+
     extra = {**setup.config_entries(), "config_file": str(args.config) if args.config else None, **replay_entries}
     try:
         metrics = evaluate(agent=setup.agent, env=env, scenario_config=scenario_config,
                            planner_config=setup.planner_config, episodes=episodes, seed=args.seed, out=args.out,
                            extra_config=extra, on_episode=on_episode, final_entries=setup.metrics_entries,
                            episode_options=episode_options, recipe=recipe, jobs=args.jobs,
-                           ray_address=args.ray_address)
+                           ray_address=args.ray_address, on_resume=on_resume)
+    except KeyboardInterrupt:
+        bar.close()
+        if not (args.out / "config.yaml").exists():
+            raise
+        hint = ("an online evaluation cannot be continued" if args.online
+                else "continue with the same command")
+        print(f"tendency: interrupted; the finished episodes are kept in {args.out}; {hint}", file=sys.stderr)
+        return 130
     finally:
         env.close()
     bar.close()

@@ -84,10 +84,10 @@ def export_model(source: pathlib.Path, out: pathlib.Path) -> ResolvedCheckpoint:
     from tendency.evaluation.runner import check_out_dir
 
     check_out_dir(out)
-    resolved = resolve_checkpoint(source)
+    resolved = resolve_checkpoint(source, flag="RUN_DIR")
     summary = resolved.path.parent / SUMMARY
     if not summary.is_file():
-        raise ConfigError(f"export-model: no {SUMMARY} beside '{resolved.path}' (the seed has not finished "
+        raise ConfigError(f"RUN_DIR: no {SUMMARY} beside '{resolved.path}' (the seed has not finished "
                           f"training; finish it with `tendency train --resume`)")
     check_policy_loads(resolved)
     meta = {k: v for k, v in resolved.meta.items() if k not in ("format", "version")}

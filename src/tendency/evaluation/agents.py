@@ -75,6 +75,7 @@ class EvaluationAgent:
     tendency: float | str | None  # the "tendency" of config.yaml and metrics.json
     learned: Any = None  # LearnedSource | LearnedEndToEnd: the trained policy and where it came from
     notes: list[str] = field(default_factory=list)  # one line each, for stderr
+    trained_on: str | None = None  # "SCENARIO/VARIANT" of a policy trained on other traffic than it drives
 
     def config_entries(self) -> dict[str, Any]:
         """Entries of the run's config.yaml besides the resolved settings."""
@@ -82,7 +83,10 @@ class EvaluationAgent:
 
     def metrics_entries(self) -> dict[str, Any]:
         """Entries of metrics.json once the episodes are done (the online learner's counters are final then)."""
-        return {"checkpoint": self.learned.record()} if self.learned is not None else {}
+        if self.learned is None:
+            return {}
+        return {"checkpoint": self.learned.record(),
+                **({"model_trained_on": self.trained_on} if self.trained_on is not None else {})}
 
 
 def make_agent(name: str, planner_config: PlannerConfig, n_lanes: int,
@@ -113,11 +117,13 @@ def evaluation_agent(flags: AgentFlags, *, scenario: str, variant: str = "defaul
     scenario_config, planner_config = configs.scenario_config, configs.planner_config
     learned = loader.learned
     if flags.agent == END_TO_END:
-        return EvaluationAgent(learned.agent, scenario_config, planner_config, tendency=None, learned=learned)
+        return EvaluationAgent(learned.agent, scenario_config, planner_config, tendency=None, learned=learned,
+                               notes=loader.notes, trained_on=loader.trained_on)
     if learned is not None:
         agent = make_agent(TENDENCY, planner_config, scenario_config.n_lanes, learned.source)
         label = "learned (online)" if flags.online else "learned"
-        return EvaluationAgent(agent, scenario_config, planner_config, tendency=label, learned=learned)
+        return EvaluationAgent(agent, scenario_config, planner_config, tendency=label, learned=learned,
+                               notes=loader.notes, trained_on=loader.trained_on)
     # on a replay the baseline keeps the lane of the driver it replaces (docs/scenarios.md, "Replay")
     mpc_lane = "start" if scenario_config.simulator == "replay" else "middle"
     agent = make_agent(flags.agent, planner_config, scenario_config.n_lanes, flags.tendency, mpc_lane=mpc_lane)
@@ -133,6 +139,7 @@ class _PolicyLoader:
         self.flags = flags
         self.learned = None
         self.notes: list[str] = []
+        self.trained_on: str | None = None
 
     def trained_planner(self, scenario_config) -> dict[str, Any]:
         from tendency.learning.policy import learned_end_to_end, learned_tendency
@@ -141,11 +148,22 @@ class _PolicyLoader:
         resolved = self._resolve(scenario_config)
         if resolved is None:
             return {}
+        self._note_other_traffic(resolved, scenario_config)
         if flags.agent == END_TO_END:
             self.learned = learned_end_to_end(resolved, scenario_config)
             return {}  # no planner drives
         self.learned = learned_tendency(resolved, scenario_config, online=flags.online, seed=flags.seed)
         return self.learned.planner_config
+
+    def _note_other_traffic(self, resolved, scenario_config) -> None:
+        """A policy trained on another scenario or variant than it drives (e.g. the congested model in the
+        paper's traffic, or a highway model on a replay) is allowed; a note says so and the run records it."""
+        meta = resolved.meta
+        trained = f"{meta.get('scenario')}/{meta.get('variant')}"
+        driving = f"{scenario_config.name}/{scenario_config.variant}"
+        if trained != driving:
+            self.trained_on = trained
+            self.notes.append(f"model '{resolved.path}' was trained on {trained}; driving {driving}")
 
     def _resolve(self, scenario_config):
         """``--checkpoint``, else the shipped model; None (with a note) where the tendency agent has neither."""

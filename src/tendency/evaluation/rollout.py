@@ -2,12 +2,15 @@
 from __future__ import annotations
 
 import csv
+import io
+import os
 import pathlib
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from tendency.agents.base import Agent
+from tendency.errors import ConfigError
 from tendency.perception.scene import SPEED
 from tendency.planning.nmpc import Rung
 from tendency.realtime import collector_off
@@ -199,7 +202,10 @@ class EpisodeLog:
                 "lane_keeping_steps": int(keeping.size), "lane_changes": int(len(crossings))}
 
     def save(self, directory: pathlib.Path, index: int) -> None:
-        """``episode_XXX.npz`` with every array, and ``episode_XXX.csv`` with the ego's per-step record."""
+        """``episode_XXX.npz`` with every array, and ``episode_XXX.csv`` with the ego's per-step record.
+
+        Each file is written under a hidden temporary name and renamed when complete, the ``.npz`` last: an
+        episode whose ``.npz`` is there is whole (what a continued evaluation reuses, :meth:`load`)."""
         stem = directory / f"episode_{index:03d}"
         n_max = max((len(t) for t in self.traffic), default=0)
         traffic = np.full((self.steps, n_max, 4), np.nan)
@@ -207,8 +213,12 @@ class EpisodeLog:
         for k, (t, i) in enumerate(zip(self.traffic, self.traffic_ids)):
             traffic[k, : len(t)] = t
             ids[k, : len(i)] = i
+        arrays = io.BytesIO()
         np.savez_compressed(
-            stem.with_suffix(".npz"), seed=self.seed, time=np.array(self.time), ego=np.array(self.ego),
+            arrays, seed=self.seed, n_lanes=self.n_lanes, lane_width=self.lane_width, failures=self.failures,
+            **({"lane_centres": np.array(self.lane_centres)} if self.lane_centres is not None else {}),
+            **({"human_distance_m": self.human_distance_m} if self.human_distance_m is not None else {}),
+            time=np.array(self.time), ego=np.array(self.ego),
             control=np.array(self.control), tendency=np.array(self.tendency), lane=np.array(self.lane),
             lane_weights=np.array(self.lane_weights), rung=np.array(self.rung), solve_ms=np.array(self.solve_ms),
             iterations=np.array(self.iterations), min_gap_m=np.array(self.min_gap_m), plan=np.array(self.plan),
@@ -217,15 +227,67 @@ class EpisodeLog:
             **({"human_speed": np.array(self.human_speed), "human_min_gap_m": np.array(self.human_min_gap_m)}
                if self.human_speed else {}),
         )
-        with stem.with_suffix(".csv").open("w", newline="") as fh:
-            w = csv.writer(fh)
-            w.writerow(["time_s", "s_m", "d_m", "heading_rad", "speed_mps", "cmd_speed_mps", "cmd_steer_rad",
-                        "tendency", "lane", "rung", "solve_ms", "iterations", "min_gap_m"])
-            for k in range(self.steps):
-                e, c = self.ego[k], self.control[k]
-                w.writerow([f"{self.time[k]:.2f}", f"{e[0]:.3f}", f"{e[1]:.3f}", f"{e[2]:.5f}", f"{e[3]:.3f}",
-                            f"{c[0]:.3f}", f"{c[1]:.5f}", f"{self.tendency[k]:.4f}", self.lane[k], self.rung[k],
-                            f"{self.solve_ms[k]:.3f}", self.iterations[k], f"{self.min_gap_m[k]:.3f}"])
+        text = io.StringIO(newline="")
+        w = csv.writer(text)
+        w.writerow(["time_s", "s_m", "d_m", "heading_rad", "speed_mps", "cmd_speed_mps", "cmd_steer_rad",
+                    "tendency", "lane", "rung", "solve_ms", "iterations", "min_gap_m"])
+        for k in range(self.steps):
+            e, c = self.ego[k], self.control[k]
+            w.writerow([f"{self.time[k]:.2f}", f"{e[0]:.3f}", f"{e[1]:.3f}", f"{e[2]:.5f}", f"{e[3]:.3f}",
+                        f"{c[0]:.3f}", f"{c[1]:.5f}", f"{self.tendency[k]:.4f}", self.lane[k], self.rung[k],
+                        f"{self.solve_ms[k]:.3f}", self.iterations[k], f"{self.min_gap_m[k]:.3f}"])
+        _write_atomically(stem.with_suffix(".csv"), text.getvalue().encode())
+        _write_atomically(stem.with_suffix(".npz"), arrays.getvalue())
+
+    @classmethod
+    def load(cls, path: pathlib.Path) -> EpisodeLog:
+        """The log :meth:`save` wrote to ``path`` (``episode_XXX.npz``): the same summary and metrics as the
+        log that was saved (the traffic without its padding)."""
+        try:
+            with np.load(path, allow_pickle=False) as z:
+                a = {k: z[k] for k in z.files}
+        except (OSError, ValueError) as exc:
+            raise ConfigError(f"episode log '{path}' is unreadable: {exc}") from None
+        missing = [k for k in ("n_lanes", "lane_width", "failures", "time", "ego", "rung") if k not in a]
+        if missing:
+            raise ConfigError(f"episode log '{path}' has no '{missing[0]}' (written by an older version); "
+                              f"it cannot be continued: choose a new --out")
+        log = cls(seed=int(a["seed"]), n_lanes=int(a["n_lanes"]), lane_width=float(a["lane_width"]),
+                  lane_centres=tuple(float(c) for c in a["lane_centres"]) if "lane_centres" in a else None)
+        log.time = [float(t) for t in a["time"]]
+        log.ego = list(a["ego"])
+        log.control = list(a["control"])
+        log.tendency = [float(x) for x in a["tendency"]]
+        log.lane = [int(x) for x in a["lane"]]
+        log.lane_weights = list(a["lane_weights"])
+        log.rung = [int(x) for x in a["rung"]]
+        log.solve_ms = [float(x) for x in a["solve_ms"]]
+        log.iterations = [int(x) for x in a["iterations"]]
+        log.min_gap_m = [float(x) for x in a["min_gap_m"]]
+        log.plan = list(a["plan"])
+        if a["traffic"].ndim == 3 and a["traffic"].shape[1]:
+            log.traffic = [t[i >= 0].astype(np.float32) for t, i in zip(a["traffic"], a["traffic_ids"])]
+            log.traffic_ids = [i[i >= 0] for i in a["traffic_ids"]]
+        log.failures = int(a["failures"])
+        log.collided, log.at_fault = bool(a["collided"]), bool(a["at_fault"])
+        log.off_road, log.completed = bool(a["off_road"]), bool(a["completed"])
+        log.end_reason = str(a["end_reason"])
+        if "human_speed" in a:
+            log.human_speed = [float(x) for x in a["human_speed"]]
+            log.human_min_gap_m = [float(x) for x in a["human_min_gap_m"]]
+        if "human_distance_m" in a:
+            log.human_distance_m = float(a["human_distance_m"])
+        return log
+
+
+def _write_atomically(path: pathlib.Path, data: bytes) -> None:
+    """``data`` to a hidden temporary file beside ``path``, then renamed to ``path`` (never half a file there)."""
+    tmp = path.with_name(f".{path.name}.tmp")
+    with tmp.open("wb") as fh:
+        fh.write(data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
 
 
 def run_episode(env, agent: Agent, seed: int, *, keep_traffic: bool = True,

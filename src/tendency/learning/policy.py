@@ -63,20 +63,21 @@ class ResolvedCheckpoint:
                 "variant": meta.get("variant"), "feature_names": meta.get("feature_names")}
 
 
-def resolve_checkpoint(path: pathlib.Path) -> ResolvedCheckpoint:
-    """Find the checkpoint meant by ``--checkpoint`` (a file, a seed or model directory, or a run directory)."""
+def resolve_checkpoint(path: pathlib.Path, *, flag: str = "--checkpoint") -> ResolvedCheckpoint:
+    """Find the checkpoint meant by ``--checkpoint`` (a file, a seed or model directory, or a run directory);
+    ``flag``: the argument the error messages name."""
     path = pathlib.Path(path)
     if path.is_file():
         return _as_given(path)
     if not path.exists():
-        raise ConfigError(f"--checkpoint: '{path}' does not exist")
+        raise ConfigError(f"{flag}: '{path}' does not exist")
     for name in (ckpt.FILENAME, ckpt.POLICY_FILENAME):
         if (path / name).exists():
             return _as_given(path / name)
     seed_dirs = sorted((p for p in path.glob("seed_*") if (p / ckpt.FILENAME).exists()),
                        key=lambda p: _seed_of(p))
     if not seed_dirs:
-        raise ConfigError(f"--checkpoint: no {ckpt.FILENAME} or {ckpt.POLICY_FILENAME} in '{path}' or its "
+        raise ConfigError(f"{flag}: no {ckpt.FILENAME} or {ckpt.POLICY_FILENAME} in '{path}' or its "
                           f"seed_K directories")
     scored = []
     for d in seed_dirs:

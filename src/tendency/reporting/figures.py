@@ -125,14 +125,28 @@ def spatio_temporal(ep: dict, axes=None, *, n_lanes: int = 3, lane_width: float 
     return axes
 
 
-def draw_run(run_dir: pathlib.Path, out_dir: pathlib.Path, episodes: list[int] | None = None) -> list[pathlib.Path]:
-    """Write the four figures for each chosen episode of ``run_dir`` into ``out_dir``; return the files."""
+FIGURES = ("trajectory", "distance", "controls", "spatio_temporal")  # each episode's figures, in drawing order
+
+
+def chosen_logs(run_dir: pathlib.Path, episodes: list[int] | None = None) -> list[pathlib.Path]:
+    """The episode logs of ``run_dir`` to draw (all, or those of the indices ``episodes``); one-line errors."""
     logs = sorted((run_dir / "episodes").glob("episode_*.npz"))
     if not logs:
         raise ConfigError(f"'{run_dir}' holds no episodes/episode_XXX.npz: not a run directory")
     chosen = logs if episodes is None else [p for p in logs if int(p.stem.split("_")[1]) in episodes]
     if not chosen:
         raise ConfigError(f"--episode: none of {episodes} in '{run_dir}' (it has 0..{len(logs) - 1})")
+    return chosen
+
+
+def figure_paths(run_dir: pathlib.Path, out_dir: pathlib.Path, episodes: list[int] | None = None) -> list[pathlib.Path]:
+    """The files :func:`draw_run` would write (to check them before drawing)."""
+    return [out_dir / f"{path.stem}_{name}.png" for path in chosen_logs(run_dir, episodes) for name in FIGURES]
+
+
+def draw_run(run_dir: pathlib.Path, out_dir: pathlib.Path, episodes: list[int] | None = None) -> list[pathlib.Path]:
+    """Write the four figures for each chosen episode of ``run_dir`` into ``out_dir``; return the files."""
+    chosen = chosen_logs(run_dir, episodes)
     out_dir.mkdir(parents=True, exist_ok=True)
     written = []
     for path in chosen:

@@ -52,8 +52,9 @@ def open_dir(root: pathlib.Path, plan: Plan, header: dict[str, Any]) -> bool:
     """Check ``root`` before anything is written; create it with ``reproduce.yaml`` if it is new.
     Returns whether an earlier run of the same reproduction is continued. Refuses (one line) a file, a
     directory with unrelated files, or one holding another reproduction."""
-    if root.exists() and not root.is_dir():
-        raise ConfigError(f"--out '{root}' is a file, not a directory")
+    from tendency.outdir import check_writable
+
+    check_writable(root)  # a file, a path under a file, or a place where nothing can be created
     entries = sorted(p.name for p in root.iterdir()) if root.exists() else []
     if not entries:
         root.mkdir(parents=True, exist_ok=True)
