@@ -153,14 +153,17 @@ def test_cli_evaluate__online_from_an_export_starts_with_an_empty_buffer(exports
 
 
 @pytest.mark.parametrize("case,needle", [
-    ("not_a_run", "no checkpoint.zip or policy.zip"),
+    ("not_a_run", "RUN_DIR: no checkpoint.zip or policy.zip"),
+    ("missing", "RUN_DIR: '"),
     ("out_not_empty", "already exists and is not empty"),
-    ("unfinished_seed", "no training_summary.json"),
+    ("unfinished_seed", "RUN_DIR: no training_summary.json"),
 ])
 def test_cli_export_model__bad_input_is_one_line_exit_2(tendency_run, tmp_path, capsys, case, needle):
     source, out = tendency_run[1], tmp_path / "model"
     if case == "not_a_run":
         source = tmp_path
+    elif case == "missing":
+        source = tmp_path / "nowhere"
     elif case == "out_not_empty":
         out.mkdir()
         (out / "x").write_text("x")
@@ -169,8 +172,20 @@ def test_cli_export_model__bad_input_is_one_line_exit_2(tendency_run, tmp_path, 
         source.mkdir()
         (source / ckpt.FILENAME).write_bytes((tendency_run[1] / "seed_0" / ckpt.FILENAME).read_bytes())
     assert main(["export-model", str(source), "--out", str(out)]) == 2
-    assert needle in _one_line_error(capsys)
+    err = _one_line_error(capsys)
+    assert needle in err and "--checkpoint" not in err  # export-model has no such flag
     assert case == "out_not_empty" or not out.exists()
+
+
+def test_cli_evaluate__a_model_on_another_variant_drives_with_a_note(exports, tmp_path, capsys):
+    out = tmp_path / "eval"
+    model = exports[TENDENCY]
+    assert main(_eval_args(TENDENCY, out, "--checkpoint", str(model), "--variant", "congested")) == 0
+    err = [ln for ln in capsys.readouterr().err.splitlines() if ln.strip()]
+    assert err == [f"tendency: note: model '{model / ckpt.POLICY_FILENAME}' was trained on {SCENARIO}/paper; "
+                   f"driving {SCENARIO}/congested"], err
+    assert json.loads((out / "metrics.json").read_text())["model_trained_on"] == f"{SCENARIO}/paper"
+    assert yaml.safe_load((out / "config.yaml").read_text())["model_trained_on"] == f"{SCENARIO}/paper"
 
 
 # --- models that do not fit -----------------------------------------------------------------------
@@ -206,6 +221,7 @@ def test_cli_evaluate__without_checkpoint_uses_the_shipped_model(shipped, tmp_pa
     assert main(_eval_args(agent, out)) == 0
     assert "note" not in capsys.readouterr().err
     m = json.loads((out / "metrics.json").read_text())
+    assert "model_trained_on" not in m  # trained on the traffic it drives
     name = models.SHIPPED[(agent, SCENARIO, "paper")]
     assert m["tendency"] == tendency and m["checkpoint"]["selection"].startswith(f"shipped model '{name}'")
     assert m["checkpoint"]["path"] == str(shipped / name / ckpt.POLICY_FILENAME)
