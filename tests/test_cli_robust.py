@@ -136,7 +136,8 @@ def test_episode_log__load_gives_back_what_was_saved(one_episode_run, tmp_path):
     log.save(tmp_path, 0)
     again = EpisodeLog.load(tmp_path / "episode_000.npz")
     assert again.summary() == log.summary()
-    assert (tmp_path / "episode_000.csv").read_bytes() == (one_episode_run / "episodes" / "episode_000.csv").read_bytes()
+    saved_csv = (one_episode_run / "episodes" / "episode_000.csv").read_bytes()
+    assert (tmp_path / "episode_000.csv").read_bytes() == saved_csv
     assert sorted(p.name for p in tmp_path.iterdir()) == ["episode_000.csv", "episode_000.npz"]  # no temporaries
     assert np.array_equal(np.array(again.ego), np.array(log.ego))
 
@@ -253,3 +254,34 @@ def test_evaluate__directory_that_is_not_an_unfinished_evaluation_is_refused(tmp
     assert main([*EVALUATE, "--episodes", "1", "--out", str(out)]) == 2
     assert "already exists and is not empty" in _one_line_error(capsys)
     assert _snapshot(out) == before
+
+
+def test_evaluate__sigterm_keeps_the_finished_episodes_and_says_how_to_continue(tmp_path, monkeypatch):
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "run"
+    args = ["evaluate", "--agent", "mpc", "--scenario", "dense-highway", "--duration", "8", "--seed", "5",
+            "--episodes", "4", "--out", str(out)]
+    proc = subprocess.Popen([sys.executable, "-m", "tendency.cli", *args], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while not (out / "episodes" / "episode_000.npz").exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    assert proc.poll() is None, "the run ended before it could be signalled"
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted; the finished episodes are kept" in err and "Traceback" not in err
+    kept = sorted((out / "episodes").glob("episode_*.npz"))
+    assert kept and not (out / "metrics.json").exists()
+
+    driven = _Driven()
+    monkeypatch.setattr(runner, "run_episode", driven)
+    assert main(args) == 0
+    assert len(driven.seeds) == 4 - len(kept)
+    m = json.loads((out / "metrics.json").read_text())
+    assert m["episodes"] == 4 and len(m["per_episode"]) == 4
+    assert [e["seed"] for e in m["per_episode"]] == yaml.safe_load((out / "config.yaml").read_text())["episode_seeds"]

@@ -9,6 +9,7 @@ import argparse
 import logging
 import math
 import pathlib
+import signal
 import sys
 
 from tendency.errors import ConfigError, TendencyError
@@ -362,6 +363,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         bar.update(done)
 
     extra = {**setup.config_entries(), "config_file": str(args.config) if args.config else None, **replay_entries}
+    sigterm = _sigterm_as_interrupt()  # a kill stops as Ctrl-C does: the finished episodes stay, with the hint
     try:
         metrics = evaluate(agent=setup.agent, env=env, scenario_config=scenario_config,
                            planner_config=setup.planner_config, episodes=episodes, seed=args.seed, out=args.out,
@@ -377,10 +379,24 @@ def _evaluate(args: argparse.Namespace) -> int:
         print(f"tendency: interrupted; the finished episodes are kept in {args.out}; {hint}", file=sys.stderr)
         return 130
     finally:
+        if sigterm is not None:
+            signal.signal(signal.SIGTERM, sigterm)
         env.close()
     bar.close()
     _print_summary(metrics, args.out)
     return 0
+
+
+def _sigterm_as_interrupt():
+    """Make SIGTERM raise KeyboardInterrupt (as Ctrl-C); returns the handler to restore (None: not the main
+    thread, nothing changed)."""
+    def interrupt(signum, frame):
+        raise KeyboardInterrupt(f"signal {signum}")
+
+    try:
+        return signal.signal(signal.SIGTERM, interrupt)
+    except ValueError:  # signal handlers can only be set in the main thread
+        return None
 
 
 def _scenario_settings(args: argparse.Namespace) -> dict:

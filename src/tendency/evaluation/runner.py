@@ -12,6 +12,7 @@ from __future__ import annotations
 import functools
 import json
 import logging
+import math
 import os
 import pathlib
 import platform
@@ -73,14 +74,19 @@ def _write_atomically(path: pathlib.Path, text: str) -> None:
 
 
 def _first_difference(mine: Any, theirs: Any, key: str = "") -> str | None:
-    """The dotted key of the first entry where two loaded YAML documents differ (None: equal)."""
+    """The dotted key of the first entry where two loaded YAML documents differ (None: equal; two NaNs are
+    the same setting)."""
     if isinstance(mine, dict) and isinstance(theirs, dict):
         for k in [*mine, *(k for k in theirs if k not in mine)]:
             found = _first_difference(mine.get(k), theirs.get(k), f"{key}.{k}" if key else str(k))
             if found is not None:
                 return found
         return None
-    return None if mine == theirs else (key or "config")
+    if isinstance(mine, list) and isinstance(theirs, list) and len(mine) == len(theirs):
+        differs = any(_first_difference(a, b) is not None for a, b in zip(mine, theirs))
+        return (key or "config") if differs else None
+    nans = isinstance(mine, float) and isinstance(theirs, float) and math.isnan(mine) and math.isnan(theirs)
+    return None if mine == theirs or nans else (key or "config")
 
 
 def _short(value: Any, limit: int = 60) -> str:
