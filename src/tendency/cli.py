@@ -85,7 +85,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="episodes in parallel as Ray tasks on a local Ray (default: %(default)s: serial, no Ray)")
     ev.add_argument("--ray-address", default=None, metavar="ADDR",
                     help="run the episodes on the Ray cluster at ADDR (e.g. auto, or HEAD_IP:6379)")
-    ev.add_argument("--out", type=pathlib.Path, required=True, help="new run directory")
+    ev.add_argument("--out", type=pathlib.Path, required=True,
+                    help="new run directory; an interrupted run of the same command there is continued "
+                         "(only its missing episodes are driven)")
 
     tr = sub.add_parser("train", help="train the driving tendency network with SAC through the planner "
                                            "(or the end-to-end SAC baseline)")
