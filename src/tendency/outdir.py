@@ -1,4 +1,4 @@
-"""Output paths of the commands (``--out``): checked before anything is written."""
+"""Output paths of the commands (``--out``): checked before anything is written, and files written whole."""
 from __future__ import annotations
 
 import os
@@ -29,3 +29,15 @@ def check_writable(out: pathlib.Path, flag: str = "--out") -> None:
     except OSError as exc:
         raise ConfigError(f"{flag} '{out}': cannot create files in '{base}' ({exc.strerror or exc})") from None
     os.rmdir(probe)
+
+
+def write_atomically(path: pathlib.Path, data: bytes | str) -> None:
+    """Write ``data`` to a hidden temporary file beside ``path``, then rename it to ``path``: a reader (or a
+    rerun after a kill) finds the old file or the whole new one, never half of it."""
+    path = pathlib.Path(path)
+    tmp = path.with_name(f".{path.name}.tmp")
+    with tmp.open("wb") as fh:
+        fh.write(data.encode() if isinstance(data, str) else data)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)

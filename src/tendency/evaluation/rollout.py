@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import csv
 import io
-import os
 import pathlib
 from dataclasses import dataclass, field
 
@@ -11,6 +10,7 @@ import numpy as np
 
 from tendency.agents.base import Agent
 from tendency.errors import ConfigError
+from tendency.outdir import write_atomically
 from tendency.perception.scene import SPEED
 from tendency.planning.nmpc import Rung
 from tendency.realtime import collector_off
@@ -236,8 +236,8 @@ class EpisodeLog:
             w.writerow([f"{self.time[k]:.2f}", f"{e[0]:.3f}", f"{e[1]:.3f}", f"{e[2]:.5f}", f"{e[3]:.3f}",
                         f"{c[0]:.3f}", f"{c[1]:.5f}", f"{self.tendency[k]:.4f}", self.lane[k], self.rung[k],
                         f"{self.solve_ms[k]:.3f}", self.iterations[k], f"{self.min_gap_m[k]:.3f}"])
-        _write_atomically(stem.with_suffix(".csv"), text.getvalue().encode())
-        _write_atomically(stem.with_suffix(".npz"), arrays.getvalue())
+        write_atomically(stem.with_suffix(".csv"), text.getvalue().encode())
+        write_atomically(stem.with_suffix(".npz"), arrays.getvalue())
 
     @classmethod
     def load(cls, path: pathlib.Path) -> EpisodeLog:
@@ -278,16 +278,6 @@ class EpisodeLog:
         if "human_distance_m" in a:
             log.human_distance_m = float(a["human_distance_m"])
         return log
-
-
-def _write_atomically(path: pathlib.Path, data: bytes) -> None:
-    """``data`` to a hidden temporary file beside ``path``, then renamed to ``path`` (never half a file there)."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    with tmp.open("wb") as fh:
-        fh.write(data)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 def run_episode(env, agent: Agent, seed: int, *, keep_traffic: bool = True,

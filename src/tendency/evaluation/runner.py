@@ -13,7 +13,6 @@ import functools
 import json
 import logging
 import math
-import os
 import pathlib
 import platform
 import time
@@ -31,7 +30,7 @@ from tendency.evaluation.metrics import aggregate
 from tendency.evaluation.rollout import EpisodeLog, episode_seeds, run_episode
 from tendency.realtime import thaw
 from tendency.fanout import map_tasks, uses_ray
-from tendency.outdir import check_writable
+from tendency.outdir import check_writable, write_atomically
 from tendency.planning.config import PlannerConfig
 from tendency.resolve import planner_limits_from as planner_config_for  # noqa: F401 - the old name
 
@@ -60,17 +59,6 @@ def is_partial_evaluation(out: pathlib.Path) -> bool:
     except (OSError, ValueError, yaml.YAMLError):
         return False
     return isinstance(stored, dict) and stored.get("command") == "evaluate"
-
-
-def _write_atomically(path: pathlib.Path, text: str) -> None:
-    """Write ``text`` to a temporary file beside ``path`` and rename it over ``path``: readers (and a rerun
-    after a kill) see the old file or the whole new one."""
-    tmp = path.with_name(f".{path.name}.tmp")
-    with tmp.open("w") as fh:
-        fh.write(text)
-        fh.flush()
-        os.fsync(fh.fileno())
-    os.replace(tmp, path)
 
 
 def _first_difference(mine: Any, theirs: Any, key: str = "") -> str | None:
@@ -197,7 +185,7 @@ def evaluate(*, agent: Agent, env, scenario_config, planner_config: PlannerConfi
     out.mkdir(parents=True, exist_ok=True)
     (out / "episodes").mkdir(exist_ok=True)
     if not (out / CONFIG_FILE).is_file():
-        _write_atomically(out / CONFIG_FILE, yaml.safe_dump(to_dict(resolved), sort_keys=False))
+        write_atomically(out / CONFIG_FILE, yaml.safe_dump(to_dict(resolved), sort_keys=False))
     todo = [k for k in range(episodes) if k not in logs]
     started = time.perf_counter()
     if uses_ray(jobs, ray_address) and todo:
@@ -232,5 +220,5 @@ def evaluate(*, agent: Agent, env, scenario_config, planner_config: PlannerConfi
         "wall_time_s": time.perf_counter() - started,
         **(final_entries() if final_entries else {}),
     }
-    _write_atomically(out / METRICS_FILE, json.dumps(metrics, indent=2))
+    write_atomically(out / METRICS_FILE, json.dumps(metrics, indent=2))
     return metrics
