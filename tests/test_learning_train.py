@@ -1,7 +1,6 @@
 """SAC training through the planner: smoke run, logs, checkpoints, save/load, interrupt/resume, CLI errors."""
 from __future__ import annotations
 
-import io
 import json
 import os
 import shutil
@@ -20,6 +19,7 @@ from tendency.cli import main
 from tendency.errors import ConfigError
 from tendency.learning import checkpoint as ckpt
 from tendency.learning.policy import load_model, resolve_checkpoint
+from tendency.learning.sac import describe_sac, load_sac, sac_weights
 from tendency.learning.train import RunSpec, resolve_run, start_run, train_seed
 from training_helpers import TINY, rewrite_meta, rows
 
@@ -56,7 +56,8 @@ def test_train__smoke_run_writes_logs_checkpoint_and_summary(smoke):
     assert np.isfinite(float(logged[-1]["train/critic_loss"])) and np.isfinite(float(logged[-1]["train/actor_loss"]))
     assert list((seed_dir / "tb").glob("events.out.tfevents.*"))
     with zipfile.ZipFile(seed_dir / ckpt.FILENAME) as zf:
-        assert set(zf.namelist()) >= {"meta.json", "model.zip", "replay_buffer.pkl", "env_state.pkl", "rng.pkl"}
+        assert set(zf.namelist()) == {"meta.json", "model.json", "weights.pt", "replay_buffer.npz", "replay_buffer.json",
+                                      "env_state.json", "rng.json", "progress.json"}  # no pickle
     meta = ckpt.read_meta(seed_dir / ckpt.FILENAME)
     assert meta["step"] == STEPS and meta["scenario"] == "dense-highway" and len(meta["feature_names"]) == 13
     assert not list(seed_dir.glob("*.tmp"))
@@ -73,7 +74,7 @@ def test_train__save_load_gives_the_same_actions(smoke):
     again, _ = load_model(resolve_checkpoint(out / "seed_0"), scenario="dense-highway", n_lanes=3)
     a2, _ = again.predict(obs, deterministic=True)
     np.testing.assert_array_equal(a1, a2)
-    rebuilt = type(model).load(io.BytesIO(ckpt.to_bytes(model.save)), device="cpu")  # save -> load round trip
+    rebuilt = load_sac(describe_sac(model), sac_weights(model))  # save -> load round trip
     np.testing.assert_array_equal(rebuilt.predict(obs, deterministic=True)[0], a1)
     assert np.all(np.abs(a1) <= 1.0)
 
@@ -95,7 +96,8 @@ def test_train__interrupt_then_resume_matches_the_uninterrupted_run(smoke, spec,
 
 def test_checkpoint__write_is_atomic(tmp_path, monkeypatch):
     path = tmp_path / ckpt.FILENAME
-    kw = dict(meta={"scenario": "x"}, model=b"m", replay_buffer=b"r", env_state=b"e", rng={}, progress={})
+    kw = dict(meta={"scenario": "x"}, model=ckpt.SavedModel({}, b"m"), replay_buffer=({}, {}), env_state=b"e",
+              rng={}, progress={})
     ckpt.write_checkpoint(path, **kw)
     before = path.read_bytes()
 
@@ -104,7 +106,7 @@ def test_checkpoint__write_is_atomic(tmp_path, monkeypatch):
 
     monkeypatch.setattr(ckpt.os, "replace", crash)
     with pytest.raises(OSError):
-        ckpt.write_checkpoint(path, **{**kw, "model": b"other"})
+        ckpt.write_checkpoint(path, **{**kw, "model": ckpt.SavedModel({}, b"other")})
     assert path.read_bytes() == before  # the old checkpoint is untouched
     assert ckpt.read_meta(path)["scenario"] == "x"
 

@@ -119,7 +119,7 @@ def test_export_model__round_trip_gives_the_checkpoints_actions(e2e_run, tendenc
     model_dir = exports[agent]
     assert sorted(p.name for p in model_dir.iterdir()) == [ckpt.POLICY_FILENAME, "training_summary.json"]
     with zipfile.ZipFile(model_dir / ckpt.POLICY_FILENAME) as zf:
-        assert sorted(zf.namelist()) == ["meta.json", "model.zip"]  # no replay buffer, no env state
+        assert sorted(zf.namelist()) == ["meta.json", "model.json", "weights.pt"]  # no replay buffer, env state, pickle
     assert ((model_dir / "training_summary.json").read_bytes()
             == (run / "seed_0" / "training_summary.json").read_bytes())
     source, exported = resolve_checkpoint(run), resolve_checkpoint(model_dir)

@@ -5,8 +5,9 @@ A model directory ``models/NAME`` holds
 
 - ``policy.zip``: a policy export (:mod:`tendency.learning.checkpoint`): the checkpoint's ``meta.json``
   (agent, scenario, variant, lane count, feature / observation names, learning, scenario and planner
-  settings, versions, seed, step, plus ``exported_from``) and ``model.zip`` (stable-baselines3's own save;
-  no replay buffer, no env state);
+  settings, versions, seed, step, plus ``exported_from``), ``model.json`` (the SAC described: hyper-parameters,
+  spaces, counters) and ``weights.pt`` (tensors and state dicts only, loaded with ``weights_only=True``); no
+  replay buffer, no env state, nothing pickled;
 - ``training_summary.json``: the summary of the training seed it was exported from.
 
 ``tendency export-model RUN_DIR[/seed_K] --out models/NAME`` writes both; ``--checkpoint models/NAME`` (or
@@ -93,6 +94,6 @@ def export_model(source: pathlib.Path, out: pathlib.Path) -> ResolvedCheckpoint:
     meta = {k: v for k, v in resolved.meta.items() if k not in ("format", "version")}
     meta["exported_from"] = {"checkpoint": str(resolved.path), "selection": resolved.selection}
     out.mkdir(parents=True, exist_ok=True)
-    ckpt.write_policy(out / ckpt.POLICY_FILENAME, meta=meta, model=ckpt.read_model_bytes(resolved.path))
+    ckpt.write_policy(out / ckpt.POLICY_FILENAME, meta=meta, model=ckpt.read_model(resolved.path))
     shutil.copyfile(summary, out / SUMMARY)
     return resolved

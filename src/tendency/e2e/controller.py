@@ -63,7 +63,7 @@ class E2EController:
     """Observation and action -> quintic trajectory -> PID plant inputs, for one scenario (module doc).
 
     Its only state is the :class:`~tendency.e2e.tracking.TrajectoryTracker` (PID memories, last inputs);
-    the object pickles, which is how :meth:`EndToEndEnv.get_state` saves it.
+    :meth:`EndToEndEnv.set_state` rebuilds it by taking the episode's actions again.
     """
 
     def __init__(self, config: E2EConfig | None, scenario: ScenarioConfig) -> None:

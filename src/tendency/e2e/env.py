@@ -26,8 +26,8 @@ evaluation seeds); ``reset()`` takes the next one; ``seed_schedule`` fixes them 
 """
 from __future__ import annotations
 
+import json
 import math
-import pickle
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -37,10 +37,13 @@ import numpy as np
 
 from tendency.e2e.config import E2EConfig
 from tendency.e2e.controller import E2EController
+from tendency.env_state import decode_plain, encode_plain, read_state, restore_schedule, schedule_state
+from tendency.errors import ConfigError
 from tendency.evaluation.rollout import EpisodeLog, TrainingEpisodes, end_reason
 from tendency.perception.scene import D, SPEED
 
 E2E_SEED_STREAM = 2  # second word of the end-to-end baseline's training episodes' SeedSequence
+STATE_KIND = "e2e-env-state-1"  # get_state's JSON
 REWARD_TERMS = ("speed", "comfort", "lane", "collision", "off_road")
 
 
@@ -93,17 +96,14 @@ class EndToEndEnv(TrainingEpisodes, gym.Env):
         self._ep: _Episode | None = None
         self._log: EpisodeLog | None = None
         self._obs: np.ndarray | None = None
+        self._actions: list[np.ndarray] = []
 
     # --- gymnasium API -----------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         ep_seed = self.next_episode_seed(seed)
-        self.driving_env.reset(seed=ep_seed)
-        self.controller.reset()
-        self._ep = _Episode(seed=ep_seed)
-        self._log = self.new_episode_log(ep_seed)
-        self._obs = self.controller.observe(self.driving_env.unwrapped.scene)
+        self._start_episode(ep_seed)
         return self._obs.copy(), {"episode_seed": ep_seed}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -111,6 +111,7 @@ class EndToEndEnv(TrainingEpisodes, gym.Env):
             raise RuntimeError("call reset() before step()")
         base = self.driving_env.unwrapped
         scene = base.scene
+        self._actions.append(np.array(action))  # a copy, with its dtype
         tracker = self.controller.tracker
         prev_accel, prev_steering = tracker.accel, tracker.steering
         started = time.perf_counter()
@@ -158,23 +159,50 @@ class EndToEndEnv(TrainingEpisodes, gym.Env):
 
     # --- seeds and state ---------------------------------------------------------------------------
     def get_state(self) -> bytes:
-        """Everything that evolves during an episode, pickled: the simulator (traffic, its RNG), the tracker
-        (PID memories, last plant inputs) and this wrapper's bookkeeping. Restoring it mid-episode continues
-        bit-exactly."""
-        wrapper = {k: getattr(self, k) for k in ("_base_seed", "_episode_index", "_ep", "_log", "_obs",
-                                                  "episode_logs")}
-        wrapper["_np_random"] = self._np_random
-        return pickle.dumps({"driving_env": self.driving_env, "controller": self.controller, "wrapper": wrapper},
-                            protocol=pickle.HIGHEST_PROTOCOL)
+        """Everything that evolves during an episode, as JSON (never a pickle): the episode's seed, the actions
+        taken since its reset and this wrapper's seed schedule. :meth:`set_state` resets with that seed and
+        takes the actions again: the simulator, the trajectory and the PID loops are deterministic (no time
+        budget anywhere), so this reproduces the tracker and the traffic bit-exactly. Finished episodes' logs
+        (``record``) are not part of the state."""
+        ep = self._ep
+        return json.dumps({
+            "kind": STATE_KIND,
+            "schedule": schedule_state(self),
+            "episode": None if ep is None else {"seed": ep.seed, "actions": [encode_plain(a) for a in self._actions],
+                                                "observation": self._obs.tolist()},
+        }).encode()
 
     def set_state(self, blob: bytes) -> None:
-        state = pickle.loads(blob)
-        self.driving_env = state["driving_env"]
-        self.controller = state["controller"]
-        for k, v in state["wrapper"].items():
-            setattr(self, k, v)
+        """Restore :meth:`get_state`'s output; a state that does not reproduce is a ConfigError."""
+        state = read_state(blob, STATE_KIND)
+        try:
+            restore_schedule(self, state["schedule"])
+            episode = state["episode"]
+            if episode is None:
+                self._ep, self._obs, self._actions = None, None, []
+                return
+            actions = [np.asarray(decode_plain(a)) for a in episode["actions"]]
+            saved_obs = np.asarray(episode["observation"], dtype=np.float32)
+            self._start_episode(int(episode["seed"]))
+            for k, action in enumerate(actions):
+                _, _, terminated, truncated, _ = self.step(action)
+                if (terminated or truncated) and k + 1 < len(actions):
+                    raise ValueError(f"the episode ended at step {k + 1} of {len(actions)}")
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ConfigError(f"unusable env state ({type(exc).__name__}: {exc})") from None
+        if not np.array_equal(saved_obs, self._obs):
+            raise ConfigError("env state does not reproduce: replaying the episode's actions gives another "
+                              "observation (other scenario settings or simulator version?)")
 
     # --- internals ---------------------------------------------------------------------------------
+    def _start_episode(self, ep_seed: int) -> None:
+        self.driving_env.reset(seed=ep_seed)
+        self.controller.reset()
+        self._ep = _Episode(seed=ep_seed)
+        self._log = self.new_episode_log(ep_seed)
+        self._actions: list[np.ndarray] = []  # since the reset, as given to step (get_state)
+        self._obs = self.controller.observe(self.driving_env.unwrapped.scene)
+
     def _reward_terms(self, scene, info: dict[str, Any], d_accel: float, d_steering: float) -> dict[str, float]:
         """The reward's terms after a step (module doc), from the new scene, the env's flags and the inputs'
         changes over the step."""

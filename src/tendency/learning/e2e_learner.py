@@ -84,8 +84,8 @@ class EndToEndLearner:
     def make_model(self, vec_env, spec: RunSpec, seed: int):
         return make_sac(vec_env, spec.learning, seed)
 
-    def load_model(self, data: bytes, vec_env):
-        return load_sac(data, vec_env)
+    def load_model(self, saved, vec_env, *, where: str = "model"):
+        return load_sac(saved.description, saved.weights, vec_env, where=where)
 
     def accounting(self, totals: EndToEndTotals) -> EndToEndAccounting:
         return EndToEndAccounting(totals)

@@ -13,8 +13,8 @@ them explicitly instead.
 """
 from __future__ import annotations
 
+import json
 import math
-import pickle
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -23,7 +23,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
+from tendency.errors import ConfigError
 from tendency.evaluation.rollout import EpisodeLog, TrainingEpisodes, end_reason
+from tendency.env_state import decode_plain, encode_plain, read_state, restore_schedule, schedule_state
 from tendency.planning.nmpc import Rung, interaction_progress
 from tendency.learning.config import FeatureConfig, RewardConfig
 from tendency.learning.features import feature_bounds, feature_names, front_gaps, tendency_features
@@ -33,6 +35,7 @@ from tendency.prediction.lane_choice import most_open_lane
 from tendency.planning.weights import lane_tendency
 
 TRAINING_SEED_STREAM = 1  # second word of the training episodes' SeedSequence
+STATE_KIND = "tendency-env-state-1"  # get_state's JSON
 
 
 def open_lane(scene, impact, reward: RewardConfig, *, planner_config, max_distance: float,
@@ -108,16 +111,14 @@ class TendencyEnv(TrainingEpisodes, gym.Env):
         self._target_lane = 0
         self._command = 0.0
         self._observed: tuple[Any, Any] | None = None  # (scene, its potential-impact set) of the last _observe
+        self._controls: list[np.ndarray] = []
 
     # --- gymnasium API -----------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
               ) -> tuple[np.ndarray, dict[str, Any]]:
         super().reset(seed=seed)
         ep_seed = self.next_episode_seed(seed)
-        self.driving_env.reset(seed=ep_seed)
-        self.agent.reset()
-        self._ep = _Episode(seed=ep_seed)
-        self._log = self.new_episode_log(ep_seed)
+        self._start_episode(ep_seed)
         self._observe()
         return self._obs.copy(), {"episode_seed": ep_seed, "target_lane": self._target_lane}
 
@@ -135,6 +136,7 @@ class TendencyEnv(TrainingEpisodes, gym.Env):
         plan = decision.plan
         control = np.asarray(decision.control, dtype=np.float32)
         _, _, terminated, truncated, env_info = self.driving_env.step(control)
+        self._controls.append(control.copy())
         impact = self._observe()
         new = base.scene
         terms = reward_terms(speed=float(new.ego[SPEED]), v_max=self.v_max, ego=new.ego,
@@ -178,28 +180,68 @@ class TendencyEnv(TrainingEpisodes, gym.Env):
 
     # --- seeds and state ---------------------------------------------------------------------------
     def get_state(self) -> bytes:
-        """Everything that evolves during an episode, pickled: the simulator (traffic, its RNG), the planner's
-        warm start, the agent's committed lane, and this wrapper's bookkeeping. Restoring it mid-episode
-        continues bit-exactly."""
+        """Everything that evolves during an episode, as JSON (never a pickle): the episode's seed and the
+        plant inputs applied since its reset, the planner's warm start, the agent's committed lane, the
+        episode's running totals and this wrapper's seed schedule. :meth:`set_state` re-runs the simulator from
+        the reset with those inputs (it is deterministic given its seed), which reproduces its state
+        bit-exactly without solving the planner again, so a planner time budget does not matter. Finished
+        episodes' logs (``record``) are not part of the state."""
         planner = self.agent.planner
-        warm = {k: v for k, v in vars(planner).items() if _plain_data(v)}
-        wrapper = {k: getattr(self, k) for k in ("_base_seed", "_episode_index", "_ep", "_log", "_obs",
-                                                  "_target_lane", "_command", "episode_logs")}
-        wrapper["_np_random"] = self._np_random
-        return pickle.dumps({"driving_env": self.driving_env, "planner": warm, "wrapper": wrapper,
-                             "commitment": self.agent.commitment_state()}, protocol=pickle.HIGHEST_PROTOCOL)
+        ep = self._ep
+        return json.dumps({
+            "kind": STATE_KIND,
+            "schedule": schedule_state(self),
+            "episode": None if ep is None else {
+                "seed": ep.seed, "controls": [c.tolist() for c in self._controls],
+                "totals": {k: v for k, v in vars(ep).items() if k not in ("seed", "started")},
+                "observation": self._obs.tolist(), "command": self._command},
+            "planner": {k: encode_plain(v) for k, v in vars(planner).items() if _plain_data(v)},
+            "commitment": list(self.agent.commitment_state()),
+        }).encode()
 
     def set_state(self, blob: bytes) -> None:
-        state = pickle.loads(blob)
-        self.driving_env = state["driving_env"]
-        for k, v in state["planner"].items():
-            setattr(self.agent.planner, k, v)
-        if "commitment" in state:  # checkpoints from before the committed lane existed have none
-            self.agent.restore_commitment(state["commitment"])
-        for k, v in state["wrapper"].items():
-            setattr(self, k, v)
+        """Restore :meth:`get_state`'s output; a state that does not reproduce (another scenario, other
+        settings) is a ConfigError."""
+        state = read_state(blob, STATE_KIND)
+        try:
+            restore_schedule(self, state["schedule"])
+            episode = state["episode"]
+            if episode is None:
+                self._ep, self._obs, self._controls = None, None, []
+                return
+            self._start_episode(int(episode["seed"]))
+            controls = [np.asarray(c, dtype=np.float32) for c in episode["controls"]]
+            for k, control in enumerate(controls):
+                _, _, terminated, truncated, _ = self.driving_env.step(control)
+                if (terminated or truncated) and k + 1 < len(controls):
+                    raise ValueError(f"the episode ended at step {k + 1} of {len(controls)}")
+            self._controls = controls
+            planner = self.agent.planner
+            for k, v in state["planner"].items():
+                if not hasattr(planner, k) or not _plain_data(getattr(planner, k)):
+                    raise ValueError(f"planner has no warm-start field {k!r}")
+                setattr(planner, k, decode_plain(v))
+            committed, committed_at = state["commitment"]
+            self.agent.restore_commitment((None if committed is None else int(committed), float(committed_at)))
+            totals = dict(episode["totals"])
+            self._ep = _Episode(seed=int(episode["seed"]), **totals)
+            self._command = float(episode["command"])
+            self._observe()
+            saved_obs = np.asarray(episode["observation"], dtype=np.float32)
+        except (KeyError, TypeError, ValueError) as exc:
+            raise ConfigError(f"unusable env state ({type(exc).__name__}: {exc})") from None
+        if not np.array_equal(saved_obs, self._obs):
+            raise ConfigError("env state does not reproduce: replaying the episode's inputs gives another "
+                              "observation (other scenario settings or simulator version?)")
 
     # --- internals ---------------------------------------------------------------------------------
+    def _start_episode(self, ep_seed: int) -> None:
+        self.driving_env.reset(seed=ep_seed)
+        self.agent.reset()
+        self._ep = _Episode(seed=ep_seed)
+        self._log = self.new_episode_log(ep_seed)
+        self._controls: list[np.ndarray] = []  # plant inputs since the reset (get_state)
+
     def _observe(self):
         """Features of the current scene (and the lane ``r_dt`` will ask the next tendency to point at)."""
         scene = self.driving_env.unwrapped.scene

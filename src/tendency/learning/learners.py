@@ -5,7 +5,7 @@ SB3 callback, logging, checkpoints, signals, summaries and the seeds' fan-out (R
 differs: its environment, its SB3 model, and the per-step accounting of what its environment reports.
 
 The environment a learner builds is a gymnasium env with ``get_state() -> bytes`` / ``set_state(bytes)``
-(everything that evolves mid-episode, for bit-exact resume) whose step ``info`` may carry ``min_gap_m``
+(everything that evolves mid-episode, for bit-exact resume, as JSON: never a pickle) whose step ``info`` may carry ``min_gap_m``
 and, on an episode's last step, ``episode_summary``: a flat dict with at least ``return``, ``steps`` and
 ``collided`` (one row of ``episodes.csv``).
 """
@@ -53,8 +53,9 @@ class Learner(Protocol):
     def make_model(self, vec_env: Any, spec: RunSpec, seed: int) -> Any:
         """A new SB3 off-policy model on ``vec_env``."""
 
-    def load_model(self, data: bytes, vec_env: Any) -> Any:
-        """The model saved in a checkpoint (``model.save`` bytes), continuing on ``vec_env``."""
+    def load_model(self, saved: Any, vec_env: Any, *, where: str = "model") -> Any:
+        """The model saved in a checkpoint (a :class:`~tendency.learning.checkpoint.SavedModel`), continuing on
+        ``vec_env``; ``where`` names the file in errors."""
 
     def accounting(self, totals: Any) -> StepAccounting:
         """The per-step accounting over ``totals`` (an instance of ``totals_type``, fresh or restored)."""

@@ -19,7 +19,6 @@ what an agent needs.
 """
 from __future__ import annotations
 
-import io
 import json
 import pathlib
 from dataclasses import dataclass
@@ -113,27 +112,24 @@ def load_policy(resolved: ResolvedCheckpoint, *, agent: str, scenario: str, n_la
     """The SB3 SAC model of a checkpoint or policy export, after checking that ``agent`` trained it on
     ``scenario`` with ``n_lanes`` lanes and ``observation_names``. ``with_replay_buffer``: a training
     checkpoint's buffer is loaded; an export's model keeps SB3's empty one."""
-    from stable_baselines3 import SAC
+    from tendency.learning.sac import load_sac, restore_replay_buffer
 
     meta, where = resolved.meta, resolved.path
     ckpt.check_trained_by(meta, agent, where)
     ckpt.check_compatible(meta, scenario=scenario, n_lanes=n_lanes, feature_names=observation_names, path=where)
-    buffer = None
+    state = None
     if with_replay_buffer and not resolved.is_export:
         state = ckpt.read_checkpoint(where)
-        model_bytes, buffer = state.model, state.replay_buffer
+        saved = state.model
     else:
-        model_bytes = ckpt.read_model_bytes(where)
-    try:
-        model = SAC.load(io.BytesIO(model_bytes), device="cpu")
-    except Exception as exc:  # noqa: BLE001 - any failure to unpickle the policy is a bad checkpoint
-        raise ConfigError(f"checkpoint '{where}': cannot load the policy ({type(exc).__name__})") from None
+        saved = ckpt.read_model(where)
+    model = load_sac(saved.description, saved.weights, where=f"checkpoint '{where}'")
     n_obs = model.observation_space.shape[0]
     if n_obs != len(observation_names):
         raise ConfigError(f"checkpoint '{where}': policy takes {n_obs} inputs, the observation has "
                           f"{len(observation_names)}")
-    if buffer is not None:
-        model.load_replay_buffer(io.BytesIO(buffer))
+    if state is not None:
+        restore_replay_buffer(model, state.replay_buffer, state.replay_buffer_info, f"checkpoint '{where}'")
     return model
 
 

@@ -51,39 +51,59 @@ def check_seed_checkpoint(meta: dict[str, Any], *, spec: RunSpec, seed: int, obs
 
 def save_seed(path: pathlib.Path, *, spec: RunSpec, seed: int, model, env, progress: TrainingProgress,
               observation_names: tuple[str, ...]) -> None:
+    from tendency.learning.sac import describe_sac, replay_buffer_arrays, sac_weights
+
     ckpt.write_checkpoint(
         path, meta=checkpoint_meta(spec, seed, progress.step, observation_names),
-        model=ckpt.to_bytes(model.save), replay_buffer=ckpt.to_bytes(model.save_replay_buffer),
+        model=ckpt.SavedModel(describe_sac(model), sac_weights(model)), replay_buffer=replay_buffer_arrays(model),
         env_state=env.get_state(), rng=rng_state(model), progress=progress.to_dict())
 
 
 def restore_seed(path: pathlib.Path, *, learner: Learner, spec: RunSpec, seed: int, env, vec_env
                  ) -> tuple[Any, TrainingProgress]:
     """The model and progress saved in ``path``, with ``env`` and every RNG back where they were."""
-    import io
+    from tendency.learning.sac import restore_replay_buffer
 
     state = ckpt.read_checkpoint(path)
     check_seed_checkpoint(state.meta, spec=spec, seed=seed, observation_names=learner.observation_names(spec),
                           path=path)
-    model = learner.load_model(state.model, vec_env)
-    model.load_replay_buffer(io.BytesIO(state.replay_buffer))
-    env.set_state(state.env_state)
-    restore_rng(model, state.rng)
+    model = learner.load_model(state.model, vec_env, where=f"checkpoint '{path}'")
+    restore_replay_buffer(model, state.replay_buffer, state.replay_buffer_info, f"checkpoint '{path}'")
+    try:
+        env.set_state(state.env_state)
+    except ConfigError as exc:
+        raise ConfigError(f"checkpoint '{path}' env_state.json: {exc}") from None
+    restore_rng(model, state.rng, where=f"checkpoint '{path}' rng.json")
     vec_env._reset_seeds()  # loading re-seeded the vec env; the restored env continues its own schedule
     return model, TrainingProgress.from_dict(state.progress, learner.totals_type)
 
 
 def rng_state(model) -> dict[str, Any]:
+    """Every RNG training draws from, as JSON: Python's ``random``, NumPy's global and torch's CPU generator
+    (their state words as integer lists) and the action space's generator (its bit generator's state)."""
     import torch
 
-    return {"python": random.getstate(), "numpy": np.random.get_state(), "torch": torch.get_rng_state(),
+    version, words, gauss = random.getstate()
+    name, keys, pos, has_gauss, cached = np.random.get_state()
+    return {"python": [version, list(words), gauss],
+            "numpy": [name, keys.tolist(), int(pos), int(has_gauss), float(cached)],
+            "torch": torch.get_rng_state().tolist(),
             "action_space": model.action_space.np_random.bit_generator.state}
 
 
-def restore_rng(model, state: dict[str, Any]) -> None:
+def restore_rng(model, state: dict[str, Any], where: str = "rng state") -> None:
     import torch
 
-    random.setstate(state["python"])
-    np.random.set_state(state["numpy"])
-    torch.set_rng_state(state["torch"])
-    model.action_space.np_random.bit_generator.state = state["action_space"]
+    try:
+        version, words, gauss = state["python"]
+        name, keys, pos, has_gauss, cached = state["numpy"]
+        python = (int(version), tuple(int(w) for w in words), None if gauss is None else float(gauss))
+        numpy = (str(name), np.asarray(keys, dtype=np.uint32), int(pos), int(has_gauss), float(cached))
+        torch_state = torch.tensor(state["torch"], dtype=torch.uint8)
+        action_space = state["action_space"]
+        random.setstate(python)
+        np.random.set_state(numpy)
+        torch.set_rng_state(torch_state)
+        model.action_space.np_random.bit_generator.state = action_space
+    except (KeyError, TypeError, ValueError, RuntimeError, OverflowError) as exc:
+        raise ConfigError(f"{where}: unusable RNG state ({type(exc).__name__}: {exc})") from None
