@@ -96,6 +96,12 @@ def _array_from(desc: Any, where: str) -> np.ndarray | None:
         raise ConfigError(f"{where}: unusable array ({exc})") from None
 
 
+def _number(v: Any) -> bool | int | float:
+    if isinstance(v, (bool, np.bool_)):
+        return bool(v)
+    return int(v) if isinstance(v, (int, np.integer)) else float(v)
+
+
 def describe_sac(model) -> dict[str, Any]:
     """The JSON description of ``model`` (module doc)."""
     hyper = {k: getattr(model, k) for k in ("learning_rate", "buffer_size", "learning_starts", "batch_size", "tau",
@@ -108,10 +114,10 @@ def describe_sac(model) -> dict[str, Any]:
         "algorithm": "SAC", "policy": "MlpPolicy", "seed": model.seed, "hyper_parameters": hyper,
         "observation_space": describe_space(model.observation_space),
         "action_space": describe_space(model.action_space),
-        "counters": {k: getattr(model, k) for k in _COUNTERS},
+        "counters": {k: _number(getattr(model, k)) for k in _COUNTERS},
         "arrays": {k: _array_json(getattr(model, k, None)) for k in _ARRAYS},
-        "ep_info_buffer": list(model.ep_info_buffer or []),
-        "ep_success_buffer": list(model.ep_success_buffer or []),
+        "ep_info_buffer": [{k: _number(v) for k, v in info.items()} for info in (model.ep_info_buffer or [])],
+        "ep_success_buffer": [_number(v) for v in (model.ep_success_buffer or [])],
     }
 
 
