@@ -150,8 +150,12 @@ def validate_resume(out: pathlib.Path, spec: RunSpec) -> None:
     names = learner_for(spec.agent).observation_names(spec)
     for seed in spec.seeds:
         path = seed_dir(out, seed) / ckpt.FILENAME
-        if path.exists():
-            check_seed_checkpoint(ckpt.read_meta(path), spec=spec, seed=seed, observation_names=names, path=path)
+        if path.exists():  # every member read (nothing unpickled), so a bad one stops the run before it starts
+            from tendency.learning.sac import read_weights
+
+            state = ckpt.read_checkpoint(path)
+            read_weights(state.model.weights, f"checkpoint '{path}'")
+            check_seed_checkpoint(state.meta, spec=spec, seed=seed, observation_names=names, path=path)
 
 
 def versions() -> dict[str, str | None]:
