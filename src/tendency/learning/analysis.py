@@ -41,7 +41,7 @@ def step_table(run_dir: pathlib.Path) -> dict[str, np.ndarray]:
     planner = from_dict(PlannerConfig, cfg["planner_config"], where="planner_config")
     rows = {"ego_lane": [], "target_lane": [], "tendency": [], "target_tendency": [], "own_tendency": []}
     for f in sorted((run_dir / "episodes").glob("episode_*.npz")):
-        z = np.load(f)
+        z = np.load(f, allow_pickle=False)
         for k in range(len(z["time"])):
             traffic = z["traffic"][k]
             traffic = traffic[np.isfinite(traffic[:, 0])]

@@ -68,6 +68,8 @@ class _StopFileWatcher(threading.Thread):
 
 
 def _seed_task(args) -> SeedResult:
+    # Ray pickles these arguments and the result between this process and its own workers; no file is
+    # unpickled (each worker reads its seed's checkpoint like a serial run: JSON, npz, weights_only).
     out, spec, seed, position, show_progress = args
     watcher = _StopFileWatcher(out / STOP_FILE)
     watcher.start()
