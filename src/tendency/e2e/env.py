@@ -162,7 +162,7 @@ class EndToEndEnv(TrainingEpisodes, gym.Env):
         """Everything that evolves during an episode, as JSON (never a pickle): the episode's seed, the actions
         taken since its reset and this wrapper's seed schedule. :meth:`set_state` resets with that seed and
         takes the actions again: the simulator, the trajectory and the PID loops are deterministic (no time
-        budget anywhere), so this reproduces the tracker and the traffic bit-exactly. Finished episodes' logs
+        budget anywhere), so this reproduces the tracker and the traffic bit-exactly. Episode logs
         (``record``) are not part of the state."""
         ep = self._ep
         return json.dumps({

@@ -184,8 +184,8 @@ class TendencyEnv(TrainingEpisodes, gym.Env):
         plant inputs applied since its reset, the planner's warm start, the agent's committed lane, the
         episode's running totals and this wrapper's seed schedule. :meth:`set_state` re-runs the simulator from
         the reset with those inputs (it is deterministic given its seed), which reproduces its state
-        bit-exactly without solving the planner again, so a planner time budget does not matter. Finished
-        episodes' logs (``record``) are not part of the state."""
+        bit-exactly without solving the planner again, so a planner time budget does not matter. Episode
+        logs (``record``) are not part of the state."""
         planner = self.agent.planner
         ep = self._ep
         return json.dumps({

@@ -204,7 +204,7 @@ def load_sac(description: dict[str, Any], weights: bytes, vec_env=None, *, where
                 model.ent_coef_optimizer.load_state_dict(state["ent_coef_optimizer"])
             else:
                 model.ent_coef_tensor.copy_(state["ent_coef_tensor"])
-    except (KeyError, TypeError, ValueError, RuntimeError, AssertionError) as exc:
+    except Exception as exc:  # noqa: BLE001 - whatever a file's description or tensors make SB3/torch raise
         first = str(exc).strip().splitlines()[0] if str(exc).strip() else ""
         raise ConfigError(f"{where}: weights do not fit the described model ({type(exc).__name__}: "
                           f"{first[:160]})") from None
