@@ -199,15 +199,17 @@ def main(argv: list[str] | None = None) -> int:
     print(row(naive.label, n, naive))
     print(f"speed-up (naive / production, same steps): median {speedup:.1f}x, p95 {n['p95_ms'] / fp['p95_ms']:.1f}x")
     print(f"real-time budget 100 ms per step; non-finite controls reaching the vehicle: {prod.unhandled}")
-    # the worst-case path: every NLP rung infeasible, the emergency plan answers. As configured, the pre-check of
-    # the stopping gap sees that no relaxed plan can pass and skips its solve; without that check (the second
-    # rows) the relaxed rung is solved to its end: the longest a step's NLP rungs can take
+    # the worst-case path: every NLP rung infeasible, the emergency plan answers. As configured, a pre-check (the
+    # every-step stopping rows', or the stopping gap of a relaxed plan) sees that no plan can pass and skips the
+    # solves; with the terminal stopping rows and without the stopping-gap check (the second rows) every NLP rung
+    # is solved to its end: the longest a step's NLP rungs can take
     print(f"worst-case path (every NLP rung infeasible), {args.worst_repeats} repeats:")
-    for key, timed, solved_label in (("worst", prod, "  the same, relaxed rung solved"),
-                                     ("today_worst", today, "  today's, relaxed rung solved")):
+    for key, timed, solved_label in (("worst", prod, "  the same, terminal rows, every rung solved"),
+                                     ("today_worst", today, "  today's, terminal rows, every rung solved")):
         if timed is None:
             continue
-        unchecked = TendencyPlanner(dataclasses.replace(timed.planner.config, relaxed_min_stop_gap=None))
+        unchecked = TendencyPlanner(dataclasses.replace(timed.planner.config, relaxed_min_stop_gap=None,
+                                                        stopping_rows="terminal", lead_brake_decel=6.0))
         for suffix, planner, label in (("", timed.planner, timed.label), ("_solved", unchecked, solved_label)):
             with collector_off():
                 ms, rungs, iters = worst_case_path(planner, args.worst_repeats, args.tendency)

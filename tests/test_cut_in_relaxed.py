@@ -7,7 +7,8 @@ following distance and swerve toward the next lane against the constant-velocity
 Accepting them collides (IPOPT's relaxed rung ran out of iterations there, and the emergency plan braked at
 6 m/s^2). Two checks of a plan turn them down, each enough here: a relaxed plan that gives up following distance
 must keep the ego able to stop behind the leader (``relaxed_min_stop_gap``), and no plan may move into a lane in
-front of a car there that could not stop behind it (``follower_brake_decel``).
+front of a car there that could not stop behind it (``follower_brake_decel``). The default's stopping rows at
+every step keep clear even without them; with the paper's terminal rows (``TERMINAL``) the checks are what does.
 """
 from __future__ import annotations
 
@@ -18,6 +19,8 @@ from tendency.evaluation.rollout import episode_seeds, run_episode
 from tendency.realtime import thaw
 from tendency.resolve import planner_limits_from
 from tendency.scenarios import make_scenario
+
+TERMINAL = {"stopping_rows": "terminal", "lead_brake_decel": 6.0}  # configs/stopping_rows_terminal.yaml
 
 
 def drive_cut_in_episode_0(**planner):
@@ -34,18 +37,18 @@ def test_cut_in__the_default_planner_stays_clear():
     assert not log.collided and min(log.min_gap_m) > 0.8
 
 
-def test_cut_in__without_either_check_the_relaxed_plans_collide():
-    log = drive_cut_in_episode_0(relaxed_min_stop_gap=None, follower_brake_decel=None)
+def test_cut_in__terminal_rows_without_either_check_the_relaxed_plans_collide():
+    log = drive_cut_in_episode_0(relaxed_min_stop_gap=None, follower_brake_decel=None, **TERMINAL)
     assert log.collided
 
 
-def test_cut_in__the_stopping_gap_of_relaxed_plans_alone_keeps_clear():
-    log = drive_cut_in_episode_0(follower_brake_decel=None)
+def test_cut_in__terminal_rows_the_stopping_gap_of_relaxed_plans_alone_keeps_clear():
+    log = drive_cut_in_episode_0(follower_brake_decel=None, **TERMINAL)
     assert not log.collided and min(log.min_gap_m) > 1.0
 
 
-def test_cut_in__the_sqp_with_every_step_stopping_rows_stays_clear():
-    log = drive_cut_in_episode_0(stopping_rows="every-step", lead_brake_decel=9.0)
+def test_cut_in__every_step_stopping_rows_keep_clear_even_without_either_check():
+    log = drive_cut_in_episode_0(relaxed_min_stop_gap=None, follower_brake_decel=None)
     assert not log.collided and min(log.min_gap_m) > 1.0
 
 

@@ -502,7 +502,8 @@ def test_step_budget__stops_every_rung_at_its_share_and_logs_it():
     for clock in ("cpu", "wall"):
         # far below one solve: out of time (without the stopping-gap check, whose pre-check would answer this
         # scene before any relaxed solve)
-        cfg = PlannerConfig(step_budget_ms=1.0, step_budget_clock=clock, relaxed_min_stop_gap=None)
+        cfg = PlannerConfig(step_budget_ms=1.0, step_budget_clock=clock, relaxed_min_stop_gap=None,
+                            stopping_rows="terminal", lead_brake_decel=6.0)  # every-step rows: the same pre-check
         budgeted = TendencyPlanner(cfg)
         result, _ = plan_for(budgeted, _all_rungs_infeasible_scene(), 0.0)
         assert result.rung == Rung.EMERGENCY and np.all(np.isfinite(result.control)) and result.control[0] < 12.0
