@@ -131,18 +131,18 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the reproduction directory; the same command on it again continues where it stopped")
     st = sub.add_parser("stress", help="adversarial episode families (hard braking, cut-in/out, trucks, stalled cars, "
                                        "dense traffic, other roads, perception noise, solver faults) for one agent")
-    st.add_argument("--agent", required=True, choices=EVALUATED_AGENTS)
+    st.add_argument("--agent", default=None, choices=EVALUATED_AGENTS, help="the agent (required unless --resume)")
     st.add_argument("--checkpoint", type=pathlib.Path, default=None,
                     help=f"trained policy (--agent {TENDENCY} or {END_TO_END}); default: the shipped model of "
                          "dense-highway, paper")
     st.add_argument("--families", nargs="+", default=None, metavar="F",
                     help=f"families to run (default: all): {', '.join(STRESS_FAMILIES)}")
-    st.add_argument("--episodes-per-family", type=int, required=True, help="episodes of each family (>= 1)")
-    st.add_argument("--seed", type=int, required=True, help="run seed; every episode's draw and traffic derive from it")
-    st.add_argument("--duration", type=_finite_float, default=STRESS_DURATION_S,
-                    help="episode length [s] (default: %(default)s; >= 10)")
-    st.add_argument("--fault-rate", type=_finite_float, default=DEFAULT_FAULT_RATE,
-                    help="injected solver faults per solver call in the faults family (default: %(default)s)")
+    st.add_argument("--episodes-per-family", type=int, default=None, help="episodes of each family (>= 1)")
+    st.add_argument("--seed", type=int, default=None, help="run seed; every episode's draw and traffic derive from it")
+    st.add_argument("--duration", type=_finite_float, default=None,
+                    help=f"episode length [s] (default: {STRESS_DURATION_S:g}; >= 10)")
+    st.add_argument("--fault-rate", type=_finite_float, default=None,
+                    help=f"injected solver faults per solver call in the faults family (default: {DEFAULT_FAULT_RATE:g})")
     st.add_argument("--prediction", choices=LATERAL_PREDICTIONS, default=None,
                     help="the planner's lateral prediction of traffic (default: the planner's setting)")
     st.add_argument("--config", type=pathlib.Path, default=None,
@@ -151,7 +151,10 @@ def build_parser() -> argparse.ArgumentParser:
                     help="episodes in parallel as Ray tasks on a local Ray (default: %(default)s; 1: serial, no Ray)")
     st.add_argument("--ray-address", default=None, metavar="ADDR",
                     help="join the Ray cluster at ADDR (e.g. auto, or HEAD_IP:6379) instead of starting a local one")
-    st.add_argument("--out", type=pathlib.Path, required=True, help="new run directory")
+    st.add_argument("--out", type=pathlib.Path, default=None,
+                    help="run directory: a new one, or a stopped run of the same command, which continues")
+    st.add_argument("--resume", type=pathlib.Path, default=None, metavar="DIR",
+                    help="continue the stress run in DIR with its own settings (only --jobs/--ray-address may be given)")
     return parser
 
 
@@ -237,18 +240,33 @@ def _stress(args: argparse.Namespace) -> int:
 
     from tendency.stress import families
     from tendency.stress.runner import AgentChoice
-    from tendency.stress.suite import run_stress
+    from tendency.stress.suite import resume_request, run_stress
 
-    chosen = families(args.families)
-    from tendency.resolve import read_config_sections
+    if args.resume is not None:
+        given = [f"--{n.replace('_', '-')}" for n in ("agent", "checkpoint", "families", "episodes_per_family", "seed",
+                                                      "duration", "fault_rate", "prediction", "config", "out")
+                 if getattr(args, n) is not None]
+        if given:
+            raise ConfigError(f"--resume: continues with the run's own settings; drop {given[0]}")
+        request = resume_request(args.resume)
+        args.out, args.agent = args.resume, request["choice"].agent
+    else:
+        for flag in ("agent", "episodes_per_family", "seed", "out"):
+            if getattr(args, flag) is None:
+                raise ConfigError(f"--{flag.replace('_', '-')}: required (or --resume DIR)")
+        chosen = families(args.families)
+        from tendency.resolve import read_config_sections
 
-    planner_settings = dict(read_config_sections(args.config, ("planner",)).get("planner") or {}) if args.config else {}
-    if args.prediction:
-        planner_settings["lateral_prediction"] = args.prediction
-    planner = tuple(planner_settings.items())
-    if args.checkpoint is not None and args.agent not in (TENDENCY, END_TO_END):
-        raise ConfigError(f"--checkpoint: only applies to --agent {TENDENCY} or {END_TO_END}")
-    choice = AgentChoice(args.agent, str(args.checkpoint) if args.checkpoint else None, planner)
+        planner_settings = dict(read_config_sections(args.config, ("planner",)).get("planner") or {}) if args.config else {}
+        if args.prediction:
+            planner_settings["lateral_prediction"] = args.prediction
+        planner = tuple(planner_settings.items())
+        if args.checkpoint is not None and args.agent not in (TENDENCY, END_TO_END):
+            raise ConfigError(f"--checkpoint: only applies to --agent {TENDENCY} or {END_TO_END}")
+        request = {"choice": AgentChoice(args.agent, str(args.checkpoint) if args.checkpoint else None, planner),
+                   "families_": chosen, "episodes_per_family": args.episodes_per_family, "seed": args.seed,
+                   "duration_s": STRESS_DURATION_S if args.duration is None else args.duration,
+                   "fault_rate": DEFAULT_FAULT_RATE if args.fault_rate is None else args.fault_rate}
     bar = tqdm(total=None, desc=f"stress {args.agent}", unit="ep", file=sys.stderr, disable=None, leave=False)
     counts = {"collisions": 0, "at_fault": 0, "unhandled": 0}
     done = [0]
@@ -264,9 +282,7 @@ def _stress(args: argparse.Namespace) -> int:
             print(f"tendency stress: {done[0]} done; {record['family']} #{record['index']}: {record['end_reason']}, "
                   f"min gap {record['min_distance_m']:.2f} m ({counts})", file=sys.stderr, flush=True)
 
-    stress = run_stress(choice, chosen, episodes_per_family=args.episodes_per_family, seed=args.seed, out=args.out,
-                        duration_s=args.duration, fault_rate=args.fault_rate, jobs=args.jobs,
-                        address=args.ray_address, on_episode=on_episode)
+    stress = run_stress(**request, out=args.out, jobs=args.jobs, address=args.ray_address, on_episode=on_episode)
     bar.close()
     print((args.out / "stress.md").read_text().split("\n## Families")[0].rstrip())
     total = stress["total"]

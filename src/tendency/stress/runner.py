@@ -219,14 +219,41 @@ def _drive(env, agent, setup, noise_rng: np.random.Generator, faults: FaultLog, 
 
 
 # ------------------------------------------------------------------------------------------------ summary
+BOUND_CONFIDENCE = 0.95  # of the rates' upper bounds (``*_rate_upper_95``)
+
+
+def clopper_pearson_upper(k: int, n: int, confidence: float = BOUND_CONFIDENCE) -> float | None:
+    """The exact one-sided Clopper-Pearson upper confidence bound of a rate seen ``k`` times in ``n`` trials:
+    the rate ``p`` at which ``k`` or fewer events in ``n`` have probability ``1 - confidence``. That is the
+    ``confidence`` quantile of Beta(k + 1, n - k); for ``k = 0`` it is ``1 - (1 - confidence)**(1/n)`` (0.000998
+    for n = 3000 at 95 %: the "rule of three", 3/n, is its approximation); 1 for ``k = n``; None for no trials."""
+    if n <= 0:
+        return None
+    if not 0 <= k <= n:
+        raise ValueError(f"clopper_pearson_upper: need 0 <= k <= n, got k={k}, n={n}")
+    if k == n:
+        return 1.0
+    if k == 0:
+        return float(1.0 - (1.0 - confidence) ** (1.0 / n))
+    from scipy.stats import beta
+
+    return float(beta.ppf(confidence, k + 1, n - k))
+
+
 def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
-    """The stress.json entry of a set of episode records."""
+    """The stress.json entry of a set of episode records. ``at_fault_rate_upper_95`` and
+    ``collision_rate_upper_95`` are the exact one-sided 95 % Clopper-Pearson upper bounds of the per-episode
+    at-fault collision rate and collision rate (:func:`clopper_pearson_upper`; None without episodes)."""
     gaps = [r["min_distance_m"] for r in records if np.isfinite(r["min_distance_m"])]
     faults = {k: sum(r["injected_faults"][k] for r in records) for k in (records[0]["injected_faults"] if records else {})}
+    collisions = sum(bool(r["collided"]) for r in records)
+    at_fault = sum(bool(r["at_fault_collision"]) for r in records)
     return {
         "episodes": len(records),
-        "collisions": sum(r["collided"] for r in records),
-        "at_fault_collisions": sum(r["at_fault_collision"] for r in records),
+        "collisions": collisions,
+        "at_fault_collisions": at_fault,
+        "at_fault_rate_upper_95": clopper_pearson_upper(at_fault, len(records)),
+        "collision_rate_upper_95": clopper_pearson_upper(collisions, len(records)),
         "off_road": sum(r["off_road"] for r in records),
         "completed": sum(r["completed"] for r in records),
         "min_distance_m": float(min(gaps)) if gaps else None,
