@@ -12,10 +12,12 @@ A cluster address is checked before anything is written (:func:`check_address`, 
 ``auto`` must find a running cluster, and the head's GCS port must accept a connection and answer a Ray GCS
 call, each within a few seconds, or the command ends with one ``--ray-address:`` line. Joining a cluster,
 ``ray.init`` runs in a helper thread that this process waits for in short slices, so Ctrl-C (or SIGTERM)
-interrupts it at once, and a connection that never completes ends after :data:`RAY_INIT_TIMEOUT_S`. Workers of a cluster import
-this process's copy of the package: when it runs from a source checkout (not from site-packages) the tasks'
-runtime environment puts that checkout's directory first on ``PYTHONPATH``, so every machine needs the same
-checkout at the same path (an installed package needs the same install on every machine).
+interrupts it at once, and a connection that never completes ends after :data:`RAY_INIT_TIMEOUT_S`. Workers
+of a cluster import this process's copy of the package: when it runs from a source checkout (not from
+site-packages) the tasks' runtime environment puts that checkout's source directory first on ``PYTHONPATH``
+(otherwise a worker imports whatever its node's Python finds, e.g. another checkout's editable install), so
+every machine needs the same checkout at the same path; an installed package needs the same install on every
+machine.
 """
 from __future__ import annotations
 
@@ -105,8 +107,8 @@ def check_address(address: str, timeout_s: float = PROBE_TIMEOUT_S) -> tuple[str
         raise ConfigError(f"--ray-address: cannot reach {where}: {exc.strerror or exc}") from None
     status = _gcs_call_status(host, port, timeout_s)
     if status is not None and status.name in ("UNIMPLEMENTED", "UNAVAILABLE", "DEADLINE_EXCEEDED", "INTERNAL"):
-        raise ConfigError(f"--ray-address: {where} answers, but not as a Ray cluster's GCS ({status.name}); give "
-                          "the head's port (ray start --head --port, default 6379)")
+        raise ConfigError(f"--ray-address: {where} accepts connections but does not answer as a Ray cluster's GCS "
+                          f"({status.name}); give the head's port (ray start --head --port, default 6379)")
     return host, port
 
 
@@ -206,7 +208,7 @@ class ray_session:
             try:
                 if self.address is not None:
                     runtime_env = worker_runtime_env()
-                    _init_interruptibly(ray, self.address, address=self.address,
+                    _init_interruptibly(ray, self.address, RAY_INIT_TIMEOUT_S, address=self.address,
                                         **({"runtime_env": runtime_env} if runtime_env else {}), **kwargs)
                 else:  # starting a local Ray needs the main thread (from a helper thread its GCS never comes up)
                     ray.init(num_cpus=self.jobs, **kwargs)
