@@ -282,7 +282,15 @@ def _stress(args: argparse.Namespace) -> int:
             print(f"tendency stress: {done[0]} done; {record['family']} #{record['index']}: {record['end_reason']}, "
                   f"min gap {record['min_distance_m']:.2f} m ({counts})", file=sys.stderr, flush=True)
 
-    stress = run_stress(**request, out=args.out, jobs=args.jobs, address=args.ray_address, on_episode=on_episode)
+    try:
+        stress = run_stress(**request, out=args.out, jobs=args.jobs, address=args.ray_address, on_episode=on_episode)
+    except KeyboardInterrupt:
+        bar.close()
+        if not (args.out / "config.yaml").is_file():  # stopped before the run began: nothing to continue
+            raise
+        print(f"tendency: interrupted; finished episodes are kept. Continue with: tendency stress --resume {args.out}",
+              file=sys.stderr)
+        return 130
     bar.close()
     print((args.out / "stress.md").read_text().split("\n## Families")[0].rstrip())
     total = stress["total"]
