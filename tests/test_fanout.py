@@ -71,7 +71,8 @@ def test_check_address__nothing_listening_is_one_line_at_once():
 
     port = _free_port()
     started = time.monotonic()
-    with pytest.raises(ConfigError, match=rf"^--ray-address: nothing listens at 127.0.0.1:{port} \(connection refused\)"):
+    with pytest.raises(ConfigError,
+                       match=rf"^--ray-address: nothing listens at 127.0.0.1:{port} \(connection refused\)"):
         check_jobs(1, f"127.0.0.1:{port}")
     with pytest.raises(ConfigError, match="--ray-address: nothing listens"):
         check_address(f"ray://127.0.0.1:{port}")
@@ -162,7 +163,8 @@ def test_join__a_connection_that_never_completes_ends_after_the_deadline(monkeyp
     monkeypatch.setattr(fanout, "RAY_INIT_TIMEOUT_S", 0.5)
     started = time.monotonic()
     try:
-        with pytest.raises(ConfigError, match=r"^--ray-address: 10.0.0.9:6379 answered, but Ray did not connect within"):
+        with pytest.raises(ConfigError,
+                           match=r"^--ray-address: 10.0.0.9:6379 answered, but Ray did not connect within"):
             with fanout.ray_session(1, "10.0.0.9:6379"):
                 pass
     finally:

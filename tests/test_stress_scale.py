@@ -66,7 +66,8 @@ def _run(out, **overrides):
 
 
 def _episodes(out):
-    return [{k: v for k, v in r.items() if k != "worst_step_ms"} for r in json.loads((out / "episodes.json").read_text())]
+    records = json.loads((out / "episodes.json").read_text())
+    return [{k: v for k, v in r.items() if k != "worst_step_ms"} for r in records]
 
 
 def test_resume__only_missing_episodes_are_driven_and_the_summary_is_the_same(tmp_path, short_episodes, monkeypatch):
@@ -76,7 +77,8 @@ def test_resume__only_missing_episodes_are_driven_and_the_summary_is_the_same(tm
     assert sorted(p.name for p in (out / "records").iterdir()) == ["faults_000.json", "hard-brake_000.json"]
     driven = []
     real = suite.run_stress_episode
-    monkeypatch.setattr(suite, "run_stress_episode", lambda task: driven.append((task.family, task.index)) or real(task))
+    monkeypatch.setattr(suite, "run_stress_episode",
+                        lambda task: driven.append((task.family, task.index)) or real(task))
     before = _episodes(out)
     (out / "records" / "faults_000.json").unlink()  # as if the run had stopped before this episode finished
     again = _run(out)  # the same command on the same directory continues it
@@ -94,7 +96,8 @@ def test_resume__other_settings_are_refused_and_nothing_changes(tmp_path, short_
     out = tmp_path / "run"
     _run(out, families=["hard-brake"])
     files = {p: p.read_bytes() for p in out.rglob("*") if p.is_file()}
-    with pytest.raises(ConfigError, match=r"^--out '.*' holds a stress run with other settings \(seed: 2 there, 3 now\)"):
+    with pytest.raises(ConfigError, match=r"^--out '.*' holds a stress run with other settings "
+                                          r"\(seed: 2 there, 3 now\)"):
         _run(out, families=["hard-brake"], seed=3)
     with pytest.raises(ConfigError, match=r"\(fault_rate: 0.1 there, 0.2 now\)"):
         _run(out, families=["hard-brake"], fault_rate=0.2)
@@ -106,9 +109,11 @@ def test_resume_cli__own_settings_only_one_line_errors(tmp_path, capsys):
 
     (tmp_path / "other").mkdir()
     (tmp_path / "other" / "x").write_text("")
-    cases = [(["--resume", str(tmp_path), "--seed", "1"], "--resume: continues with the run's own settings; drop --seed"),
+    cases = [(["--resume", str(tmp_path), "--seed", "1"],
+              "--resume: continues with the run's own settings; drop --seed"),
              (["--resume", str(tmp_path / "other")], "--resume: '"),
-             (["--seed", "1", "--episodes-per-family", "1", "--out", str(tmp_path / "new")], "--agent: required (or --resume DIR)"),
+             (["--seed", "1", "--episodes-per-family", "1", "--out", str(tmp_path / "new")],
+              "--agent: required (or --resume DIR)"),
              (["--agent", "mpc", "--seed", "1", "--episodes-per-family", "1", "--out", str(tmp_path / "other")],
               "already exists and is not empty")]
     for argv, message in cases:

@@ -142,7 +142,8 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--duration", type=_finite_float, default=None,
                     help=f"episode length [s] (default: {STRESS_DURATION_S:g}; >= 10)")
     st.add_argument("--fault-rate", type=_finite_float, default=None,
-                    help=f"injected solver faults per solver call in the faults family (default: {DEFAULT_FAULT_RATE:g})")
+                    help="injected solver faults per solver call in the faults family "
+                         f"(default: {DEFAULT_FAULT_RATE:g})")
     st.add_argument("--prediction", choices=LATERAL_PREDICTIONS, default=None,
                     help="the planner's lateral prediction of traffic (default: the planner's setting)")
     st.add_argument("--config", type=pathlib.Path, default=None,
@@ -154,7 +155,8 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--out", type=pathlib.Path, default=None,
                     help="run directory: a new one, or a stopped run of the same command, which continues")
     st.add_argument("--resume", type=pathlib.Path, default=None, metavar="DIR",
-                    help="continue the stress run in DIR with its own settings (only --jobs/--ray-address may be given)")
+                    help="continue the stress run in DIR with its own settings (only --jobs and --ray-address "
+                         "may be given)")
     return parser
 
 
@@ -257,7 +259,8 @@ def _stress(args: argparse.Namespace) -> int:
         chosen = families(args.families)
         from tendency.resolve import read_config_sections
 
-        planner_settings = dict(read_config_sections(args.config, ("planner",)).get("planner") or {}) if args.config else {}
+        sections = read_config_sections(args.config, ("planner",)) if args.config else {}
+        planner_settings = dict(sections.get("planner") or {})
         if args.prediction:
             planner_settings["lateral_prediction"] = args.prediction
         planner = tuple(planner_settings.items())

@@ -122,7 +122,8 @@ def resume_request(out: pathlib.Path) -> dict[str, Any]:
             any(k not in request for k in keys):
         raise ConfigError(f"--resume: '{out}' is not a resumable stress run (its config.yaml has no request)")
     return {"choice": AgentChoice(request["agent"], request["checkpoint"], tuple((request["planner"] or {}).items())),
-            "families_": families(list(request["families"])), "episodes_per_family": int(request["episodes_per_family"]),
+            "families_": families(list(request["families"])),
+            "episodes_per_family": int(request["episodes_per_family"]),
             "seed": int(request["seed"]), "duration_s": float(request["duration_s"]),
             "fault_rate": float(request["fault_rate"])}
 
