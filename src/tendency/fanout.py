@@ -68,9 +68,7 @@ def resolve_address(address: str) -> tuple[str, int]:
         text = text[len("ray://"):]
     elif text == "auto" or ":" not in text:
         try:
-            from ray._private.services import canonicalize_bootstrap_address
-
-            found = canonicalize_bootstrap_address(text)
+            found = _ray_finds(text)
         except ConnectionError:
             raise ConfigError("--ray-address: auto: no running Ray cluster found on this machine (none started "
                               "with `ray start --head`, RAY_ADDRESS unset); start one or give HOST:PORT") from None
@@ -88,6 +86,23 @@ def resolve_address(address: str) -> tuple[str, int]:
     if not host or not 0 < port < 65536:
         raise ConfigError(f"--ray-address: '{address}' is not HOST:PORT, ray://HOST:PORT or auto")
     return host, port
+
+
+def _ray_finds(text: str) -> str | None:
+    """The ``host:port`` Ray itself would join for ``auto`` (its own lookup, where this Ray version has it:
+    ``RAY_ADDRESS``, the last ``ray start`` on this machine, any GCS process running here); ConnectionError if
+    there is none."""
+    try:
+        from ray._private.services import canonicalize_bootstrap_address
+    except ImportError:  # a Ray without that helper: RAY_ADDRESS, then the file `ray start --head` writes
+        found = os.environ.get("RAY_ADDRESS") or None
+        if found is None and text == "auto":
+            path = pathlib.Path(os.environ.get("RAY_TMPDIR", "/tmp")) / "ray" / "ray_current_cluster"
+            found = path.read_text().strip() if path.is_file() else None
+            if not found:
+                raise ConnectionError("no running Ray cluster") from None
+        return found
+    return canonicalize_bootstrap_address(text)
 
 
 def check_address(address: str, timeout_s: float = PROBE_TIMEOUT_S) -> tuple[str, int]:
