@@ -39,6 +39,7 @@ R = TypeVar("R")
 log = logging.getLogger(__name__)
 
 PROBE_TIMEOUT_S = 3.0  # [s] for the TCP connection to the head's GCS port, and again for its first answer
+LOCAL_NODE_IP = "127.0.0.1"  # the address a local Ray (--jobs N without --ray-address) binds its processes to
 RAY_INIT_TIMEOUT_S = 20.0  # [s] for ray.init once the GCS answered (a cluster joins in about a second)
 _GCS_METHOD = "/ray.rpc.NodeInfoGcsService/GetClusterId"  # the first call a Ray driver makes to the GCS
 
@@ -226,7 +227,8 @@ class ray_session:
                     _init_interruptibly(ray, self.address, RAY_INIT_TIMEOUT_S, address=self.address,
                                         **({"runtime_env": runtime_env} if runtime_env else {}), **kwargs)
                 else:  # starting a local Ray needs the main thread (from a helper thread its GCS never comes up)
-                    ray.init(num_cpus=self.jobs, **kwargs)
+                    # on the loopback address: a local Ray's processes talk to each other only on this machine
+                    ray.init(num_cpus=self.jobs, _node_ip_address=LOCAL_NODE_IP, **kwargs)
             except BaseException:
                 if in_main_thread and before is not None:
                     signal.signal(signal.SIGTERM, before)
