@@ -140,6 +140,8 @@ def test_join__ctrl_c_interrupts_a_hanging_connection_at_once(monkeypatch):
     from tendency.fanout import ray_session
 
     release = _fake_init(monkeypatch, lambda release, kwargs: release.wait(60))
+    # Python's own Ctrl-C handler, also where the test runs in a background job (which inherits SIGINT ignored)
+    previous_int = signal.signal(signal.SIGINT, signal.default_int_handler)
     before = signal.getsignal(signal.SIGTERM)
     timer = threading.Timer(0.3, os.kill, (os.getpid(), signal.SIGINT))
     started = time.monotonic()
@@ -151,6 +153,7 @@ def test_join__ctrl_c_interrupts_a_hanging_connection_at_once(monkeypatch):
     finally:
         release.set()
         timer.cancel()
+        signal.signal(signal.SIGINT, previous_int)
     assert time.monotonic() - started < 2 and signal.getsignal(signal.SIGTERM) == before
 
 

@@ -37,6 +37,7 @@ from tendency.errors import ConfigError
 from tendency.fanout import check_jobs, map_tasks, ray_session, uses_ray
 from tendency.stress.families import BASE_SCENARIO, Family, families
 from tendency.stress.report import stress_markdown
+from tendency.outdir import check_writable
 from tendency.stress.runner import (AgentChoice, EpisodeTask, build_agent, check_request, run_stress_episode,
                                     summarise, tasks_for, unsupported)
 
@@ -137,7 +138,9 @@ def _record_path(out: pathlib.Path, family: str, index: int) -> pathlib.Path:
 
 
 def _check_out_kind(out: pathlib.Path) -> None:
-    """Refuse an ``--out`` that is a file, or a non-empty directory that is not a stress run this one can continue."""
+    """Refuse an ``--out`` that is a file, lies under one or cannot be created (:func:`check_writable`), or a
+    non-empty directory that is not a stress run this one can continue."""
+    check_writable(out)
     if not out.exists():
         return
     if not out.is_dir():
