@@ -110,12 +110,15 @@ def _cached_agent(choice: AgentChoice, n_lanes: int):
     return _AGENTS[key]
 
 
-def episode_config(task: EpisodeTask):
-    """(the episode's ScenarioConfig, its EpisodeSetup, and the streams it drives with)."""
+def episode_config(task: EpisodeTask, parameters: dict[str, Any] | None = None):
+    """(the episode's ScenarioConfig, its EpisodeSetup, and the streams it drives with); ``parameters``: the
+    family's explicit parameters instead of its random draw (the traffic, noise and fault streams are the same)."""
     from tendency.scenarios import SCENARIOS
 
     draw, traffic_seed, noise, faults = episode_streams(task.seed, task.family, task.index)
-    setup = FAMILIES[task.family].sample(draw, task.duration_s, task.fault_rate)
+    family = FAMILIES[task.family]
+    setup = (family.sample(draw, task.duration_s, task.fault_rate) if parameters is None
+             else family.setup(parameters, task.duration_s, task.fault_rate))
     name, variant = BASE_SCENARIO
     config = SCENARIOS[name].config(variant, duration_s=task.duration_s, **dict(setup.scenario))
     return config, setup, traffic_seed, noise, faults
@@ -123,10 +126,17 @@ def episode_config(task: EpisodeTask):
 
 def run_stress_episode(task: EpisodeTask) -> dict[str, Any]:
     """Drive one stress episode; returns its record (and, if it collided, its step log under ``"log"``)."""
-    from tendency.scenarios.env import DrivingEnv
-
     config, setup, traffic_seed, noise_rng, fault_rng = episode_config(task)
     agent = _cached_agent(task.agent, config.n_lanes)
+    return drive_episode(task, config, setup, agent, traffic_seed, noise_rng, fault_rng)
+
+
+def drive_episode(task: EpisodeTask, config, setup, agent, traffic_seed: int, noise_rng: np.random.Generator,
+                  fault_rng: np.random.Generator, keep_log: bool = False) -> dict[str, Any]:
+    """Drive one episode of ``config`` and ``setup`` with ``agent``; ``keep_log``: return the step log under
+    ``"log"`` whatever happened (otherwise only for collided or unhandled episodes)."""
+    from tendency.scenarios.env import DrivingEnv
+
     env = DrivingEnv(config)
     env.reset(seed=traffic_seed)
     agent.reset()
@@ -136,7 +146,7 @@ def run_stress_episode(task: EpisodeTask) -> dict[str, Any]:
         inject_solver_faults(planner, fault_rng, setup.fault_rate, faults)
     try:
         with collector_off():  # no garbage-collector pause inside the control loop (tendency.realtime)
-            record = _drive(env, agent, setup, noise_rng, faults, traffic_seed)
+            record = _drive(env, agent, setup, noise_rng, faults, traffic_seed, keep_log)
     finally:
         if planner is not None:
             remove_solver_faults(planner)
@@ -149,7 +159,8 @@ def run_stress_episode(task: EpisodeTask) -> dict[str, Any]:
     return record
 
 
-def _drive(env, agent, setup, noise_rng: np.random.Generator, faults: FaultLog, traffic_seed: int) -> dict[str, Any]:
+def _drive(env, agent, setup, noise_rng: np.random.Generator, faults: FaultLog, traffic_seed: int,
+           keep_log: bool = False) -> dict[str, Any]:
     cfg = env.config
     scene = env.scene
     perception = Perception(setup.perception, noise_rng, env.traffic_static, cfg.vehicle.length)
@@ -213,7 +224,7 @@ def _drive(env, agent, setup, noise_rng: np.random.Generator, faults: FaultLog, 
         "unhandled_failures": len(unhandled),
         "unhandled": unhandled,
     }
-    if log_.collided or unhandled:
+    if log_.collided or unhandled or keep_log:
         record["log"] = log_
     return record
 
