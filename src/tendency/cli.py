@@ -1,4 +1,4 @@
-"""Command-line interface: ``tendency scenarios | evaluate | train | export-model | compare | plot | reproduce | stress``.
+"""Command-line interface: ``tendency scenarios | evaluate | train | export-model | compare | plot | reproduce | stress | falsify``.
 
 Bad input never produces a traceback: one line on stderr naming the problem and the allowed values,
 exit code 2, and nothing already on disk is touched.
@@ -55,13 +55,16 @@ def build_parser() -> argparse.ArgumentParser:
     sub.add_parser("scenarios", help="list scenarios with one-line descriptions")
 
     ev = sub.add_parser("evaluate", help="evaluate an agent in a scenario")
-    ev.add_argument("--agent", required=True, choices=EVALUATED_AGENTS)
-    ev.add_argument("--scenario", required=True, help="scenario name (see `tendency scenarios`)")
+    ev.add_argument("--agent", default=None, choices=EVALUATED_AGENTS, help="the agent (required unless --case)")
+    ev.add_argument("--scenario", default=None, help="scenario name (see `tendency scenarios`; required unless --case)")
+    ev.add_argument("--case", type=pathlib.Path, default=None, metavar="FILE",
+                    help="replay a `tendency falsify` case file (JSON) bit for bit: its agent, checkpoint, planner, "
+                         "scenario, parameters and seeds; --checkpoint or a --config `planner:` section go over it")
     ev.add_argument("--variant", default="default", help="scenario variant (default: %(default)s)")
     ev.add_argument("--episodes", type=int, default=None,
                     help="number of episodes (>= 1); with --scenario commonroad at most one per recorded vehicle "
                          "tracked over the whole window (default there: all of them)")
-    ev.add_argument("--seed", type=int, required=True, help="run seed; episode seeds derive from it")
+    ev.add_argument("--seed", type=int, default=None, help="run seed; episode seeds derive from it (required unless --case)")
     ev.add_argument("--duration", type=_finite_float, default=None, help="episode length [s] (default: scenario's)")
     ev.add_argument("--simulator", default=None,
                     help="backend that moves the traffic: highway (highway-env, default) or sumo (dense-highway and "
@@ -152,6 +155,30 @@ def build_parser() -> argparse.ArgumentParser:
     st.add_argument("--ray-address", default=None, metavar="ADDR",
                     help="join the Ray cluster at ADDR (e.g. auto, or HEAD_IP:6379) instead of starting a local one")
     st.add_argument("--out", type=pathlib.Path, required=True, help="new run directory")
+    fz = sub.add_parser("falsify", help="search each stress family's parameter box (Optuna) for the episodes an "
+                                        "agent handles worst; every trial a replayable case file")
+    fz.add_argument("--agent", required=True, choices=EVALUATED_AGENTS)
+    fz.add_argument("--family", nargs="+", action="extend", default=None, metavar="F",
+                    help="families to search (repeatable; default: every family with a parameter box): "
+                         f"{', '.join(STRESS_FAMILIES)}")
+    fz.add_argument("--budget", type=int, required=True, help="searched episodes (Optuna trials) per family (>= 1)")
+    fz.add_argument("--seed", type=int, required=True,
+                    help="run seed: the samplers' seeds and every trial's traffic, noise and fault streams")
+    fz.add_argument("--sampler", default="cmaes", help="cmaes (Optuna's CMA-ES, default) or tpe")
+    fz.add_argument("--batch", type=int, default=4,
+                    help="trials asked, run and told together (default: %(default)s; fixes the search, whatever --jobs)")
+    fz.add_argument("--duration", type=_finite_float, default=STRESS_DURATION_S,
+                    help="episode length [s] (default: %(default)s; >= 10)")
+    fz.add_argument("--checkpoint", type=pathlib.Path, default=None,
+                    help=f"trained policy (--agent {TENDENCY} or {END_TO_END}); default: the shipped model of "
+                         "dense-highway, paper")
+    fz.add_argument("--config", type=pathlib.Path, default=None,
+                    help="YAML whose `planner:` section overrides the planner's settings")
+    fz.add_argument("--stress", type=pathlib.Path, default=None, metavar="STRESS_JSON",
+                    help="a `tendency stress` run's stress.json (or its directory), set beside the search in falsify.md")
+    fz.add_argument("--jobs", type=int, default=1,
+                    help="a batch's episodes in parallel as Ray tasks on a local Ray (default: %(default)s: serial)")
+    fz.add_argument("--out", type=pathlib.Path, required=True, help="new run directory")
     return parser
 
 
@@ -176,6 +203,8 @@ def main(argv: list[str] | None = None) -> int:
             return _reproduce(args)
         if args.command == "stress":
             return _stress(args)
+        if args.command == "falsify":
+            return _falsify(args)
     except TendencyError as exc:
         print(f"tendency: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -275,6 +304,77 @@ def _stress(args: argparse.Namespace) -> int:
     return 0
 
 
+def _falsify(args: argparse.Namespace) -> int:
+    from tendency.resolve import read_config_sections
+    from tendency.stress import families
+    from tendency.stress.falsify import default_families, read_stress_json, run_falsify
+    from tendency.stress.runner import AgentChoice
+
+    chosen = families(args.family) if args.family else default_families(args.agent, args.duration)
+    planner = dict(read_config_sections(args.config, ("planner",)).get("planner") or {}) if args.config else {}
+    if args.checkpoint is not None and args.agent not in (TENDENCY, END_TO_END):
+        raise ConfigError(f"--checkpoint: only applies to --agent {TENDENCY} or {END_TO_END}")
+    stress = read_stress_json(args.stress)
+    choice = AgentChoice(args.agent, str(args.checkpoint) if args.checkpoint else None, tuple(planner.items()))
+
+    def on_trial(r: dict) -> None:
+        print(f"tendency falsify: {r['family']} trial {r['trial']}: {r['end_reason']}, objective {r['objective']:.2f}",
+              file=sys.stderr, flush=True)
+
+    result = run_falsify(choice, chosen, budget=args.budget, seed=args.seed, out=args.out, duration_s=args.duration,
+                         sampler=args.sampler, batch=args.batch, jobs=args.jobs, stress=stress, on_trial=on_trial)
+    print((args.out / "falsify.md").read_text().split("\n## Worst")[0].rstrip())
+    total = result["total"]
+    print(f"\n{total['episodes']} episodes: {total['collisions']} collisions ({total['at_fault_collisions']} at fault), "
+          f"{total['unhandled_failures']} unhandled failures; cases in {args.out / 'cases'}")
+    return 0
+
+
+def _evaluate_case(args: argparse.Namespace) -> int:
+    """``evaluate --case FILE``: drive a falsified case again and say whether it reproduced the recorded one."""
+    from tendency.evaluation.runner import check_out_dir
+    from tendency.resolve import read_config_sections
+    from tendency.stress.falsify import read_case, replay_case, write_replay
+    from tendency.stress.families import BASE_SCENARIO
+
+    case = read_case(args.case)
+    if args.agent is not None and args.agent != case["agent"]:
+        raise ConfigError(f"--agent: the case was driven by '{case['agent']}'; drop --agent or pass {case['agent']}")
+    if args.scenario is not None and args.scenario != BASE_SCENARIO[0]:
+        raise ConfigError(f"--scenario: a case drives {BASE_SCENARIO[0]}; drop --scenario")
+    if args.variant not in ("default", BASE_SCENARIO[1]):
+        raise ConfigError(f"--variant: a case drives {BASE_SCENARIO[0]}, {BASE_SCENARIO[1]}; drop --variant")
+    for flag, given in (("--seed", args.seed is not None and args.seed != case["run_seed"]),
+                        ("--duration", args.duration is not None and args.duration != case["duration_s"]),
+                        ("--episodes", args.episodes not in (None, 1))):
+        if given:
+            raise ConfigError(f"{flag}: the case fixes it; drop {flag}")
+    for flag, given in (("--simulator", args.simulator), ("--scenario-file", args.scenario_file),
+                        ("--tendency", args.tendency), ("--online", args.online), ("--jobs", args.jobs != 1),
+                        ("--ray-address", args.ray_address)):
+        if given:
+            raise ConfigError(f"{flag}: does not apply to --case (one episode, as the case recorded it)")
+    if args.checkpoint is not None and case["agent"] not in (TENDENCY, END_TO_END):
+        raise ConfigError(f"--checkpoint: only applies to a case of {TENDENCY} or {END_TO_END}")
+    planner = dict(read_config_sections(args.config, ("planner",)).get("planner") or {}) if args.config else {}
+    check_out_dir(args.out)
+    replay = replay_case(case, checkpoint=str(args.checkpoint) if args.checkpoint else None, planner=planner)
+    write_replay(args.case, case, replay, args.out)
+    for note in replay.notes:
+        print(f"tendency: note: {note}", file=sys.stderr)
+    r = replay.record
+    what = ("at-fault collision" if r["at_fault_collision"] else "collision (not at fault)") if r["collided"] else \
+        r["end_reason"]
+    print(f"{case['family']} trial {case['trial']} ({case['agent']}): {what} after {r['steps']} steps, min gap "
+          f"{r['min_distance_m']:.3f} m, objective {r['objective']:.3f}")
+    if replay.differences:
+        print("differs from the case: " + "; ".join(f"{k}: {a} -> {b}" for k, (a, b) in replay.differences.items()))
+    else:
+        print("reproduced the case exactly (same ego trajectory and outcome)")
+    print(f"run directory: {args.out}")
+    return 0
+
+
 def _scenarios() -> int:
     from tendency.scenarios import SCENARIOS
 
@@ -293,6 +393,11 @@ def _evaluate(args: argparse.Namespace) -> int:
     from tendency.resolve import read_config_sections
     from tendency.scenarios import make_scenario
 
+    if args.case is not None:
+        return _evaluate_case(args)
+    for flag in ("agent", "scenario", "seed"):
+        if getattr(args, flag) is None:
+            raise ConfigError(f"--{flag}: required (or --case FILE)")
     if args.episodes is not None and args.episodes < 1:
         raise ConfigError(f"--episodes: must be >= 1, got {args.episodes}")
     settings = _scenario_settings(args)

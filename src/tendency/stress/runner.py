@@ -156,6 +156,8 @@ def drive_episode(task: EpisodeTask, config, setup, agent, traffic_seed: int, no
     record.update(family=task.family, index=task.index, seed=traffic_seed, drawn=dict(setup.drawn),
                   vehicles=int(np.sum(~env.traffic_static)), long_vehicles=int(np.sum(sizes[:, 0] > config.vehicle.length)),
                   driver=driver_label(task.agent, config.n_lanes))
+    if keep_log:
+        record["traffic_size"] = sizes  # [length, width] of every traffic vehicle, with the step log
     return record
 
 
