@@ -159,8 +159,8 @@ def build_parser() -> argparse.ArgumentParser:
                                         "agent handles worst; every trial a replayable case file")
     fz.add_argument("--agent", required=True, choices=EVALUATED_AGENTS)
     fz.add_argument("--family", nargs="+", action="extend", default=None, metavar="F",
-                    help="families to search (repeatable; default: every family with a parameter box): "
-                         f"{', '.join(STRESS_FAMILIES)}")
+                    help="families to search (repeatable; default: all of them, sac-e2e: not lanes): "
+                         f"{', '.join(n for n, f in STRESS_FAMILIES.items() if f.box(STRESS_DURATION_S))}")
     fz.add_argument("--budget", type=int, required=True, help="searched episodes (Optuna trials) per family (>= 1)")
     fz.add_argument("--seed", type=int, required=True,
                     help="run seed: the samplers' seeds and every trial's traffic, noise and fault streams")

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import logging
 import pathlib
 import platform
 import time
@@ -42,11 +41,9 @@ import numpy as np
 from tendency import __version__
 from tendency.errors import ConfigError
 from tendency.perception.scene import D, HEADING, S, SPEED
-from tendency.stress.families import BASE_SCENARIO, DEFAULT_FAULT_RATE, FAMILIES, Family, Param
+from tendency.stress.families import BASE_SCENARIO, DEFAULT_FAULT_RATE, FAMILIES, STRESS_DURATION_S, Family, Param
 from tendency.stress.runner import (AgentChoice, EpisodeTask, _cached_agent, build_agent, check_request,
-                                    drive_episode, episode_config, episode_streams, summarise, unsupported)
-
-log = logging.getLogger(__name__)
+                                    drive_episode, episode_config, summarise, unsupported)
 
 CASE_FORMAT = "tendency-falsify-case"
 CASE_VERSION = 1
@@ -252,7 +249,7 @@ def run_falsify(choice: AgentChoice, families_: list[Family], *, budget: int, se
 
     def agent_setup(n_lanes: int):
         if n_lanes not in setups:  # loads and checks the checkpoint (or shipped model) before any work
-            setups[n_lanes] = build_agent(choice, n_lanes, duration_s)
+            setups[n_lanes] = build_agent(choice, n_lanes)  # as the workers build theirs
         return setups[n_lanes]
 
     setup3 = agent_setup(3)
@@ -491,9 +488,9 @@ class Replay:
 def replay_case(case: Mapping[str, Any], *, pinned: bool = True, checkpoint: str | None = None,
                 planner: Mapping[str, Any] | None = None) -> Replay:
     """Drive a case's episode again. ``pinned``: with the planner and scenario settings the case recorded (a
-    bit-for-bit reproduction); otherwise with today's defaults for its family and parameters (a regression
-    test of today's planner). ``checkpoint`` replaces the case's policy; ``planner`` settings go over the
-    planner's."""
+    bit-for-bit reproduction); otherwise with today's default planner (the case's planner overrides dropped)
+    and today's scenario settings for its family and parameters: a regression test of today's planner.
+    ``checkpoint`` replaces the case's policy; ``planner`` settings go over the planner's."""
     from tendency.config import from_dict
     from tendency.evaluation.agents import evaluation_agent
     from tendency.scenarios.config import ScenarioConfig
@@ -512,11 +509,12 @@ def replay_case(case: Mapping[str, Any], *, pinned: bool = True, checkpoint: str
     if case.get("traffic_seed") is not None and int(case["traffic_seed"]) != traffic_seed:
         notes.append(f"the traffic seed derived today ({traffic_seed}) differs from the case's ({case['traffic_seed']})")
     name, variant = BASE_SCENARIO
-    planner_section = dict(case["planner_config"]) if pinned else dict(overrides)
+    planner_section = dict(case["planner_config"]) if pinned else {}
     planner_section.update(planner or {})
     sections = {"scenario": {"n_lanes": config.n_lanes}, "planner": planner_section}
+    # built as the stress workers build theirs (runner.build_agent), with the planner settings pinned
     built = evaluation_agent(task.agent.flags(config.n_lanes), scenario=name, variant=variant,
-                             duration_s=task.duration_s, sections=sections)
+                             duration_s=STRESS_DURATION_S, sections=sections)
     identity = _identity(built)
     if case.get("agent_identity") is not None and identity != case["agent_identity"]:
         notes.append("the policy differs from the case's (checkpoint identity)")
