@@ -445,8 +445,15 @@ def case_document(choice: AgentChoice, agent_setup, task: TrialTask, record: Map
 
 
 def _identity(agent_setup) -> Any:
-    """The policy a setup drives, as JSON data (the checkpoint's record: path, seed, step, selection)."""
-    return json.loads(json.dumps(agent_setup.config_entries(), default=str))
+    """The policy a setup drives, as JSON data: the checkpoint's record (seed, steps, selection, features) with
+    its file named by content (SHA-256 of its bytes), not by where it lies on this machine."""
+    entries = json.loads(json.dumps(agent_setup.config_entries(), default=str))
+    record = entries.get("checkpoint")
+    if isinstance(record, dict) and record.get("path"):
+        path = pathlib.Path(record.pop("path"))
+        record["file"] = path.name
+        record["sha256"] = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
+    return entries
 
 
 def read_case(path: pathlib.Path) -> dict[str, Any]:
