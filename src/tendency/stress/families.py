@@ -6,9 +6,11 @@ every number an episode draws is recorded with its outcome. The ranges are the i
 lanes, noisy) or, where it names none, chosen so that the event happens within the episode and is hard but
 physically survivable for a car braking at 6 m/s^2 (docs/stress.md lists them all).
 
-A family's :meth:`Family.sample` turns a ``numpy`` generator into an :class:`EpisodeSetup`: scenario
-settings, perception faults and solver faults. Nothing else is random in an episode except the traffic,
-which the episode's own seed drives.
+A family's :meth:`Family.box` is its parameter box (each :class:`Param`: name, float/int/categorical, low and
+high or the choices), :meth:`Family.setup` turns an explicit parameter dict into an :class:`EpisodeSetup`
+(scenario settings, perception faults and solver faults), and :meth:`Family.sample` draws a point of the box
+from a ``numpy`` generator and builds it (the random suite; the falsifier chooses the point instead). Nothing
+else is random in an episode except the traffic, which the episode's own seed drives.
 """
 from __future__ import annotations
 
