@@ -10,7 +10,6 @@ import pytest
 
 from tendency.cli import main
 from tendency.errors import ConfigError
-from tendency.planning.config import PlannerConfig
 from tendency.stress import FAMILIES
 from tendency.stress.falsify import CASE_FORMAT, default_families, min_ttc_s, objective, read_case, replay_case
 
@@ -194,9 +193,4 @@ def test_regression_case__the_default_planner_is_not_at_fault(path):
     default planner: no at-fault collision, no road departure, no unhandled failure."""
     case = read_case(path)
     record = replay_case(case, pinned=False).record
-    if _safety_failure(record) and PlannerConfig().stopping_rows == "terminal":
-        # found with the terminal-only stopping constraint for a 6 m/s^2 leader (today's default); the
-        # every-step stopping rows for a 9 m/s^2 leader must avoid it (docs/stress.md, Falsification)
-        assert not _safety_failure(replay_case(case, pinned=False, planner=SAFE_STOPPING).record)
-        pytest.xfail("terminal-only stopping rows (the default) fail this case; every-step rows at 9 m/s^2 do not")
     assert not _safety_failure(record), (record["end_reason"], record["min_distance_m"])
