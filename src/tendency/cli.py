@@ -1,4 +1,4 @@
-"""Command-line interface: ``tendency scenarios | evaluate | train | export-model | compare | plot | reproduce | stress | falsify``.
+"""Command-line interface: ``tendency scenarios | evaluate | train | export-model | compare | plot | reproduce | stress | falsify | evolve``.
 
 Bad input never produces a traceback: one line on stderr naming the problem and the allowed values,
 exit code 2, and nothing already on disk is touched.
@@ -204,6 +204,21 @@ def build_parser() -> argparse.ArgumentParser:
     fz.add_argument("--jobs", type=int, default=1,
                     help="a batch's episodes in parallel as Ray tasks on a local Ray (default: %(default)s: serial)")
     fz.add_argument("--out", type=pathlib.Path, required=True, help="new run directory")
+    eo = sub.add_parser("evolve", help="self-evolution measured: a model drives the same episodes frozen and "
+                                       "learning online (SAC), paired; the evolved model is saved")
+    eo.add_argument("--from", dest="model", type=pathlib.Path, required=True, metavar="MODEL",
+                    help="the tendency model to start from: whatever evaluate --checkpoint accepts (models/NAME, "
+                         "a training run DIR, DIR/seed_K, a checkpoint file)")
+    eo.add_argument("--scenario", required=True, help="scenario name (see `tendency scenarios`; not a replay)")
+    eo.add_argument("--variant", default="default", help="scenario variant (default: %(default)s)")
+    eo.add_argument("--simulator", default=None, help="highway (default) or sumo")
+    eo.add_argument("--config", type=pathlib.Path, default=None,
+                    help="YAML with optional `planner:` and `scenario:` sections (e.g. scenario: {n_traffic: 28})")
+    eo.add_argument("--episodes", type=int, required=True, help="episodes per arm (>= 1)")
+    eo.add_argument("--seed", type=_seed, required=True, help="run seed: both arms drive its episode seeds")
+    eo.add_argument("--duration", type=_finite_float, default=None, help="episode length [s] (default: scenario's)")
+    eo.add_argument("--out", type=pathlib.Path, required=True,
+                    help="new run directory; an unfinished run of the same command there is continued")
     return parser
 
 
@@ -230,6 +245,8 @@ def main(argv: list[str] | None = None) -> int:
             return _stress(args)
         if args.command == "falsify":
             return _falsify(args)
+        if args.command == "evolve":
+            return _evolve(args)
     except TendencyError as exc:
         print(f"tendency: error: {exc}", file=sys.stderr)
         return EXIT_BAD_INPUT
@@ -543,6 +560,49 @@ def _evaluate(args: argparse.Namespace) -> int:
 
     if (warning := emergency_warning(metrics)) is not None:
         print(f"tendency: warning: {warning}", file=sys.stderr)
+    return 0
+
+
+def _evolve(args: argparse.Namespace) -> int:
+    from tqdm import tqdm
+
+    from tendency.learning.evolve import EvolveSpec, prepare, run
+
+    spec = EvolveSpec(model=args.model, scenario=args.scenario, episodes=args.episodes, seed=args.seed,
+                      variant=args.variant, simulator=args.simulator, config=args.config, duration_s=args.duration)
+    prepared = prepare(spec, args.out)  # everything checked; nothing written yet
+    for note in prepared.notes:
+        print(f"tendency: note: {note}", file=sys.stderr)
+    bars: dict = {}
+
+    def on_arm(arm: str, done: int) -> None:
+        if done:
+            print(f"tendency: note: {arm}: {done} of {spec.episodes} episodes already in {args.out}", file=sys.stderr)
+        bars[arm] = tqdm(total=spec.episodes, initial=done, desc=arm, unit="ep", file=sys.stderr, disable=None,
+                         leave=False)
+
+    def on_episode(arm: str, k: int, ep) -> None:
+        bars[arm].set_postfix(speed=f"{ep.summary()['mean_speed_mps']:.2f}", collided=ep.summary()["collided"])
+        bars[arm].update()
+
+    sigterm = _sigterm_as_interrupt()
+    try:
+        report = run(prepared, on_episode=on_episode, on_arm=on_arm)
+    except KeyboardInterrupt:
+        print(f"tendency: interrupted; continue with the same command (finished episodes are kept in {args.out})",
+              file=sys.stderr)
+        return 130
+    finally:
+        for bar in bars.values():
+            bar.close()
+        if sigterm is not None:
+            signal.signal(signal.SIGTERM, sigterm)
+    last, f, e = report["last_episodes"], report["frozen"], report["evolving"]
+    se = "n/a" if last["se_mps"] is None else f"{last['se_mps']:.3f}"
+    print(f"frozen {f['mean_speed_mps']:.3f} m/s, evolving {e['mean_speed_mps']:.3f} m/s; last {last['episodes']} "
+          f"episodes paired: {last['mean_mps']:+.3f} ± {se} m/s; collisions {f['collisions']} / {e['collisions']}; "
+          f"{report['learner']['updates']} updates")
+    print(f"run directory: {args.out}")
     return 0
 
 
