@@ -147,7 +147,7 @@ def test_evolve__interrupted_twice_then_resumed_is_the_uninterrupted_run(base, t
     ("episodes", "--episodes: must be >= 1"),
     ("other_agent", "was trained by agent 'sac-e2e', not 'tendency'"),
     ("other_scenario", "was trained on scenario 'dense-highway', not 'cut-in'"),
-    ("other_lanes", "was trained on 3 lanes; this scenario has 4"),
+    ("other_lanes", "this scenario has 4"),  # 3 lanes trained; online learning needs them
     ("simulator", "--simulator: 'carla' does not run dense-highway"),
     ("missing_model", "--checkpoint: '"),
 ])
