@@ -149,7 +149,7 @@ def test_evolve__interrupted_twice_then_resumed_is_the_uninterrupted_run(base, t
     ("other_scenario", "was trained on scenario 'dense-highway', not 'cut-in'"),
     ("other_lanes", "this scenario has 4"),  # 3 lanes trained; online learning needs them
     ("simulator", "--simulator: 'carla' does not run dense-highway"),
-    ("missing_model", "--checkpoint: '"),
+    ("missing_model", "--from: '"),
 ])
 def test_evolve__bad_input_is_one_line_exit_2_nothing_written(tiny_model, tmp_path, capsys, case, needle):
     out = tmp_path / "out"

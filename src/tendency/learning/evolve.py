@@ -111,13 +111,14 @@ def prepare(spec: EvolveSpec, out: pathlib.Path) -> Prepared:
     """Check the command, the model against the traffic and ``out`` (new, or this command's unfinished run);
     build both arms' agents. Writes nothing."""
     from tendency.evaluation.agents import AgentFlags, evaluation_agent
-    from tendency.learning.policy import OnlineTendencyLearner
+    from tendency.learning.policy import OnlineTendencyLearner, resolve_checkpoint
 
     check_spec(spec)
     out = pathlib.Path(out)
     check_writable(out)
     record = spec.record()  # reads --config: a bad file is refused here
     resume = _check_out(out, record)
+    resolve_checkpoint(spec.model, flag="--from")  # a missing or unreadable model names the flag
     built = {}
     for arm, online in ((FROZEN, False), (EVOLVING, True)):
         flags = AgentFlags(agent=TENDENCY, checkpoint=spec.model, online=online, seed=spec.seed)
@@ -134,8 +135,13 @@ def prepare(spec: EvolveSpec, out: pathlib.Path) -> Prepared:
         if not isinstance(done, int) or not 1 <= done <= spec.episodes:
             raise ConfigError(f"--out '{out}': {CHECKPOINT} records {done!r} finished episodes of {spec.episodes}; "
                               f"choose a new directory")
+    notes = list(dict.fromkeys([*built[FROZEN].notes, *built[EVOLVING].notes]))
+    planner = built[EVOLVING].planner_config
+    if planner.step_budget_ms is not None and planner.step_budget_clock == "wall":
+        notes.append("planner.step_budget_ms on the wall clock: which plans finish depends on the machine's load, "
+                     "so a rerun (or a resumed run) may differ")
     return Prepared(spec=spec, out=out, frozen=built[FROZEN], evolving=built[EVOLVING], resume=checkpoint,
-                    notes=list(dict.fromkeys([*built[FROZEN].notes, *built[EVOLVING].notes])))
+                    notes=notes)
 
 
 def _check_out(out: pathlib.Path, record: dict[str, Any]) -> bool:
@@ -347,7 +353,8 @@ def build_report(spec: EvolveSpec, logs: dict[str, list], progress: dict[str, An
     episodes = []
     for k, (f, e) in enumerate(zip(frozen, evolving)):
         episodes.append({"episode": k, "seed": f["seed"], "frozen_mps": f["mean_speed_mps"],
-                         "evolving_mps": e["mean_speed_mps"], "difference_mps": e["mean_speed_mps"] - f["mean_speed_mps"],
+                         "evolving_mps": e["mean_speed_mps"],
+                         "difference_mps": e["mean_speed_mps"] - f["mean_speed_mps"],
                          "frozen_collided": f["collided"], "evolving_collided": e["collided"],
                          "updates_after": progress["updates"][k], "transitions_after": progress["transitions"][k]})
     diff = np.array([row["difference_mps"] for row in episodes])

@@ -10,6 +10,7 @@ import matplotlib
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
+from matplotlib.ticker import MaxNLocator  # noqa: E402
 
 
 def running_mean(values: np.ndarray) -> np.ndarray:
@@ -42,6 +43,7 @@ def draw_evolve(report: dict[str, Any], stem: pathlib.Path) -> list[pathlib.Path
         bottom.fill_between([lo, k[-1] + 0.5], last["mean_mps"] - 2 * last["se_mps"],
                             last["mean_mps"] + 2 * last["se_mps"], color="0.6", alpha=0.3,
                             label=f"last {last['episodes']}: mean ± 2 s.e.")
+    bottom.xaxis.set_major_locator(MaxNLocator(integer=True))
     bottom.set_xlabel("episode")
     bottom.set_ylabel("paired difference [m/s]")
     bottom.legend(fontsize=8)
