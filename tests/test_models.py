@@ -193,7 +193,6 @@ def test_cli_evaluate__a_model_on_another_variant_drives_with_a_note(exports, tm
     (END_TO_END, TENDENCY, None, "trained by agent 'tendency', not 'sac-e2e'"),
     (TENDENCY, END_TO_END, None, "trained by agent 'sac-e2e', not 'tendency'"),
     (END_TO_END, END_TO_END, "scenario:\n  n_lanes: 4\n", "trained on 3 lanes; this scenario has 4"),
-    (TENDENCY, TENDENCY, "scenario:\n  n_lanes: 4\n", "trained on 3 lanes; this scenario has 4"),
 ])
 def test_cli_evaluate__a_model_that_does_not_fit_is_refused(exports, tmp_path, capsys, agent, model, config, needle):
     extra = ["--checkpoint", str(exports[model])]

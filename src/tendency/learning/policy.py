@@ -191,9 +191,13 @@ class LearnedTendency:
         return tendency_features(scene, impact, self.features, vehicle_length=self.vehicle_length, v_max=self.v_max,
                                  progress=progress)
 
-    def __call__(self, scene: Scene, impact, lane_targets) -> float:
-        action, _ = self.model.predict(self.observe(scene, impact), deterministic=True)
+    def decide(self, obs: np.ndarray) -> float:
+        """The tendency for the features ``obs`` (deterministic: the actor's mean)."""
+        action, _ = self.model.predict(obs, deterministic=True)
         return float(np.asarray(action).reshape(-1)[0])
+
+    def __call__(self, scene: Scene, impact, lane_targets) -> float:
+        return self.decide(self.observe(scene, impact))
 
 
 class OnlineTendencyLearner(LearnedTendency):
@@ -253,7 +257,7 @@ class OnlineTendencyLearner(LearnedTendency):
 class LearnedSource:
     """What ``tendency evaluate`` needs of a learned tendency: the tendency source and where it came from."""
 
-    source: LearnedTendency  # or a LaneWindowTendency around one (a replay on a wider road)
+    source: LearnedTendency  # or a LaneWindowTendency around one (a road of another lane count)
     resolved: ResolvedCheckpoint
     planner_config: dict[str, Any]  # the planner settings the policy was trained through
     online: bool
@@ -268,31 +272,35 @@ class LearnedSource:
 
 def learned_tendency(resolved: ResolvedCheckpoint, scenario_config, *, online: bool = False,
                      seed: int = 0) -> LearnedSource:
-    """Load ``resolved`` for ``scenario_config``; refuse other agents, scenarios, lane counts and feature sets.
+    """Load ``resolved`` for ``scenario_config``; refuse other agents, scenarios and feature sets.
 
-    A replay of recorded traffic is the exception: a network trained on generated traffic drives it, on a
-    road of more lanes than it was trained on through a window of its own lane count around the ego
-    (:class:`~tendency.agents.lane_window.LaneWindowTendency`); it is not trained further there.
+    On a road of another lane count than the network was trained on (2 to 6 lanes for a 3-lane network) it
+    drives through a window of its own lane count around the ego
+    (:class:`~tendency.agents.lane_window.LaneWindowTendency`: lanes of a wider road, "no lane" entries on a
+    narrower one). A replay of recorded traffic is driven by a network trained on generated traffic, through
+    that window where the road has another lane count; neither is trained further (``online`` is refused).
     """
     transfer = scenario_config.simulator == "replay"
     if transfer and online:
         raise ConfigError("--online: not on a replay (recorded traffic does not react; nothing to learn from)")
     trained_lanes = int(resolved.meta.get("n_lanes") or scenario_config.n_lanes)
-    if transfer and trained_lanes > scenario_config.n_lanes:
-        raise ConfigError(f"checkpoint '{resolved.path}' was trained on {trained_lanes} lanes; the recorded road "
-                          f"has {scenario_config.n_lanes}")
+    windowed = trained_lanes != scenario_config.n_lanes
+    if windowed and online:
+        raise ConfigError(f"--online: checkpoint '{resolved.path}' was trained on {trained_lanes} lanes and this "
+                          f"scenario has {scenario_config.n_lanes}; it drives there through a lane window, but is "
+                          f"not trained further (drop --online or set scenario.n_lanes: {trained_lanes})")
     model, features = load_model(resolved, scenario=resolved.meta.get("scenario") if transfer else scenario_config.name,
-                                 n_lanes=trained_lanes if transfer else scenario_config.n_lanes,
-                                 with_replay_buffer=online)
+                                 n_lanes=trained_lanes, with_replay_buffer=online)
     geometry = dict(vehicle_length=scenario_config.vehicle.length, v_max=scenario_config.v_max)
-    if transfer:
+    if transfer or windowed:
         from tendency.agents.lane_window import LaneWindowTendency
         from tendency.resolve import SCENARIO_PLANNER_LIMITS
 
-        windowed = LaneWindowTendency(LearnedTendency(model, features, **geometry), window=trained_lanes)
-        # the planner as trained, within the recording's limits (its desired speed, not the training road's)
-        trained = {k: v for k, v in trained_planner_settings(resolved.meta).items() if k not in SCENARIO_PLANNER_LIMITS}
-        return LearnedSource(source=windowed, resolved=resolved, planner_config=trained, online=False)
+        window = LaneWindowTendency(LearnedTendency(model, features, **geometry), window=trained_lanes)
+        trained = trained_planner_settings(resolved.meta)
+        if transfer:  # the planner as trained, within the recording's limits (its desired speed, not the training road's)
+            trained = {k: v for k, v in trained.items() if k not in SCENARIO_PLANNER_LIMITS}
+        return LearnedSource(source=window, resolved=resolved, planner_config=trained, online=False)
     if online:
         import torch
 

@@ -45,12 +45,10 @@ class AgentChoice:
     planner: tuple[tuple[str, Any], ...] = ()
 
     def flags(self, n_lanes: int) -> AgentFlags:
+        """The evaluation flags of this agent on a road of ``n_lanes`` lanes: the learned tendency drives every
+        lane count, through a lane window where it differs from the network's (agents/lane_window.py)."""
         import pathlib
 
-        if self.agent == TENDENCY and n_lanes != 3:
-            # the learned network's state has one entry pair per lane of the 3-lane road it was trained on; on
-            # other roads the tendency comes from the greedy rule it learned (the rule r_dt rewards)
-            return AgentFlags(agent=TENDENCY, tendency="greedy")
         return AgentFlags(agent=self.agent, checkpoint=pathlib.Path(self.checkpoint) if self.checkpoint else None)
 
 
@@ -84,11 +82,14 @@ def unsupported(agent: str, family: Family) -> str | None:
     return None
 
 
-def driver_label(choice: AgentChoice, n_lanes: int) -> str:
-    flags = choice.flags(n_lanes)
-    if flags.tendency == "greedy":
-        return "greedy tendency rule (the learned model is for 3 lanes)"
-    return choice.agent if choice.checkpoint is None else f"{choice.agent} ({choice.checkpoint})"
+def driver_label(choice: AgentChoice, n_lanes: int, agent=None) -> str:
+    """What drove the episodes: the agent (and its checkpoint); with ``agent`` (the built one) it also says when
+    the learned tendency read the road through a lane window of another lane count."""
+    label = choice.agent if choice.checkpoint is None else f"{choice.agent} ({choice.checkpoint})"
+    window = getattr(getattr(agent, "tendency_source", None), "window", None)
+    if window is not None and window != n_lanes:
+        label += f": learned tendency through a {window}-lane window on {n_lanes} lanes"
+    return label
 
 
 # ------------------------------------------------------------------------------------------------ the task
@@ -155,7 +156,7 @@ def drive_episode(task: EpisodeTask, config, setup, agent, traffic_seed: int, no
         record["cut_in"] = env.unwrapped.cut_in_event()
     record.update(family=task.family, index=task.index, seed=traffic_seed, drawn=dict(setup.drawn),
                   vehicles=int(np.sum(~env.traffic_static)), long_vehicles=int(np.sum(sizes[:, 0] > config.vehicle.length)),
-                  driver=driver_label(task.agent, config.n_lanes))
+                  driver=driver_label(task.agent, config.n_lanes, agent))
     if keep_log:
         record["traffic_size"] = sizes  # [length, width] of every traffic vehicle, with the step log
     return record
