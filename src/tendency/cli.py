@@ -534,6 +534,10 @@ def _evaluate(args: argparse.Namespace) -> int:
               f"episodes are there; driving the other {episodes - done}", file=sys.stderr)
         bar.update(done)
 
+    if scenario_config.simulator == "highway-env":  # the stock env's config keys the adapter changed, and why
+        from tendency.scenarios.stock_highway import config_record, stock_env_id
+
+        replay_entries = {"highway_env": config_record(stock_env_id(args.scenario), scenario_config.dt)}
     extra = {**setup.config_entries(), "config_file": str(args.config) if args.config else None, **replay_entries}
     sigterm = _sigterm_as_interrupt()  # a kill stops as Ctrl-C does: the finished episodes stay, with the hint
     try:

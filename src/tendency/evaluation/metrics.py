@@ -53,6 +53,7 @@ def aggregate(logs: list[EpisodeLog]) -> dict:
                                           for log in logs if log.control)),
         },
         **_paired_with_humans(summaries),
+        **_highway_env_totals(summaries),
         "per_episode": summaries,
     }
 
@@ -93,6 +94,24 @@ def _paired_with_humans(summaries: list[dict]) -> dict:
                                "episodes": len(diff)},
         "distance_m": float(np.mean([s["distance_m"] for s in paired])),
     }
+
+
+def _highway_env_totals(summaries: list[dict]) -> dict:
+    """A stock highway-env environment's own accounting over the episodes (mean +- std of its return and episode
+    length, its crash count beside our exact-box collisions); empty on other scenarios."""
+    own = [s["highway_env"] for s in summaries if "highway_env" in s]
+    if not own:
+        return {}
+    returns = np.array([h["return"] for h in own])
+    seconds = np.array([h["episode_s"] for h in own])
+    return {"highway_env": {
+        "episodes": len(own), "mean_return": float(np.mean(returns)), "return_std": float(np.std(returns)),
+        "mean_reward_sum": float(np.mean([h["reward_sum"] for h in own])),
+        "mean_episode_s": float(np.mean(seconds)), "episode_s_std": float(np.std(seconds)),
+        "mean_env_steps": float(np.mean([h["env_steps"] for h in own])),
+        "crashes": int(sum(h["crashed"] for h in own)),
+        "crash_rate": float(np.mean([h["crashed"] for h in own])),
+    }}
 
 
 def _weighted(summaries: list[dict], key: str, weight: str) -> float:

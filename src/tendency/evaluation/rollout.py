@@ -22,7 +22,7 @@ LANE_CHANGE_WINDOW_S = 3.0  # [s] either side of a lane crossing counts as "chan
 
 def end_reason(info: dict, truncated: bool) -> str:
     """Why an episode ended, from the simulator's final ``info``."""
-    return next((k for k in ("collided", "off_road", "route_end", "standstill") if info.get(k)),
+    return next((k for k in ("collided", "highway_env_crashed", "off_road", "route_end", "standstill") if info.get(k)),
                 "time_limit" if truncated else "terminated")
 
 
@@ -104,6 +104,12 @@ class EpisodeLog:
     human_speed: list[float] = field(default_factory=list)
     human_min_gap_m: list[float] = field(default_factory=list)
     human_distance_m: float | None = None
+    # a stock highway-env environment's own accounting (tendency.scenarios.stock_highway): its reward after each
+    # step, its crash judgement (vehicle.crashed), the factor to the stock-scale return, the episode's seconds
+    highway_env_reward: list[float] = field(default_factory=list)
+    highway_env_crashed: bool = False
+    highway_env_return_weight: float = 1.0
+    highway_env_seconds: float = 0.0
 
     @property
     def steps(self) -> int:
@@ -125,6 +131,11 @@ class EpisodeLog:
         self.min_gap_m.append(float(info.get("min_gap_m", np.nan)))
         self.at_fault |= bool(info.get("at_fault_collision", False))
         self.plan.append(np.asarray(plan.states, dtype=np.float32))
+        if "highway_env_reward" in info:
+            self.highway_env_reward.append(float(info["highway_env_reward"]))
+            self.highway_env_crashed |= bool(info["highway_env_crashed"])
+            self.highway_env_return_weight = float(info["highway_env_return_weight"])
+            self.highway_env_seconds = float(info["time"])
         if keep_traffic:
             self.traffic.append(np.asarray(scene.traffic, dtype=np.float32))
             self.traffic_ids.append(np.asarray(scene.traffic_ids))
@@ -174,7 +185,17 @@ class EpisodeLog:
             "time_in_lane": [float(np.mean(np.array(self.lane) == j)) for j in range(self.n_lanes)] if self.lane else [],
             **self.lane_discipline(),
             **human,
+            **self._highway_env_summary(),
         }
+
+    def _highway_env_summary(self) -> dict:
+        """A stock highway-env episode's own return, length and crash judgement; empty on other scenarios."""
+        if not self.highway_env_reward:
+            return {}
+        total = float(np.sum(self.highway_env_reward))
+        return {"highway_env": {"return": self.highway_env_return_weight * total, "reward_sum": total,
+                                "env_steps": len(self.highway_env_reward), "episode_s": self.highway_env_seconds,
+                                "crashed": bool(self.highway_env_crashed)}}
 
     def lane_discipline(self, tolerance_m: float = LANE_CENTRE_TOLERANCE_M,
                         window_s: float = LANE_CHANGE_WINDOW_S) -> dict:
@@ -226,6 +247,9 @@ class EpisodeLog:
             completed=self.completed, end_reason=self.end_reason,
             **({"human_speed": np.array(self.human_speed), "human_min_gap_m": np.array(self.human_min_gap_m)}
                if self.human_speed else {}),
+            **({"highway_env_reward": np.array(self.highway_env_reward), "highway_env_crashed": self.highway_env_crashed,
+                "highway_env_return_weight": self.highway_env_return_weight,
+                "highway_env_seconds": self.highway_env_seconds} if self.highway_env_reward else {}),
         )
         text = io.StringIO(newline="")
         w = csv.writer(text)
@@ -277,6 +301,11 @@ class EpisodeLog:
             log.human_min_gap_m = [float(x) for x in a["human_min_gap_m"]]
         if "human_distance_m" in a:
             log.human_distance_m = float(a["human_distance_m"])
+        if "highway_env_reward" in a:
+            log.highway_env_reward = [float(x) for x in a["highway_env_reward"]]
+            log.highway_env_crashed = bool(a["highway_env_crashed"])
+            log.highway_env_return_weight = float(a["highway_env_return_weight"])
+            log.highway_env_seconds = float(a["highway_env_seconds"])
         return log
 
 

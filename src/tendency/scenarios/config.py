@@ -16,8 +16,9 @@ from tendency.validation import Bound, check_fields, check_vehicle, count, fail,
 
 # An obstacle row: (s [m] of the obstacles' centres, lanes it closes).
 ObstacleRow = tuple[float, tuple[int, ...]]
-# The simulator backends (tendency.scenarios.simulator): highway-env, SUMO, CommonRoad replay.
-SIMULATORS = ("highway", "sumo", "replay")
+# The simulator backends (tendency.scenarios.simulator): highway-env, SUMO, CommonRoad replay, and a stock
+# highway-env environment (tendency.scenarios.stock_highway).
+SIMULATORS = ("highway", "sumo", "replay", "highway-env")
 
 
 @dataclass(frozen=True)

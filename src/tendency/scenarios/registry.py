@@ -51,7 +51,12 @@ class ScenarioSpec:
 
 
 def with_recorded_road(config: ScenarioConfig) -> ScenarioConfig:
-    """A replay's config completed from its scenario file; any other config unchanged."""
+    """A replay's config completed from its scenario file, a stock highway-env environment's from its default
+    config (:func:`~tendency.scenarios.stock_highway.stock_config`); any other config unchanged."""
+    if config.simulator == "highway-env":
+        from tendency.scenarios.stock_highway import stock_config
+
+        return stock_config(config)
     if config.simulator != "replay":
         return config
     from tendency.scenarios.replay import replay_config
@@ -105,6 +110,15 @@ SCENARIOS: dict[str, ScenarioSpec] = {
             env_id="tendency/CommonRoadReplay-v0",
             simulators=("replay",),
         ),
+        *(ScenarioSpec(
+            name=f"highway-env:{env_id}",
+            description=f"highway-env's own {env_id}, unmodified (its traffic, duration, reward, termination and "
+                        f"seeding); the ego drives it through continuous actions at 10 Hz.",
+            variants=("default",),
+            env_id=f"tendency/HighwayEnv{label}-v0",
+            settings={"default": {"simulator": "highway-env"}},
+            simulators=("highway-env",),
+        ) for env_id, label in (("highway-v0", "Highway"), ("highway-fast-v0", "HighwayFast"))),
     )
 }
 
@@ -140,4 +154,8 @@ def make_scenario(name: str, variant: str = "default", *, duration_s: float | No
     else:
         resolved = with_recorded_road(dataclasses.replace(config, name=name, variant=variant,
                                                           **coerce_fields(overrides)))
+    if resolved.simulator == "highway-env":
+        from tendency.scenarios.stock_highway import StockHighwayEnv
+
+        return StockHighwayEnv(resolved, render_mode=render_mode)
     return DrivingEnv(resolved, render_mode=render_mode)

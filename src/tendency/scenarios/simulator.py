@@ -8,7 +8,9 @@ backends implement :class:`Simulator`, chosen by ``ScenarioConfig.simulator``:
 - ``sumo``: :class:`~tendency.scenarios.sumo.SumoSimulator`, SUMO's car-following and lane-change models,
   run in-process through libsumo (the ``tendency[sumo]`` extra);
 - ``replay``: :class:`~tendency.scenarios.replay.ReplaySimulator`, recorded traffic of a CommonRoad scenario
-  (the ``tendency[commonroad]`` extra), non-reactive.
+  (the ``tendency[commonroad]`` extra), non-reactive;
+- ``highway-env``: :class:`~tendency.scenarios.stock_highway.StockHighwaySimulator`, a stock highway-env
+  environment (``highway-v0``) with its own traffic, reward and termination.
 
 The backends are imported on use, so that a missing optional extra only matters to the run that asks for it.
 """
@@ -96,4 +98,8 @@ def make_simulator(config: ScenarioConfig) -> Simulator:
         from tendency.scenarios.replay import ReplaySimulator
 
         return ReplaySimulator(config)
+    if config.simulator == "highway-env":
+        from tendency.scenarios.stock_highway import StockHighwaySimulator
+
+        return StockHighwaySimulator(config)
     raise ConfigError(f"scenario setting 'simulator' = {config.simulator!r}; allowed: {', '.join(SIMULATORS)}")
