@@ -759,6 +759,11 @@ def _print_summary(m: dict, out: pathlib.Path) -> None:
                       f"{d['mean']:+.2f} ± {d['se']:.2f} m/s  ({d['faster']}/{d['episodes']} faster)"),
                      ("human min bumper gap", f"{h['min_distance_m']:.2f} m"),
                      ("distance driven (ego / human)", f"{m['distance_m']:.1f} / {h['distance_m']:.1f} m")]
+    if "highway_env" in m:  # a stock highway-env environment's own accounting
+        h = m["highway_env"]
+        rows[2:2] = [("highway-env crashes", f"{h['crashes']}"),
+                     ("highway-env return", f"{h['mean_return']:.2f} ± {h['return_std']:.2f}"),
+                     ("episode length", f"{h['mean_episode_s']:.1f} ± {h['episode_s_std']:.1f} s")]
     for k, v in rows:
         table.add_row(k, v)
     console = Console()

@@ -277,12 +277,17 @@ def learned_tendency(resolved: ResolvedCheckpoint, scenario_config, *, online: b
     On a road of another lane count than the network was trained on (2 to 6 lanes for a 3-lane network) it
     drives through a window of its own lane count around the ego
     (:class:`~tendency.agents.lane_window.LaneWindowTendency`: lanes of a wider road, "no lane" entries on a
-    narrower one). A replay of recorded traffic is driven by a network trained on generated traffic, through
-    that window where the road has another lane count; neither is trained further (``online`` is refused).
+    narrower one). A replay of recorded traffic, or a stock highway-env environment, is driven by a network
+    trained on generated traffic, through that window where the road has another lane count; neither is trained
+    further (``online`` is refused).
     """
-    transfer = scenario_config.simulator == "replay"
+    # recorded traffic and highway-env's own environments are driven by a network trained on generated traffic
+    transfer = scenario_config.simulator in ("replay", "highway-env")
     if transfer and online:
-        raise ConfigError("--online: not on a replay (recorded traffic does not react; nothing to learn from)")
+        raise ConfigError("--online: not on a replay (recorded traffic does not react; nothing to learn from)"
+                          if scenario_config.simulator == "replay" else
+                          f"--online: not on {scenario_config.name} (the network drives it frozen, trained on "
+                          f"generated traffic)")
     trained_lanes = int(resolved.meta.get("n_lanes") or scenario_config.n_lanes)
     windowed = trained_lanes != scenario_config.n_lanes
     if windowed and online:
