@@ -14,7 +14,8 @@ GENERATED = {name: spec for name, spec in SCENARIOS.items() if "replay" not in s
 
 
 def test_registry__names_variants_and_ids():
-    assert sorted(SCENARIOS) == ["commonroad", "cut-in", "dense-highway", "static-obstacles"]
+    assert sorted(SCENARIOS) == ["commonroad", "cut-in", "dense-highway", "highway-env:highway-fast-v0",
+                                 "highway-env:highway-v0", "static-obstacles"]
     assert SCENARIOS["static-obstacles"].variants == ("default", "blocked")
     assert SCENARIOS["dense-highway"].variants == ("paper", "congested")
     for name, spec in SCENARIOS.items():
@@ -32,7 +33,8 @@ def test_gymnasium_make__passes_variant_and_settings():
 
 
 def test_make_scenario__unknown_name_or_variant_is_a_one_line_config_error():
-    with pytest.raises(ConfigError, match=r"^unknown scenario 'x'; allowed: commonroad, cut-in, dense-highway, static-obstacles$"):
+    with pytest.raises(ConfigError, match=r"^unknown scenario 'x'; allowed: commonroad, cut-in, dense-highway, "
+                                        r"highway-env:highway-fast-v0, highway-env:highway-v0, static-obstacles$"):
         make_scenario("x")
     with pytest.raises(ConfigError, match=r"variant 'nope'.*allowed: default, blocked"):
         make_scenario("static-obstacles", "nope")
