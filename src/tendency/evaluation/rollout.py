@@ -22,8 +22,8 @@ LANE_CHANGE_WINDOW_S = 3.0  # [s] either side of a lane crossing counts as "chan
 
 def end_reason(info: dict, truncated: bool) -> str:
     """Why an episode ended, from the simulator's final ``info``."""
-    return next((k for k in ("collided", "highway_env_crashed", "off_road", "route_end", "standstill") if info.get(k)),
-                "time_limit" if truncated else "terminated")
+    reasons = ("collided", "highway_env_crashed", "off_road", "route_end", "standstill")
+    return next((k for k in reasons if info.get(k)), "time_limit" if truncated else "terminated")
 
 
 class TrainingEpisodes:
@@ -247,7 +247,8 @@ class EpisodeLog:
             completed=self.completed, end_reason=self.end_reason,
             **({"human_speed": np.array(self.human_speed), "human_min_gap_m": np.array(self.human_min_gap_m)}
                if self.human_speed else {}),
-            **({"highway_env_reward": np.array(self.highway_env_reward), "highway_env_crashed": self.highway_env_crashed,
+            **({"highway_env_reward": np.array(self.highway_env_reward),
+                "highway_env_crashed": self.highway_env_crashed,
                 "highway_env_return_weight": self.highway_env_return_weight,
                 "highway_env_seconds": self.highway_env_seconds} if self.highway_env_reward else {}),
         )
