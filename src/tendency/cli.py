@@ -86,6 +86,10 @@ def build_parser() -> argparse.ArgumentParser:
                          "cut-in); --scenario commonroad replays its recording")
     ev.add_argument("--scenario-file", type=pathlib.Path, default=None,
                     help="the CommonRoad scenario (.xml or .xml.gz) of --scenario commonroad")
+    ev.add_argument("--scenario-dir", type=pathlib.Path, default=None, metavar="DIR",
+                    help="a folder of CommonRoad's interactive benchmark (NAME.cr.xml, NAME.sumo.cfg, "
+                         "simulation_config.json) for --scenario commonroad-interactive: SUMO drives its traffic, "
+                         "reacting to the ego; the episode ends at the goal region (default --episodes: 1)")
     ev.add_argument("--tendency", type=_tendency_value, default=None,
                     help="driving tendency: a constant E in [-1, 1] (-1 right, 0 middle, +1 left), or 'greedy' "
                          "(toward the neighbour lane where the interaction model gets furthest in 8 s)")
@@ -436,7 +440,7 @@ def _evaluate_case(args: argparse.Namespace) -> int:
         if given:
             raise ConfigError(f"{flag}: the case fixes it; drop {flag}")
     for flag, given in (("--simulator", args.simulator), ("--scenario-file", args.scenario_file),
-                        ("--tendency", args.tendency), ("--online", args.online), ("--jobs", args.jobs != 1),
+                        ("--scenario-dir", getattr(args, "scenario_dir", None)), ("--tendency", args.tendency), ("--online", args.online), ("--jobs", args.jobs != 1),
                         ("--ray-address", args.ray_address)):
         if given:
             raise ConfigError(f"{flag}: does not apply to --case (one episode, as the case recorded it)")
@@ -626,7 +630,9 @@ def _scenario_settings(args: argparse.Namespace) -> dict:
     if spec is None:
         raise ConfigError(f"--scenario: unknown scenario '{args.scenario}'; allowed: {', '.join(sorted(SCENARIOS))}")
     replay = "replay" in spec.simulators
-    settings: dict = {}
+    settings: dict = _interactive_settings(args, spec)
+    if settings:
+        return settings
     if args.scenario_file is not None:
         if not replay:
             replays = [name for name, s in SCENARIOS.items() if "replay" in s.simulators]
@@ -652,6 +658,32 @@ def _scenario_settings(args: argparse.Namespace) -> dict:
         if args.duration > window + 1e-9:
             raise ConfigError(f"--duration: {args.duration} s is longer than the recorded window ({window:.1f} s)")
     return settings
+
+
+def _interactive_settings(args: argparse.Namespace, spec) -> dict:
+    """``--scenario-dir`` of ``--scenario commonroad-interactive`` as scenario settings (empty for any other
+    scenario); ``--episodes`` defaults to 1 there."""
+    interactive = "interactive" in spec.simulators
+    scenario_dir = getattr(args, "scenario_dir", None)
+    if not interactive:
+        if scenario_dir is not None:
+            raise ConfigError("--scenario-dir: only applies to --scenario commonroad-interactive")
+        return {}
+    if scenario_dir is None:
+        raise ConfigError(f"--scenario {args.scenario}: needs --scenario-dir DIR (a folder of the interactive "
+                          "benchmark)")
+    for flag, given in (("--scenario-file", args.scenario_file), ("--simulator", args.simulator)):
+        if given is not None:
+            raise ConfigError(f"{flag}: --scenario {args.scenario} runs its folder's SUMO files; drop {flag}")
+    from tendency.scenarios.interactive import check_scenario_dir, load_interactive
+
+    folder = str(check_scenario_dir(scenario_dir).resolve())
+    if args.duration is not None and args.duration > load_interactive(folder).duration_s + 1e-9:
+        raise ConfigError(f"--duration: {args.duration} s is longer than the scenario "
+                          f"({load_interactive(folder).duration_s:.1f} s)")
+    if args.episodes is None:
+        args.episodes = 1
+    return {"simulator": "interactive", "scenario_dir": folder}
 
 
 def _export_model(args: argparse.Namespace) -> int:

@@ -132,15 +132,16 @@ class MpcAgent:
     interaction model, no tendency.
 
     ``lane="start"`` keeps the lane the ego is in at the episode's first step instead (a replay of recorded
-    traffic, where the ego starts in the lane of the driver it replaces, not in the middle of the road).
+    traffic, where the ego starts in the lane of the driver it replaces, not in the middle of the road); a lane
+    index drives in that lane (the goal lane of an interactive benchmark scenario).
     """
 
     name = "mpc"
 
     def __init__(self, config: PlannerConfig | None = None, planner: TendencyPlanner | None = None,
                  n_lanes: int = 3, lane: str = "middle"):
-        if lane not in MPC_LANES:
-            raise ValueError(f"lane {lane!r}; allowed: {', '.join(MPC_LANES)}")
+        if lane not in MPC_LANES and not (isinstance(lane, int) and lane >= 0):
+            raise ValueError(f"lane {lane!r}; allowed: {', '.join(MPC_LANES)} or a lane index")
         self.planner = planner or TendencyPlanner(config, n_lanes)
         self.lane = lane
         self._start_lane: int | None = None
@@ -156,7 +157,10 @@ class MpcAgent:
         m = scene.lane_map.n_lanes
         if self._start_lane is None:
             self._start_lane = scene.ego_lane
-        target_lane = (m - 1) // 2 if self.lane == "middle" else self._start_lane
+        if isinstance(self.lane, int):  # a given lane (an interactive scenario's goal lane)
+            target_lane = min(self.lane, m - 1)
+        else:
+            target_lane = (m - 1) // 2 if self.lane == "middle" else self._start_lane
         targets = np.zeros((m, 3))
         targets[:, 0] = scene.ego[S] + free_road_progress(scene.ego[SPEED], cfg)
         targets[:, 1] = scene.lane_map.centres

@@ -126,6 +126,10 @@ def evaluation_agent(flags: AgentFlags, *, scenario: str, variant: str = "defaul
                                notes=loader.notes, trained_on=loader.trained_on)
     # on a replay the baseline keeps the lane of the driver it replaces (docs/scenarios.md, "Replay")
     mpc_lane = "start" if scenario_config.simulator == "replay" else "middle"
+    if scenario_config.simulator == "interactive":  # the lane of the goal region (docs/scenarios.md)
+        from tendency.scenarios.interactive import goal_lane
+
+        mpc_lane = goal_lane(scenario_config.scenario_dir)
     agent = make_agent(flags.agent, planner_config, scenario_config.n_lanes, flags.tendency, mpc_lane=mpc_lane)
     label = flags.tendency if flags.tendency is not None else (DEFAULT_TENDENCY if flags.agent == TENDENCY else None)
     return EvaluationAgent(agent, scenario_config, planner_config, tendency=label, notes=loader.notes)

@@ -53,6 +53,7 @@ def aggregate(logs: list[EpisodeLog]) -> dict:
                                           for log in logs if log.control)),
         },
         **_paired_with_humans(summaries),
+        **_goal_metrics(summaries),
         "per_episode": summaries,
     }
 
@@ -99,3 +100,14 @@ def _weighted(summaries: list[dict], key: str, weight: str) -> float:
     pairs = [(s[key], s[weight]) for s in summaries if np.isfinite(s.get(key, np.nan))]
     total = sum(n for _, n in pairs)
     return float(sum(v * n for v, n in pairs) / total) if total else float("nan")
+
+
+def _goal_metrics(summaries: list[dict]) -> dict:
+    """Where the episodes have a goal region (the interactive benchmark): ``success_rate`` (goal reached in
+    time, no collision, on the road) and ``time_to_goal_s`` (mean over the successes; None without one)."""
+    with_goal = [s for s in summaries if "success" in s]
+    if not with_goal:
+        return {}
+    times = [s["time_to_goal_s"] for s in with_goal if s["success"]]
+    return {"success_rate": float(np.mean([s["success"] for s in with_goal])), "successes": len(times),
+            "time_to_goal_s": float(np.mean(times)) if times else None}

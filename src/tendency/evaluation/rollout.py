@@ -22,7 +22,7 @@ LANE_CHANGE_WINDOW_S = 3.0  # [s] either side of a lane crossing counts as "chan
 
 def end_reason(info: dict, truncated: bool) -> str:
     """Why an episode ended, from the simulator's final ``info``."""
-    return next((k for k in ("collided", "off_road", "route_end", "standstill") if info.get(k)),
+    return next((k for k in ("collided", "off_road", "goal_reached", "route_end", "standstill") if info.get(k)),
                 "time_limit" if truncated else "terminated")
 
 
@@ -104,6 +104,9 @@ class EpisodeLog:
     human_speed: list[float] = field(default_factory=list)
     human_min_gap_m: list[float] = field(default_factory=list)
     human_distance_m: float | None = None
+    # a scenario with a goal region (the interactive benchmark): whether the ego reached it, and when [s]
+    goal_reached: bool | None = None
+    time_to_goal_s: float | None = None
 
     @property
     def steps(self) -> int:
@@ -135,6 +138,9 @@ class EpisodeLog:
         self.off_road = bool(info.get("off_road", False))
         self.completed = bool(info.get("completed", False))
         self.end_reason = end_reason(info, truncated)
+        if "goal_reached" in info:
+            self.goal_reached = bool(info["goal_reached"])
+            self.time_to_goal_s = info.get("time_to_goal_s")
 
     def pair_with_human(self, reference: dict[str, np.ndarray], dt: float) -> None:
         """Keep the replaced human's recorded drive (``DrivingEnv.human_reference``) over this episode's steps."""
@@ -174,7 +180,16 @@ class EpisodeLog:
             "time_in_lane": [float(np.mean(np.array(self.lane) == j)) for j in range(self.n_lanes)] if self.lane else [],
             **self.lane_discipline(),
             **human,
+            **self._goal_summary(),
         }
+
+    def _goal_summary(self) -> dict:
+        """The benchmark's success (goal reached in time, no collision, on the road) where there is a goal."""
+        if self.goal_reached is None:
+            return {}
+        success = bool(self.goal_reached and not self.collided and not self.off_road)
+        return {"goal_reached": bool(self.goal_reached), "success": success,
+                "time_to_goal_s": self.time_to_goal_s if self.goal_reached else None}
 
     def lane_discipline(self, tolerance_m: float = LANE_CENTRE_TOLERANCE_M,
                         window_s: float = LANE_CHANGE_WINDOW_S) -> dict:
@@ -218,6 +233,8 @@ class EpisodeLog:
             arrays, seed=self.seed, n_lanes=self.n_lanes, lane_width=self.lane_width, failures=self.failures,
             **({"lane_centres": np.array(self.lane_centres)} if self.lane_centres is not None else {}),
             **({"human_distance_m": self.human_distance_m} if self.human_distance_m is not None else {}),
+            **({"goal_reached": self.goal_reached} if self.goal_reached is not None else {}),
+            **({"time_to_goal_s": self.time_to_goal_s} if self.time_to_goal_s is not None else {}),
             time=np.array(self.time), ego=np.array(self.ego),
             control=np.array(self.control), tendency=np.array(self.tendency), lane=np.array(self.lane),
             lane_weights=np.array(self.lane_weights), rung=np.array(self.rung), solve_ms=np.array(self.solve_ms),
@@ -277,6 +294,10 @@ class EpisodeLog:
             log.human_min_gap_m = [float(x) for x in a["human_min_gap_m"]]
         if "human_distance_m" in a:
             log.human_distance_m = float(a["human_distance_m"])
+        if "goal_reached" in a:
+            log.goal_reached = bool(a["goal_reached"])
+        if "time_to_goal_s" in a:
+            log.time_to_goal_s = float(a["time_to_goal_s"])
         return log
 
 

@@ -17,7 +17,7 @@ from tendency.validation import Bound, check_fields, check_vehicle, count, fail,
 # An obstacle row: (s [m] of the obstacles' centres, lanes it closes).
 ObstacleRow = tuple[float, tuple[int, ...]]
 # The simulator backends (tendency.scenarios.simulator): highway-env, SUMO, CommonRoad replay.
-SIMULATORS = ("highway", "sumo", "replay")
+SIMULATORS = ("highway", "sumo", "replay", "interactive")
 
 
 @dataclass(frozen=True)
@@ -35,6 +35,7 @@ class ScenarioConfig:
     # --- simulator ---------------------------------------------------------------------------------
     simulator: str = "highway"  # the backend (SIMULATORS): highway-env, SUMO, or a recorded-traffic replay
     scenario_file: str | None = None  # [path] the CommonRoad scenario (.xml or .xml.gz) a replay drives
+    scenario_dir: str | None = None  # [path] the folder of CommonRoad's interactive benchmark the interactive backend runs
 
     # --- episode -----------------------------------------------------------------------------------
     duration_s: float = 80.0  # [s] time limit (truncation)
@@ -166,6 +167,8 @@ def _validate(c: ScenarioConfig) -> None:
         raise bad("simulator", f"allowed: {', '.join(SIMULATORS)}")
     if (c.simulator == "replay") != (c.scenario_file is not None):
         raise bad("scenario_file", "a replay needs a scenario file, and only a replay reads one")
+    if (c.simulator == "interactive") != (c.scenario_dir is not None):
+        raise bad("scenario_dir", "the interactive backend needs a scenario folder, and only it reads one")
     if c.lane_widths is not None:
         if len(c.lane_widths) != c.n_lanes:
             raise bad("lane_widths", f"must be n_lanes = {c.n_lanes} widths [m], or null")

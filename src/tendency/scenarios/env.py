@@ -138,12 +138,18 @@ class DrivingEnv(gym.Env):
             self._stopped_s = None
         standstill = bool(self._stopped_s is not None and self._stopped_s >= c.standstill_time_s - 1e-9
                           and self._road_blocked_ahead(scene))
-        terminated = bool((collided and c.end_on_collision) or off_road or route_end or standstill)
+        # a scenario with a goal region (the interactive benchmark) ends when the ego reaches it
+        goal_time = getattr(self._sim, "goal_time_s", None)
+        goal = goal_time is not None
+        terminated = bool((collided and c.end_on_collision) or off_road or route_end or standstill or goal)
         truncated = bool(not terminated and self._steps >= c.max_steps)
-        completed = bool((truncated or route_end or standstill) and not self._collided_ever and not off_road)
+        completed = bool((truncated or route_end or standstill or goal) and not self._collided_ever and not off_road)
         info = self._info(collided=collided, off_road=off_road, route_end=route_end, standstill=standstill,
                           completed=completed, min_gap=min_gap)
         info["at_fault_collision"] = bool(at_fault)
+        if hasattr(self._sim, "goal_time_s"):
+            info["goal_reached"] = goal
+            info["time_to_goal_s"] = float(goal_time) if goal else None
         reward = float(scene.ego[SPEED] / c.v_max)
         return self._observe(scene), reward, terminated, truncated, info
 

@@ -51,7 +51,12 @@ class ScenarioSpec:
 
 
 def with_recorded_road(config: ScenarioConfig) -> ScenarioConfig:
-    """A replay's config completed from its scenario file; any other config unchanged."""
+    """A replay's config completed from its scenario file (an interactive scenario's from its folder); any
+    other config unchanged."""
+    if config.simulator == "interactive":
+        from tendency.scenarios.interactive import interactive_config
+
+        return interactive_config(config)
     if config.simulator != "replay":
         return config
     from tendency.scenarios.replay import replay_config
@@ -104,6 +109,14 @@ SCENARIOS: dict[str, ScenarioSpec] = {
             variants=("default",),
             env_id="tendency/CommonRoadReplay-v0",
             simulators=("replay",),
+        ),
+        ScenarioSpec(
+            name="commonroad-interactive",
+            description="A scenario of CommonRoad's interactive benchmark (--scenario-dir): SUMO drives the other "
+                        "vehicles and they react to the ego; success = the goal region reached in time.",
+            variants=("default",),
+            env_id="tendency/CommonRoadInteractive-v0",
+            simulators=("interactive",),
         ),
     )
 }

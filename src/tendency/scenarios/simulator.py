@@ -8,7 +8,9 @@ backends implement :class:`Simulator`, chosen by ``ScenarioConfig.simulator``:
 - ``sumo``: :class:`~tendency.scenarios.sumo.SumoSimulator`, SUMO's car-following and lane-change models,
   run in-process through libsumo (the ``tendency[sumo]`` extra);
 - ``replay``: :class:`~tendency.scenarios.replay.ReplaySimulator`, recorded traffic of a CommonRoad scenario
-  (the ``tendency[commonroad]`` extra), non-reactive.
+  (the ``tendency[commonroad]`` extra), non-reactive;
+- ``interactive``: :class:`~tendency.scenarios.interactive.InteractiveSimulator`, a folder of CommonRoad's
+  interactive benchmark: SUMO drives its traffic, reacting to the ego, and the ego has a goal region.
 
 The backends are imported on use, so that a missing optional extra only matters to the run that asks for it.
 """
@@ -96,4 +98,8 @@ def make_simulator(config: ScenarioConfig) -> Simulator:
         from tendency.scenarios.replay import ReplaySimulator
 
         return ReplaySimulator(config)
+    if config.simulator == "interactive":
+        from tendency.scenarios.interactive import InteractiveSimulator
+
+        return InteractiveSimulator(config)
     raise ConfigError(f"scenario setting 'simulator' = {config.simulator!r}; allowed: {', '.join(SIMULATORS)}")

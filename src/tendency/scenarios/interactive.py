@@ -1,0 +1,468 @@
+"""CommonRoad's interactive benchmark: SUMO drives the other vehicles from the scenario's own ``.sumo.cfg`` and
+they react to the ego; the ego must reach the planning problem's goal region.
+
+A scenario is a folder ``NAME/`` with ``NAME.cr.xml`` (CommonRoad 2020a: the lanelet network and the planning
+problem), ``NAME.sumo.cfg`` with the SUMO files it names, and ``simulation_config.json`` (dt, presimulation
+and simulation steps, ego size). :func:`load_interactive` reads it (``commonroad-io`` for the XML, plain JSON
+for the settings: nothing is unpickled) into an :class:`InteractiveScenario`.
+
+- **Road frame**: as a replay's (:mod:`tendency.scenarios.commonroad`): the reference chain of lanelets, lanes
+  from the parallel lanelets, lane 0's centre at ``d = 0``.
+- **Ego**: starts at the planning problem's initial state (position, orientation, velocity) mapped into that
+  frame and is driven through :class:`~tendency.scenarios.ego.EgoPlant`; its box is the benchmark's ego size.
+- **Traffic**: SUMO runs the folder's ``.sumo.cfg`` through libsumo for ``presimulation_steps`` steps, then
+  the ego is inserted as a SUMO vehicle and moved to the plant's pose each step (as on the SUMO backend,
+  :mod:`tendency.scenarios.sumo`), so SUMO's drivers see it and react to it. SUMO's ``--seed`` is drawn from
+  the episode's seed. Collisions and road departures are judged by the env with exact boxes.
+- **Goal**: after every step the ego's state (its centre, orientation, speed, the scenario's time step) is
+  checked with ``commonroad-io``'s ``GoalRegion.is_reached``: every goal kind of the format (time only, a
+  rectangle with orientation and speed intervals, the shapes of goal lanelets). The episode ends there
+  (``goal_reached``), at a collision, off the road, or at the scenario's time: the end of the goal's time
+  interval, or ``simulation_steps`` for a goal without one.
+- **Desired speed** (:func:`goal_speed`): the speed that brings the ego from its start to the goal's
+  position in the middle of the goal's time interval, kept inside the goal's speed interval; the ego's
+  initial speed for a goal without a position.
+"""
+from __future__ import annotations
+
+import dataclasses
+import functools
+import io
+import json
+import math
+import os
+import pathlib
+import shutil
+import tempfile
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from tendency.errors import ConfigError
+from tendency.perception.scene import LaneMap
+from tendency.scenarios import sumo as sumo_backend
+from tendency.scenarios.commonroad import FrenetFrame, _lane_map, _reference_frame, _wrap, read_capped
+from tendency.scenarios.config import ScenarioConfig
+from tendency.scenarios.ego import EgoPlant
+
+SIMULATOR = "interactive"
+SETTINGS_FILE = "simulation_config.json"
+EGO = "ego"
+MAX_STEPS = 100_000  # presimulation or simulation steps of a scenario (a benchmark scenario has some hundred)
+_S_MARGIN_M = 500.0  # [m] the observation's s bounds beyond the road
+GOAL_SPEED_MARGIN = 0.1  # [-] the desired speed keeps this share of the goal's speed interval from its ends
+MIN_DESIRED_SPEED = 1.0  # [m/s] the planner needs a desired speed > 0
+
+
+@dataclass(frozen=True)
+class InteractiveScenario:
+    """One folder of the interactive benchmark, read into the project's frame (module doc)."""
+
+    folder: str
+    name: str
+    dt: float  # [s]
+    presimulation_steps: int
+    simulation_steps: int
+    ego_length: float  # [m]
+    ego_width: float  # [m]
+    lane_map: LaneMap
+    frame: FrenetFrame
+    d_offset: float  # [m] frame d of lane 0's centre
+    start: np.ndarray  # (4,) the ego's initial [s, d, heading, speed]
+    start_step: int  # the planning problem's initial time step
+    goal: Any  # commonroad GoalRegion
+    goal_s: tuple[float, float] | None  # [m] s-extent of the goal's position (None: no position)
+    goal_d: float | None  # [m] d of the goal position's centre
+    goal_steps: tuple[int, int]  # the goal's time interval (time steps)
+    goal_speed: tuple[float, float] | None  # [m/s] the goal's speed interval
+
+    @property
+    def sumo_cfg(self) -> str:
+        return os.path.join(self.folder, f"{self.name}.sumo.cfg")
+
+    @property
+    def end_step(self) -> int:
+        """The scenario's last time step: the end of the goal's time interval (no success after it), else
+        ``simulation_steps``."""
+        return int(self.goal_steps[1]) if math.isfinite(self.goal_steps[1]) else self.simulation_steps
+
+    @property
+    def duration_s(self) -> float:
+        return round((self.end_step - self.start_step) * self.dt, 9)
+
+    def to_global(self, state: np.ndarray) -> tuple[np.ndarray, float]:
+        """The map position and orientation of an ego state ``[s, d, heading, speed]``."""
+        xy, direction = frenet_to_xy(self.frame, float(state[0]), float(state[1]) + self.d_offset)
+        return xy, float(_wrap(float(state[2]) + direction))
+
+
+def frenet_to_xy(frame: FrenetFrame, s: float, d: float) -> tuple[np.ndarray, float]:
+    """The point at arc length ``s`` and offset ``d`` (left > 0) of ``frame``'s polyline (extended straight
+    beyond both ends), and the polyline's direction there."""
+    k = int(np.clip(np.searchsorted(frame._start_s, s, side="right") - 1, 0, len(frame._length) - 1))
+    unit = frame._unit[k]
+    point = frame.points[k] + (s - frame._start_s[k]) * unit + d * np.array([-unit[1], unit[0]])
+    return point, float(frame.direction[k])
+
+
+def check_scenario_dir(path: str | pathlib.Path) -> pathlib.Path:
+    """``path`` if it is a folder of the interactive format (its ``.cr.xml``, ``.sumo.cfg`` and
+    ``simulation_config.json``); else a one-line ``ConfigError``."""
+    path = pathlib.Path(path)
+    if not path.is_dir():
+        raise ConfigError(f"--scenario-dir: '{path}' is not a directory")
+    name = path.resolve().name
+    for needed in (f"{name}.cr.xml", f"{name}.sumo.cfg", SETTINGS_FILE):
+        if not (path / needed).is_file():
+            raise ConfigError(f"--scenario-dir: '{path}' has no {needed} (a folder of CommonRoad's interactive "
+                              f"benchmark: NAME.cr.xml, NAME.sumo.cfg, {SETTINGS_FILE})")
+    return path
+
+
+def load_interactive(path: str | pathlib.Path) -> InteractiveScenario:
+    """Read a folder of the interactive benchmark (module doc). Cached per folder and modification times."""
+    path = check_scenario_dir(path).resolve()
+    name = path.name
+    stamp = tuple((path / f).stat().st_mtime_ns for f in (f"{name}.cr.xml", SETTINGS_FILE))
+    return _load(str(path), stamp)
+
+
+def _setting(settings: dict, key: str, where: str, *, kind: type, low: float, high: float) -> Any:
+    value = settings.get(key)
+    ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) \
+        and low <= value <= high and (kind is float or float(value).is_integer())
+    if not ok:
+        what = "an integer" if kind is int else "a number"
+        raise ConfigError(f"--scenario-dir: {where} '{key}' = {value!r}; allowed: {what} in [{low:g}, {high:g}]")
+    return kind(value)
+
+
+@functools.lru_cache(maxsize=8)
+def _load(folder: str, stamp: tuple) -> InteractiveScenario:
+    path = pathlib.Path(folder)
+    name = path.name
+    where = f"'{path / SETTINGS_FILE}'"
+    try:
+        settings = json.loads(read_capped(path / SETTINGS_FILE, 2**20))
+    except (ValueError, UnicodeDecodeError) as exc:
+        raise ConfigError(f"--scenario-dir: {where} is not JSON ({exc})") from None
+    if not isinstance(settings, dict):
+        raise ConfigError(f"--scenario-dir: {where} is not a JSON object")
+    dt = _setting(settings, "dt", where, kind=float, low=1e-3, high=10.0)
+    pre = _setting(settings, "presimulation_steps", where, kind=int, low=0, high=MAX_STEPS)
+    steps = _setting(settings, "simulation_steps", where, kind=int, low=1, high=MAX_STEPS)
+    length = _setting(settings, "ego_veh_length", where, kind=float, low=0.5, high=30.0)
+    width = _setting(settings, "ego_veh_width", where, kind=float, low=0.3, high=5.0)
+    scenario, problem = _read_problem(path / f"{name}.cr.xml")
+    if abs(float(scenario.dt) - dt) > 1e-9:
+        raise ConfigError(f"--scenario-dir: {where} has dt {dt}; the scenario's timeStepSize is {scenario.dt}")
+    network = scenario.lanelet_network
+    if not list(network.lanelets):
+        raise ConfigError(f"--scenario-dir: '{path}' has no lanelets (no road to drive on)")
+    frame = _reference_frame(network)
+    lanes = _lane_map(list(network.lanelets), frame)
+    offset = float(lanes.centres[0])
+    lanes = LaneMap.from_widths(lanes.widths, right_edge=lanes.right_edge - offset, route_length=lanes.route_length)
+    initial = problem.initial_state
+    try:
+        xy = np.asarray(initial.position, dtype=float).reshape(2)
+        start_step = int(initial.time_step)
+        orientation, speed = float(initial.orientation), float(initial.velocity)
+    except (TypeError, ValueError, AttributeError):
+        raise ConfigError(f"--scenario-dir: the planning problem of '{name}' has an initial state that is not "
+                          "exact (position, orientation, velocity, time step)") from None
+    if not (np.isfinite(xy).all() and math.isfinite(orientation) and math.isfinite(speed) and speed >= 0):
+        raise ConfigError(f"--scenario-dir: the planning problem of '{name}' has a non-finite initial state")
+    s, d, direction = frame.to_frenet(xy)
+    start = np.array([s[0], d[0] - offset, float(_wrap(orientation - direction[0])), speed])
+    goal = problem.goal
+    goal_s, goal_d, goal_steps, goal_speed = _goal_extent(goal, frame, offset, name)
+    return InteractiveScenario(folder=str(path), name=name, dt=dt, presimulation_steps=pre, simulation_steps=steps,
+                               ego_length=length, ego_width=width, lane_map=lanes,
+                               frame=frame, d_offset=offset, start=start, start_step=start_step, goal=goal,
+                               goal_s=goal_s, goal_d=goal_d, goal_steps=goal_steps, goal_speed=goal_speed)
+
+
+def _read_problem(path: pathlib.Path):
+    """The scenario and its (single) planning problem."""
+    try:
+        from commonroad.common.file_reader import CommonRoadFileReader
+    except ImportError:
+        raise ConfigError("--scenario commonroad-interactive: needs commonroad-io; install tendency[commonroad]") \
+            from None
+    data = read_capped(path)
+    try:
+        scenario, problems = CommonRoadFileReader(io.BytesIO(data)).open()
+    except Exception as exc:  # noqa: BLE001 - any parse failure of a user's file is one line, not a traceback
+        raise ConfigError(f"--scenario-dir: cannot read '{path}' as a CommonRoad scenario "
+                          f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+    found = list(problems.planning_problem_dict.values())
+    if len(found) != 1:
+        raise ConfigError(f"--scenario-dir: '{path}' has {len(found)} planning problems; allowed: exactly 1")
+    return scenario, found[0]
+
+
+def _goal_extent(goal, frame: FrenetFrame, offset: float, name: str):
+    """The goal's s-extent and centre d (over the union of its goal states' shapes), time and speed intervals."""
+    s_lo, s_hi, ds, t_lo, t_hi, v_lo, v_hi = math.inf, -math.inf, [], math.inf, -math.inf, math.inf, -math.inf
+    for state in goal.state_list:
+        interval = getattr(state, "time_step", None)
+        if interval is None:
+            raise ConfigError(f"--scenario-dir: a goal state of '{name}' has no time interval")
+        t_lo, t_hi = min(t_lo, float(interval.start)), max(t_hi, float(interval.end))
+        speed = getattr(state, "velocity", None)
+        if speed is not None:
+            v_lo, v_hi = min(v_lo, float(speed.start)), max(v_hi, float(speed.end))
+        shape = getattr(state, "position", None)
+        if shape is None:
+            continue
+        shapes = getattr(shape, "shapes", [shape])
+        for part in shapes:
+            vertices = np.asarray(part.vertices if hasattr(part, "vertices") else [part.center], dtype=float)
+            s, d, _ = frame.to_frenet(vertices.reshape(-1, 2))
+            s_lo, s_hi = min(s_lo, float(s.min())), max(s_hi, float(s.max()))
+            ds.append(float(np.mean(d)) - offset)
+    goal_s = (s_lo, s_hi) if ds else None
+    goal_d = float(np.mean(ds)) if ds else None
+    goal_speed = (v_lo, v_hi) if math.isfinite(v_lo) else None
+    return goal_s, goal_d, (int(t_lo), int(t_hi)), goal_speed
+
+
+def goal_speed(sc: InteractiveScenario) -> float:
+    """The ego's desired speed [m/s] (module doc)."""
+    v0 = float(sc.start[3])
+    if sc.goal_s is not None:
+        t_mid = (0.5 * (sc.goal_steps[0] + sc.goal_steps[1]) - sc.start_step) * sc.dt
+        low, high = sc.goal_s
+        margin = min(0.25 * (high - low), 1.0)
+        if t_mid > 0:
+            target = float(np.clip(sc.start[0] + v0 * t_mid, low + margin, high - margin))
+            v0 = (target - float(sc.start[0])) / t_mid
+    if sc.goal_speed is not None:
+        low, high = sc.goal_speed
+        pad = GOAL_SPEED_MARGIN * (high - low)
+        v0 = float(np.clip(v0, low + pad, high - pad))
+    return max(v0, MIN_DESIRED_SPEED)
+
+
+def goal_lane(folder: str) -> int | str:
+    """The lane of the goal position's centre, or ``"start"`` (the ego's start lane) for a goal without a
+    position."""
+    sc = load_interactive(folder)
+    return "start" if sc.goal_d is None else int(sc.lane_map.lane_of(sc.goal_d))
+
+
+def interactive_config(config: ScenarioConfig) -> ScenarioConfig:
+    """``config`` with the road, the ego and the episode of its scenario folder: lane count and widths, road
+    length, the benchmark's ego size, the desired speed of :func:`goal_speed` (``v_max`` raised to it and to
+    the initial speed if needed), the time limit at the scenario's time. Generated traffic is switched off
+    (SUMO's is the traffic)."""
+    sc = load_interactive(config.scenario_dir)
+    if abs(sc.dt - config.dt) > 1e-9:
+        raise ConfigError(f"--scenario-dir: the scenario's time step is {sc.dt} s; the policy step is {config.dt} s "
+                          "(they must be equal)")
+    lanes, desired = sc.lane_map, round(goal_speed(sc), 3)
+    v_max = max(config.v_max, float(math.ceil(max(desired, float(sc.start[3])))))
+    vehicle = dataclasses.replace(config.vehicle, length=sc.ego_length, width=sc.ego_width,
+                                  wheelbase=min(config.vehicle.wheelbase, 0.7 * sc.ego_length))
+    return dataclasses.replace(
+        config, n_lanes=lanes.n_lanes, lane_widths=tuple(float(w) for w in lanes.widths),
+        lane_width=float(lanes.lane_width), route_length=float(lanes.route_length), vehicle=vehicle,
+        ego_desired_speed=desired, v_max=v_max, ego_initial_speed=float(sc.start[3]),
+        ego_start_lane=int(lanes.lane_of(float(sc.start[1]))), duration_s=min(config.duration_s, sc.duration_s),
+        n_traffic=0, recycle=False)
+
+
+class InteractiveSimulator:
+    """SUMO traffic of one interactive-benchmark folder around an agent-driven ego (module doc)."""
+
+    def __init__(self, config: ScenarioConfig) -> None:
+        if config.scenario_dir is None:
+            raise ConfigError("scenario setting 'scenario_dir': the interactive benchmark needs a scenario folder")
+        self.config = config
+        self.scenario = sc = load_interactive(config.scenario_dir)
+        self.lane_map = sc.lane_map
+        self.x_start = min(float(sc.start[0]), 0.0) - _S_MARGIN_M
+        self.x_end = sc.lane_map.route_length + _S_MARGIN_M
+        self.traffic_ids = np.zeros(0, dtype=int)
+        self.traffic_static = np.zeros(0, dtype=bool)
+        self.traffic_crashes = 0
+        self.goal_time_s: float | None = None
+        self._sumo = sumo_backend._libsumo()
+        self._dir = tempfile.mkdtemp(prefix="tendency-interactive-")
+        self._running = False
+        self._ego: EgoPlant | None = None
+        self._steps = 0
+        self._ids: dict[str, int] = {}
+        self._vids: list[str] = []
+        self._crashed: set[str] = set()
+        self._ego_in_sumo = False
+
+    # --- episode -----------------------------------------------------------------------------------
+    def reset(self, rng: np.random.Generator, options: dict[str, Any] | None = None) -> None:
+        """A new SUMO run of the folder's ``.sumo.cfg`` (seed from ``rng``), presimulated, with the ego inserted
+        at the planning problem's initial state (``options`` are not used)."""
+        sc, traci = self.scenario, self._sumo
+        sumo_seed = int(rng.integers(2**31 - 1))
+        owner = sumo_backend._owner
+        if owner is not None and owner._running:
+            owner._stop()
+        # The output files the .sumo.cfg names go to a temporary folder: the scenario folder is only read.
+        # The .sumo.cfg runs as it is (its lane-change settings included); only the seed, the step length, the
+        # collision handling (SUMO must not teleport the ego away) and the output file (the scenario folder is
+        # only read) are set here.
+        try:
+            traci.start(["sumo", "-c", sc.sumo_cfg, "--seed", str(sumo_seed), "--step-length", f"{sc.dt}",
+                         "--no-step-log", "true", "--no-warnings", "true", "--verbose", "false",
+                         "--collision.action", "warn", "--collision.check-junctions", "false",
+                         "--lanechange-output", os.path.join(self._dir, "lanechange.xml"),
+                         "--ignore-route-errors", "true"])
+        except traci.TraCIException as exc:
+            raise ConfigError(f"--scenario-dir: SUMO cannot run '{sc.sumo_cfg}' ({exc})") from None
+        sumo_backend._owner, self._running = self, True
+        for _ in range(sc.presimulation_steps):
+            traci.simulationStep()
+        self._ego = EgoPlant(self.config, sc.start.copy())
+        self._ego_in_sumo = False
+        self._insert_ego()
+        self._ids, self._crashed, self.traffic_crashes, self._steps, self.goal_time_s = {}, set(), 0, 0, None
+        self._select()
+
+    def _insert_ego(self) -> None:
+        """The ego as a SUMO vehicle (its own type: the benchmark's size) where the plant is."""
+        traci, c = self._sumo, self.config
+        xy, orientation = self.scenario.to_global(self._ego.state())
+        centre = xy + 0.5 * c.vehicle.length * np.array([math.cos(orientation), math.sin(orientation)])
+        try:
+            edge, _, _ = traci.simulation.convertRoad(float(centre[0]), float(centre[1]))
+            traci.route.add("ego_route", [edge])
+            traci.vehicletype.copy("DEFAULT_VEHTYPE", "ego_type")
+            traci.vehicletype.setLength("ego_type", c.vehicle.length)
+            traci.vehicletype.setWidth("ego_type", c.vehicle.width)
+            traci.vehicle.add(EGO, "ego_route", typeID="ego_type", depart="now")
+            traci.vehicle.setSpeedMode(EGO, 0)
+            traci.vehicle.setLaneChangeMode(EGO, 0)
+            self._ego_in_sumo = True
+            self._move_ego()
+        except self._sumo.TraCIException as exc:
+            raise ConfigError(f"--scenario-dir: SUMO cannot place the ego at the planning problem's initial state "
+                              f"({exc})") from None
+
+    def _move_ego(self) -> None:
+        """Move the ego's SUMO twin to the plant's pose (SUMO positions the front bumper); past the end of the
+        network, where SUMO cannot map it, the twin is removed (nothing behind the road's end sees it)."""
+        if not self._ego_in_sumo:
+            return
+        traci, c = self._sumo, self.config
+        state = self._ego.state()
+        xy, orientation = self.scenario.to_global(state)
+        front = xy + 0.5 * c.vehicle.length * np.array([math.cos(orientation), math.sin(orientation)])
+        try:
+            traci.vehicle.moveToXY(EGO, "", -1, float(front[0]), float(front[1]),
+                                   90.0 - math.degrees(orientation), keepRoute=2)
+            traci.vehicle.setPreviousSpeed(EGO, max(float(state[3]), 0.0))
+        except traci.TraCIException:
+            try:
+                traci.vehicle.remove(EGO)
+            except traci.TraCIException:
+                pass
+            self._ego_in_sumo = False
+
+    @property
+    def time(self) -> float:
+        return self._steps * self.scenario.dt
+
+    @property
+    def time_step(self) -> int:
+        """The scenario's time step of the current state."""
+        return self.scenario.start_step + self._steps
+
+    def apply_control(self, v_command: float, delta_f: float) -> None:
+        self._ego.apply_control(v_command, delta_f)
+
+    def apply_plant_input(self, accel: float, steering: float) -> tuple[float, float]:
+        return self._ego.apply_plant_input(accel, steering)
+
+    def advance(self) -> None:
+        """One step: the ego's plant, its SUMO twin moved to it, one SUMO step, then the goal check."""
+        if sumo_backend._owner is not self or not self._running:
+            raise RuntimeError("this SUMO simulation was closed or taken over by another env; call reset()")
+        traci = self._sumo
+        self._ego.advance()
+        if self._ego_in_sumo and EGO not in traci.vehicle.getIDList():
+            self._ego_in_sumo = False  # SUMO let it arrive at its route's end
+        self._move_ego()
+        traci.simulationStep()
+        self._steps += 1
+        for collision in traci.simulation.getCollisions():
+            pair = (collision.collider, collision.victim)
+            if EGO not in pair:
+                for vid in pair:
+                    if vid not in self._crashed:
+                        self._crashed.add(vid)
+                        self.traffic_crashes += 1
+        self._select()
+        if self.goal_time_s is None and self.goal_reached():
+            self.goal_time_s = self.time
+
+    def goal_reached(self) -> bool:
+        """Whether the ego's current state is in the goal region (``GoalRegion.is_reached``)."""
+        from commonroad.scenario.trajectory import State
+
+        state = self._ego.state()
+        xy, orientation = self.scenario.to_global(state)
+        return bool(self.scenario.goal.is_reached(State(position=xy, orientation=orientation,
+                                                        velocity=float(state[3]), time_step=self.time_step)))
+
+    def cut_in_event(self) -> None:
+        """No scripted cut-in."""
+        return None
+
+    def close(self) -> None:
+        """Stop the SUMO simulation and remove the temporary outputs."""
+        self._stop()
+        shutil.rmtree(self._dir, ignore_errors=True)
+
+    def _stop(self) -> None:
+        if self._running and sumo_backend._owner is self:
+            self._sumo.close()
+            sumo_backend._owner = None
+        self._running = False
+
+    def __del__(self) -> None:  # a forgotten env must not leave SUMO running or files behind
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - interpreter shutdown: nothing left to report to
+            pass
+
+    # --- states ------------------------------------------------------------------------------------
+    def ego_state(self) -> np.ndarray:
+        return self._ego.state()
+
+    def traffic_states(self) -> np.ndarray:
+        return self._states.copy()
+
+    def traffic_sizes(self) -> np.ndarray:
+        return self._sizes.copy()
+
+    def _select(self) -> None:
+        """Every SUMO vehicle but the ego, in the road frame; ids numbered in order of first appearance."""
+        veh, sc = self._sumo.vehicle, self.scenario
+        vids = sorted(v for v in veh.getIDList() if v != EGO)
+        for vid in vids:
+            self._ids.setdefault(vid, len(self._ids))
+        self._vids = vids
+        if not vids:
+            self._states, self._sizes = np.zeros((0, 4)), np.zeros((0, 2))
+            self.traffic_ids, self.traffic_static = np.zeros(0, dtype=int), np.zeros(0, dtype=bool)
+            return
+        rows = np.array([[*veh.getPosition(v), veh.getAngle(v), veh.getLength(v), veh.getWidth(v), veh.getSpeed(v)]
+                         for v in vids], dtype=float)
+        orientation = np.radians(90.0 - rows[:, 2])
+        centre = rows[:, :2] - 0.5 * rows[:, 3:4] * np.stack([np.cos(orientation), np.sin(orientation)], axis=1)
+        s, d, direction = sc.frame.to_frenet(centre)
+        self._states = np.stack([s, d - sc.d_offset, _wrap(orientation - direction), rows[:, 5]], axis=1)
+        self._sizes = rows[:, 3:5].copy()
+        self.traffic_ids = np.array([self._ids[v] for v in vids], dtype=int)
+        self.traffic_static = np.zeros(len(vids), dtype=bool)
