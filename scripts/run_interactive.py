@@ -1,0 +1,131 @@
+"""Run every scenario folder of CommonRoad's interactive benchmark in a directory with one agent.
+
+Runs ``tendency evaluate --scenario commonroad-interactive --scenario-dir DIR`` for each folder of ``--data``
+that matches ``--include`` (one run directory per folder under ``--out``, skipped when it already has its
+metrics, so an interrupted sweep continues), then writes the totals to ``--out/summary.json`` and prints
+them: success rate (goal reached in time, no collision, on the road), mean time to the goal over the
+successes, collisions and at-fault collisions, and the folders that were not complete enough to run.
+
+    python scripts/run_interactive.py --data DIR --agent mpc --out runs/interactive-mpc --include 'USA_US101-*'
+    python scripts/run_interactive.py --data DIR --agent tendency --out runs/interactive-tendency
+    python scripts/run_interactive.py ... --shard 0/2 & python scripts/run_interactive.py ... --shard 1/2
+"""
+from __future__ import annotations
+
+import argparse
+import fnmatch
+import json
+import pathlib
+import shutil
+import sys
+
+import numpy as np
+
+from tendency.cli import main as tendency_main
+from tendency.errors import ConfigError
+from tendency.scenarios.interactive import check_scenario_dir
+
+
+def scenario_folders(data: pathlib.Path, include: str) -> tuple[list[pathlib.Path], dict[str, str]]:
+    """The runnable folders of ``data`` matching ``include`` (sorted), and the others with why not."""
+    runnable, skipped = [], {}
+    for folder in sorted(p for p in data.iterdir() if p.is_dir() and fnmatch.fnmatch(p.name, include)):
+        try:
+            check_scenario_dir(folder)
+        except ConfigError as exc:
+            skipped[folder.name] = str(exc)
+            continue
+        runnable.append(folder)
+    return runnable, skipped
+
+
+def summarise(runs: list[pathlib.Path], skipped: dict[str, str]) -> dict:
+    """Totals over every episode of the runs (each a ``tendency evaluate`` directory of one folder)."""
+    episodes = []
+    for run in runs:
+        metrics = json.loads((run / "metrics.json").read_text())
+        episodes += [{**ep, "scenario": run.name} for ep in metrics["per_episode"]]
+    successes = [ep for ep in episodes if ep.get("success")]
+    return {
+        "scenarios": len(runs),
+        "episodes": len(episodes),
+        "success_rate": float(np.mean([bool(ep.get("success")) for ep in episodes])) if episodes else 0.0,
+        "successes": len(successes),
+        "time_to_goal_s": float(np.mean([ep["time_to_goal_s"] for ep in successes])) if successes else None,
+        "collisions": int(sum(ep["collided"] for ep in episodes)),
+        "at_fault_collisions": int(sum(ep["at_fault_collision"] for ep in episodes)),
+        "off_road": int(sum(ep["off_road"] for ep in episodes)),
+        "failed": [(ep["scenario"], ep["end_reason"]) for ep in episodes if not ep.get("success")],
+        "mean_speed_mps": float(np.mean([ep["mean_speed_mps"] for ep in episodes])) if episodes else 0.0,
+        "fallback_steps": int(sum(ep["fallbacks"] for ep in episodes)),
+        "emergency_steps": int(sum(ep["emergency_steps"] for ep in episodes)),
+        "steps": int(sum(ep["steps"] for ep in episodes)),
+        "not_run": skipped,
+    }
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--data", type=pathlib.Path, required=True, help="directory of interactive scenario folders")
+    ap.add_argument("--agent", required=True, help="as tendency evaluate --agent")
+    ap.add_argument("--tendency", default=None, help="as tendency evaluate --tendency")
+    ap.add_argument("--checkpoint", default=None, help="as tendency evaluate --checkpoint")
+    ap.add_argument("--config", default=None, help="as tendency evaluate --config")
+    ap.add_argument("--include", default="*", metavar="GLOB", help="folder names to run (default: all)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--out", type=pathlib.Path, required=True)
+    ap.add_argument("--shard", default=None, metavar="K/N",
+                    help="run only every N-th folder from the K-th (0-based), for N processes in parallel; "
+                         "without --shard the remaining folders are run and all of them summarised")
+    args = ap.parse_args(argv)
+    if not args.data.is_dir():
+        print(f"run_interactive: --data '{args.data}' is not a directory", file=sys.stderr)
+        return 2
+    shard = None
+    if args.shard is not None:
+        try:
+            k, n = (int(x) for x in args.shard.split("/"))
+        except ValueError:
+            k, n = -1, 0
+        if not 0 <= k < n:
+            print(f"run_interactive: --shard {args.shard}: need K/N with 0 <= K < N", file=sys.stderr)
+            return 2
+        shard = (k, n)
+    folders, skipped = scenario_folders(args.data, args.include)
+    if not folders:
+        print(f"run_interactive: no complete scenario folder matching '{args.include}' in '{args.data}'",
+              file=sys.stderr)
+        return 2
+    args.out.mkdir(parents=True, exist_ok=True)
+    runs = []
+    for index, folder in enumerate(folders):
+        if shard is not None and index % shard[1] != shard[0]:
+            continue
+        run = args.out / folder.name
+        if not (run / "metrics.json").exists():
+            if run.exists():  # an interrupted folder: start it again
+                shutil.rmtree(run)
+            extra = []
+            for flag in ("tendency", "checkpoint", "config"):
+                if getattr(args, flag) is not None:
+                    extra += [f"--{flag}", getattr(args, flag)]
+            code = tendency_main(["evaluate", "--agent", args.agent, *extra, "--scenario", "commonroad-interactive",
+                                  "--scenario-dir", str(folder), "--seed", str(args.seed), "--out", str(run)])
+            if code:
+                return code
+        runs.append(run)
+    if shard is not None:
+        print(f"run_interactive: shard {args.shard} done ({len(runs)} folders); summarise without --shard")
+        return 0
+    summary = summarise(runs, skipped)
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
+    t = "n/a" if summary["time_to_goal_s"] is None else f"{summary['time_to_goal_s']:.2f} s"
+    print(f"{args.agent}: {summary['episodes']} episodes in {summary['scenarios']} scenarios; success "
+          f"{100 * summary['success_rate']:.1f} % ({summary['successes']}), time to goal {t}; collisions "
+          f"{summary['collisions']} (at fault {summary['at_fault_collisions']}), off road {summary['off_road']}; "
+          f"not run {len(skipped)}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,122 @@
+"""CommonRoad's interactive benchmark (--scenario commonroad-interactive --scenario-dir DIR): SUMO traffic from the
+folder's own .sumo.cfg reacting to the ego, the goal region, success metrics, the directory runner."""
+from __future__ import annotations
+
+import json
+import pathlib
+
+import numpy as np
+import pytest
+from conftest import load_script
+
+from tendency.cli import build_parser, main
+from tendency.errors import ConfigError
+from tendency.scenarios import SCENARIOS
+
+DATA = pathlib.Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "commonroad-interactive"
+# a lanelet goal reached after 2.7 s: a short episode
+SHORT = DATA / "USA_US101-10_2_I-1-1"
+needs_data = pytest.mark.skipif(not SHORT.is_dir(), reason="needs the shared interactive benchmark folders")
+
+
+def _needs_backends():
+    pytest.importorskip("commonroad", reason="needs commonroad-io (tendency[commonroad])")
+    pytest.importorskip("libsumo", reason="needs libsumo (tendency[sumo])")
+
+
+def test_listed_and_documented():
+    assert "commonroad-interactive" in SCENARIOS
+    assert SCENARIOS["commonroad-interactive"].simulators == ("interactive",)
+    evaluate = next(a for a in build_parser()._subparsers._group_actions[0].choices.items() if a[0] == "evaluate")[1]
+    assert "--scenario-dir" in evaluate.format_help()
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda tmp: tmp / "missing", "is not a directory"),
+    (lambda tmp: (tmp / "X_1").mkdir() or tmp / "X_1", "has no X_1.cr.xml"),
+])
+def test_bad_folder__one_line_exit_2_nothing_written(tmp_path, capsys, make, message):
+    folder = make(tmp_path)
+    out = tmp_path / "run"
+    code = main(["evaluate", "--agent", "mpc", "--scenario", "commonroad-interactive", "--scenario-dir", str(folder),
+                 "--seed", "0", "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and "--scenario-dir" in err and message in err
+    assert not out.exists()
+
+
+def test_scenario_dir_needed_and_only_here(tmp_path, capsys):
+    assert main(["evaluate", "--agent", "mpc", "--scenario", "commonroad-interactive", "--seed", "0",
+                 "--out", str(tmp_path / "a")]) == 2
+    assert "needs --scenario-dir" in capsys.readouterr().err
+    assert main(["evaluate", "--agent", "mpc", "--scenario", "cut-in", "--episodes", "1", "--scenario-dir",
+                 str(tmp_path), "--seed", "0", "--out", str(tmp_path / "b")]) == 2
+    assert "only applies to --scenario commonroad-interactive" in capsys.readouterr().err
+
+
+@needs_data
+def test_folder__road_frame_start_and_goal():
+    _needs_backends()
+    from tendency.scenarios.interactive import goal_lane, goal_speed, load_interactive
+
+    sc = load_interactive(SHORT)
+    assert sc.dt == 0.1 and sc.presimulation_steps >= 0 and (sc.ego_length, sc.ego_width) == (4.3, 1.6)
+    assert sc.start[3] == pytest.approx(9.34) and abs(sc.start[2]) < 0.2  # heading in the road frame
+    assert sc.lane_map.right_edge < sc.start[1] < sc.lane_map.left_edge  # the ego starts on the road
+    assert sc.goal_steps == (27, 27) and sc.goal_d is not None
+    xy, _ = sc.to_global(sc.start)
+    assert np.allclose(xy, [0.0, 0.0], atol=1e-6)  # the planning problem's initial position, back again
+    assert isinstance(goal_lane(str(sc.folder)), int) and goal_speed(sc) > 0
+
+
+@needs_data
+def test_same_seed_same_episode_and_traffic_reacts_in_sumo():
+    _needs_backends()
+    from tendency.agents import MpcAgent
+    from tendency.evaluation.rollout import run_episode
+    from tendency.scenarios import make_scenario
+
+    env = make_scenario("commonroad-interactive", simulator="interactive", scenario_dir=str(SHORT), duration_s=1.0)
+    try:
+        agent = MpcAgent(n_lanes=env.unwrapped.lane_map.n_lanes, lane="start")
+        first = run_episode(env, agent, 7)
+        second = run_episode(env, agent, 7)
+        assert first.steps == second.steps == 10
+        assert np.array_equal(np.array(first.ego), np.array(second.ego))
+        assert all(np.array_equal(a, b) for a, b in zip(first.traffic, second.traffic))
+        assert len(first.traffic[0]) > 0 and not first.collided
+        assert "ego" in env.unwrapped.simulator._sumo.vehicle.getIDList()  # the ego is a SUMO vehicle
+    finally:
+        env.close()
+
+
+@needs_data
+def test_run_interactive__goal_reached_success_and_not_run_folders(tmp_path, capsys):
+    _needs_backends()
+    data = tmp_path / "data"
+    data.mkdir()
+    (data / SHORT.name).symlink_to(SHORT.resolve())
+    (data / "USA_US101-0_0_I-1-1").mkdir()  # incomplete: no .cr.xml
+    script = load_script("scripts/run_interactive.py")
+    assert script.main(["--data", str(data), "--agent", "mpc", "--out", str(tmp_path / "out")]) == 0
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert (summary["scenarios"], summary["episodes"], summary["collisions"]) == (1, 1, 0)
+    assert summary["success_rate"] == 1.0 and summary["time_to_goal_s"] == pytest.approx(2.7)
+    assert list(summary["not_run"]) == ["USA_US101-0_0_I-1-1"]
+    metrics = json.loads((tmp_path / "out" / SHORT.name / "metrics.json").read_text())
+    assert metrics["success_rate"] == 1.0 and metrics["per_episode"][0]["end_reason"] == "goal_reached"
+    assert {"collision_rate", "at_fault_collisions", "completion_rate"} <= set(metrics)
+    assert "success 100.0 %" in capsys.readouterr().out
+    # a second call finds the finished folder and only summarises
+    assert script.main(["--data", str(data), "--agent", "mpc", "--out", str(tmp_path / "out")]) == 0
+
+
+def test_check_scenario_dir__needs_all_three_files(tmp_path):
+    from tendency.scenarios.interactive import check_scenario_dir
+
+    folder = tmp_path / "A_1"
+    folder.mkdir()
+    (folder / "A_1.cr.xml").write_text("<commonRoad/>")
+    (folder / "A_1.sumo.cfg").write_text("<configuration/>")
+    with pytest.raises(ConfigError, match="simulation_config.json"):
+        check_scenario_dir(folder)
