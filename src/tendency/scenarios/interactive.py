@@ -9,7 +9,7 @@ for the settings: nothing is unpickled) into an :class:`InteractiveScenario`.
 - **Road frame**: as a replay's (:mod:`tendency.scenarios.commonroad`): the reference chain of lanelets, lanes
   from the parallel lanelets, lane 0's centre at ``d = 0``.
 - **Ego**: starts at the planning problem's initial state (position, orientation, velocity) mapped into that
-  frame and is driven through :class:`~tendency.scenarios.ego.EgoPlant`; its box is the benchmark's ego size.
+  frame (moved sideways inside the road edges where its box would start over one, as a replay's) and is driven through :class:`~tendency.scenarios.ego.EgoPlant`; its box is the benchmark's ego size.
 - **Traffic**: SUMO runs the folder's ``.sumo.cfg`` through libsumo for ``presimulation_steps`` steps, then
   the ego is inserted as a SUMO vehicle and moved to the plant's pose each step (as on the SUMO backend,
   :mod:`tendency.scenarios.sumo`), so SUMO's drivers see it and react to it. SUMO's ``--seed`` is drawn from
@@ -39,12 +39,14 @@ from typing import Any
 
 import numpy as np
 
+from tendency.collision import box_corners
 from tendency.errors import ConfigError
 from tendency.perception.scene import LaneMap
 from tendency.scenarios import sumo as sumo_backend
 from tendency.scenarios.commonroad import FrenetFrame, _lane_map, _reference_frame, _wrap, read_capped
 from tendency.scenarios.config import ScenarioConfig
 from tendency.scenarios.ego import EgoPlant
+from tendency.scenarios.replay import START_EDGE_CLEARANCE_M
 
 SIMULATOR = "interactive"
 SETTINGS_FILE = "simulation_config.json"
@@ -176,6 +178,11 @@ def _load(folder: str, stamp: tuple) -> InteractiveScenario:
         raise ConfigError(f"--scenario-dir: the planning problem of '{name}' has a non-finite initial state")
     s, d, direction = frame.to_frenet(xy)
     start = np.array([s[0], d[0] - offset, float(_wrap(orientation - direction[0])), speed])
+    # As a replay's start: a planning problem whose ego hugs an edge line is moved sideways just enough that the
+    # ego's box starts inside the road (else it would count as off the road at its first step).
+    corners = box_corners(start[:2], start[2], length, width)[:, 1]
+    low, high = lanes.right_edge + START_EDGE_CLEARANCE_M, lanes.left_edge - START_EDGE_CLEARANCE_M
+    start[1] += max(low - corners.min(), 0.0) - max(corners.max() - high, 0.0)
     goal = problem.goal
     goal_s, goal_d, goal_steps, goal_speed = _goal_extent(goal, frame, offset, name)
     return InteractiveScenario(folder=str(path), name=name, dt=dt, presimulation_steps=pre, simulation_steps=steps,
