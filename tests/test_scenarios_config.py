@@ -10,11 +10,13 @@ from tendency.errors import ConfigError
 from tendency.scenarios import SCENARIOS, DrivingEnv, ScenarioConfig, make_scenario
 
 # the scenarios that need no file (a replay's config comes from its scenario file: test_scenarios_replay.py)
-GENERATED = {name: spec for name, spec in SCENARIOS.items() if "replay" not in spec.simulators}
+GENERATED = {name: spec for name, spec in SCENARIOS.items()
+             if not {"replay", "interactive"} & set(spec.simulators)}
 
 
 def test_registry__names_variants_and_ids():
-    assert sorted(SCENARIOS) == ["commonroad", "cut-in", "dense-highway", "static-obstacles"]
+    assert sorted(SCENARIOS) == ["commonroad", "commonroad-interactive", "cut-in", "dense-highway",
+                                "static-obstacles"]
     assert SCENARIOS["static-obstacles"].variants == ("default", "blocked")
     assert SCENARIOS["dense-highway"].variants == ("paper", "congested")
     for name, spec in SCENARIOS.items():
@@ -32,7 +34,7 @@ def test_gymnasium_make__passes_variant_and_settings():
 
 
 def test_make_scenario__unknown_name_or_variant_is_a_one_line_config_error():
-    with pytest.raises(ConfigError, match=r"^unknown scenario 'x'; allowed: commonroad, cut-in, dense-highway, static-obstacles$"):
+    with pytest.raises(ConfigError, match=r"^unknown scenario 'x'; allowed: commonroad, commonroad-interactive, cut-in, dense-highway, static-obstacles$"):
         make_scenario("x")
     with pytest.raises(ConfigError, match=r"variant 'nope'.*allowed: default, blocked"):
         make_scenario("static-obstacles", "nope")

@@ -56,7 +56,8 @@ def weave_action(env, v_cruise: float = 8.0, stop_gap: float = 15.0) -> np.ndarr
 
 # --- API ------------------------------------------------------------------------------------------
 @pytest.mark.parametrize(("name", "variant"), [(n, v) for n, s in SCENARIOS.items() for v in s.variants
-                                               if "replay" not in s.simulators])  # replays: test_scenarios_replay
+                                               if not {"replay", "interactive"} & set(s.simulators)])
+# replays: test_scenarios_replay; the interactive benchmark: test_scenarios_interactive
 def test_check_env__every_registered_id_and_variant(name, variant):
     env = gymnasium.make(SCENARIOS[name].env_id, variant=variant, duration_s=2.0)
     with warnings.catch_warnings():

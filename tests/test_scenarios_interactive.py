@@ -120,3 +120,20 @@ def test_check_scenario_dir__needs_all_three_files(tmp_path):
     (folder / "A_1.sumo.cfg").write_text("<configuration/>")
     with pytest.raises(ConfigError, match="simulation_config.json"):
         check_scenario_dir(folder)
+
+
+@needs_data
+def test_goal_reference__ends_the_plan_at_the_goal_on_time():
+    _needs_backends()
+    from types import SimpleNamespace
+
+    from tendency.scenarios.interactive import GoalReference, load_interactive
+
+    folder = DATA / "USA_US101-10_1_I-1-1"  # a 2.2 m rectangle to be crossed at t = 7.0-8.0 s
+    sc, reference = load_interactive(folder), GoalReference(str(folder))
+    low, high = sc.goal_s
+    assert low <= reference.s_goal <= high and reference.t_goal == pytest.approx(7.5)
+    start = SimpleNamespace(ego=sc.start, time=0.0)
+    assert reference(start, 3.0) < reference(start, 7.5) == pytest.approx(reference.s_goal)
+    late = SimpleNamespace(ego=np.array([reference.s_goal, 0.0, 0.0, 5.0]), time=8.0)
+    assert reference(late, 3.0) > reference.s_goal  # past the goal's time: on as far as the speed allows

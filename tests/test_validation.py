@@ -230,7 +230,7 @@ def test_defaults_of_every_variant_resolve():
     from tendency.scenarios import SCENARIOS
 
     for name, spec in SCENARIOS.items():
-        for variant in spec.variants if "replay" not in spec.simulators else ():
+        for variant in spec.variants if not {"replay", "interactive"} & set(spec.simulators) else ():
             resolve_configs(name, variant)
     learning_config_from({})
     E2EConfig()

@@ -133,17 +133,21 @@ class MpcAgent:
 
     ``lane="start"`` keeps the lane the ego is in at the episode's first step instead (a replay of recorded
     traffic, where the ego starts in the lane of the driver it replaces, not in the middle of the road); a lane
-    index drives in that lane (the goal lane of an interactive benchmark scenario).
+    index drives in that lane (the goal lane of an interactive benchmark scenario). ``terminal_s`` replaces the
+    terminal target's ``s`` (an interactive scenario's reference motion to its goal region).
     """
 
     name = "mpc"
 
     def __init__(self, config: PlannerConfig | None = None, planner: TendencyPlanner | None = None,
-                 n_lanes: int = 3, lane: str = "middle"):
+                 n_lanes: int = 3, lane: str | int = "middle", terminal_s=None):
         if lane not in MPC_LANES and not (isinstance(lane, int) and lane >= 0):
             raise ValueError(f"lane {lane!r}; allowed: {', '.join(MPC_LANES)} or a lane index")
         self.planner = planner or TendencyPlanner(config, n_lanes)
         self.lane = lane
+        # terminal_s(scene, horizon_s) -> [m]: where the plan should end along the road (a goal region's
+        # reference motion); None: as far as the desired speed allows
+        self.terminal_s = terminal_s
         self._start_lane: int | None = None
 
     def reset(self) -> None:
@@ -163,6 +167,8 @@ class MpcAgent:
             target_lane = (m - 1) // 2 if self.lane == "middle" else self._start_lane
         targets = np.zeros((m, 3))
         targets[:, 0] = scene.ego[S] + free_road_progress(scene.ego[SPEED], cfg)
+        if self.terminal_s is not None:
+            targets[:, 0] = self.terminal_s(scene, cfg.horizon * cfg.dt)
         targets[:, 1] = scene.lane_map.centres
         weights = np.zeros(m)
         weights[target_lane] = 1.0

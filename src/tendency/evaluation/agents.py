@@ -90,13 +90,14 @@ class EvaluationAgent:
 
 
 def make_agent(name: str, planner_config: PlannerConfig, n_lanes: int,
-               tendency: TendencySource | str | None = None, *, mpc_lane: str = "middle") -> Agent:
+               tendency: TendencySource | str | None = None, *, mpc_lane: str | int = "middle",
+               mpc_terminal_s=None) -> Agent:
     """A planner agent: ``mpc`` (on the road's middle lane, or ``mpc_lane="start"``: the lane it starts in), or
     ``tendency`` with a constant, ``"greedy"`` or a callable tendency source."""
     from tendency.agents import GreedyTendency, MpcAgent, TendencyAgent
 
     if name == MPC:
-        return MpcAgent(planner_config, n_lanes=n_lanes, lane=mpc_lane)
+        return MpcAgent(planner_config, n_lanes=n_lanes, lane=mpc_lane, terminal_s=mpc_terminal_s)
     if name == TENDENCY:
         source = GreedyTendency() if tendency == "greedy" else (DEFAULT_TENDENCY if tendency is None else tendency)
         return TendencyAgent(source, planner_config, n_lanes=n_lanes)
@@ -125,12 +126,14 @@ def evaluation_agent(flags: AgentFlags, *, scenario: str, variant: str = "defaul
         return EvaluationAgent(agent, scenario_config, planner_config, tendency=label, learned=learned,
                                notes=loader.notes, trained_on=loader.trained_on)
     # on a replay the baseline keeps the lane of the driver it replaces (docs/scenarios.md, "Replay")
-    mpc_lane = "start" if scenario_config.simulator == "replay" else "middle"
-    if scenario_config.simulator == "interactive":  # the lane of the goal region (docs/scenarios.md)
-        from tendency.scenarios.interactive import goal_lane
+    mpc_lane, terminal_s = ("start" if scenario_config.simulator == "replay" else "middle"), None
+    if scenario_config.simulator == "interactive":  # toward the goal region (docs/scenarios.md)
+        from tendency.scenarios.interactive import GoalReference, goal_lane
 
         mpc_lane = goal_lane(scenario_config.scenario_dir)
-    agent = make_agent(flags.agent, planner_config, scenario_config.n_lanes, flags.tendency, mpc_lane=mpc_lane)
+        terminal_s = GoalReference(scenario_config.scenario_dir)
+    agent = make_agent(flags.agent, planner_config, scenario_config.n_lanes, flags.tendency, mpc_lane=mpc_lane,
+                       mpc_terminal_s=terminal_s)
     label = flags.tendency if flags.tendency is not None else (DEFAULT_TENDENCY if flags.agent == TENDENCY else None)
     return EvaluationAgent(agent, scenario_config, planner_config, tendency=label, notes=loader.notes)
 

@@ -253,6 +253,49 @@ def goal_speed(sc: InteractiveScenario) -> float:
     return max(v0, MIN_DESIRED_SPEED)
 
 
+class GoalReference:
+    """The MPC's terminal ``s`` toward a goal with a position: a cubic from the ego's current ``s`` and speed to
+    the goal's target ``s`` (:func:`goal_speed`'s) at the middle of its time interval, arriving at the desired
+    speed (inside the goal's speed interval), then on at that speed; the plan's end is
+    that reference ``horizon_s`` ahead. Without a position, or once past the goal's time: as far as the desired
+    speed allows (``free``)."""
+
+    def __init__(self, folder: str) -> None:
+        sc = load_interactive(folder)
+        self.speed = goal_speed(sc)
+        self.t_goal = (0.5 * (sc.goal_steps[0] + sc.goal_steps[1]) - sc.start_step) * sc.dt
+        self.s_goal = None
+        if sc.goal_s is not None and self.t_goal > 0:
+            self.s_goal = float(sc.start[0]) + (self.speed if sc.goal_speed is None else
+                                                 _average_speed(sc)) * self.t_goal
+
+    def __repr__(self) -> str:  # a stable recipe key (evaluation workers build each recipe once)
+        return f"GoalReference(s={self.s_goal}, t={self.t_goal}, v={self.speed})"
+
+    def __call__(self, scene, horizon_s: float) -> float:
+        s, v, now = float(scene.ego[0]), max(float(scene.ego[3]), 0.0), float(scene.time)
+        left = self.t_goal - now
+        if self.s_goal is None or left <= 0:
+            return s + max(v, self.speed) * horizon_s
+        tau = min(horizon_s, left)
+        # cubic Hermite: s(0) = s, s'(0) = v, s(left) = s_goal, s'(left) = speed
+        x = tau / left
+        h00, h10, h01, h11 = 2 * x**3 - 3 * x**2 + 1, x**3 - 2 * x**2 + x, -2 * x**3 + 3 * x**2, x**3 - x**2
+        ref = h00 * s + h10 * left * v + h01 * self.s_goal + h11 * left * self.speed
+        return max(ref, s) + self.speed * max(horizon_s - left, 0.0)
+
+
+def _average_speed(sc: InteractiveScenario) -> float:
+    """[m/s] the average speed that brings the ego to the goal's target ``s`` at the middle of its time interval
+    (its speed on arrival is :func:`goal_speed`'s, inside the speed interval)."""
+    t_mid = (0.5 * (sc.goal_steps[0] + sc.goal_steps[1]) - sc.start_step) * sc.dt
+    free = 0.5 * (float(sc.start[3]) + goal_speed(sc))  # a steady change from the initial to the arrival speed
+    low, high = sc.goal_s
+    margin = min(0.25 * (high - low), 1.0)
+    target = float(np.clip(sc.start[0] + free * t_mid, low + margin, high - margin))
+    return max((target - float(sc.start[0])) / t_mid, 0.0)
+
+
 def goal_lane(folder: str) -> int | str:
     """The lane of the goal position's centre, or ``"start"`` (the ego's start lane) for a goal without a
     position."""
