@@ -55,7 +55,7 @@ def test_evaluate__same_seed_same_numbers(tmp_path):
 
 
 @pytest.mark.parametrize("args,needle", [
-    (["--agent", "mpc", "--scenario", "nowhere"], "allowed: commonroad, cut-in, dense-highway, static-obstacles"),
+    (["--agent", "mpc", "--scenario", "nowhere"], "allowed: commonroad, commonroad-interactive, cut-in, dense-highway, static-obstacles"),
     (["--agent", "nobody", "--scenario", "dense-highway"], "choose from"),
     (["--agent", "mpc", "--scenario", "static-obstacles", "--variant", "x"], "allowed: default, blocked"),
     (["--agent", "tendency", "--tendency", "2", "--scenario", "dense-highway"], "[-1, 1]"),

@@ -168,7 +168,7 @@ def test_cli_evaluate__bad_checkpoint_is_one_line_exit_2(smoke, tmp_path, capsys
 
 @pytest.mark.parametrize("args,text,needle", [
     (["--scenario", "dense-highway"], None, "--out: required"),
-    (["--scenario", "nowhere"], None, "allowed: commonroad, cut-in, dense-highway, static-obstacles"),
+    (["--scenario", "nowhere"], None, "allowed: commonroad, commonroad-interactive, cut-in, dense-highway, static-obstacles"),
     (["--scenario", "dense-highway", "--steps", "0"], None, "--steps"),
     (["--scenario", "dense-highway", "--seeds", "1", "1"], None, "repeated seed"),
     (["--scenario", "dense-highway"], "sac:\n  gama: 0.9\n", "'sac.gama'"),
