@@ -133,6 +133,7 @@ def test_goal_reference__ends_the_plan_at_the_goal_on_time():
     sc, reference = load_interactive(folder), GoalReference(str(folder))
     low, high = sc.goal_s
     assert low <= reference.s_goal <= high and reference.t_goal == pytest.approx(7.5)
+    assert reference.d == pytest.approx(sc.goal_d)  # the goal's lateral centre, not its lane's
     start = SimpleNamespace(ego=sc.start, time=0.0)
     assert reference(start, 3.0) < reference(start, 7.5) == pytest.approx(reference.s_goal)
     late = SimpleNamespace(ego=np.array([reference.s_goal, 0.0, 0.0, 5.0]), time=8.0)

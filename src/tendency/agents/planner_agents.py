@@ -146,7 +146,8 @@ class MpcAgent:
         self.planner = planner or TendencyPlanner(config, n_lanes)
         self.lane = lane
         # terminal_s(scene, horizon_s) -> [m]: where the plan should end along the road (a goal region's
-        # reference motion); None: as far as the desired speed allows
+        # reference motion); None: as far as the desired speed allows. Its optional attribute ``d`` [m] moves the
+        # target lane's terminal target off the lane centre (a goal region that is not centred on its lane).
         self.terminal_s = terminal_s
         self._start_lane: int | None = None
 
@@ -170,6 +171,8 @@ class MpcAgent:
         if self.terminal_s is not None:
             targets[:, 0] = self.terminal_s(scene, cfg.horizon * cfg.dt)
         targets[:, 1] = scene.lane_map.centres
+        if getattr(self.terminal_s, "d", None) is not None:
+            targets[target_lane, 1] = self.terminal_s.d
         weights = np.zeros(m)
         weights[target_lane] = 1.0
         plan = planner.plan(scene, Objective(targets, weights), impact, None)

@@ -55,6 +55,7 @@ MAX_STEPS = 100_000  # presimulation or simulation steps of a scenario (a benchm
 _S_MARGIN_M = 500.0  # [m] the observation's s bounds beyond the road
 GOAL_SPEED_MARGIN = 0.1  # [-] the desired speed keeps this share of the goal's speed interval from its ends
 MIN_DESIRED_SPEED = 1.0  # [m/s] the planner needs a desired speed > 0
+GOAL_D_SHIFT_MAX_M = 1.75  # [m] the MPC aims at a goal's lateral centre up to this far from its lane's centre
 
 
 @dataclass(frozen=True)
@@ -75,7 +76,7 @@ class InteractiveScenario:
     start_step: int  # the planning problem's initial time step
     goal: Any  # commonroad GoalRegion
     goal_s: tuple[float, float] | None  # [m] s-extent of the goal's position (None: no position)
-    goal_d: float | None  # [m] d of the goal position's centre
+    goal_d: float | None  # [m] d of the goal position's centre (of several shapes: the nearest to the start)
     goal_steps: tuple[int, int]  # the goal's time interval (time steps)
     goal_speed: tuple[float, float] | None  # [m/s] the goal's speed interval
 
@@ -184,7 +185,9 @@ def _load(folder: str, stamp: tuple) -> InteractiveScenario:
     low, high = lanes.right_edge + START_EDGE_CLEARANCE_M, lanes.left_edge - START_EDGE_CLEARANCE_M
     start[1] += max(low - corners.min(), 0.0) - max(corners.max() - high, 0.0)
     goal = problem.goal
-    goal_s, goal_d, goal_steps, goal_speed = _goal_extent(goal, frame, offset, name)
+    goal_s, goal_ds, goal_steps, goal_speed = _goal_extent(goal, frame, offset, name)
+    # of several goal shapes (goal lanelets side by side), the one nearest the ego's start lane
+    goal_d = min(goal_ds, key=lambda d: (abs(d - start[1]), d)) if goal_ds else None
     return InteractiveScenario(folder=str(path), name=name, dt=dt, presimulation_steps=pre, simulation_steps=steps,
                                ego_length=length, ego_width=width, lane_map=lanes,
                                frame=frame, d_offset=offset, start=start, start_step=start_step, goal=goal,
@@ -211,7 +214,8 @@ def _read_problem(path: pathlib.Path):
 
 
 def _goal_extent(goal, frame: FrenetFrame, offset: float, name: str):
-    """The goal's s-extent and centre d (over the union of its goal states' shapes), time and speed intervals."""
+    """The goal's s-extent (over the union of its goal states' shapes), each shape's centre d, the time and speed
+    intervals."""
     s_lo, s_hi, ds, t_lo, t_hi, v_lo, v_hi = math.inf, -math.inf, [], math.inf, -math.inf, math.inf, -math.inf
     for state in goal.state_list:
         interval = getattr(state, "time_step", None)
@@ -231,9 +235,8 @@ def _goal_extent(goal, frame: FrenetFrame, offset: float, name: str):
             s_lo, s_hi = min(s_lo, float(s.min())), max(s_hi, float(s.max()))
             ds.append(float(np.mean(d)) - offset)
     goal_s = (s_lo, s_hi) if ds else None
-    goal_d = float(np.mean(ds)) if ds else None
     goal_speed = (v_lo, v_hi) if math.isfinite(v_lo) else None
-    return goal_s, goal_d, (int(t_lo), int(t_hi)), goal_speed
+    return goal_s, ds, (int(t_lo), int(t_hi)), goal_speed
 
 
 def goal_speed(sc: InteractiveScenario) -> float:
@@ -258,11 +261,18 @@ class GoalReference:
     the goal's target ``s`` (:func:`goal_speed`'s) at the middle of its time interval, arriving at the desired
     speed (inside the goal's speed interval), then on at that speed; the plan's end is
     that reference ``horizon_s`` ahead. Without a position, or once past the goal's time: as far as the desired
-    speed allows (``free``)."""
+    speed allows. ``d`` is the goal position's lateral centre where it lies within
+    ``GOAL_D_SHIFT_MAX_M`` of its lane's centre (a goal rectangle off the lane centre), else None (the lane
+    centre)."""
 
     def __init__(self, folder: str) -> None:
         sc = load_interactive(folder)
         self.speed = goal_speed(sc)
+        self.d = None
+        if sc.goal_d is not None and sc.goal_s is not None:
+            centre = float(sc.lane_map.centres[int(sc.lane_map.lane_of(sc.goal_d))])
+            if abs(sc.goal_d - centre) <= GOAL_D_SHIFT_MAX_M:
+                self.d = float(sc.goal_d)
         self.t_goal = (0.5 * (sc.goal_steps[0] + sc.goal_steps[1]) - sc.start_step) * sc.dt
         self.s_goal = None
         if sc.goal_s is not None and self.t_goal > 0:
@@ -270,7 +280,7 @@ class GoalReference:
                                                  _average_speed(sc)) * self.t_goal
 
     def __repr__(self) -> str:  # a stable recipe key (evaluation workers build each recipe once)
-        return f"GoalReference(s={self.s_goal}, t={self.t_goal}, v={self.speed})"
+        return f"GoalReference(s={self.s_goal}, d={self.d}, t={self.t_goal}, v={self.speed})"
 
     def __call__(self, scene, horizon_s: float) -> float:
         s, v, now = float(scene.ego[0]), max(float(scene.ego[3]), 0.0), float(scene.time)
