@@ -280,8 +280,12 @@ def learned_tendency(resolved: ResolvedCheckpoint, scenario_config, *, online: b
     narrower one). A replay of recorded traffic is driven by a network trained on generated traffic, through
     that window where the road has another lane count; neither is trained further (``online`` is refused).
     """
-    transfer = scenario_config.simulator == "replay"
+    # a replay, or the interactive benchmark: driven by a network trained on generated traffic
+    transfer = scenario_config.simulator in ("replay", "interactive")
     if transfer and online:
+        if scenario_config.simulator == "interactive":
+            raise ConfigError("--online: not on commonroad-interactive (a network trained on generated traffic "
+                              "drives it and is not trained further)")
         raise ConfigError("--online: not on a replay (recorded traffic does not react; nothing to learn from)")
     trained_lanes = int(resolved.meta.get("n_lanes") or scenario_config.n_lanes)
     windowed = trained_lanes != scenario_config.n_lanes
