@@ -138,3 +138,76 @@ def test_goal_reference__ends_the_plan_at_the_goal_on_time():
     assert reference(start, 3.0) < reference(start, 7.5) == pytest.approx(reference.s_goal)
     late = SimpleNamespace(ego=np.array([reference.s_goal, 0.0, 0.0, 5.0]), time=8.0)
     assert reference(late, 3.0) > reference.s_goal  # past the goal's time: on as far as the speed allows
+
+
+def _tiny_folder(root: pathlib.Path) -> pathlib.Path:
+    """A folder of the interactive format written here: a straight 3-lane road (CommonRoad lanelets and the same
+    road as a SUMO net built by netconvert), two SUMO cars, an ego starting in lane 1 at 10 m/s and a goal
+    rectangle 20 m ahead of it in its lane at t = 1.5-2.5 s."""
+    import subprocess
+
+    from commonroad_files import Road, scenario_xml
+
+    from tendency.scenarios.sumo import _binary
+
+    name = "ZAM_Tiny-1_1_I-1-1"
+    folder = root / name
+    folder.mkdir()
+    road = Road(widths=(3.5, 3.5, 3.5), angle=0.5)
+    start, goal = road.world(20.0, 3.5), road.world(40.0, 3.5)
+    problem = (f'<planningProblem id="1"><initialState><position><point><x>{start[0]:.6f}</x><y>{start[1]:.6f}</y>'
+               f'</point></position><orientation><exact>{road.angle}</exact></orientation><time><exact>0</exact>'
+               '</time><velocity><exact>10.0</exact></velocity><yawRate><exact>0.0</exact></yawRate><slipAngle>'
+               '<exact>0.0</exact></slipAngle></initialState><goalState><position><rectangle><length>4.0</length>'
+               f'<width>2.0</width><orientation>{road.angle}</orientation><center><x>{goal[0]:.6f}</x>'
+               f'<y>{goal[1]:.6f}</y></center></rectangle></position><time><intervalStart>15</intervalStart>'
+               '<intervalEnd>25</intervalEnd></time><velocity><intervalStart>5.0</intervalStart><intervalEnd>15.0'
+               '</intervalEnd></velocity></goalState></planningProblem>')
+    xml = scenario_xml(road, []).replace("</commonRoad>", problem + "</commonRoad>")
+    (folder / f"{name}.cr.xml").write_text(xml)
+    a, b = road.world(0.0, 3.5), road.world(road.length, 3.5)  # the edge's centre line: lane 1's centre
+    (folder / "n.nod.xml").write_text(f'<nodes><node id="a" x="{a[0]}" y="{a[1]}"/><node id="b" x="{b[0]}" '
+                                      f'y="{b[1]}"/></nodes>')
+    (folder / "e.edg.xml").write_text('<edges><edge id="r" from="a" to="b" numLanes="3" width="3.5" speed="30" '
+                                      'spreadType="center"/></edges>')
+    subprocess.run([_binary("netconvert"), "--node-files", str(folder / "n.nod.xml"), "--edge-files",
+                    str(folder / "e.edg.xml"), "-o", str(folder / f"{name}.net.xml"), "--offset.disable-normalization",
+                    "true", "--no-turnarounds", "true", "--no-warnings", "true"], check=True, capture_output=True)
+    (folder / f"{name}.vehicles.rou.xml").write_text(
+        '<routes><vType id="car" length="5.0" width="2.0" sigma="0.5"/><route id="r" edges="r"/>'
+        '<vehicle id="1" type="car" route="r" depart="0" departLane="1" departPos="70" departSpeed="10"/>'
+        '<vehicle id="2" type="car" route="r" depart="0" departLane="0" departPos="30" departSpeed="9"/></routes>')
+    (folder / f"{name}.sumo.cfg").write_text(
+        f'<configuration><input><net-file value="{name}.net.xml"/><route-files value="{name}.vehicles.rou.xml"/>'
+        '</input><time><begin value="0"/><step-length value="0.1"/></time></configuration>')
+    (folder / "simulation_config.json").write_text(json.dumps(
+        {"dt": 0.1, "presimulation_steps": 0, "simulation_steps": 40, "ego_veh_length": 4.3, "ego_veh_width": 1.6}))
+    return folder
+
+
+def test_tiny_folder__goal_reached_same_command_same_episode(tmp_path):
+    _needs_backends()
+    folder = _tiny_folder(tmp_path)
+    runs = []
+    for out in ("a", "b"):
+        assert main(["evaluate", "--agent", "mpc", "--scenario", "commonroad-interactive", "--scenario-dir",
+                     str(folder), "--seed", "3", "--out", str(tmp_path / out)]) == 0
+        metrics = json.loads((tmp_path / out / "metrics.json").read_text())
+        with np.load(tmp_path / out / "episodes" / "episode_000.npz") as z:
+            runs.append((metrics, z["ego"].copy(), z["traffic"].copy()))
+    (metrics, ego, traffic), (_, ego_b, traffic_b) = runs
+    assert metrics["success_rate"] == 1.0 and metrics["collisions"] == 0
+    assert 1.5 <= metrics["time_to_goal_s"] <= 2.5 and metrics["per_episode"][0]["end_reason"] == "goal_reached"
+    assert np.array_equal(ego, ego_b) and np.array_equal(traffic, traffic_b, equal_nan=True)
+    assert traffic.shape[1] == 2  # both SUMO cars in the scene
+    assert not any(p.name.startswith("output") or p.suffix == ".txt" for p in folder.iterdir())  # only read
+
+
+def test_tiny_folder__bad_settings_are_one_line(tmp_path):
+    _needs_backends()
+    from tendency.scenarios.interactive import load_interactive
+
+    folder = _tiny_folder(tmp_path)
+    (folder / "simulation_config.json").write_text(json.dumps({"dt": 0.1, "presimulation_steps": -1}))
+    with pytest.raises(ConfigError, match=r"'presimulation_steps' = -1; allowed: an integer in \[0, 100000\]"):
+        load_interactive(folder)
