@@ -281,12 +281,13 @@ def learned_tendency(resolved: ResolvedCheckpoint, scenario_config, *, online: b
     trained on generated traffic, through that window where the road has another lane count; neither is trained
     further (``online`` is refused).
     """
-    # recorded traffic and highway-env's own environments are driven by a network trained on generated traffic
-    transfer = scenario_config.simulator in ("replay", "highway-env")
+    # recorded traffic, highway-env's own environments and the interactive benchmark are driven by a network
+    # trained on generated traffic
+    transfer = scenario_config.simulator in ("replay", "highway-env", "interactive")
     if transfer and online:
-        raise ConfigError("--online: not on a replay (recorded traffic does not react; nothing to learn from)"
-                          if scenario_config.simulator == "replay" else
-                          f"--online: not on {scenario_config.name} (the network drives it frozen, trained on "
+        if scenario_config.simulator == "replay":
+            raise ConfigError("--online: not on a replay (recorded traffic does not react; nothing to learn from)")
+        raise ConfigError(f"--online: not on {scenario_config.name} (the network drives it frozen, trained on "
                           f"generated traffic)")
     trained_lanes = int(resolved.meta.get("n_lanes") or scenario_config.n_lanes)
     windowed = trained_lanes != scenario_config.n_lanes

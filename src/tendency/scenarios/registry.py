@@ -51,12 +51,17 @@ class ScenarioSpec:
 
 
 def with_recorded_road(config: ScenarioConfig) -> ScenarioConfig:
-    """A replay's config completed from its scenario file, a stock highway-env environment's from its default
-    config (:func:`~tendency.scenarios.stock_highway.stock_config`); any other config unchanged."""
+    """A replay's config completed from its scenario file, an interactive scenario's from its folder, a stock
+    highway-env environment's from its default config (:func:`~tendency.scenarios.stock_highway.stock_config`);
+    any other config unchanged."""
     if config.simulator == "highway-env":
         from tendency.scenarios.stock_highway import stock_config
 
         return stock_config(config)
+    if config.simulator == "interactive":
+        from tendency.scenarios.interactive import interactive_config
+
+        return interactive_config(config)
     if config.simulator != "replay":
         return config
     from tendency.scenarios.replay import replay_config
@@ -119,6 +124,14 @@ SCENARIOS: dict[str, ScenarioSpec] = {
             settings={"default": {"simulator": "highway-env"}},
             simulators=("highway-env",),
         ) for env_id, label in (("highway-v0", "Highway"), ("highway-fast-v0", "HighwayFast"))),
+        ScenarioSpec(
+            name="commonroad-interactive",
+            description="A scenario of CommonRoad's interactive benchmark (--scenario-dir): SUMO drives the other "
+                        "vehicles and they react to the ego; success = the goal region reached in time.",
+            variants=("default",),
+            env_id="tendency/CommonRoadInteractive-v0",
+            simulators=("interactive",),
+        ),
     )
 }
 

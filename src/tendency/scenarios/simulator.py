@@ -11,6 +11,8 @@ backends implement :class:`Simulator`, chosen by ``ScenarioConfig.simulator``:
   (the ``tendency[commonroad]`` extra), non-reactive;
 - ``highway-env``: :class:`~tendency.scenarios.stock_highway.StockHighwaySimulator`, a stock highway-env
   environment (``highway-v0``) with its own traffic, reward and termination.
+- ``interactive``: :class:`~tendency.scenarios.interactive.InteractiveSimulator`, a folder of CommonRoad's
+  interactive benchmark: SUMO drives its traffic, reacting to the ego, and the ego has a goal region.
 
 The backends are imported on use, so that a missing optional extra only matters to the run that asks for it.
 """
@@ -102,4 +104,8 @@ def make_simulator(config: ScenarioConfig) -> Simulator:
         from tendency.scenarios.stock_highway import StockHighwaySimulator
 
         return StockHighwaySimulator(config)
+    if config.simulator == "interactive":
+        from tendency.scenarios.interactive import InteractiveSimulator
+
+        return InteractiveSimulator(config)
     raise ConfigError(f"scenario setting 'simulator' = {config.simulator!r}; allowed: {', '.join(SIMULATORS)}")

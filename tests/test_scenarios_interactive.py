@@ -1,0 +1,213 @@
+"""CommonRoad's interactive benchmark (--scenario commonroad-interactive --scenario-dir DIR): SUMO traffic from the
+folder's own .sumo.cfg reacting to the ego, the goal region, success metrics, the directory runner."""
+from __future__ import annotations
+
+import json
+import pathlib
+
+import numpy as np
+import pytest
+from conftest import load_script
+
+from tendency.cli import build_parser, main
+from tendency.errors import ConfigError
+from tendency.scenarios import SCENARIOS
+
+DATA = pathlib.Path(__file__).resolve().parents[1] / ".." / "shared" / "data" / "commonroad-interactive"
+# a lanelet goal reached after 2.7 s: a short episode
+SHORT = DATA / "USA_US101-10_2_I-1-1"
+needs_data = pytest.mark.skipif(not SHORT.is_dir(), reason="needs the shared interactive benchmark folders")
+
+
+def _needs_backends():
+    pytest.importorskip("commonroad", reason="needs commonroad-io (tendency[commonroad])")
+    pytest.importorskip("libsumo", reason="needs libsumo (tendency[sumo])")
+
+
+def test_listed_and_documented():
+    assert "commonroad-interactive" in SCENARIOS
+    assert SCENARIOS["commonroad-interactive"].simulators == ("interactive",)
+    evaluate = next(a for a in build_parser()._subparsers._group_actions[0].choices.items() if a[0] == "evaluate")[1]
+    assert "--scenario-dir" in evaluate.format_help()
+
+
+@pytest.mark.parametrize("make, message", [
+    (lambda tmp: tmp / "missing", "is not a directory"),
+    (lambda tmp: (tmp / "X_1").mkdir() or tmp / "X_1", "has no X_1.cr.xml"),
+])
+def test_bad_folder__one_line_exit_2_nothing_written(tmp_path, capsys, make, message):
+    folder = make(tmp_path)
+    out = tmp_path / "run"
+    code = main(["evaluate", "--agent", "mpc", "--scenario", "commonroad-interactive", "--scenario-dir", str(folder),
+                 "--seed", "0", "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and "--scenario-dir" in err and message in err
+    assert not out.exists()
+
+
+def test_scenario_dir_needed_and_only_here(tmp_path, capsys):
+    assert main(["evaluate", "--agent", "mpc", "--scenario", "commonroad-interactive", "--seed", "0",
+                 "--out", str(tmp_path / "a")]) == 2
+    assert "needs --scenario-dir" in capsys.readouterr().err
+    assert main(["evaluate", "--agent", "mpc", "--scenario", "cut-in", "--episodes", "1", "--scenario-dir",
+                 str(tmp_path), "--seed", "0", "--out", str(tmp_path / "b")]) == 2
+    assert "only applies to --scenario commonroad-interactive" in capsys.readouterr().err
+
+
+@needs_data
+def test_folder__road_frame_start_and_goal():
+    _needs_backends()
+    from tendency.scenarios.interactive import goal_lane, goal_speed, load_interactive
+
+    sc = load_interactive(SHORT)
+    assert sc.dt == 0.1 and sc.presimulation_steps >= 0 and (sc.ego_length, sc.ego_width) == (4.3, 1.6)
+    assert sc.start[3] == pytest.approx(9.34) and abs(sc.start[2]) < 0.2  # heading in the road frame
+    assert sc.lane_map.right_edge < sc.start[1] < sc.lane_map.left_edge  # the ego starts on the road
+    assert sc.goal_steps == (27, 27) and sc.goal_d is not None
+    xy, _ = sc.to_global(sc.start)
+    assert np.allclose(xy, [0.0, 0.0], atol=1e-6)  # the planning problem's initial position, back again
+    assert isinstance(goal_lane(str(sc.folder)), int) and goal_speed(sc) > 0
+
+
+@needs_data
+def test_same_seed_same_episode_and_traffic_reacts_in_sumo():
+    _needs_backends()
+    from tendency.agents import MpcAgent
+    from tendency.evaluation.rollout import run_episode
+    from tendency.scenarios import make_scenario
+
+    env = make_scenario("commonroad-interactive", simulator="interactive", scenario_dir=str(SHORT), duration_s=1.0)
+    try:
+        agent = MpcAgent(n_lanes=env.unwrapped.lane_map.n_lanes, lane="start")
+        first = run_episode(env, agent, 7)
+        second = run_episode(env, agent, 7)
+        assert first.steps == second.steps == 10
+        assert np.array_equal(np.array(first.ego), np.array(second.ego))
+        assert all(np.array_equal(a, b) for a, b in zip(first.traffic, second.traffic))
+        assert len(first.traffic[0]) > 0 and not first.collided
+        assert "ego" in env.unwrapped.simulator._sumo.vehicle.getIDList()  # the ego is a SUMO vehicle
+    finally:
+        env.close()
+
+
+@needs_data
+def test_run_interactive__goal_reached_success_and_not_run_folders(tmp_path, capsys):
+    _needs_backends()
+    data = tmp_path / "data"
+    data.mkdir()
+    (data / SHORT.name).symlink_to(SHORT.resolve())
+    (data / "USA_US101-0_0_I-1-1").mkdir()  # incomplete: no .cr.xml
+    script = load_script("scripts/run_interactive.py")
+    assert script.main(["--data", str(data), "--agent", "mpc", "--out", str(tmp_path / "out")]) == 0
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert (summary["scenarios"], summary["episodes"], summary["collisions"]) == (1, 1, 0)
+    assert summary["success_rate"] == 1.0 and summary["time_to_goal_s"] == pytest.approx(2.7)
+    assert list(summary["not_run"]) == ["USA_US101-0_0_I-1-1"]
+    metrics = json.loads((tmp_path / "out" / SHORT.name / "metrics.json").read_text())
+    assert metrics["success_rate"] == 1.0 and metrics["per_episode"][0]["end_reason"] == "goal_reached"
+    assert {"collision_rate", "at_fault_collisions", "completion_rate"} <= set(metrics)
+    assert "success 100.0 %" in capsys.readouterr().out
+    # a second call finds the finished folder and only summarises
+    assert script.main(["--data", str(data), "--agent", "mpc", "--out", str(tmp_path / "out")]) == 0
+
+
+def test_check_scenario_dir__needs_all_three_files(tmp_path):
+    from tendency.scenarios.interactive import check_scenario_dir
+
+    folder = tmp_path / "A_1"
+    folder.mkdir()
+    (folder / "A_1.cr.xml").write_text("<commonRoad/>")
+    (folder / "A_1.sumo.cfg").write_text("<configuration/>")
+    with pytest.raises(ConfigError, match="simulation_config.json"):
+        check_scenario_dir(folder)
+
+
+@needs_data
+def test_goal_reference__ends_the_plan_at_the_goal_on_time():
+    _needs_backends()
+    from types import SimpleNamespace
+
+    from tendency.scenarios.interactive import GoalReference, load_interactive
+
+    folder = DATA / "USA_US101-10_1_I-1-1"  # a 2.2 m rectangle to be crossed at t = 7.0-8.0 s
+    sc, reference = load_interactive(folder), GoalReference(str(folder))
+    low, high = sc.goal_s
+    assert low <= reference.s_goal <= high and reference.t_goal == pytest.approx(7.5)
+    assert reference.d == pytest.approx(sc.goal_d)  # the goal's lateral centre, not its lane's
+    start = SimpleNamespace(ego=sc.start, time=0.0)
+    assert reference(start, 3.0) < reference(start, 7.5) == pytest.approx(reference.s_goal)
+    late = SimpleNamespace(ego=np.array([reference.s_goal, 0.0, 0.0, 5.0]), time=8.0)
+    assert reference(late, 3.0) > reference.s_goal  # past the goal's time: on as far as the speed allows
+
+
+def _tiny_folder(root: pathlib.Path) -> pathlib.Path:
+    """A folder of the interactive format written here: a straight 3-lane road (CommonRoad lanelets and the same
+    road as a SUMO net built by netconvert), two SUMO cars, an ego starting in lane 1 at 10 m/s and a goal
+    rectangle 20 m ahead of it in its lane at t = 1.5-2.5 s."""
+    import subprocess
+
+    from commonroad_files import Road, scenario_xml
+
+    from tendency.scenarios.sumo import _binary
+
+    name = "ZAM_Tiny-1_1_I-1-1"
+    folder = root / name
+    folder.mkdir()
+    road = Road(widths=(3.5, 3.5, 3.5), angle=0.5)
+    start, goal = road.world(20.0, 3.5), road.world(40.0, 3.5)
+    problem = (f'<planningProblem id="1"><initialState><position><point><x>{start[0]:.6f}</x><y>{start[1]:.6f}</y>'
+               f'</point></position><orientation><exact>{road.angle}</exact></orientation><time><exact>0</exact>'
+               '</time><velocity><exact>10.0</exact></velocity><yawRate><exact>0.0</exact></yawRate><slipAngle>'
+               '<exact>0.0</exact></slipAngle></initialState><goalState><position><rectangle><length>4.0</length>'
+               f'<width>2.0</width><orientation>{road.angle}</orientation><center><x>{goal[0]:.6f}</x>'
+               f'<y>{goal[1]:.6f}</y></center></rectangle></position><time><intervalStart>15</intervalStart>'
+               '<intervalEnd>25</intervalEnd></time><velocity><intervalStart>5.0</intervalStart><intervalEnd>15.0'
+               '</intervalEnd></velocity></goalState></planningProblem>')
+    xml = scenario_xml(road, []).replace("</commonRoad>", problem + "</commonRoad>")
+    (folder / f"{name}.cr.xml").write_text(xml)
+    a, b = road.world(0.0, 3.5), road.world(road.length, 3.5)  # the edge's centre line: lane 1's centre
+    (folder / "n.nod.xml").write_text(f'<nodes><node id="a" x="{a[0]}" y="{a[1]}"/><node id="b" x="{b[0]}" '
+                                      f'y="{b[1]}"/></nodes>')
+    (folder / "e.edg.xml").write_text('<edges><edge id="r" from="a" to="b" numLanes="3" width="3.5" speed="30" '
+                                      'spreadType="center"/></edges>')
+    subprocess.run([_binary("netconvert"), "--node-files", str(folder / "n.nod.xml"), "--edge-files",
+                    str(folder / "e.edg.xml"), "-o", str(folder / f"{name}.net.xml"), "--offset.disable-normalization",
+                    "true", "--no-turnarounds", "true", "--no-warnings", "true"], check=True, capture_output=True)
+    (folder / f"{name}.vehicles.rou.xml").write_text(
+        '<routes><vType id="car" length="5.0" width="2.0" sigma="0.5"/><route id="r" edges="r"/>'
+        '<vehicle id="1" type="car" route="r" depart="0" departLane="1" departPos="70" departSpeed="10"/>'
+        '<vehicle id="2" type="car" route="r" depart="0" departLane="0" departPos="30" departSpeed="9"/></routes>')
+    (folder / f"{name}.sumo.cfg").write_text(
+        f'<configuration><input><net-file value="{name}.net.xml"/><route-files value="{name}.vehicles.rou.xml"/>'
+        '</input><time><begin value="0"/><step-length value="0.1"/></time></configuration>')
+    (folder / "simulation_config.json").write_text(json.dumps(
+        {"dt": 0.1, "presimulation_steps": 0, "simulation_steps": 40, "ego_veh_length": 4.3, "ego_veh_width": 1.6}))
+    return folder
+
+
+def test_tiny_folder__goal_reached_same_command_same_episode(tmp_path):
+    _needs_backends()
+    folder = _tiny_folder(tmp_path)
+    runs = []
+    for out in ("a", "b"):
+        assert main(["evaluate", "--agent", "mpc", "--scenario", "commonroad-interactive", "--scenario-dir",
+                     str(folder), "--seed", "3", "--out", str(tmp_path / out)]) == 0
+        metrics = json.loads((tmp_path / out / "metrics.json").read_text())
+        with np.load(tmp_path / out / "episodes" / "episode_000.npz") as z:
+            runs.append((metrics, z["ego"].copy(), z["traffic"].copy()))
+    (metrics, ego, traffic), (_, ego_b, traffic_b) = runs
+    assert metrics["success_rate"] == 1.0 and metrics["collisions"] == 0
+    assert 1.5 <= metrics["time_to_goal_s"] <= 2.5 and metrics["per_episode"][0]["end_reason"] == "goal_reached"
+    assert np.array_equal(ego, ego_b) and np.array_equal(traffic, traffic_b, equal_nan=True)
+    assert traffic.shape[1] == 2  # both SUMO cars in the scene
+    assert not any(p.name.startswith("output") or p.suffix == ".txt" for p in folder.iterdir())  # only read
+
+
+def test_tiny_folder__bad_settings_are_one_line(tmp_path):
+    _needs_backends()
+    from tendency.scenarios.interactive import load_interactive
+
+    folder = _tiny_folder(tmp_path)
+    (folder / "simulation_config.json").write_text(json.dumps({"dt": 0.1, "presimulation_steps": -1}))
+    with pytest.raises(ConfigError, match=r"'presimulation_steps' = -1; allowed: an integer in \[0, 100000\]"):
+        load_interactive(folder)
