@@ -2,13 +2,18 @@
 
 Runs ``tendency evaluate --scenario commonroad --scenario-file FILE`` for each ``*.xml`` / ``*.xml.gz`` file of
 ``--data`` (one run directory per window under ``--out``, skipped when it already has its metrics, so an
-interrupted sweep continues), then prints the totals over all episodes: collisions and at-fault collisions,
+interrupted sweep continues), then prints the totals over all episodes: collisions and at-fault collisions (ours
+and nuPlan's rule),
 the ego's mean speed against the replaced human's (paired by episode, mean ± standard error), and the minimum
 bumper gaps of the ego and of the humans. ``--out/summary.json`` keeps them.
 
     python scripts/replay_windows.py --data DIR --agent mpc --out runs/ngsim-mpc
     python scripts/replay_windows.py --data DIR --agent tendency --out runs/ngsim-tendency [--config FILE]
     python scripts/replay_windows.py ... --shard 0/2 & python scripts/replay_windows.py ... --shard 1/2  # parallel
+    python scripts/replay_windows.py --data DIR --agent mpc --reactive --out runs/ngsim-mpc-reactive
+
+``--reactive``: recorded vehicles hand over to IDM once within their braking distance of the ego (``tendency
+evaluate --reactive``); the summary then also counts the handovers and the contacts among traffic.
 """
 from __future__ import annotations
 
@@ -58,6 +63,9 @@ def summarise(runs: list[pathlib.Path]) -> dict:
         "collisions": int(sum(ep["collided"] for ep in episodes)),
         "at_fault_collisions": int(sum(ep["at_fault_collision"] for ep in episodes)),
         "at_fault_episodes": [(ep["window"], ep["replaced_vehicle"]) for ep in episodes if ep["at_fault_collision"]],
+        "at_fault_nuplan_collisions": int(sum(ep.get("at_fault_nuplan_collision", False) for ep in episodes)),
+        "at_fault_nuplan_episodes": [(ep["window"], ep["replaced_vehicle"]) for ep in episodes
+                                     if ep.get("at_fault_nuplan_collision", False)],
         "collision_episodes": [(ep["window"], ep["replaced_vehicle"], ep["at_fault_collision"]) for ep in episodes
                                if ep["collided"]],
         "off_road": int(sum(ep["off_road"] for ep in episodes)),
@@ -74,6 +82,9 @@ def summarise(runs: list[pathlib.Path]) -> dict:
         "fallback_steps": int(sum(ep["fallbacks"] for ep in episodes)),
         "emergency_steps": int(sum(ep["emergency_steps"] for ep in episodes)),
         "steps": int(sum(ep["steps"] for ep in episodes)),
+        **({"handovers": int(sum(ep["handovers"] for ep in episodes)),
+            "traffic_crashes": int(sum(ep["traffic_crashes"] for ep in episodes))}
+           if episodes and all("handovers" in ep for ep in episodes) else {}),
     }
 
 
@@ -84,6 +95,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tendency", default=None, help="as tendency evaluate --tendency")
     ap.add_argument("--config", default=None, help="as tendency evaluate --config (e.g. configs/solver_ipopt.yaml)")
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--reactive", action="store_true", help="as tendency evaluate --reactive")
     ap.add_argument("--out", type=pathlib.Path, required=True)
     ap.add_argument("--shard", default=None, metavar="K/N",
                     help="run only every N-th window from the K-th (0-based), for N processes in parallel; "
@@ -113,6 +125,7 @@ def main(argv: list[str] | None = None) -> int:
                 shutil.rmtree(run)
             extra = ["--tendency", args.tendency] if args.tendency is not None else []
             extra += ["--config", args.config] if args.config is not None else []
+            extra += ["--reactive"] if args.reactive else []
             code = tendency_main(["evaluate", "--agent", args.agent, *extra, "--scenario", "commonroad",
                                   "--scenario-file", str(path), "--seed", str(args.seed), "--out", str(run)])
             if code:
@@ -125,12 +138,14 @@ def main(argv: list[str] | None = None) -> int:
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
     d = summary["speed_vs_human_mps"]
     print(f"{args.agent}: {summary['episodes']} episodes in {summary['windows']} windows; collisions "
-          f"{summary['collisions']} (at fault {summary['at_fault_collisions']}), off road {summary['off_road']}; "
+          f"{summary['collisions']} (at fault {summary['at_fault_collisions']}, nuPlan's rule "
+          f"{summary['at_fault_nuplan_collisions']}), off road {summary['off_road']}; "
           f"speed {summary['mean_speed_mps']:.2f} m/s vs human {summary['human_mean_speed_mps']:.2f} "
           f"({d['mean']:+.2f} ± {d['se']:.2f}, faster in {d['faster']}); min gap {summary['min_distance_m']:.2f} m "
           f"(human {summary['human_min_distance_m']:.2f} m); distance {summary['distance_m']:.1f} m vs human "
           f"{summary['human_distance_m']:.1f} m; fallback steps {summary['fallback_steps']} of "
-          f"{summary['steps']}")
+          f"{summary['steps']}" + (f"; handovers {summary['handovers']}, traffic contacts "
+                                   f"{summary['traffic_crashes']}" if "handovers" in summary else ""))
     return 0
 
 

@@ -436,3 +436,44 @@ def test_at_fault__only_being_hit_from_behind_in_a_held_lane_is_excused(other, l
                   traffic_ids=np.arange(1), ego_control=np.array([10.0, 0.0]))
     env._lane, env._lane_since = scene.ego_lane, 10.0 - lane_held_s
     assert env.at_fault(scene) is at_fault
+
+
+@pytest.mark.parametrize("ego,other,at_fault", [
+    ([100.0, 3.5, 0.0, 10.0], [104.0, 3.5, 0.0, 0.0], True),  # ran into a stopped track
+    ([100.0, 3.5, 0.0, 0.0], [96.0, 3.5, 0.0, 5.0], False),  # the ego stopped: hit while standing
+    ([100.0, 3.5, 0.0, 0.0], [104.0, 3.5, 0.0, 8.0], False),  # ... whoever moves into whom
+    ([100.0, 3.5, 0.0, 10.0], [104.0, 3.5, 0.0, 8.0], True),  # active front collision: the ego's front bumper
+    ([100.0, 3.5, 0.0, 10.0], [96.0, 3.5, 0.0, 12.0], False),  # active rear collision: the other hits its rear
+    ([100.0, 3.5, 0.0, 10.0], [100.0, 1.6, 0.1, 10.0], False),  # lateral, the ego within its lane
+    ([100.0, 1.9, 0.0, 10.0], [100.0, 0.2, 0.1, 10.0], True),  # lateral while the ego straddles lanes 0 and 1
+    ([100.0, -0.8, 0.0, 10.0], [100.0, 1.1, -0.1, 10.0], True),  # lateral while the ego is off the road
+])
+def test_at_fault_nuplan__classifies_contacts_as_nuplan_does(ego, other, at_fault):
+    from tendency.perception.scene import LaneMap
+
+    env = make_scenario("dense-highway").unwrapped
+    env.reset(seed=0)
+    lanes = LaneMap(n_lanes=3, lane_width=3.5, right_edge=-1.75)
+    scene = Scene(time=10.0, ego=np.array(ego), traffic=np.array([other]), lane_map=lanes,
+                  traffic_ids=np.arange(1), ego_control=np.array([10.0, 0.0]))
+    assert env._touching(scene).all()  # every case is a contact
+    assert env.at_fault_nuplan(scene) is at_fault
+    assert env.at_fault_nuplan(scene, np.zeros(1, dtype=bool)) is False  # a contact not judged (not new)
+
+
+def test_at_fault_nuplan__differs_from_ours_where_the_rules_differ():
+    from tendency.perception.scene import LaneMap
+
+    env = make_scenario("dense-highway").unwrapped
+    env.reset(seed=0)
+    lanes = LaneMap(n_lanes=3, lane_width=3.5, right_edge=-1.75)
+
+    def scene(other):
+        return Scene(time=10.0, ego=np.array([100.0, 3.5, 0.0, 10.0]), traffic=np.array([other]), lane_map=lanes,
+                     traffic_ids=np.arange(1), ego_control=np.array([10.0, 0.0]))
+
+    env._lane, env._lane_since = 1, 9.5  # the ego entered its lane 0.5 s ago
+    rear = scene([96.0, 3.5, 0.0, 12.0])
+    assert env.at_fault(rear) and not env.at_fault_nuplan(rear)  # ours: it may just have cut in; nuPlan: rear
+    side = scene([100.0, 1.6, 0.1, 10.0])
+    assert env.at_fault(side) and not env.at_fault_nuplan(side)  # ours: any side contact; nuPlan: in its lane

@@ -224,6 +224,107 @@ def test_at_fault__driving_into_the_recorded_leader(tmp_path):
     assert hit["at_fault_collision"]
 
 
+# --- reactive replay: recorded vehicles hand over to IDM ----------------------------------------
+def _drive_reactive(path, *, steps, action=(10.0, 0.0), ego_vehicle=0):
+    env = _env(path, reactive=True)
+    env.reset(seed=0, options={"ego_vehicle": ego_vehicle})
+    infos, traffic = [], []
+    for _ in range(steps):
+        _, _, terminated, truncated, info = env.step(np.array(action, dtype=np.float32))
+        infos.append(info)
+        traffic.append((env.unwrapped.scene.traffic_ids.copy(), env.unwrapped.scene.traffic.copy()))
+        if terminated or truncated:
+            break
+    return env.unwrapped, infos, traffic
+
+
+def test_reactive__the_follower_that_rear_ended_the_ego_hands_over_and_brakes(tmp_path):
+    # the scene of test_at_fault__rear_ended_in_the_start_lane_at_once...: a recorded follower at 15 m/s 15.25 m
+    # behind an ego at 10 m/s, and a second follower behind it; recorded, they drive through the ego
+    path = write_scenario(tmp_path / "DEU_React-1_1_T-1.xml", ROAD, [
+        constant_speed(1, 40.0, 3.4, 10.0, 60), constant_speed(2, 20.0, 3.4, 15.0, 60),
+        constant_speed(3, 0.0, 3.4, 15.0, 60), constant_speed(4, 30.0, 7.2, 15.0, 60)])
+    base, infos, traffic = _drive_reactive(path, steps=58)
+    assert not any(i["collided"] for i in infos) and infos[-1]["traffic_crashes"] == 0
+    h = base.handovers()
+    # within braking distance at the start: 15.25 m < 15^2 / (2 * 5) + 5 m; the second behind the first (a chain)
+    assert h["vehicle_id"].tolist() == [2, 3] and h["time_s"].tolist() == [0.0, 0.0]
+    assert h["behind_id"].tolist() == [-1, 2]
+    ids, states = traffic[-1]
+    follower, other_lane = states[ids.tolist().index(2)], states[ids.tolist().index(4)]
+    assert follower[1] == pytest.approx(3.4, abs=TOL) and follower[2] == 0.0 and follower[3] < 11.0  # lane-keeping
+    rec = base.simulator.recording
+    row = rec.ids.tolist().index(4)
+    np.testing.assert_array_equal(other_lane, rec.states[row, len(traffic)])  # the car in lane 2 is recorded
+
+
+def test_reactive__a_follower_hands_over_once_within_its_braking_distance(tmp_path):
+    # follower at 15 m/s, bumper gap 55.25 m to the ego at 10 m/s: it closes at 5 m/s and hands over when the gap
+    # drops below 15^2 / (2 * 5) + 5 = 27.5 m, after about 5.5 s; until then it follows its recording
+    path = write_scenario(tmp_path / "DEU_Far-1_1_T-1.xml", ROAD, [constant_speed(1, 60.0, 3.4, 10.0, 90),
+                                                                    constant_speed(2, 0.0, 3.4, 15.0, 90)])
+    base, infos, traffic = _drive_reactive(path, steps=85)
+    h = base.handovers()
+    assert h["vehicle_id"].tolist() == [2] and 5.4 <= h["time_s"][0] <= 5.7 and h["behind_id"].tolist() == [-1]
+    rec = base.simulator.recording
+    row = rec.ids.tolist().index(2)
+    before = int(round(h["time_s"][0] / 0.1))
+    for k, (_, states) in enumerate(traffic[:before - 1]):
+        np.testing.assert_array_equal(states[0], rec.states[row, k + 1])
+    assert not any(i["collided"] for i in infos)
+
+
+def test_reactive__same_episode_twice_is_identical_and_off_by_default(tmp_path):
+    path = write_scenario(tmp_path / "DEU_Det-1_1_T-1.xml", ROAD, [constant_speed(1, 40.0, 3.4, 10.0, 40),
+                                                                    constant_speed(2, 20.0, 3.4, 15.0, 40)])
+    runs = [_drive_reactive(path, steps=35, action=(8.0, 0.02)) for _ in range(2)]
+    for (_, sa), (_, sb) in zip(runs[0][2], runs[1][2]):
+        np.testing.assert_array_equal(sa, sb)
+    assert _env(path).unwrapped.handovers() is None
+
+
+def test_reactive__only_a_replay_reacts(tmp_path, scenario_file, capsys):
+    with pytest.raises(ConfigError, match="scenario.reactive"):
+        make_scenario("dense-highway", reactive=True)
+    assert main(["evaluate", "--agent", "mpc", "--scenario", "dense-highway", "--reactive", "--episodes", "1",
+                 "--seed", "0", "--out", str(tmp_path / "run")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--reactive" in err[0] and not (tmp_path / "run").exists()
+
+
+def test_evaluate__reactive_run_records_the_handovers(tmp_path, scenario_file, capsys):
+    out = tmp_path / "run"
+    assert main(["evaluate", "--agent", "mpc", "--scenario", "commonroad", "--scenario-file", str(scenario_file),
+                 "--reactive", "--seed", "0", "--duration", "1.0", "--out", str(out)]) == 0
+    metrics = json.loads((out / "metrics.json").read_text())
+    assert metrics["collisions"] == 0 and metrics["at_fault_nuplan_collisions"] == 0
+    assert "at_fault_nuplan_collision_rate" in metrics and metrics["traffic_crashes"] == 0
+    ep = metrics["per_episode"]
+    assert metrics["handovers"] == sum(e["handovers"] for e in ep)
+    with np.load(out / "episodes" / "episode_000.npz", allow_pickle=False) as z:
+        assert z["handover_vehicle_id"].size == ep[0]["handovers"] and "handover_time_s" in z.files
+    from tendency.evaluation.rollout import EpisodeLog
+
+    assert EpisodeLog.load(out / "episodes" / "episode_000.npz").summary()["handovers"] == ep[0]["handovers"]
+
+
+@needs_ngsim
+def test_ngsim__reactive_window_hands_over_without_traffic_contacts():
+    path = NGSIM / "USA_US101-29_1_T-1.xml.gz"
+    rec = load_recording(path)
+    env = _env(path, reactive=True)
+    env.reset(seed=0, options={"ego_vehicle": 0})
+    ego_row = rec.tracked[0]
+    for k in range(rec.n_steps - 1):  # the ego brakes to half the human's speed: its followers must react
+        _, _, terminated, truncated, info = env.step(np.array([0.5 * rec.states[ego_row, k, 3], 0.0],
+                                                              dtype=np.float32))
+        assert np.all(np.isfinite(env.unwrapped.scene.traffic))
+        if terminated or truncated:
+            break
+    handovers = env.unwrapped.handovers()
+    assert handovers["vehicle_id"].size >= 1 and not info["collided"] and info["traffic_crashes"] == 0
+
+
 # --- the command line -----------------------------------------------------------------------------
 def test_evaluate__replay_run_pairs_every_tracked_vehicle_with_its_human(tmp_path, scenario_file, capsys):
     out = tmp_path / "run"

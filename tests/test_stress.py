@@ -307,6 +307,16 @@ def test_summarise__counts_rungs_faults_and_worst_step():
     assert s["injected_faults"] == {"failure": 2, "nan": 0, "exception": 4, "total": 6}
 
 
+def test_summarise__counts_nuplans_at_fault_rule_beside_ours():
+    base = {"collided": True, "at_fault_collision": True, "at_fault_nuplan_collision": False, "off_road": False,
+            "completed": False, "steps": 10, "mean_speed_mps": 10.0, "min_distance_m": 0.0,
+            "fallbacks": {"retry": 0, "relaxed": 0, "emergency": 0}, "worst_step_ms": 5.0, "failed_attempts": 0,
+            "injected_faults": {"failure": 0}, "unhandled_failures": 0}
+    s = summarise([base, {**base, "at_fault_nuplan_collision": True}, {**base, "at_fault_collision": False}])
+    assert (s["at_fault_collisions"], s["at_fault_nuplan_collisions"]) == (2, 1)
+    assert 0 < s["at_fault_nuplan_rate_upper_95"] < 1
+
+
 def _stress_cli(out, *extra):
     return main(["stress", "--agent", "mpc", "--families", "hard-brake", "faults", "--episodes-per-family", "1",
                  "--seed", "2", "--duration", "10", "--out", str(out), *extra])

@@ -86,6 +86,9 @@ def build_parser() -> argparse.ArgumentParser:
                          "cut-in); --scenario commonroad replays its recording")
     ev.add_argument("--scenario-file", type=pathlib.Path, default=None,
                     help="the CommonRoad scenario (.xml or .xml.gz) of --scenario commonroad")
+    ev.add_argument("--reactive", action="store_true",
+                    help="replay only: a recorded vehicle hands over to IDM once within its braking distance of the "
+                         "ego (docs/scenarios.md, Reactive replay)")
     ev.add_argument("--tendency", type=_tendency_value, default=None,
                     help="driving tendency: a constant E in [-1, 1] (-1 right, 0 middle, +1 left), or 'greedy' "
                          "(toward the neighbour lane where the interaction model gets furthest in 8 s)")
@@ -436,6 +439,7 @@ def _evaluate_case(args: argparse.Namespace) -> int:
         if given:
             raise ConfigError(f"{flag}: the case fixes it; drop {flag}")
     for flag, given in (("--simulator", args.simulator), ("--scenario-file", args.scenario_file),
+                        ("--reactive", args.reactive),
                         ("--tendency", args.tendency), ("--online", args.online), ("--jobs", args.jobs != 1),
                         ("--ray-address", args.ray_address)):
         if given:
@@ -636,6 +640,10 @@ def _scenario_settings(args: argparse.Namespace) -> dict:
         settings["scenario_file"] = str(check_scenario_file(args.scenario_file))
     elif replay:
         raise ConfigError(f"--scenario {args.scenario}: needs --scenario-file PATH (.xml or .xml.gz)")
+    if getattr(args, "reactive", False):
+        if not replay:
+            raise ConfigError(f"--reactive: only applies to a replay (--scenario commonroad), not {args.scenario}")
+        settings["reactive"] = True
     if args.simulator is not None:
         if replay:
             raise ConfigError(f"--simulator: --scenario {args.scenario} replays its recording; drop --simulator")
@@ -747,7 +755,8 @@ def _print_summary(m: dict, out: pathlib.Path) -> None:
         ("fallback steps", f"{p['fallbacks']} of {m['steps']}  {p['rungs']}"),
         ("solver failures (handled)", f"{p['failures']}"),
     ]
-    rows.insert(2, ("at-fault collisions", f"{m['at_fault_collisions']}"))
+    rows.insert(2, ("at-fault collisions (ours / nuPlan's rule)",
+                    f"{m['at_fault_collisions']} / {m.get('at_fault_nuplan_collisions', 0)}"))
     if "human" in m:  # a replay: paired with the recorded drivers the ego replaced
         h, d = m["human"], m["speed_vs_human_mps"]
         rows[5:5] = [("human mean speed", f"{h['mean_speed_mps']:.2f} m/s"),

@@ -26,6 +26,10 @@ def aggregate(logs: list[EpisodeLog]) -> dict:
         # episodes with a contact the ego is to blame for (every contact but being hit from behind in a held lane)
         "at_fault_collisions": int(sum(s["at_fault_collision"] for s in summaries)),
         "at_fault_collision_rate": float(np.mean([s["at_fault_collision"] for s in summaries])) if n else 0.0,
+        # the same under nuPlan's rule (DrivingEnv.at_fault_nuplan): not at fault when stopped or hit from behind
+        "at_fault_nuplan_collisions": int(sum(s["at_fault_nuplan_collision"] for s in summaries)),
+        "at_fault_nuplan_collision_rate": (float(np.mean([s["at_fault_nuplan_collision"] for s in summaries]))
+                                           if n else 0.0),
         "off_road_rate": float(np.mean([s["off_road"] for s in summaries])) if n else 0.0,
         "completion_rate": float(np.mean([s["completed"] for s in summaries])) if n else 0.0,
         "mean_speed_mps": float(np.mean(ep_speed)) if n else 0.0,
@@ -53,6 +57,7 @@ def aggregate(logs: list[EpisodeLog]) -> dict:
                                           for log in logs if log.control)),
         },
         **_paired_with_humans(summaries),
+        **_reactive(summaries),
         "per_episode": summaries,
     }
 
@@ -93,6 +98,16 @@ def _paired_with_humans(summaries: list[dict]) -> dict:
                                "episodes": len(diff)},
         "distance_m": float(np.mean([s["distance_m"] for s in paired])),
     }
+
+
+def _reactive(summaries: list[dict]) -> dict:
+    """A reactive replay's totals: recorded vehicles handed over to IDM, and contacts among traffic with a
+    handed-over vehicle in them; empty elsewhere."""
+    reactive = [s for s in summaries if "handovers" in s]
+    if not reactive:
+        return {}
+    return {"handovers": int(sum(s["handovers"] for s in reactive)),
+            "traffic_crashes": int(sum(s["traffic_crashes"] for s in reactive))}
 
 
 def _weighted(summaries: list[dict], key: str, weight: str) -> float:

@@ -96,6 +96,7 @@ class EpisodeLog:
     traffic_ids: list[np.ndarray] = field(default_factory=list)
     collided: bool = False
     at_fault: bool = False  # a contact the ego is to blame for (DrivingEnv.at_fault)
+    at_fault_nuplan: bool = False  # ... under nuPlan's rule (DrivingEnv.at_fault_nuplan)
     off_road: bool = False
     completed: bool = False
     end_reason: str = ""
@@ -104,6 +105,11 @@ class EpisodeLog:
     human_speed: list[float] = field(default_factory=list)
     human_min_gap_m: list[float] = field(default_factory=list)
     human_distance_m: float | None = None
+    # a reactive replay (pair_with_handovers): the recorded vehicles that handed over to IDM, in order (obstacle
+    # id, time [s], id of the vehicle they came within braking distance of, -1 the ego), and the contacts among
+    # traffic with a handed-over vehicle in them; None elsewhere
+    handovers: dict[str, np.ndarray] | None = None
+    traffic_crashes: int = 0
 
     @property
     def steps(self) -> int:
@@ -124,6 +130,7 @@ class EpisodeLog:
         self.failures += len(plan.failures)
         self.min_gap_m.append(float(info.get("min_gap_m", np.nan)))
         self.at_fault |= bool(info.get("at_fault_collision", False))
+        self.at_fault_nuplan |= bool(info.get("at_fault_nuplan_collision", False))
         self.plan.append(np.asarray(plan.states, dtype=np.float32))
         if keep_traffic:
             self.traffic.append(np.asarray(scene.traffic, dtype=np.float32))
@@ -135,6 +142,7 @@ class EpisodeLog:
         self.off_road = bool(info.get("off_road", False))
         self.completed = bool(info.get("completed", False))
         self.end_reason = end_reason(info, truncated)
+        self.traffic_crashes = int(info.get("traffic_crashes", 0))
 
     def pair_with_human(self, reference: dict[str, np.ndarray], dt: float) -> None:
         """Keep the replaced human's recorded drive (``DrivingEnv.human_reference``) over this episode's steps."""
@@ -161,6 +169,7 @@ class EpisodeLog:
             "seed": self.seed,
             "collided": bool(self.collided),
             "at_fault_collision": bool(self.at_fault),
+            "at_fault_nuplan_collision": bool(self.at_fault_nuplan),
             "off_road": bool(self.off_road),
             "completed": bool(self.completed),
             "end_reason": self.end_reason,
@@ -174,6 +183,9 @@ class EpisodeLog:
             "time_in_lane": [float(np.mean(np.array(self.lane) == j)) for j in range(self.n_lanes)] if self.lane else [],
             **self.lane_discipline(),
             **human,
+            **({"handovers": int(self.handovers["vehicle_id"].size),
+                "first_handover_s": (float(self.handovers["time_s"][0]) if self.handovers["time_s"].size else None),
+                "traffic_crashes": int(self.traffic_crashes)} if self.handovers is not None else {}),
         }
 
     def lane_discipline(self, tolerance_m: float = LANE_CENTRE_TOLERANCE_M,
@@ -222,10 +234,13 @@ class EpisodeLog:
             control=np.array(self.control), tendency=np.array(self.tendency), lane=np.array(self.lane),
             lane_weights=np.array(self.lane_weights), rung=np.array(self.rung), solve_ms=np.array(self.solve_ms),
             iterations=np.array(self.iterations), min_gap_m=np.array(self.min_gap_m), plan=np.array(self.plan),
-            traffic=traffic, traffic_ids=ids, collided=self.collided, at_fault=self.at_fault, off_road=self.off_road,
+            traffic=traffic, traffic_ids=ids, collided=self.collided, at_fault=self.at_fault,
+            at_fault_nuplan=self.at_fault_nuplan, off_road=self.off_road,
             completed=self.completed, end_reason=self.end_reason,
             **({"human_speed": np.array(self.human_speed), "human_min_gap_m": np.array(self.human_min_gap_m)}
                if self.human_speed else {}),
+            **({f"handover_{k}": v for k, v in self.handovers.items()} if self.handovers is not None else {}),
+            **({"traffic_crashes": self.traffic_crashes} if self.handovers is not None else {}),
         )
         text = io.StringIO(newline="")
         w = csv.writer(text)
@@ -270,6 +285,7 @@ class EpisodeLog:
             log.traffic_ids = [i[i >= 0] for i in a["traffic_ids"]]
         log.failures = int(a["failures"])
         log.collided, log.at_fault = bool(a["collided"]), bool(a["at_fault"])
+        log.at_fault_nuplan = bool(a["at_fault_nuplan"]) if "at_fault_nuplan" in a else False
         log.off_road, log.completed = bool(a["off_road"]), bool(a["completed"])
         log.end_reason = str(a["end_reason"])
         if "human_speed" in a:
@@ -277,6 +293,9 @@ class EpisodeLog:
             log.human_min_gap_m = [float(x) for x in a["human_min_gap_m"]]
         if "human_distance_m" in a:
             log.human_distance_m = float(a["human_distance_m"])
+        if "handover_vehicle_id" in a:
+            log.handovers = {k: a[f"handover_{k}"].copy() for k in ("vehicle_id", "time_s", "behind_id")}
+            log.traffic_crashes = int(a["traffic_crashes"])
         return log
 
 
@@ -308,4 +327,7 @@ def run_episode(env, agent: Agent, seed: int, *, keep_traffic: bool = True,
                 reference = base.human_reference() if hasattr(base, "human_reference") else None
                 if reference is not None:
                     log.pair_with_human(reference, base.config.dt)
+                handovers = base.handovers() if hasattr(base, "handovers") else None
+                if handovers is not None:
+                    log.handovers = handovers
                 return log

@@ -340,6 +340,7 @@ def _arm_totals(logs) -> dict[str, Any]:
     gaps = [s["min_distance_m"] for s in summaries if np.isfinite(s["min_distance_m"])]
     return {"mean_speed_mps": float(np.mean(speeds)), "collisions": int(sum(s["collided"] for s in summaries)),
             "at_fault_collisions": int(sum(s["at_fault_collision"] for s in summaries)),
+            "at_fault_nuplan_collisions": int(sum(s["at_fault_nuplan_collision"] for s in summaries)),
             "off_road": int(sum(s["off_road"] for s in summaries)),
             "emergency_steps": int(sum(s["emergency_steps"] for s in summaries)),
             "min_distance_m": float(min(gaps)) if gaps else None}

@@ -35,6 +35,9 @@ class ScenarioConfig:
     # --- simulator ---------------------------------------------------------------------------------
     simulator: str = "highway"  # the backend (SIMULATORS): highway-env, SUMO, or a recorded-traffic replay
     scenario_file: str | None = None  # [path] the CommonRoad scenario (.xml or .xml.gz) a replay drives
+    # a replay's recorded vehicles hand over to IDM once within their braking distance of the ego (or of a
+    # vehicle that already handed over): tendency.scenarios.replay
+    reactive: bool = False
 
     # --- episode -----------------------------------------------------------------------------------
     duration_s: float = 80.0  # [s] time limit (truncation)
@@ -166,6 +169,10 @@ def _validate(c: ScenarioConfig) -> None:
         raise bad("simulator", f"allowed: {', '.join(SIMULATORS)}")
     if (c.simulator == "replay") != (c.scenario_file is not None):
         raise bad("scenario_file", "a replay needs a scenario file, and only a replay reads one")
+    if not isinstance(c.reactive, bool):
+        raise bad("reactive", "allowed: true, false")
+    if c.reactive and c.simulator != "replay":
+        raise bad("reactive", "only a replay's recorded traffic can react (simulator: replay)")
     if c.lane_widths is not None:
         if len(c.lane_widths) != c.n_lanes:
             raise bad("lane_widths", f"must be n_lanes = {c.n_lanes} widths [m], or null")

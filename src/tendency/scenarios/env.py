@@ -29,6 +29,10 @@ _OBS_LATERAL_MARGIN = 50.0  # [m] beyond the road edges
 REAR_END_LANE_HOLD_S = 2.0
 # [m/s] lateral speed toward the ego above which a vehicle behind it counts as changing into its lane
 MERGING_LATERAL_SPEED = 0.2
+# nuPlan's at-fault rule (DrivingEnv.at_fault_nuplan), with nuPlan's thresholds:
+NUPLAN_STOPPED_SPEED = 0.05  # [m/s] at or below this a vehicle counts as stopped
+NUPLAN_BEHIND_ANGLE_DEG = 150.0  # [deg] a track whose centre is this far off the ego's heading, seen from its rear
+# axle, is behind the ego
 
 
 class DrivingEnv(gym.Env):
@@ -74,6 +78,7 @@ class DrivingEnv(gym.Env):
         self._stopped_s: float | None = None
         self._collided_ever = False
         self._lane, self._lane_since = -1, 0.0  # the ego's lane and the scene time it entered it
+        self._in_contact: set[int] = set()  # traffic ids the ego's box overlapped in the previous scene
 
     # --- gymnasium API -----------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -86,6 +91,7 @@ class DrivingEnv(gym.Env):
         # The ego is placed in its start lane, it did not change into it: that lane counts as held (a replay's
         # ego starts where the recorded driver was; a recorded follower close behind is not one it cut in on).
         self._lane, self._lane_since = self._scene.ego_lane, float(self._scene.time) - REAR_END_LANE_HOLD_S
+        self._in_contact = set()
         collided, min_gap = self._contact(self._scene)
         info = self._info(collided=collided, off_road=self._off_road(self._scene), route_end=False,
                           standstill=False, completed=False, min_gap=min_gap)
@@ -127,6 +133,11 @@ class DrivingEnv(gym.Env):
         collided, min_gap = self._contact(scene)
         self._collided_ever |= collided
         at_fault = collided and self.at_fault(scene)
+        # nuPlan judges each track once, at the first scene of its contact with the ego
+        touching = self._touching(scene)
+        new = touching & ~np.isin(scene.traffic_ids, list(self._in_contact))
+        at_fault_nuplan = bool(new.any()) and self.at_fault_nuplan(scene, new)
+        self._in_contact = set(scene.traffic_ids[touching].tolist())
         if scene.ego_lane != self._lane:
             self._lane, self._lane_since = scene.ego_lane, float(scene.time)
         off_road = self._off_road(scene)
@@ -144,6 +155,7 @@ class DrivingEnv(gym.Env):
         info = self._info(collided=collided, off_road=off_road, route_end=route_end, standstill=standstill,
                           completed=completed, min_gap=min_gap)
         info["at_fault_collision"] = bool(at_fault)
+        info["at_fault_nuplan_collision"] = bool(at_fault_nuplan)
         reward = float(scene.ego[SPEED] / c.v_max)
         return self._observe(scene), reward, terminated, truncated, info
 
@@ -176,6 +188,13 @@ class DrivingEnv(gym.Env):
         None for the generated scenarios."""
         reference = getattr(self._sim, "human_reference", None)
         return reference() if reference is not None else None
+
+    def handovers(self) -> dict[str, np.ndarray] | None:
+        """A reactive replay's handovers of recorded vehicles to IDM (``ReplaySimulator.handovers``); None
+        elsewhere (no reactive replay)."""
+        if not getattr(self._sim, "reactive", False):
+            return None
+        return self._sim.handovers()
 
     def close(self) -> None:
         self._sim.close()
@@ -229,6 +248,50 @@ class DrivingEnv(gym.Env):
         behind = (others[:, 0] < scene.ego[0]) & (in_lane | toward)
         held = scene.ego_lane == self._lane and scene.time - self._lane_since >= REAR_END_LANE_HOLD_S - 1e-9
         return not (bool(behind.all()) and held)
+
+    def at_fault_nuplan(self, scene: Scene, judged: np.ndarray | None = None) -> bool:
+        """Whether a contact in ``scene`` is the ego's fault under nuPlan's rule (its ``no_ego_at_fault_collisions``
+        metric), judged for the traffic rows ``judged`` (bool mask; default: every row the ego's box overlaps).
+
+        Each contact is classified in nuPlan's order: the ego stopped (speed <= ``NUPLAN_STOPPED_SPEED``): not at
+        fault; the other stopped: at fault; the other's centre behind the ego (more than
+        ``NUPLAN_BEHIND_ANGLE_DEG`` off the ego's heading, seen from its rear axle, ``wheelbase / 2`` behind the
+        box centre): an active rear collision, not at fault; the ego's front bumper (the segment between its front
+        corners) touching the other's box: an active front collision, at fault; else a lateral collision, at
+        fault only while the ego straddles lanes (its corners in more than one lane) or is off the road."""
+        geo = self.config.vehicle
+        touching = self._touching(scene)
+        judged = touching if judged is None else np.asarray(judged, dtype=bool) & touching
+        if not judged.any():
+            return False
+        if scene.ego[SPEED] <= NUPLAN_STOPPED_SPEED:
+            return False
+        sizes = scene.traffic_sizes(geo.length, geo.width)[judged]
+        others = scene.traffic[judged]
+        stopped = others[:, SPEED] <= NUPLAN_STOPPED_SPEED
+        if self.traffic_static.shape == judged.shape:
+            stopped |= self.traffic_static[judged]
+        heading = float(scene.ego[HEADING])
+        forward = np.array([math.cos(heading), math.sin(heading)])
+        rear_axle = scene.ego[:2] - 0.5 * geo.wheelbase * forward
+        to_other = others[:, :2] - rear_axle
+        cos_angle = (to_other @ forward) / np.maximum(np.linalg.norm(to_other, axis=1), 1e-9)
+        behind = cos_angle < math.cos(math.radians(NUPLAN_BEHIND_ANGLE_DEG))
+        bumper = np.array([*(scene.ego[:2] + 0.5 * geo.length * forward), heading])
+        front = boxes_overlap(bumper, others[:, :3], 1e-6, geo.width, sizes[:, 0], sizes[:, 1])
+        corners = box_corners(scene.ego[:2], heading, geo.length, geo.width)
+        straddles = len(set(np.atleast_1d(scene.lane_map.lane_of(corners[:, 1])).tolist())) > 1
+        lateral_fault = straddles or self._off_road(scene)
+        fault = np.where(stopped, True, np.where(behind, False, front | lateral_fault))
+        return bool(fault.any())
+
+    def _touching(self, scene: Scene) -> np.ndarray:
+        """(n,) bool: the traffic rows whose boxes the ego's box overlaps."""
+        geo = self.config.vehicle
+        if scene.traffic.shape[0] == 0:
+            return np.zeros(0, dtype=bool)
+        sizes = scene.traffic_sizes(geo.length, geo.width)
+        return boxes_overlap(scene.ego[:3], scene.traffic[:, :3], geo.length, geo.width, sizes[:, 0], sizes[:, 1])
 
     def _off_road(self, scene: Scene) -> bool:
         geo, lanes = self.config.vehicle, self.lane_map

@@ -349,7 +349,7 @@ def summary(records: list[dict[str, Any]], families_: list[Family], stress: dict
     """The content of falsify.json."""
     def entry(rs: list[dict[str, Any]]) -> dict[str, Any]:
         base = summarise(rs)
-        keep = ("episodes", "collisions", "at_fault_collisions", "off_road", "completed", "min_distance_m",
+        keep = ("episodes", "collisions", "at_fault_collisions", "at_fault_nuplan_collisions", "off_road", "completed", "min_distance_m",
                 "unhandled_failures", "fallbacks")
         ttc = [r["min_ttc_s"] for r in rs if r["min_ttc_s"] is not None]
         e = {k: base[k] for k in keep}

@@ -40,7 +40,8 @@ def stress_markdown(stress: dict[str, Any], records: list[dict[str, Any]], agent
     if total.get("episodes"):
         lines += ["", f"Over all {total['episodes']} episodes, with 95 % confidence (exact one-sided Clopper-Pearson "
                   f"bounds): at-fault collision rate ≤ {_rate(total.get('at_fault_rate_upper_95'))} "
-                  f"({total['at_fault_collisions']} at fault), collision rate ≤ "
+                  f"({total['at_fault_collisions']} at fault; "
+                  f"{total.get('at_fault_nuplan_collisions', 0)} under nuPlan's rule), collision rate ≤ "
                   f"{_rate(total.get('collision_rate_upper_95'))} ({total['collisions']} collisions) per episode."]
     lines += ["", "## Families", ""]
     for f in families:

@@ -213,6 +213,7 @@ def _drive(env, agent, setup, noise_rng: np.random.Generator, faults: FaultLog, 
     record = {
         "collided": bool(log_.collided),
         "at_fault_collision": bool(log_.at_fault),
+        "at_fault_nuplan_collision": bool(log_.at_fault_nuplan),
         "off_road": bool(log_.off_road),
         "completed": bool(log_.completed and not unhandled),
         "end_reason": log_.end_reason or end_reason(info, truncated),
@@ -262,11 +263,14 @@ def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
     faults = {k: sum(r["injected_faults"][k] for r in records) for k in (records[0]["injected_faults"] if records else {})}
     collisions = sum(bool(r["collided"]) for r in records)
     at_fault = sum(bool(r["at_fault_collision"]) for r in records)
+    at_fault_nuplan = sum(bool(r.get("at_fault_nuplan_collision", False)) for r in records)
     return {
         "episodes": len(records),
         "collisions": collisions,
         "at_fault_collisions": at_fault,
         "at_fault_rate_upper_95": clopper_pearson_upper(at_fault, len(records)),
+        "at_fault_nuplan_collisions": at_fault_nuplan,
+        "at_fault_nuplan_rate_upper_95": clopper_pearson_upper(at_fault_nuplan, len(records)),
         "collision_rate_upper_95": clopper_pearson_upper(collisions, len(records)),
         "off_road": sum(r["off_road"] for r in records),
         "completed": sum(r["completed"] for r in records),
