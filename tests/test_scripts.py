@@ -45,3 +45,24 @@ def test_replay_windows__every_window_every_tracked_vehicle_totals(tmp_path, cap
     for window in ("DEU_A-1_1_T-1", "DEU_B-1_1_T-1"):
         resolved = yaml.safe_load((tmp_path / "sqp" / window / "config.yaml").read_text())
         assert resolved["planner_config"]["solver"] == "sqp"
+
+
+def test_replay_windows__reactive_counts_handovers_and_nuplans_at_fault_rule(tmp_path, capsys):
+    import pytest
+
+    pytest.importorskip("commonroad", reason="needs commonroad-io (tendency[commonroad])")
+    from commonroad_files import Road, constant_speed, write_scenario
+
+    data = tmp_path / "data"
+    data.mkdir()
+    # the follower 2 is within its braking distance of vehicle 1 (the ego of episode 0) from the start
+    write_scenario(data / "DEU_R-1_1_T-1.xml", Road(), [constant_speed(1, 40.0, 3.4, 10.0, 11),
+                                                         constant_speed(2, 20.0, 3.4, 12.0, 11)])
+    script = load_script("scripts/replay_windows.py")
+    assert script.main(["--data", str(data), "--agent", "mpc", "--reactive", "--out", str(tmp_path / "out")]) == 0
+    summary = json.loads((tmp_path / "out" / "summary.json").read_text())
+    assert summary["episodes"] == 2 and summary["handovers"] >= 1 and summary["traffic_crashes"] == 0
+    assert summary["at_fault_nuplan_collisions"] == 0 and summary["at_fault_nuplan_episodes"] == []
+    resolved = yaml.safe_load((tmp_path / "out" / "DEU_R-1_1_T-1" / "config.yaml").read_text())
+    assert resolved["scenario_config"]["reactive"] is True
+    assert "handovers" in capsys.readouterr().out
