@@ -477,3 +477,4 @@ def test_at_fault_nuplan__differs_from_ours_where_the_rules_differ():
     assert env.at_fault(rear) and not env.at_fault_nuplan(rear)  # ours: it may just have cut in; nuPlan: rear
     side = scene([100.0, 1.6, 0.1, 10.0])
     assert env.at_fault(side) and not env.at_fault_nuplan(side)  # ours: any side contact; nuPlan: in its lane
+    assert env.at_fault_nuplan(side, static=np.ones(1, dtype=bool))  # a stationary obstacle is a stopped track

@@ -189,6 +189,7 @@ def test_at_fault__rear_ended_by_a_non_reactive_follower_after_holding_the_lane(
     infos = _drive(tmp_path, [constant_speed(1, 40.0, 3.4, 10.0, 60), constant_speed(2, 20.0, 3.4, 15.0, 60)])
     hit = next(i for i in infos if i["collided"])
     assert hit["time"] > 2.0 and not hit["at_fault_collision"]
+    assert not any(i["at_fault_nuplan_collision"] for i in infos)  # nuPlan: an active rear collision
 
 
 def test_at_fault__rear_ended_in_the_start_lane_at_once_is_not_its_fault(tmp_path):
@@ -215,13 +216,15 @@ def test_at_fault__cutting_in_in_front_of_a_recorded_follower(tmp_path):
     hit = next(i for i in infos if i["collided"])
     entered = next(i["time"] for i in infos if i["ego_lane"] == 2)
     assert hit["ego_lane"] == 2 and hit["time"] - entered < 2.0 and hit["at_fault_collision"]
+    # nuPlan's rule judges the contact itself, not the cut-in before it: the other's front hit the ego's rear
+    assert hit["at_fault_nuplan_collision"] is False
 
 
 def test_at_fault__driving_into_the_recorded_leader(tmp_path):
     infos = _drive(tmp_path, [constant_speed(1, 20.0, 3.4, 15.0, 60), constant_speed(2, 40.0, 3.4, 5.0, 60)],
                    action=(15.0, 0.0))
     hit = next(i for i in infos if i["collided"])
-    assert hit["at_fault_collision"]
+    assert hit["at_fault_collision"] and hit["at_fault_nuplan_collision"]  # nuPlan: an active front collision
 
 
 # --- reactive replay: recorded vehicles hand over to IDM ----------------------------------------

@@ -136,7 +136,7 @@ class DrivingEnv(gym.Env):
         # nuPlan judges each track once, at the first scene of its contact with the ego
         touching = self._touching(scene)
         new = touching & ~np.isin(scene.traffic_ids, list(self._in_contact))
-        at_fault_nuplan = bool(new.any()) and self.at_fault_nuplan(scene, new)
+        at_fault_nuplan = bool(new.any()) and self.at_fault_nuplan(scene, new, static=self._sim.traffic_static)
         self._in_contact = set(scene.traffic_ids[touching].tolist())
         if scene.ego_lane != self._lane:
             self._lane, self._lane_since = scene.ego_lane, float(scene.time)
@@ -249,7 +249,8 @@ class DrivingEnv(gym.Env):
         held = scene.ego_lane == self._lane and scene.time - self._lane_since >= REAR_END_LANE_HOLD_S - 1e-9
         return not (bool(behind.all()) and held)
 
-    def at_fault_nuplan(self, scene: Scene, judged: np.ndarray | None = None) -> bool:
+    def at_fault_nuplan(self, scene: Scene, judged: np.ndarray | None = None, *,
+                        static: np.ndarray | None = None) -> bool:
         """Whether a contact in ``scene`` is the ego's fault under nuPlan's rule (its ``no_ego_at_fault_collisions``
         metric), judged for the traffic rows ``judged`` (bool mask; default: every row the ego's box overlaps).
 
@@ -258,7 +259,8 @@ class DrivingEnv(gym.Env):
         ``NUPLAN_BEHIND_ANGLE_DEG`` off the ego's heading, seen from its rear axle, ``wheelbase / 2`` behind the
         box centre): an active rear collision, not at fault; the ego's front bumper (the segment between its front
         corners) touching the other's box: an active front collision, at fault; else a lateral collision, at
-        fault only while the ego straddles lanes (its corners in more than one lane) or is off the road."""
+        fault only while the ego straddles lanes (its corners in more than one lane) or is off the road.
+        ``static`` (bool per traffic row): stationary obstacles, stopped tracks whatever their speed."""
         geo = self.config.vehicle
         touching = self._touching(scene)
         judged = touching if judged is None else np.asarray(judged, dtype=bool) & touching
@@ -269,8 +271,8 @@ class DrivingEnv(gym.Env):
         sizes = scene.traffic_sizes(geo.length, geo.width)[judged]
         others = scene.traffic[judged]
         stopped = others[:, SPEED] <= NUPLAN_STOPPED_SPEED
-        if self.traffic_static.shape == judged.shape:
-            stopped |= self.traffic_static[judged]
+        if static is not None:
+            stopped |= np.asarray(static, dtype=bool)[judged]
         heading = float(scene.ego[HEADING])
         forward = np.array([math.cos(heading), math.sin(heading)])
         rear_axle = scene.ego[:2] - 0.5 * geo.wheelbase * forward
