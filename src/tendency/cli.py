@@ -90,6 +90,9 @@ def build_parser() -> argparse.ArgumentParser:
                     help="a folder of CommonRoad's interactive benchmark (NAME.cr.xml, NAME.sumo.cfg, "
                          "simulation_config.json) for --scenario commonroad-interactive: SUMO drives its traffic, "
                          "reacting to the ego; the episode ends at the goal region (default --episodes: 1)")
+    ev.add_argument("--reactive", action="store_true",
+                    help="replay only: a recorded vehicle hands over to IDM once within its braking distance of the "
+                         "ego (docs/scenarios.md, Reactive replay)")
     ev.add_argument("--tendency", type=_tendency_value, default=None,
                     help="driving tendency: a constant E in [-1, 1] (-1 right, 0 middle, +1 left), or 'greedy' "
                          "(toward the neighbour lane where the interaction model gets furthest in 8 s)")
@@ -440,7 +443,8 @@ def _evaluate_case(args: argparse.Namespace) -> int:
         if given:
             raise ConfigError(f"{flag}: the case fixes it; drop {flag}")
     for flag, given in (("--simulator", args.simulator), ("--scenario-file", args.scenario_file),
-                        ("--scenario-dir", getattr(args, "scenario_dir", None)), ("--tendency", args.tendency), ("--online", args.online), ("--jobs", args.jobs != 1),
+                        ("--scenario-dir", getattr(args, "scenario_dir", None)), ("--reactive", args.reactive),
+                        ("--tendency", args.tendency), ("--online", args.online), ("--jobs", args.jobs != 1),
                         ("--ray-address", args.ray_address)):
         if given:
             raise ConfigError(f"{flag}: does not apply to --case (one episode, as the case recorded it)")
@@ -646,6 +650,10 @@ def _scenario_settings(args: argparse.Namespace) -> dict:
         settings["scenario_file"] = str(check_scenario_file(args.scenario_file))
     elif replay:
         raise ConfigError(f"--scenario {args.scenario}: needs --scenario-file PATH (.xml or .xml.gz)")
+    if getattr(args, "reactive", False):
+        if not replay:
+            raise ConfigError(f"--reactive: only applies to a replay (--scenario commonroad), not {args.scenario}")
+        settings["reactive"] = True
     if args.simulator is not None:
         if replay:
             raise ConfigError(f"--simulator: --scenario {args.scenario} replays its recording; drop --simulator")
@@ -783,7 +791,8 @@ def _print_summary(m: dict, out: pathlib.Path) -> None:
         ("fallback steps", f"{p['fallbacks']} of {m['steps']}  {p['rungs']}"),
         ("solver failures (handled)", f"{p['failures']}"),
     ]
-    rows.insert(2, ("at-fault collisions", f"{m['at_fault_collisions']}"))
+    rows.insert(2, ("at-fault collisions (ours / nuPlan's rule)",
+                    f"{m['at_fault_collisions']} / {m.get('at_fault_nuplan_collisions', 0)}"))
     if "human" in m:  # a replay: paired with the recorded drivers the ego replaced
         h, d = m["human"], m["speed_vs_human_mps"]
         rows[5:5] = [("human mean speed", f"{h['mean_speed_mps']:.2f} m/s"),

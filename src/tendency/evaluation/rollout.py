@@ -96,6 +96,7 @@ class EpisodeLog:
     traffic_ids: list[np.ndarray] = field(default_factory=list)
     collided: bool = False
     at_fault: bool = False  # a contact the ego is to blame for (DrivingEnv.at_fault)
+    at_fault_nuplan: bool = False  # ... under nuPlan's rule (DrivingEnv.at_fault_nuplan)
     off_road: bool = False
     completed: bool = False
     end_reason: str = ""
@@ -113,6 +114,11 @@ class EpisodeLog:
     # a scenario with a goal region (the interactive benchmark): whether the ego reached it, and when [s]
     goal_reached: bool | None = None
     time_to_goal_s: float | None = None
+    # a reactive replay (pair_with_handovers): the recorded vehicles that handed over to IDM, in order (obstacle
+    # id, time [s], id of the vehicle they came within braking distance of, -1 the ego), and the contacts among
+    # traffic with a handed-over vehicle in them; None elsewhere
+    handovers: dict[str, np.ndarray] | None = None
+    traffic_crashes: int = 0
 
     @property
     def steps(self) -> int:
@@ -133,6 +139,7 @@ class EpisodeLog:
         self.failures += len(plan.failures)
         self.min_gap_m.append(float(info.get("min_gap_m", np.nan)))
         self.at_fault |= bool(info.get("at_fault_collision", False))
+        self.at_fault_nuplan |= bool(info.get("at_fault_nuplan_collision", False))
         self.plan.append(np.asarray(plan.states, dtype=np.float32))
         if "highway_env_reward" in info:
             self.highway_env_reward.append(float(info["highway_env_reward"]))
@@ -152,6 +159,7 @@ class EpisodeLog:
         if "goal_reached" in info:
             self.goal_reached = bool(info["goal_reached"])
             self.time_to_goal_s = info.get("time_to_goal_s")
+        self.traffic_crashes = int(info.get("traffic_crashes", 0))
 
     def pair_with_human(self, reference: dict[str, np.ndarray], dt: float) -> None:
         """Keep the replaced human's recorded drive (``DrivingEnv.human_reference``) over this episode's steps."""
@@ -178,6 +186,7 @@ class EpisodeLog:
             "seed": self.seed,
             "collided": bool(self.collided),
             "at_fault_collision": bool(self.at_fault),
+            "at_fault_nuplan_collision": bool(self.at_fault_nuplan),
             "off_road": bool(self.off_road),
             "completed": bool(self.completed),
             "end_reason": self.end_reason,
@@ -193,6 +202,9 @@ class EpisodeLog:
             **human,
             **self._highway_env_summary(),
             **self._goal_summary(),
+            **({"handovers": int(self.handovers["vehicle_id"].size),
+                "first_handover_s": (float(self.handovers["time_s"][0]) if self.handovers["time_s"].size else None),
+                "traffic_crashes": int(self.traffic_crashes)} if self.handovers is not None else {}),
         }
 
     def _highway_env_summary(self) -> dict:
@@ -260,7 +272,8 @@ class EpisodeLog:
             control=np.array(self.control), tendency=np.array(self.tendency), lane=np.array(self.lane),
             lane_weights=np.array(self.lane_weights), rung=np.array(self.rung), solve_ms=np.array(self.solve_ms),
             iterations=np.array(self.iterations), min_gap_m=np.array(self.min_gap_m), plan=np.array(self.plan),
-            traffic=traffic, traffic_ids=ids, collided=self.collided, at_fault=self.at_fault, off_road=self.off_road,
+            traffic=traffic, traffic_ids=ids, collided=self.collided, at_fault=self.at_fault,
+            at_fault_nuplan=self.at_fault_nuplan, off_road=self.off_road,
             completed=self.completed, end_reason=self.end_reason,
             **({"human_speed": np.array(self.human_speed), "human_min_gap_m": np.array(self.human_min_gap_m)}
                if self.human_speed else {}),
@@ -268,6 +281,8 @@ class EpisodeLog:
                 "highway_env_crashed": self.highway_env_crashed,
                 "highway_env_return_weight": self.highway_env_return_weight,
                 "highway_env_seconds": self.highway_env_seconds} if self.highway_env_reward else {}),
+            **({f"handover_{k}": v for k, v in self.handovers.items()} if self.handovers is not None else {}),
+            **({"traffic_crashes": self.traffic_crashes} if self.handovers is not None else {}),
         )
         text = io.StringIO(newline="")
         w = csv.writer(text)
@@ -312,6 +327,7 @@ class EpisodeLog:
             log.traffic_ids = [i[i >= 0] for i in a["traffic_ids"]]
         log.failures = int(a["failures"])
         log.collided, log.at_fault = bool(a["collided"]), bool(a["at_fault"])
+        log.at_fault_nuplan = bool(a["at_fault_nuplan"]) if "at_fault_nuplan" in a else False
         log.off_road, log.completed = bool(a["off_road"]), bool(a["completed"])
         log.end_reason = str(a["end_reason"])
         if "human_speed" in a:
@@ -328,6 +344,9 @@ class EpisodeLog:
             log.goal_reached = bool(a["goal_reached"])
         if "time_to_goal_s" in a:
             log.time_to_goal_s = float(a["time_to_goal_s"])
+        if "handover_vehicle_id" in a:
+            log.handovers = {k: a[f"handover_{k}"].copy() for k in ("vehicle_id", "time_s", "behind_id")}
+            log.traffic_crashes = int(a["traffic_crashes"])
         return log
 
 
@@ -359,4 +378,7 @@ def run_episode(env, agent: Agent, seed: int, *, keep_traffic: bool = True,
                 reference = base.human_reference() if hasattr(base, "human_reference") else None
                 if reference is not None:
                     log.pair_with_human(reference, base.config.dt)
+                handovers = base.handovers() if hasattr(base, "handovers") else None
+                if handovers is not None:
+                    log.handovers = handovers
                 return log
