@@ -2,7 +2,41 @@
 
 A Soft Actor-Critic learns a scalar *driving tendency* that steers a constrained nonlinear MPC,
 hot-started by an IDM traffic-interaction model.
+
+The Python API (docs/api.md)::
+
+    from tendency import make_env, MpcAgent, TendencyAgent, evaluate, train, stress, reproduce, drive
+
+The names are imported on first use, so ``import tendency`` (and the command line) stays light.
 """
 from __future__ import annotations
 
+import importlib
+from typing import Any
+
 __version__ = "0.1.0"
+
+# public name -> the module that defines it
+_API = {
+    "make_env": "tendency.api", "planner_config": "tendency.api", "evaluate": "tendency.api",
+    "train": "tendency.api", "stress": "tendency.api", "reproduce": "tendency.api", "drive": "tendency.api",
+    "load_tendency_model": "tendency.api", "EvaluationResult": "tendency.api", "TrainingResult": "tendency.api",
+    "StressResult": "tendency.api", "ReproduceResult": "tendency.api",
+    "MpcAgent": "tendency.agents", "TendencyAgent": "tendency.agents", "GreedyTendency": "tendency.agents",
+    "Decision": "tendency.agents", "ConfigError": "tendency.errors", "PlannerConfig": "tendency.planning.config",
+}
+
+__all__ = ["__version__", *_API]
+
+
+def __getattr__(name: str) -> Any:
+    module = _API.get(name)
+    if module is None:
+        raise AttributeError(f"module 'tendency' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(__all__)

@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import pathlib
 
 import numpy as np
 
@@ -58,8 +59,20 @@ class TendencyAgent:
 
     name = "tendency"
 
-    def __init__(self, tendency: TendencySource = 0.0, config: PlannerConfig | None = None,
+    def __init__(self, tendency: TendencySource | str = 0.0, config: PlannerConfig | None = None,
                  planner: TendencyPlanner | None = None, n_lanes: int = 3):
+        """:param tendency: a constant in [-1, 1], ``"greedy"`` (:class:`GreedyTendency`) or a callable
+            ``(scene, impact, lane_targets) -> float`` evaluated each step
+        :param config: the planner's settings (default ``PlannerConfig()``)
+        :param planner: a planner to share instead of building one from ``config``
+        :param n_lanes: the road's lane count
+        """
+        if isinstance(tendency, str):
+            if tendency != "greedy":
+                from tendency.errors import ConfigError
+
+                raise ConfigError(f"tendency: must be a number in [-1, 1], 'greedy' or a callable, got {tendency!r}")
+            tendency = GreedyTendency()
         self.planner = planner or TendencyPlanner(config, n_lanes)
         self.tendency_source = tendency
         # A source that reads the interaction model (the greedy rule; the online learner's reward) declares
@@ -69,6 +82,22 @@ class TendencyAgent:
 
         self._committed: int | None = None
         self._committed_at = -float("inf")  # [s] scene time the committed lane last changed
+
+    @classmethod
+    def from_model(cls, model: str | pathlib.Path, *, scenario: str | None = None, variant: str | None = None,
+                   config=None) -> TendencyAgent:
+        """The agent driving with a trained tendency network (see :func:`tendency.api.load_tendency_model`).
+
+        :param model: a shipped model's name under ``models/`` (e.g. ``"tendency-dense-highway-paper"``) or a
+            path: an exported model directory, its ``policy.zip``, a checkpoint, a seed or a training run directory
+        :param scenario: the scenario it will drive (default: the one it was trained on)
+        :param variant: that scenario's variant (default: the one it was trained on, or ``"default"``)
+        :param config: a config file (path) or its sections (``{"planner": {...}}``) over the resolved settings
+        :return: a ready :class:`TendencyAgent`
+        """
+        from tendency.api import load_tendency_model
+
+        return load_tendency_model(model, scenario=scenario, variant=variant, config=config)
 
     def reset(self) -> None:
         self.planner.reset()

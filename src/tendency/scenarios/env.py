@@ -55,13 +55,15 @@ class DrivingEnv(gym.Env):
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 10}
 
-    def __init__(self, config: ScenarioConfig | None = None, render_mode: str | None = None) -> None:
+    def __init__(self, config: ScenarioConfig | None = None, render_mode: str | None = None,
+                 simulator: Simulator | None = None) -> None:
         self.config = config = config if config is not None else ScenarioConfig()
         if render_mode not in (None, "rgb_array"):
             raise ConfigError(f"unknown render_mode {render_mode!r}; allowed: None, rgb_array")
         self.render_mode = render_mode
         self.metadata = {**self.metadata, "render_fps": round(1.0 / config.dt)}
-        self._sim: Simulator = make_simulator(config)
+        # ``simulator``: an adapter built by the caller (e.g. around a user's own highway-env env)
+        self._sim: Simulator = simulator if simulator is not None else make_simulator(config)
         self.lane_map: LaneMap = self._sim.lane_map
         self.action_space = spaces.Box(low=np.array([0.0, -config.max_steer], dtype=np.float32),
                                        high=np.array([config.v_max, config.max_steer], dtype=np.float32),

@@ -108,16 +108,17 @@ def config_record(env_id: str, dt: float) -> dict[str, Any]:
                       "(the stock 1 Hz scale); reward_sum is the plain sum"}
 
 
-def stock_config(config: ScenarioConfig) -> ScenarioConfig:
+def stock_config(config: ScenarioConfig, env_config: dict[str, Any] | None = None) -> ScenarioConfig:
     """``config`` with the road, ego limits and episode of the stock env ``config.name``: its lane count and
     4 m lanes, desired speed the top of ``reward_speed_range`` (where highway-env's speed reward saturates),
     ``v_max`` the road's speed limit (or that top, if higher), the plant's limits within ``ContinuousAction``'s
-    ranges, the time limit capped at the env's ``duration``, its vehicle count; our traffic generator off."""
+    ranges, the time limit capped at the env's ``duration``, its vehicle count; our traffic generator off.
+    ``env_config``: read those from this config (a user's own env of that id) instead of the env's default."""
     from highway_env.envs.common.action import ContinuousAction
     from highway_env.road.lane import StraightLane
 
     env_id = stock_env_id(config.name)
-    stock = _stock_defaults(env_id)
+    stock = dict(env_config) if env_config is not None else _stock_defaults(env_id)
     changed = changed_config(env_id, config.dt)
     desired = float(stock["reward_speed_range"][1])
     v_max = max(ROAD_SPEED_LIMIT, desired)
@@ -147,14 +148,19 @@ class StockHighwaySimulator:
     their index at reset (highway-v0 neither adds nor removes vehicles during an episode).
     """
 
-    def __init__(self, config: ScenarioConfig) -> None:
-
+    def __init__(self, config: ScenarioConfig, env: gymnasium.Env | None = None) -> None:
+        """``env``: drive this existing highway-env env (its :func:`changed_config` keys are set on it) instead
+        of a new ``gymnasium.make(config.name)``."""
         self.config = config
         self.env_id = stock_env_id(config.name)
         self.lane_map = LaneMap(n_lanes=config.n_lanes, lane_width=config.lane_width,
                                 right_edge=-config.lane_width / 2.0, route_length=config.route_length)
         self.x_start, self.x_end = -ROAD_LENGTH, ROAD_LENGTH
-        self.env = gymnasium.make(self.env_id, config=changed_config(self.env_id, config.dt))
+        if env is None:
+            env = gymnasium.make(self.env_id, config=changed_config(self.env_id, config.dt))
+        else:
+            env.unwrapped.configure(changed_config(self.env_id, config.dt))
+        self.env = env
         self.base = self.env.unwrapped
         self.stock_policy_frequency = int(_stock_defaults(self.env_id)["policy_frequency"])
         self.traffic_ids = np.zeros(0, dtype=int)

@@ -1,0 +1,527 @@
+"""The Python API: what ``tendency evaluate | train | stress | reproduce`` do, as calls that return typed results.
+
+Every call resolves its settings through the same functions as the command line (:mod:`tendency.resolve`,
+:mod:`tendency.evaluation.agents`, ...), so the same arguments give the same numbers as the same command; bad
+input is a one-line :class:`~tendency.errors.ConfigError` raised before anything is written.
+
+- :func:`make_env`: the gymnasium env of a scenario (the one ``tendency evaluate`` drives);
+- :func:`planner_config`: the planner settings ``tendency evaluate`` resolves for a scenario (to build
+  :class:`~tendency.agents.MpcAgent` / :class:`~tendency.agents.TendencyAgent` objects that drive as the CLI's);
+- :func:`evaluate`, :func:`train`, :func:`stress`, :func:`reproduce`: the four commands;
+- :func:`drive`: an agent driving a highway-env environment the caller made (``gymnasium.make("highway-v0")``).
+
+See docs/api.md.
+"""
+from __future__ import annotations
+
+import pathlib
+import tempfile
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from typing import Any, Callable
+
+from tendency.errors import ConfigError
+
+AGENT_NAMES = ("mpc", "tendency", "sac-e2e")  # what evaluate() and stress() accept as a name
+
+
+# --- results ------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class EvaluationResult:
+    """The metrics of an evaluation (``metrics.json``), the headline numbers as fields."""
+
+    mean_speed_mps: float  # mean over episodes of each episode's mean speed
+    speed_std_mps: float  # standard deviation over episodes of those means
+    collisions: int
+    at_fault_collisions: int
+    collision_rate: float
+    completion_rate: float
+    min_distance_m: float  # smallest bumper gap of any episode (nan: no vehicle was near)
+    rung_share: dict[str, float]  # share of the steps each planner rung answered (nominal, retry, ..., emergency)
+    episodes: list[dict[str, Any]]  # one summary per episode (seed, collided, end_reason, mean_speed_mps, ...)
+    metrics: dict[str, Any]  # the whole metrics.json
+    out: pathlib.Path | None  # the run directory; None when none was kept
+
+    @classmethod
+    def from_metrics(cls, metrics: dict[str, Any], out: pathlib.Path | None) -> EvaluationResult:
+        return cls(mean_speed_mps=metrics["mean_speed_mps"], speed_std_mps=metrics["speed_std_mps"],
+                   collisions=metrics["collisions"], at_fault_collisions=metrics["at_fault_collisions"],
+                   collision_rate=metrics["collision_rate"], completion_rate=metrics["completion_rate"],
+                   min_distance_m=metrics["min_distance_m"], rung_share=dict(metrics["rung_share"]),
+                   episodes=list(metrics["per_episode"]), metrics=metrics, out=out)
+
+
+@dataclass(frozen=True)
+class TrainingResult:
+    """A finished (or interrupted) training run."""
+
+    out: pathlib.Path  # the run directory (``seed_K/`` per seed; ``tendency train --resume`` continues it)
+    summaries: dict[int, dict[str, Any]]  # seed -> training_summary.json
+    interrupted: list[int] = field(default_factory=list)  # seeds stopped before their budget (checkpoints kept)
+
+
+@dataclass(frozen=True)
+class StressResult:
+    """A stress run: ``stress.json``'s content."""
+
+    total: dict[str, Any]  # over every episode: collisions, at_fault_collisions, unhandled_failures, ...
+    families: dict[str, dict[str, Any]]  # the same per family
+    stress: dict[str, Any]  # the whole stress.json
+    out: pathlib.Path | None  # the run directory; None when none was kept
+
+
+@dataclass(frozen=True)
+class ReproduceResult:
+    """A finished reproduction of the paper's comparison."""
+
+    comparison: dict[str, Any]  # comparison.json: metrics per agent, paired differences, the paper's table
+    report: pathlib.Path  # report.html
+    out: pathlib.Path
+
+
+# --- settings -----------------------------------------------------------------------------------------
+def _sections(config: str | pathlib.Path | Mapping[str, Any] | None,
+              allowed: tuple[str, ...] = ("planner", "scenario")) -> dict[str, Any]:
+    """A config file (path) or its content (``{"scenario": {...}, "planner": {...}}``) as checked sections."""
+    from tendency.resolve import check_sections, read_config_sections
+
+    if config is None:
+        return {}
+    if isinstance(config, (str, pathlib.Path)):
+        return read_config_sections(config, allowed)
+    if not isinstance(config, Mapping):
+        raise ConfigError(f"config: a path to a YAML file or a mapping of sections, got {type(config).__name__}")
+    return check_sections(dict(config), allowed)
+
+
+def _settings(simulator: str | None, scenario_settings: Mapping[str, Any]) -> dict[str, Any]:
+    settings = dict(scenario_settings)
+    if simulator is not None:
+        settings["simulator"] = simulator
+    for key in ("scenario_file", "scenario_dir"):
+        if settings.get(key) is not None:
+            settings[key] = str(pathlib.Path(settings[key]).resolve())
+    return settings
+
+
+def _path(value: str | pathlib.Path | None, name: str) -> pathlib.Path | None:
+    if value is None:
+        return None
+    if not isinstance(value, (str, pathlib.Path)):
+        raise ConfigError(f"{name}: a directory path, got {type(value).__name__}")
+    return pathlib.Path(value)
+
+
+def make_env(scenario: str = "dense-highway", variant: str = "default", *, seed: int | None = None,
+             simulator: str | None = None, config: str | pathlib.Path | Mapping[str, Any] | None = None,
+             duration: float | None = None, render_mode: str | None = None, **scenario_settings: Any):
+    """The gymnasium env of a scenario, with the settings ``tendency evaluate`` resolves for it.
+
+    Its action is ``[v, delta_f]`` (speed command and front-wheel angle); ``env.unwrapped.scene`` is the
+    :class:`~tendency.perception.scene.Scene` an agent's ``act`` takes.
+
+    :param scenario: a scenario name (``tendency scenarios`` lists them)
+    :param variant: one of its variants (``"default"``: its first)
+    :param seed: when given, the env is returned reset with this seed (its ``scene`` ready); else not reset
+    :param simulator: the backend (``"highway"``, ``"sumo"``), as ``--simulator``; default the scenario's
+    :param config: a config file (path) or its content: ``scenario:`` and ``planner:`` sections
+    :param duration: the episode's time limit [s], as ``--duration``
+    :param render_mode: ``None`` or ``"rgb_array"``
+    :param scenario_settings: further scenario settings: ``scenario_file`` (a CommonRoad replay),
+        ``scenario_dir`` (an interactive folder), ``reactive=True``
+    :return: the env (a :class:`~tendency.scenarios.DrivingEnv`)
+    """
+    from tendency.resolve import resolve_configs
+    from tendency.scenarios import make_scenario
+
+    resolved = resolve_configs(scenario, variant, duration_s=duration,
+                               scenario_settings=_settings(simulator, scenario_settings), sections=_sections(config))
+    cfg = resolved.scenario_config
+    env = make_scenario(scenario, cfg.variant, config=cfg, render_mode=render_mode)
+    if seed is not None:
+        env.reset(seed=_seed(seed))
+    return env
+
+
+def planner_config(scenario: str = "dense-highway", variant: str = "default", *,
+                   config: str | pathlib.Path | Mapping[str, Any] | None = None, **scenario_settings: Any):
+    """The planner settings ``tendency evaluate --agent mpc`` drives a scenario with.
+
+    :param scenario: a scenario name
+    :param variant: one of its variants
+    :param config: a config file (path) or its content (``scenario:`` and ``planner:`` sections)
+    :param scenario_settings: further scenario settings (as :func:`make_env`'s)
+    :return: a :class:`~tendency.planning.config.PlannerConfig`, e.g. for ``MpcAgent(planner_config(...))``
+    """
+    from tendency.resolve import resolve_configs
+
+    return resolve_configs(scenario, variant, scenario_settings=_settings(None, scenario_settings),
+                           sections=_sections(config)).planner_config
+
+
+def _seed(seed: Any, name: str = "seed") -> int:
+    from tendency.cli import MAX_SEED
+
+    if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
+        raise ConfigError(f"{name}: an integer in [0, {MAX_SEED}], got {seed!r}")
+    return seed
+
+
+def _count(value: Any, name: str, low: int = 1) -> int:
+    from tendency.cli import MAX_EPISODES
+
+    if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= MAX_EPISODES:
+        raise ConfigError(f"{name}: an integer in [{low}, {MAX_EPISODES}], got {value!r}")
+    return value
+
+
+# --- agents -------------------------------------------------------------------------------------------
+def load_tendency_model(model: str | pathlib.Path, *, scenario: str | None = None, variant: str | None = None,
+                        config: str | pathlib.Path | Mapping[str, Any] | None = None):
+    """A :class:`~tendency.agents.TendencyAgent` driving with a trained network, loaded as ``tendency evaluate
+    --checkpoint`` loads it (pickle-free; checked against the scenario); ``TendencyAgent.from_model`` calls this.
+
+    :param model: a shipped model's name under ``models/`` or a path (model directory, ``policy.zip``,
+        checkpoint, seed or run directory: a run's best seed)
+    :param scenario: the scenario it will drive; default the one it was trained on
+    :param variant: that scenario's variant; default the one it was trained on (or ``"default"``)
+    :param config: a config file (path) or its content (``scenario:`` and ``planner:`` sections)
+    :return: the agent, its planner built with the settings the network was trained through
+    """
+    from tendency.evaluation.agents import AgentFlags, evaluation_agent
+    from tendency.learning.policy import resolve_checkpoint
+    from tendency.models import models_dir
+
+    if not isinstance(model, (str, pathlib.Path)):
+        raise ConfigError(f"model: a shipped model's name or a path, got {type(model).__name__}")
+    path = pathlib.Path(model)
+    if not path.exists() and isinstance(model, str) and "/" not in model:
+        shipped = models_dir() / model
+        if not shipped.is_dir():
+            names = sorted(p.name for p in models_dir().iterdir() if p.is_dir())
+            raise ConfigError(f"model: no file or shipped model '{model}'; shipped: {', '.join(names)}")
+        path = shipped
+    meta = resolve_checkpoint(path, flag="model").meta
+    if meta.get("agent", "tendency") != "tendency":
+        raise ConfigError(f"model: '{path}' is a {meta.get('agent')} policy, not a tendency network")
+    scenario = scenario or meta.get("scenario") or "dense-highway"
+    if variant is None:
+        variant = meta.get("variant", "default") if scenario == meta.get("scenario") else "default"
+    setup = evaluation_agent(AgentFlags(agent="tendency", checkpoint=path), scenario=scenario, variant=variant,
+                             sections=_sections(config))
+    return setup.agent
+
+
+def _agent_setup(agent: Any, *, tendency, checkpoint, seed: int, scenario: str, variant: str,
+                 duration: float | None, settings: dict, sections: dict):
+    """``(agent object, scenario config, planner config, flags or None, notes)`` for an agent name or object."""
+    from tendency.evaluation.agents import AgentFlags, evaluation_agent
+    from tendency.resolve import resolve_configs
+
+    if isinstance(agent, str):
+        if agent not in AGENT_NAMES:
+            raise ConfigError(f"agent: unknown agent '{agent}'; allowed: {', '.join(AGENT_NAMES)} or an agent object")
+        flags = AgentFlags(agent=agent, tendency=tendency, checkpoint=_path(checkpoint, "checkpoint"), seed=seed)
+        setup = evaluation_agent(flags, scenario=scenario, variant=variant, duration_s=duration,
+                                 scenario_settings=settings, sections=sections)
+        return setup, flags
+    if not callable(getattr(agent, "act", None)) or not callable(getattr(agent, "reset", None)):
+        raise ConfigError(f"agent: a name ({', '.join(AGENT_NAMES)}) or an object with act(scene) and reset(), "
+                          f"got {type(agent).__name__}")
+    for name, given in (("tendency", tendency), ("checkpoint", checkpoint)):
+        if given is not None:
+            raise ConfigError(f"{name}: only applies to an agent given by name; the agent object has its own")
+    from tendency.evaluation.agents import EvaluationAgent
+
+    resolved = resolve_configs(scenario, variant, duration_s=duration, scenario_settings=settings, sections=sections)
+    planner = getattr(getattr(agent, "planner", None), "config", None) or resolved.planner_config
+    return EvaluationAgent(agent, resolved.scenario_config, planner, tendency=None), None
+
+
+# --- evaluate -----------------------------------------------------------------------------------------
+def evaluate(agent: Any = "mpc", scenario: str = "dense-highway", variant: str = "default", *, episodes: int = 1,
+             duration: float | None = None, seed: int = 0, out: str | pathlib.Path | None = None,
+             config: str | pathlib.Path | Mapping[str, Any] | None = None, jobs: int = 1,
+             tendency: float | str | None = None, checkpoint: str | pathlib.Path | None = None,
+             simulator: str | None = None, on_episode: Callable[[int, dict], None] | None = None,
+             **scenario_settings: Any) -> EvaluationResult:
+    """Drive ``episodes`` episodes, as ``tendency evaluate`` does; the same arguments give the same metrics.
+
+    :param agent: a name (``"mpc"``, ``"tendency"``: with ``tendency=``, ``checkpoint=`` or the shipped model,
+        ``"sac-e2e"``), resolved exactly as ``--agent``; or an agent object (``MpcAgent``, ``TendencyAgent``, anything
+        with ``act(scene) -> Decision`` and ``reset()``), which drives with its own planner settings
+    :param scenario: a scenario name
+    :param variant: one of its variants
+    :param episodes: how many episodes (a replay: at most one per recorded vehicle)
+    :param duration: the episode's time limit [s]; default the scenario's
+    :param seed: the run seed (each episode's seed derives from it)
+    :param out: the run directory to write (new or empty, or an unfinished evaluation of the same settings, which
+        is continued); None: written to a temporary directory that is removed afterwards
+    :param config: a config file (path) or its content (``scenario:`` and ``planner:`` sections)
+    :param jobs: episodes in parallel as Ray tasks (only for an agent given by name)
+    :param tendency: ``agent="tendency"``: a constant in [-1, 1] or ``"greedy"`` instead of a network
+    :param checkpoint: ``agent="tendency"`` or ``"sac-e2e"``: the trained policy (default the shipped model)
+    :param simulator: the backend, as ``--simulator``
+    :param on_episode: called ``(k, summary)`` after each episode
+    :param scenario_settings: further scenario settings (``scenario_file``, ``scenario_dir``, ``reactive``)
+    :return: an :class:`EvaluationResult`
+    """
+    from tendency.evaluation.runner import AgentRecipe, check_out_dir
+    from tendency.evaluation.runner import evaluate as run_evaluation
+    from tendency.fanout import check_jobs
+    from tendency.scenarios import make_scenario
+
+    seed = _seed(seed)
+    episodes = _count(episodes, "episodes")
+    out = _path(out, "out")
+    if isinstance(jobs, bool) or not isinstance(jobs, int):
+        raise ConfigError(f"jobs: an integer >= 1, got {jobs!r}")
+    check_jobs(jobs, None)
+    settings, sections = _settings(simulator, scenario_settings), _sections(config)
+    if out is not None:
+        check_out_dir(out, resumable=True)
+    setup, flags = _agent_setup(agent, tendency=tendency, checkpoint=checkpoint, seed=seed, scenario=scenario,
+                                variant=variant, duration=duration, settings=settings, sections=sections)
+    if flags is None and jobs > 1:
+        raise ConfigError("jobs: an agent object drives in this process; give the agent by name for jobs > 1")
+    recipe = None if flags is None else AgentRecipe(flags, scenario, variant, duration, tuple(sections.items()),
+                                                    tuple(settings.items()))
+    cfg = setup.scenario_config
+    env = make_scenario(scenario, cfg.variant, config=cfg)
+    episode_options, extra = None, {}
+    if cfg.simulator == "replay":  # one episode per recorded vehicle the ego can replace (as the CLI)
+        replay = env.unwrapped.simulator
+        episodes = min(episodes, replay.n_episodes)
+        extra["replaced_vehicles"] = [int(replay.recording.ids[i]) for i in replay.recording.tracked[:episodes]]
+
+        def episode_options(k: int) -> dict:
+            return {"ego_vehicle": k}
+    if cfg.simulator == "highway-env":
+        from tendency.scenarios.stock_highway import config_record, stock_env_id
+
+        extra["highway_env"] = config_record(stock_env_id(scenario), cfg.dt)
+    extra = {**setup.config_entries(), "config_file": str(config) if isinstance(config, (str, pathlib.Path)) else None,
+             **extra}
+    callback = None if on_episode is None else (lambda k, ep: on_episode(k, ep.summary()))
+    with tempfile.TemporaryDirectory(prefix="tendency-evaluate-") if out is None else _nullcontext(out) as where:
+        try:
+            metrics = run_evaluation(agent=setup.agent, env=env, scenario_config=cfg,
+                                     planner_config=setup.planner_config, episodes=episodes, seed=seed,
+                                     out=pathlib.Path(where) / "run" if out is None else out, extra_config=extra,
+                                     on_episode=callback, final_entries=setup.metrics_entries,
+                                     episode_options=episode_options, recipe=recipe, jobs=jobs)
+        finally:
+            env.close()
+    return EvaluationResult.from_metrics(metrics, out)
+
+
+class _nullcontext:
+    def __init__(self, value):
+        self.value = value
+
+    def __enter__(self):
+        return self.value
+
+    def __exit__(self, *exc):
+        return False
+
+
+# --- train --------------------------------------------------------------------------------------------
+def train(scenario: str = "dense-highway", variant: str = "default", *, steps: int | None = None,
+          seeds: tuple[int, ...] | list[int] = (0,), out: str | pathlib.Path,
+          config: str | pathlib.Path | Mapping[str, Any] | None = None, agent: str = "tendency", jobs: int = 1,
+          show_progress: bool = False) -> TrainingResult:
+    """Train a policy, as ``tendency train`` does (checkpoints, episodes.csv, training_summary.json per seed).
+
+    :param scenario: the scenario to train on (not a replay)
+    :param variant: one of its variants
+    :param steps: the step budget per seed; default the config's (``training.total_steps``)
+    :param seeds: the training seeds (each in its own ``seed_K/``)
+    :param out: the new run directory (new or empty); ``tendency train --resume OUT`` continues an interrupted one
+    :param config: a training config file (path) or its content (``training:``, ``sac:``, ``scenario:``, ... sections)
+    :param agent: ``"tendency"`` (the planner steered by a learned tendency) or ``"sac-e2e"`` (the end-to-end baseline)
+    :param jobs: seeds in parallel as Ray tasks
+    :param show_progress: show a progress bar per seed (on stderr)
+    :return: a :class:`TrainingResult`; ``TendencyAgent.from_model(result.out)`` drives its best seed
+    """
+    from tendency.evaluation.runner import check_out_dir
+    from tendency.fanout import check_jobs
+    from tendency.learning import train as training
+    from tendency.learning.config import read_training_file
+    from tendency.learning.run import TRAINING_SECTIONS
+
+    out = _path(out, "out")
+    if out is None:
+        raise ConfigError("out: required (the run directory)")
+    if not isinstance(seeds, (tuple, list)) or not all(isinstance(s, int) and not isinstance(s, bool)
+                                                        for s in seeds):
+        raise ConfigError(f"seeds: a tuple of integers, got {seeds!r}")
+    if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int)):
+        raise ConfigError(f"steps: an integer >= 1, got {steps!r}")
+    check_jobs(jobs, None)
+    check_out_dir(out)
+    if isinstance(config, (str, pathlib.Path)):
+        overrides = read_training_file(config)
+    else:
+        overrides = _sections(config, TRAINING_SECTIONS)
+    spec = training.resolve_run(scenario=scenario, variant=variant, steps=steps, seeds=tuple(seeds),
+                                overrides=overrides,
+                                config_file=str(config) if isinstance(config, (str, pathlib.Path)) else None,
+                                agent=agent)
+    training.start_run(out, spec)
+    result = training.run_seeds(out, spec, jobs=jobs, show_progress=show_progress)
+    return TrainingResult(out=out, summaries=dict(result["summaries"]), interrupted=list(result["interrupted"]))
+
+
+# --- stress -------------------------------------------------------------------------------------------
+def stress(agent: str = "tendency", families: list[str] | str | None = None, *, episodes_per_family: int = 1,
+           seed: int = 0, out: str | pathlib.Path | None = None, jobs: int = 1,
+           checkpoint: str | pathlib.Path | None = None, duration: float | None = None,
+           fault_rate: float | None = None, config: str | pathlib.Path | Mapping[str, Any] | None = None
+           ) -> StressResult:
+    """The stress suite, as ``tendency stress`` runs it (sampled hazards, injected solver faults).
+
+    :param agent: ``"tendency"`` (``checkpoint`` or the shipped model), ``"mpc"`` or ``"sac-e2e"``
+    :param families: family names (a list, or comma-separated as ``--families``); None: every family
+    :param episodes_per_family: episodes of each family
+    :param seed: the run seed
+    :param out: the run directory (new, or an unfinished stress run of the same settings); None: a temporary
+        directory that is removed afterwards
+    :param jobs: episodes in parallel as Ray tasks
+    :param checkpoint: the trained policy of ``tendency`` or ``sac-e2e`` (default the shipped model)
+    :param duration: the episode length [s] (default 20 s)
+    :param fault_rate: the injected solver-fault rate per call (default 0.1)
+    :param config: a config file (path) or its content: its ``planner:`` section
+    :return: a :class:`StressResult`
+    """
+    from tendency.cli import END_TO_END, TENDENCY
+    from tendency.resolve import resolve_configs
+    from tendency.stress import families as family_list
+    from tendency.stress.families import BASE_SCENARIO, DEFAULT_FAULT_RATE, STRESS_DURATION_S
+    from tendency.stress.runner import AgentChoice
+    from tendency.stress.suite import run_stress
+
+    seed = _seed(seed)
+    episodes_per_family = _count(episodes_per_family, "episodes_per_family")
+    out = _path(out, "out")
+    if families is not None and not isinstance(families, str):
+        families = ",".join(families)
+    chosen = family_list(families)
+    duration = STRESS_DURATION_S if duration is None else duration
+    fault_rate = DEFAULT_FAULT_RATE if fault_rate is None else fault_rate
+    planner = dict(_sections(config, ("planner",)).get("planner") or {})
+    resolve_configs(*BASE_SCENARIO, duration_s=duration, sections={"planner": planner})
+    if checkpoint is not None and agent not in (TENDENCY, END_TO_END):
+        raise ConfigError(f"checkpoint: only applies to agent {TENDENCY} or {END_TO_END}")
+    choice = AgentChoice(agent, str(_path(checkpoint, "checkpoint")) if checkpoint is not None else None,
+                         tuple(planner.items()))
+    request = dict(families_=chosen, episodes_per_family=episodes_per_family, seed=seed, duration_s=duration,
+                   fault_rate=fault_rate, jobs=jobs)
+    if out is None:
+        with tempfile.TemporaryDirectory(prefix="tendency-stress-") as where:
+            content = run_stress(choice, out=pathlib.Path(where) / "run", **request)
+    else:
+        content = run_stress(choice, out=out, **request)
+    return StressResult(total=content["total"], families=content["families"], stress=content, out=out)
+
+
+# --- reproduce ----------------------------------------------------------------------------------------
+def reproduce(preset: str = "quick", *, out: str | pathlib.Path, seed: int = 0, jobs: int = 1,
+              scenario: str = "dense-highway", variant: str = "paper", retrain: bool = False,
+              show_progress: bool = False) -> ReproduceResult:
+    """The paper's comparison (MPC, SAC end-to-end, the learned tendency), as ``tendency reproduce`` runs it.
+
+    :param preset: the budget preset (``"quick"``, ...; docs/reproduce.md)
+    :param out: the reproduction directory (new, or an unfinished one of the same request, which is continued)
+    :param seed: the run seed
+    :param jobs: jobs in parallel
+    :param scenario: the scenario compared on
+    :param variant: its variant
+    :param retrain: train the policies anew instead of using the shipped models
+    :param show_progress: show the progress bar (on stderr)
+    :return: a :class:`ReproduceResult`
+    """
+    from tendency.reproduce import Request
+    from tendency.reproduce import reproduce as run_reproduce
+
+    out = _path(out, "out")
+    if out is None:
+        raise ConfigError("out: required (the reproduction directory)")
+    request = Request(preset=preset, scenario=scenario, variant=variant, retrain=bool(retrain), seed=_seed(seed))
+    done = run_reproduce(request, out, jobs=jobs, show_progress=show_progress)
+    return ReproduceResult(comparison=done["comparison"], report=pathlib.Path(done["report"]), out=out)
+
+
+# --- any highway-env env ------------------------------------------------------------------------------
+def drive(env, agent: Any = "mpc", *, episodes: int = 1, seed: int | None = None,
+          duration: float | None = None, on_step: Callable[[Any, Any], None] | None = None) -> EvaluationResult:
+    """Drive a highway-env environment the caller made (``gymnasium.make("highway-fast-v0")``, with its own
+    ``config``) with an agent, reading its road and vehicles each step
+    (:class:`~tendency.scenarios.stock_highway.StockHighwaySimulator`).
+
+    For the drive the env is switched to what a 10 Hz continuous controller needs (``ContinuousAction``,
+    ``policy_frequency`` 10, a matching ``simulation_frequency``); its own values are put back afterwards (they
+    apply from its next ``reset``). The env is not closed.
+
+    :param env: a highway-env env (``AbstractEnv`` with ``.road`` and ``.vehicle``; ``highway-v0`` or
+        ``highway-fast-v0``, possibly wrapped)
+    :param agent: ``"mpc"``, ``"tendency"`` (the shipped network through a lane window) or an agent object
+    :param episodes: how many episodes
+    :param seed: the first episode's seed derives from it (the env's ``reset(seed=...)``); None: a random one
+    :param duration: the episode's time limit [s]; default the env's ``duration``
+    :param on_step: called ``(scene, decision)`` after each step
+    :return: an :class:`EvaluationResult` (``out`` None; ``episodes[k]["highway_env"]``: highway-env's own return and crash)
+    """
+    import numpy as np
+
+    from tendency.evaluation.metrics import aggregate
+    from tendency.evaluation.rollout import episode_seeds, run_episode
+    from tendency.scenarios.stock_highway import (PREFIX, STOCK_ENV_IDS, StockHighwayEnv, StockHighwaySimulator,
+                                                  stock_config)
+
+    base = getattr(env, "unwrapped", env)
+    if not (hasattr(base, "road") and hasattr(base, "vehicle") and callable(getattr(base, "configure", None))):
+        raise ConfigError(f"env: a highway-env environment (with .road, .vehicle and .configure), got "
+                          f"{type(base).__name__}")
+    env_id = getattr(getattr(base, "spec", None), "id", None) or getattr(getattr(env, "spec", None), "id", None)
+    if env_id not in STOCK_ENV_IDS:
+        raise ConfigError(f"env: '{env_id}' is not a straight-road highway-env environment; allowed: "
+                          f"{', '.join(STOCK_ENV_IDS)}")
+    episodes = _count(episodes, "episodes")
+    seed = int(np.random.SeedSequence().entropy % 2**32) if seed is None else _seed(seed)
+    scenario = PREFIX + env_id
+    own = {k: base.config[k] for k in ("action", "policy_frequency", "simulation_frequency")}
+    setup, _ = _agent_setup(agent, tendency=None, checkpoint=None, seed=seed, scenario=scenario, variant="default",
+                            duration=duration, settings={}, sections={})
+    cfg = stock_config(setup.scenario_config, env_config=dict(base.config))
+    if isinstance(agent, str) and cfg.n_lanes != setup.scenario_config.n_lanes:
+        raise ConfigError(f"env: config lanes_count {cfg.n_lanes} differs from {env_id}'s default "
+                          f"{setup.scenario_config.n_lanes}; drive it with an agent object built for "
+                          f"{cfg.n_lanes} lanes (n_lanes={cfg.n_lanes})")
+    wrapped = StockHighwayEnv(cfg, simulator=StockHighwaySimulator(cfg, env=env))
+    logs = []
+    try:
+        for ep_seed in episode_seeds(seed, episodes):
+            logs.append(run_episode(wrapped, _Observed(setup.agent, on_step) if on_step else setup.agent, ep_seed))
+    finally:
+        base.configure(own)
+    metrics = {"agent": getattr(setup.agent, "name", type(setup.agent).__name__), "scenario": scenario,
+               "env_id": env_id, "seed": seed, **aggregate(logs)}
+    return EvaluationResult.from_metrics(metrics, None)
+
+
+class _Observed:
+    """An agent that also reports each step to ``on_step(scene, decision)``."""
+
+    def __init__(self, agent, on_step) -> None:
+        self.agent, self.on_step = agent, on_step
+        self.name = getattr(agent, "name", type(agent).__name__)
+
+    def reset(self) -> None:
+        self.agent.reset()
+
+    def act(self, scene):
+        decision = self.agent.act(scene)
+        self.on_step(scene, decision)
+        return decision
+
