@@ -12,6 +12,8 @@ The names are imported on first use, so ``import tendency`` (and the command lin
 from __future__ import annotations
 
 import importlib
+import sys
+import types
 from typing import Any
 
 __version__ = "0.1.0"
@@ -27,6 +29,22 @@ _API = {
 }
 
 __all__ = ["__version__", *_API]
+
+
+# ``stress`` and ``reproduce`` are also subpackages. Importing a subpackage binds its name on the parent package,
+# which would replace the API function of that name; the package refuses that binding, so ``tendency.stress`` is
+# always the function and the subpackage is imported by its full name (``from tendency.stress import ...``).
+_FUNCTIONS_OVER_SUBPACKAGES = ("stress", "reproduce")
+
+
+class _Package(types.ModuleType):
+    def __setattr__(self, name: str, value: Any) -> None:
+        if name in _FUNCTIONS_OVER_SUBPACKAGES and isinstance(value, types.ModuleType):
+            return  # the subpackage stays importable through sys.modules
+        super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
 
 
 def __getattr__(name: str) -> Any:

@@ -404,9 +404,9 @@ def stress(agent: str = "tendency", families: list[str] | str | None = None, *, 
     seed = _seed(seed)
     episodes_per_family = _count(episodes_per_family, "episodes_per_family")
     out = _path(out, "out")
-    if families is not None and not isinstance(families, str):
-        families = ",".join(families)
-    chosen = family_list(families)
+    if isinstance(families, str):
+        families = [f.strip() for f in families.split(",") if f.strip()]
+    chosen = family_list(list(families) if families is not None else None)
     duration = STRESS_DURATION_S if duration is None else duration
     fault_rate = DEFAULT_FAULT_RATE if fault_rate is None else fault_rate
     planner = dict(_sections(config, ("planner",)).get("planner") or {})
