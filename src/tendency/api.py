@@ -467,10 +467,12 @@ def drive(env, agent: Any = "mpc", *, episodes: int = 1, seed: int | None = None
         ``highway-fast-v0``, possibly wrapped)
     :param agent: ``"mpc"``, ``"tendency"`` (the shipped network through a lane window) or an agent object
     :param episodes: how many episodes
-    :param seed: the first episode's seed derives from it (the env's ``reset(seed=...)``); None: a random one
+    :param seed: each episode's seed derives from it (the env's ``reset(seed=...)``); None: a random one,
+        recorded in ``result.metrics["seed"]``
     :param duration: the episode's time limit [s]; default the env's ``duration``
     :param on_step: called ``(scene, decision)`` after each step
-    :return: an :class:`EvaluationResult` (``out`` None; ``episodes[k]["highway_env"]``: highway-env's own return and crash)
+    :return: an :class:`EvaluationResult` (``out`` None; ``episodes[k]["highway_env"]``: highway-env's own
+        return and crash)
     """
     import numpy as np
 
