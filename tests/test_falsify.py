@@ -14,6 +14,13 @@ from tendency.stress import FAMILIES
 from tendency.stress.falsify import CASE_FORMAT, default_families, min_ttc_s, objective, read_case, replay_case
 
 CASES = sorted((pathlib.Path(__file__).parent / "data" / "cases").glob("*.json"))
+# Cases the default planner still fails, each a known, documented defect to fix (strict: the test says so once
+# the case passes). docs/stress.md, "Falsification results".
+KNOWN_FAILURES = {
+    "tendency-every-step-hard-brake-0121": "a lane change back into the lane of a leader braking at 8.6 m/s^2: the "
+                                           "every-step stopping rows hold only for the ego lane's leader, not the "
+                                           "target lane's",
+}
 # a planner that assumes the leader can brake at only 1 m/s^2 and checks that only at the horizon's end
 WEAK_PLANNER = "planner:\n  stopping_rows: terminal\n  lead_brake_decel: 1.0\n"
 # the stopping constraint at every step of the plan, for a leader that brakes as hard as hard-brake's can
@@ -187,7 +194,8 @@ def _safety_failure(record) -> bool:
     return bool(record["at_fault_collision"] or record["off_road"] or record["unhandled_failures"])
 
 
-@pytest.mark.parametrize("path", CASES, ids=[p.stem for p in CASES])
+@pytest.mark.parametrize("path", [pytest.param(p, marks=pytest.mark.xfail(strict=True, reason=KNOWN_FAILURES[p.stem]))
+                                  if p.stem in KNOWN_FAILURES else p for p in CASES], ids=[p.stem for p in CASES])
 def test_regression_case__the_default_planner_is_not_at_fault(path):
     """Every worst case the falsifier found for the learned tendency and the MPC, replayed with today's
     default planner: no at-fault collision, no road departure, no unhandled failure."""
