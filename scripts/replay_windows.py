@@ -25,7 +25,8 @@ import sys
 import numpy as np
 import yaml
 
-from tendency.cli import main as tendency_main
+from tendency.errors import ConfigError
+from tendency.sweep import evaluate_each, parse_shard
 from tendency.scenarios.commonroad import SUFFIXES, load_recording
 
 
@@ -102,35 +103,25 @@ def main(argv: list[str] | None = None) -> int:
                          "without --shard the remaining windows are run and all of them summarised")
     args = ap.parse_args(argv)
     files = window_files(args.data)
-    shard = None
-    if args.shard is not None:
-        k, n = (int(x) for x in args.shard.split("/"))
-        if not 0 <= k < n:
-            print(f"replay_windows: --shard {args.shard}: need 0 <= K < N", file=sys.stderr)
-            return 2
-        shard = (k, n)
+    try:
+        shard = parse_shard(args.shard)
+    except ConfigError as exc:
+        print(f"replay_windows: {exc}", file=sys.stderr)
+        return 2
     if not files:
         print(f"replay_windows: no {' or '.join(SUFFIXES)} files in '{args.data}'", file=sys.stderr)
         return 2
-    args.out.mkdir(parents=True, exist_ok=True)
-    runs = []
-    for index, path in enumerate(files):
-        if shard is not None and index % shard[1] != shard[0]:
-            continue
-        run = args.out / window_name(path)
-        if not (run / "metrics.json").exists():
-            if run.exists():  # an interrupted window: start it again
-                import shutil
+    extra = ["--tendency", args.tendency] if args.tendency is not None else []
+    extra += ["--config", args.config] if args.config is not None else []
+    extra += ["--reactive"] if args.reactive else []
 
-                shutil.rmtree(run)
-            extra = ["--tendency", args.tendency] if args.tendency is not None else []
-            extra += ["--config", args.config] if args.config is not None else []
-            extra += ["--reactive"] if args.reactive else []
-            code = tendency_main(["evaluate", "--agent", args.agent, *extra, "--scenario", "commonroad",
-                                  "--scenario-file", str(path), "--seed", str(args.seed), "--out", str(run)])
-            if code:
-                return code
-        runs.append(run)
+    def evaluate_args(path: pathlib.Path, run: pathlib.Path) -> list[str]:
+        return ["--agent", args.agent, *extra, "--scenario", "commonroad", "--scenario-file", str(path),
+                "--seed", str(args.seed), "--out", str(run)]
+
+    runs = evaluate_each(files, out=args.out, name=window_name, evaluate_args=evaluate_args, shard=shard)
+    if isinstance(runs, int):
+        return runs
     if shard is not None:
         print(f"replay_windows: shard {args.shard} done ({len(runs)} windows); summarise without --shard")
         return 0

@@ -16,13 +16,12 @@ import argparse
 import fnmatch
 import json
 import pathlib
-import shutil
 import sys
 
 import numpy as np
 
-from tendency.cli import main as tendency_main
 from tendency.errors import ConfigError
+from tendency.sweep import evaluate_each, parse_shard
 from tendency.scenarios.interactive import check_scenario_dir
 
 
@@ -81,39 +80,27 @@ def main(argv: list[str] | None = None) -> int:
     if not args.data.is_dir():
         print(f"run_interactive: --data '{args.data}' is not a directory", file=sys.stderr)
         return 2
-    shard = None
-    if args.shard is not None:
-        try:
-            k, n = (int(x) for x in args.shard.split("/"))
-        except ValueError:
-            k, n = -1, 0
-        if not 0 <= k < n:
-            print(f"run_interactive: --shard {args.shard}: need K/N with 0 <= K < N", file=sys.stderr)
-            return 2
-        shard = (k, n)
+    try:
+        shard = parse_shard(args.shard)
+    except ConfigError as exc:
+        print(f"run_interactive: {exc}", file=sys.stderr)
+        return 2
     folders, skipped = scenario_folders(args.data, args.include)
     if not folders:
         print(f"run_interactive: no complete scenario folder matching '{args.include}' in '{args.data}'",
               file=sys.stderr)
         return 2
-    args.out.mkdir(parents=True, exist_ok=True)
-    runs = []
-    for index, folder in enumerate(folders):
-        if shard is not None and index % shard[1] != shard[0]:
-            continue
-        run = args.out / folder.name
-        if not (run / "metrics.json").exists():
-            if run.exists():  # an interrupted folder: start it again
-                shutil.rmtree(run)
-            extra = []
-            for flag in ("tendency", "checkpoint", "config"):
-                if getattr(args, flag) is not None:
-                    extra += [f"--{flag}", getattr(args, flag)]
-            code = tendency_main(["evaluate", "--agent", args.agent, *extra, "--scenario", "commonroad-interactive",
-                                  "--scenario-dir", str(folder), "--seed", str(args.seed), "--out", str(run)])
-            if code:
-                return code
-        runs.append(run)
+    extra = [a for flag in ("tendency", "checkpoint", "config") if getattr(args, flag) is not None
+             for a in (f"--{flag}", getattr(args, flag))]
+
+    def evaluate_args(folder: pathlib.Path, run: pathlib.Path) -> list[str]:
+        return ["--agent", args.agent, *extra, "--scenario", "commonroad-interactive", "--scenario-dir", str(folder),
+                "--seed", str(args.seed), "--out", str(run)]
+
+    runs = evaluate_each(folders, out=args.out, name=lambda folder: folder.name, evaluate_args=evaluate_args,
+                         shard=shard)
+    if isinstance(runs, int):
+        return runs
     if shard is not None:
         print(f"run_interactive: shard {args.shard} done ({len(runs)} folders); summarise without --shard")
         return 0
