@@ -329,7 +329,6 @@ def _stress(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
     from tendency.stress import families
-    from tendency.stress.runner import AgentChoice
     from tendency.stress.suite import resume_request, run_stress
 
     if args.resume is not None:
@@ -348,20 +347,14 @@ def _stress(args: argparse.Namespace) -> int:
         if args.episodes_per_family > MAX_EPISODES:
             raise ConfigError(f"--episodes-per-family: must be >= 1 and <= {MAX_EPISODES}, "
                               f"got {args.episodes_per_family}")
-        from tendency.resolve import read_config_sections, resolve_configs
+        from tendency.resolve import resolve_configs
         from tendency.stress.families import BASE_SCENARIO
 
-        sections = read_config_sections(args.config, ("planner",)) if args.config else {}
-        planner_settings = dict(sections.get("planner") or {})
-        if args.prediction:
-            planner_settings["lateral_prediction"] = args.prediction
+        choice = _adversarial_agent(args, {"lateral_prediction": args.prediction} if args.prediction else {})
         # the planner section and the episode length checked before the run directory exists (one line)
         resolve_configs(*BASE_SCENARIO, duration_s=STRESS_DURATION_S if args.duration is None else args.duration,
-                        sections={"planner": planner_settings})
-        planner = tuple(planner_settings.items())
-        if args.checkpoint is not None and args.agent not in (TENDENCY, END_TO_END):
-            raise ConfigError(f"--checkpoint: only applies to --agent {TENDENCY} or {END_TO_END}")
-        request = {"choice": AgentChoice(args.agent, str(args.checkpoint) if args.checkpoint else None, planner),
+                        sections={"planner": dict(choice.planner)})
+        request = {"choice": choice,
                    "families_": chosen, "episodes_per_family": args.episodes_per_family, "seed": args.seed,
                    "duration_s": STRESS_DURATION_S if args.duration is None else args.duration,
                    "fault_rate": DEFAULT_FAULT_RATE if args.fault_rate is None else args.fault_rate}
@@ -397,18 +390,26 @@ def _stress(args: argparse.Namespace) -> int:
     return 0
 
 
-def _falsify(args: argparse.Namespace) -> int:
+def _adversarial_agent(args: argparse.Namespace, planner_extra: dict | None = None):
+    """The agent ``stress`` and ``falsify`` drive (an ``AgentChoice``): ``--agent``, ``--checkpoint`` (only for a
+    trained agent) and the ``planner:`` section of ``--config``, with ``planner_extra`` over it."""
     from tendency.resolve import read_config_sections
-    from tendency.stress import families
-    from tendency.stress.falsify import default_families, read_stress_json, run_falsify
     from tendency.stress.runner import AgentChoice
 
-    chosen = families(args.family) if args.family else default_families(args.agent, args.duration)
     planner = dict(read_config_sections(args.config, ("planner",)).get("planner") or {}) if args.config else {}
+    planner.update(planner_extra or {})
     if args.checkpoint is not None and args.agent not in (TENDENCY, END_TO_END):
         raise ConfigError(f"--checkpoint: only applies to --agent {TENDENCY} or {END_TO_END}")
+    return AgentChoice(args.agent, str(args.checkpoint) if args.checkpoint else None, tuple(planner.items()))
+
+
+def _falsify(args: argparse.Namespace) -> int:
+    from tendency.stress import families
+    from tendency.stress.falsify import default_families, read_stress_json, run_falsify
+
+    chosen = families(args.family) if args.family else default_families(args.agent, args.duration)
+    choice = _adversarial_agent(args)
     stress = read_stress_json(args.stress)
-    choice = AgentChoice(args.agent, str(args.checkpoint) if args.checkpoint else None, tuple(planner.items()))
 
     def on_trial(r: dict) -> None:
         print(f"tendency falsify: {r['family']} trial {r['trial']}: {r['end_reason']}, objective {r['objective']:.2f}",
