@@ -172,18 +172,24 @@ def _load(path: str, mtime_ns: int) -> Recording:
 
 
 def _read_scenario(path: pathlib.Path):
+    scenario, _ = open_commonroad(path, scenario="commonroad", flag="--scenario-file")
+    _time_step(scenario, path)  # before anything is built from the file
+    return scenario
+
+
+def open_commonroad(path: pathlib.Path, *, scenario: str, flag: str):
+    """``(scenario, planning problem set)`` of a CommonRoad file, read within :func:`read_capped`'s bound; a
+    missing commonroad-io or a file that does not parse is one line naming ``--scenario SCENARIO`` or ``flag``."""
     try:
         from commonroad.common.file_reader import CommonRoadFileReader
     except ImportError:
-        raise ConfigError("--scenario commonroad: needs commonroad-io; install tendency[commonroad]") from None
+        raise ConfigError(f"--scenario {scenario}: needs commonroad-io; install tendency[commonroad]") from None
     data = read_capped(path)
     try:
-        scenario, _ = CommonRoadFileReader(io.BytesIO(data)).open()
+        return CommonRoadFileReader(io.BytesIO(data)).open()
     except Exception as exc:  # noqa: BLE001 - any parse failure of a user's file is one line, not a traceback
-        raise ConfigError(f"--scenario-file: cannot read '{path}' as a CommonRoad scenario "
+        raise ConfigError(f"{flag}: cannot read '{path}' as a CommonRoad scenario "
                           f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
-    _time_step(scenario, path)  # before anything is built from the file
-    return scenario
 
 
 def read_capped(path: pathlib.Path, limit: int = MAX_XML_BYTES) -> bytes:

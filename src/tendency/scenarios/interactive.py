@@ -27,7 +27,6 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import io
 import json
 import math
 import os
@@ -43,7 +42,7 @@ from tendency.collision import box_corners
 from tendency.errors import ConfigError
 from tendency.perception.scene import LaneMap
 from tendency.scenarios import sumo as sumo_backend
-from tendency.scenarios.commonroad import FrenetFrame, _lane_map, _reference_frame, _wrap, read_capped
+from tendency.scenarios.commonroad import FrenetFrame, _lane_map, _reference_frame, _wrap, open_commonroad, read_capped
 from tendency.scenarios.config import ScenarioConfig
 from tendency.scenarios.ego import EgoPlant
 from tendency.scenarios.replay import START_EDGE_CLEARANCE_M
@@ -196,17 +195,7 @@ def _load(folder: str, stamp: tuple) -> InteractiveScenario:
 
 def _read_problem(path: pathlib.Path):
     """The scenario and its (single) planning problem."""
-    try:
-        from commonroad.common.file_reader import CommonRoadFileReader
-    except ImportError:
-        raise ConfigError("--scenario commonroad-interactive: needs commonroad-io; install tendency[commonroad]") \
-            from None
-    data = read_capped(path)
-    try:
-        scenario, problems = CommonRoadFileReader(io.BytesIO(data)).open()
-    except Exception as exc:  # noqa: BLE001 - any parse failure of a user's file is one line, not a traceback
-        raise ConfigError(f"--scenario-dir: cannot read '{path}' as a CommonRoad scenario "
-                          f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+    scenario, problems = open_commonroad(path, scenario="commonroad-interactive", flag="--scenario-dir")
     found = list(problems.planning_problem_dict.values())
     if len(found) != 1:
         raise ConfigError(f"--scenario-dir: '{path}' has {len(found)} planning problems; allowed: exactly 1")
