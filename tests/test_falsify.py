@@ -16,11 +16,7 @@ from tendency.stress.falsify import CASE_FORMAT, default_families, min_ttc_s, ob
 CASES = sorted((pathlib.Path(__file__).parent / "data" / "cases").glob("*.json"))
 # Cases the default planner still fails, each a known, documented defect to fix (strict: the test says so once
 # the case passes). docs/stress.md, "Falsification results".
-KNOWN_FAILURES = {
-    "tendency-every-step-hard-brake-0121": "a lane change back into the lane of a leader braking at 8.6 m/s^2: the "
-                                           "every-step stopping rows hold only for the ego lane's leader, not the "
-                                           "target lane's",
-}
+KNOWN_FAILURES: dict[str, str] = {}  # case file stem -> why today's planner still fails it (strict xfail)
 # a planner that assumes the leader can brake at only 1 m/s^2 and checks that only at the horizon's end
 WEAK_PLANNER = "planner:\n  stopping_rows: terminal\n  lead_brake_decel: 1.0\n"
 # the stopping constraint at every step of the plan, for a leader that brakes as hard as hard-brake's can

@@ -178,11 +178,11 @@ def golden_scene():
                                                 [135, 0.0, 0, 8.0]])
 
 
-@pytest.mark.parametrize("solver, controls_atol", [("sqp", 3e-3), ("ipopt", 2e-3)])
+@pytest.mark.parametrize("solver, controls_atol", [("sqp", 3e-3), ("ipopt", 5e-3)])
 def test_plan__matches_golden_solution(planner, solver, controls_atol):
-    """Every solver against the golden plan: IPOPT's at its default tolerance (1e-4), itself 2.5e-3 from the
-    optimum in the inputs (test_planning_sqp: the SQP lands within 1e-4 of the optimum, so 3e-3 of the golden
-    plan)."""
+    """Every solver against the golden plan (the SQP's): IPOPT's at its default tolerance (1e-4) stops 4.4e-3
+    from it in the inputs, where the plan rides the braking-rate limit for seven steps (at 1e-8 it lands within
+    6e-5); test_planning_sqp: the SQP lands within 1e-4 of the optimum."""
     from tendency.planning.nmpc import TendencyPlanner
 
     if solver != planner.config.solver:
@@ -308,6 +308,43 @@ def test_step_data__target_lane_rows_and_the_checks_of_lane_changes(planner):
     open_scene = make_scene([0, 3.5, 0, 12], [[60.0, 0.0, 0, 12.0]])  # the right lane's leader far and as fast
     far = planner.step_data(open_scene, Objective(targets, np.array([1.0, 0.0, 0.0])), planner.select(open_scene))
     assert far.target_enterable(cfg)
+
+
+def test_step_data__a_change_across_two_lanes_stays_behind_the_leader_of_the_lane_between(planner):
+    """Found by the falsifier: from the right lane toward the left one, the ego cut in 10 m behind the middle
+    lane's car, which then braked at 8.6 m/s^2. The lane-change rows hold for every lane entered on the way."""
+    cfg, L = planner.config, planner.layout
+    gap = cfg.safety_distance + cfg.geometry.length
+    # ego in the right lane at 12 m/s; the middle lane's car 10 m ahead at 8.6 m/s; the left lane's 40 m ahead
+    scene = make_scene([0, 0.0, 0, 12.0], [[10.0, 3.5, 0, 8.6], [40.0, 7.0, 0, 12.0]])
+    impact = planner.select(scene)
+    targets = planner.lane_targets(scene, impact).target
+    step = planner.step_data(scene, Objective(targets, np.array([0.0, 0.0, 1.0])), impact)
+    assert step.ego_lane == 0 and step.target_lane == 2 and step.entered_leaders() == [1, 2]
+    t = 0.1 * np.arange(1, 31)
+    np.testing.assert_allclose(step.p[L.p_slices["target_lead_s"]], 10.0 + 8.6 * t)  # the nearer: the middle's
+    np.testing.assert_allclose(step.p[L.p_slices["target_lead_stop"]],
+                               10.0 + 8.6 * t + 8.6**2 / (2 * cfg.lead_brake_decel))
+    assert step.p[L.p_slices["target_stop"]][0] == pytest.approx(
+        10.0 + 8.6 * 3.0 + 8.6**2 / (2 * cfg.lead_brake_decel) - gap)
+    assert gap > 0 and not step.target_enterable(cfg)  # it cannot stop behind a hard brake of the middle car
+    # the left lane alone would have let it in; so does the middle lane once its car is far ahead
+    assert step.with_objective(Objective(targets, np.array([0.0, 1.0, 0.0])), cfg).entered_leaders() == [1]
+    open_scene = make_scene([0, 0.0, 0, 12.0], [[60.0, 3.5, 0, 12.0], [40.0, 7.0, 0, 12.0]])
+    far = planner.step_data(open_scene, Objective(targets, np.array([0.0, 0.0, 1.0])), planner.select(open_scene))
+    assert far.entered_leaders() == [1, 2] and far.target_enterable(cfg)
+    # the NLP's every-step rows keep a change that goes ahead able to stop behind the middle car at every step
+    # (20 m ahead: enterable; without those rows the plan's stopping points ran up to 18 m past that car's)
+    scene = make_scene([0, 0.0, 0, 12.0], [[20.0, 3.5, 0, 8.6], [60.0, 7.0, 0, 14.0]])
+    impact = planner.select(scene)
+    objective = Objective(planner.lane_targets(scene, impact).target, np.array([0.0, 0.0, 1.0]))
+    assert planner.step_data(scene, objective, impact).target_enterable(cfg)
+    planner.reset()
+    plan = planner.plan(scene, objective, impact)
+    planner.reset()
+    assert plan.rung == Rung.NOMINAL and plan.lane_weights.tolist() == [0.0, 0.0, 1.0] and plan.states[-1, 1] > 5.0
+    stop = plan.states[1:, 0] + plan.controls[:, 0] ** 2 / (2 * cfg.emergency_decel)
+    assert np.all(stop <= 20.0 + 8.6 * t + 8.6**2 / (2 * cfg.lead_brake_decel) - gap + 1e-3)
 
 
 def test_step_data__a_plan_may_not_move_slow_in_front_of_another_lanes_faster_follower(planner):

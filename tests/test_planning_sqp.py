@@ -149,7 +149,7 @@ def test_sqp__elastic_qp_answers_contradictory_linearised_rows():
 
 
 def test_sqp__from_a_guess_through_the_leader_reaches_the_same_plan(sqp_planner):
-    """Hot-started at 13 m/s straight into the car ahead (78 rows violated: the linearised rows contradict
+    """Hot-started at 13 m/s straight into the car ahead (138 rows violated: the linearised rows contradict
     each other, the elastic QP takes over), the SQP still finds the plan it finds from the planner's own hot
     start."""
     sqp_planner.reset()

@@ -11,8 +11,10 @@ Problem (multiple shooting, s measured from the ego so numbers stay small):
          s_i <= s_lead,i - gap                                safety following in the ego's lane
          s_N + v_N^2 / (2 a) <= s_lead,N + v_lead^2 / (2 a_lead) - gap   can still stop behind the lead
          s_i + v_i^2 / (2 a_e) <= s_lead,i + v_lead^2 / (2 a_lead) - gap  every step (stopping_rows: every-step)
-         s_i <= s_tlead,i - gap,  s_N + v_N^2 / (2 a) <= stop_t          the same two behind the leader of the
-                                                                          target lane (the objective's heaviest)
+         s_i <= s_tlead,i - gap,  s_N + v_N^2 / (2 a) <= stop_t          the same (every-step rows included)
+                                                                          behind the nearest leader of the lanes
+                                                                          a lane change enters, up to the target
+                                                                          lane (the objective's heaviest)
          box inside the road edges
 
 Inputs after ``N_c`` are held. The tendency only changes the weights ``w_j`` (parameters), so one
@@ -179,21 +181,28 @@ def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int,
         expr = X[0, N] + v_N**2 / (2 * cfg.accel_rate) - stop_limit
         add(expr, -ca.inf, 0.0, soft=N)
 
+    def add_stopping(lead_stop: ca.SX) -> None:
+        # at every step the emergency plan (emergency_decel) could still stop behind the leader braking at
+        # lead_brake_decel (lead_stop: its hard-stop point per step): no closing in on a leader faster than a
+        # hard brake of its own would allow
+        for i in range(1, N + 1):
+            v_i = U[0, min(i - 1, Nc - 1)]
+            expr = X[0, i] + v_i**2 / (2 * cfg.emergency_decel) - (lead_stop[i - 1] - follow_gap)
+            add(expr, -ca.inf, 0.0, soft=i - 1)
+
     # the leader of the ego's lane
     add_following(P["lead_s"], P["lead_s"][N - 1] + P["lead_v"] ** 2 / (2 * cfg.lead_brake_decel) - follow_gap)
     if cfg.stopping_rows == "every-step":
-        # at every step the emergency plan (emergency_decel) could still stop behind the leader braking at
-        # lead_brake_decel: no closing in on a leader faster than a hard brake of its own would allow
-        for i in range(1, N + 1):
-            v_i = U[0, min(i - 1, Nc - 1)]
-            expr = (X[0, i] + v_i**2 / (2 * cfg.emergency_decel)
-                    - (P["lead_s"][i - 1] + P["lead_v"] ** 2 / (2 * cfg.lead_brake_decel) - follow_gap))
-            add(expr, -ca.inf, 0.0, soft=i - 1)
-    # A lane change keeps the following distance behind the target lane's leader at every step (once the ego
-    # is in that lane these are its own following rows: entering closer than d_s leaves the next step
-    # infeasible) and must end where it can stop behind it. Parked far ahead when the objective aims at the
-    # ego's lane or the target lane has no leader (StepData.with_objective).
+        add_stopping(P["lead_s"] + P["lead_v"] ** 2 / (2 * cfg.lead_brake_decel))
+    # A lane change keeps the following distance behind the leaders of the lanes it enters (StepData.
+    # entered_leaders: the target's and any lane crossed on the way) at every step (once the ego is in such a
+    # lane these are its own following rows: entering closer than d_s leaves the next step infeasible) and must
+    # end where it can stop behind them; with every-step stopping rows it must also be able to stop behind their
+    # hard brakes at every step, or it would enter a lane holding a car it could not stop behind. Parked far
+    # ahead when the objective aims at the ego's lane or those lanes have no leader (StepData.with_objective).
     add_following(P["target_lead_s"], P["target_stop"][0])
+    if cfg.stopping_rows == "every-step":
+        add_stopping(P["target_lead_stop"])
 
     # road edges: both lateral extremes of the ego's box
     for i in range(1, N + 1):

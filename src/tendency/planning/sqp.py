@@ -48,7 +48,10 @@ DAQP_OPTIMAL = (1, 2)  # daqp exit flags of a solution (2: soft optimal)
 DAQP_INF = 1e30  # daqp's infinite bound
 ELASTIC_PENALTY = 1e3  # [cost per row unit] of the elastic QP's row violations (GaussNewtonSqp.__call__)
 MAX_ELASTIC_QPS = 3  # elastic QPs per solve; one more needed: the rung fails (each is a larger QP)
-MAX_ELASTIC_ROWS = 120  # more rows violated at the linearisation point: the rung fails (the next one answers)
+# more rows violated at the linearisation point: the rung fails (the next one answers). A guess at 13 m/s through
+# the car ahead breaks the following and stopping rows behind both the ego lane's and the target lane's leaders
+# (138 of them in tests/test_planning_sqp.py's case)
+MAX_ELASTIC_ROWS = 160
 MAX_SOFT_ROUNDS = 10  # relaxed problem: QP re-solves with broken rows or more slack blocks (SoftRows.qp)
 
 

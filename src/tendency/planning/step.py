@@ -154,13 +154,35 @@ class StepData:
         targets = objective.targets.copy()
         targets[:, 0] -= self.s0
         target = int(np.argmax(objective.weights))
-        target_stop, target_lead_s = NO_LEADER, np.full(self.lead_s.shape, NO_LEADER)
-        if target != self.ego_lane and int(self.leader_index[target]) >= 0:
-            target_stop, target_lead_s = self.stop_limit(target, cfg), self.leader_s[target]
+        step = dataclasses.replace(self, objective=objective, targets=targets, target_lane=target)
+        target_stop, target_lead_s, target_lead_stop = step.entered_limits(cfg)
         p = np.concatenate([self.x0, self.u_prev, self.obstacles.ravel(), self.circles.ravel(),
                             self.lead_s, [self.lead_v], targets.ravel(), objective.weights,
-                            list(self.edges), [self.lane_d], [target_stop], target_lead_s])
-        return dataclasses.replace(self, objective=objective, targets=targets, target_lane=target, p=p)
+                            list(self.edges), [self.lane_d], [target_stop], target_lead_s, target_lead_stop])
+        return dataclasses.replace(step, p=p)
+
+    def entered_leaders(self) -> list[int]:
+        """The lanes whose leaders the lane change toward ``target_lane`` must stay behind: every lane after
+        the ego's up to the target, with a leader. A change across two lanes passes through the one between,
+        and its leader (the car beside the ego, perhaps, about to brake) is the nearest car ahead there."""
+        lane, ego = self.target_lane, self.ego_lane
+        if lane == ego:
+            return []
+        step = 1 if lane > ego else -1
+        return [j for j in range(ego + step, lane + step, step) if int(self.leader_index[j]) >= 0]
+
+    def entered_limits(self, cfg: PlannerConfig) -> tuple[float, np.ndarray, np.ndarray]:
+        """The NLP's lane-change parameters for :meth:`entered_leaders`, the nearest of them at every step:
+        the stopping limit at the horizon's end (:meth:`stop_limit`), (N_p,) the leaders' predicted s, and
+        (N_p,) their hard-stop points (``s + v^2 / (2 lead_brake_decel)``); parked far ahead without one."""
+        far = np.full(self.lead_s.shape, NO_LEADER)
+        lanes = self.entered_leaders()
+        if not lanes:
+            return NO_LEADER, far, far.copy()
+        lead_s = np.min([self.leader_s[j] for j in lanes], axis=0)
+        lead_stop = np.min([self.leader_s[j] + max(float(self.leader_v[j]), 0.0) ** 2 / (2 * cfg.lead_brake_decel)
+                            for j in lanes], axis=0)
+        return min(self.stop_limit(j, cfg) for j in lanes), lead_s, lead_stop
 
     @property
     def leader_s_end(self) -> np.ndarray:
@@ -338,15 +360,21 @@ class StepData:
                 - (cfg.safety_distance + cfg.geometry.length))
 
     def target_enterable(self, cfg: PlannerConfig) -> bool:
-        """Can the NLP's target-lane rows be met with moderate braking? Brake at ``ENTER_BRAKE_FRACTION`` of
-        the rate limit from now on: the following distance behind the target lane's leader must hold at every
-        step, and the end state must be able to stop behind it. True when the target is the ego's lane."""
-        lane = self.target_lane
-        if lane == self.ego_lane or int(self.leader_index[lane]) < 0:
+        """Can the NLP's lane-change rows be met with moderate braking? Brake at ``ENTER_BRAKE_FRACTION`` of
+        the rate limit from now on: the following distance behind the leaders of the lanes entered
+        (:meth:`entered_leaders`) must hold at every step, and the end state must be able to stop behind them
+        (with ``stopping_rows: every-step``, every step's emergency stop behind their hard stops, as the NLP's
+        rows). True when the target is the ego's lane."""
+        if not self.entered_leaders():
             return True
+        stop_limit, lead_s, lead_stop = self.entered_limits(cfg)
         path, speeds = self.braking(cfg, ENTER_BRAKE_FRACTION * cfg.accel_rate)
-        keeps_distance = np.all(path <= self.leader_s[lane] - (cfg.safety_distance + cfg.geometry.length) + 1e-3)
-        return bool(keeps_distance and path[-1] + speeds[-1]**2 / (2 * cfg.accel_rate) <= self.stop_limit(lane, cfg))
+        gap = cfg.safety_distance + cfg.geometry.length
+        keeps_distance = bool(np.all(path <= lead_s - gap + 1e-3))
+        if cfg.stopping_rows == "every-step":
+            keeps_distance = keeps_distance and bool(
+                np.all(path + speeds**2 / (2 * cfg.emergency_decel) <= lead_stop - gap + 1e-3))
+        return bool(keeps_distance and path[-1] + speeds[-1]**2 / (2 * cfg.accel_rate) <= stop_limit)
 
 
 def lateral_half_extent(heading, geo) -> np.ndarray:
