@@ -36,7 +36,7 @@ import time
 
 import numpy as np
 
-from tendency.evaluation.rollout import episode_seeds
+from tendency.episodes import episode_seeds
 from tendency.planning.config import CODEGEN, SOLVERS
 from tendency.planning.nmpc import Objective, Rung, TendencyPlanner
 from tendency.planning.weights import tendency_lane_weights

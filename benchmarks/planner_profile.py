@@ -24,7 +24,7 @@ import time
 import numpy as np
 
 from tendency.agents import TendencyAgent
-from tendency.evaluation.rollout import episode_seeds
+from tendency.episodes import episode_seeds
 from tendency.planning import nlp, sqp
 from tendency.planning.config import CODEGEN, SOLVERS
 from tendency.resolve import planner_limits_from

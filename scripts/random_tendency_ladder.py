@@ -18,7 +18,7 @@ import json
 import numpy as np
 
 from tendency.agents import TendencyAgent
-from tendency.evaluation.rollout import episode_seeds
+from tendency.episodes import episode_seeds
 from tendency.resolve import planner_limits_from
 from tendency.scenarios import make_scenario
 

@@ -20,6 +20,10 @@ from tendency.errors import ConfigError
 def test_public_names_import():
     from tendency import MpcAgent, TendencyAgent, evaluate, make_env, reproduce, stress, train  # noqa: F401
     import tendency
+    from tendency.agents import TendencyAgent as PlannerTendencyAgent
+
+    # the public TendencyAgent is the planner agent plus its constructor from a model
+    assert issubclass(TendencyAgent, PlannerTendencyAgent) and hasattr(TendencyAgent, "from_model")
 
     for name in ("make_env", "MpcAgent", "TendencyAgent", "evaluate", "train", "stress", "reproduce", "drive",
                  "EvaluationResult"):
@@ -42,8 +46,7 @@ def test_stress_and_reproduce_stay_the_functions_after_their_subpackages_load():
 def test_public_entries_document_every_parameter():
     import inspect
 
-    from tendency import api
-    from tendency.agents import TendencyAgent
+    from tendency import TendencyAgent, api
 
     for fn in (api.make_env, api.planner_config, api.evaluate, api.train, api.stress, api.reproduce, api.drive,
                api.load_tendency_model, TendencyAgent.from_model, TendencyAgent.__init__):
@@ -116,7 +119,7 @@ def test_from_model_loads_the_shipped_model():
     from tendency.learning.policy import LearnedTendency
 
     agent = TendencyAgent.from_model("tendency-dense-highway-paper")
-    assert isinstance(agent.tendency_source, LearnedTendency)
+    assert isinstance(agent, TendencyAgent) and isinstance(agent.tendency_source, LearnedTendency)
     assert agent.planner.config.desired_speed == pytest.approx(make_env("dense-highway", "paper").config
                                                                .ego_desired_speed)
     env = make_env("dense-highway", "paper", seed=3)

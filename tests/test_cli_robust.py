@@ -12,7 +12,8 @@ import yaml
 from tendency.cli import main
 from tendency.errors import ConfigError
 from tendency.evaluation import runner
-from tendency.evaluation.rollout import EpisodeLog, run_episode
+from tendency.episodes import EpisodeLog
+from tendency.evaluation.rollout import run_episode
 from tendency.outdir import check_writable
 
 EVALUATE = ["evaluate", "--agent", "mpc", "--scenario", "dense-highway", "--duration", "2", "--seed", "0"]

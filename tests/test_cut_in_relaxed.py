@@ -15,7 +15,8 @@ from __future__ import annotations
 import dataclasses
 
 from tendency.agents.planner_agents import MpcAgent
-from tendency.evaluation.rollout import episode_seeds, run_episode
+from tendency.episodes import episode_seeds
+from tendency.evaluation.rollout import run_episode
 from tendency.realtime import thaw
 from tendency.resolve import planner_limits_from
 from tendency.scenarios import make_scenario

@@ -12,9 +12,9 @@ import pytest
 import torch
 
 from tendency.cli import main
-from tendency.evaluation.rollout import EpisodeLog
+from tendency.episodes import EpisodeLog
 from tendency.learning import checkpoint as ckpt
-from tendency.learning.evolve import CHECKPOINT, EVOLVING, FROZEN, EvolveSpec, prepare, run
+from tendency.evaluation.evolve import CHECKPOINT, EVOLVING, FROZEN, EvolveSpec, prepare, run
 from tendency.learning.policy import resolve_checkpoint
 from tendency.learning.sac import read_weights
 from tendency.models import models_dir

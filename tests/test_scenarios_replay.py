@@ -306,7 +306,7 @@ def test_evaluate__reactive_run_records_the_handovers(tmp_path, scenario_file, c
     assert metrics["handovers"] == sum(e["handovers"] for e in ep)
     with np.load(out / "episodes" / "episode_000.npz", allow_pickle=False) as z:
         assert z["handover_vehicle_id"].size == ep[0]["handovers"] and "handover_time_s" in z.files
-    from tendency.evaluation.rollout import EpisodeLog
+    from tendency.episodes import EpisodeLog
 
     assert EpisodeLog.load(out / "episodes" / "episode_000.npz").summary()["handovers"] == ep[0]["handovers"]
 

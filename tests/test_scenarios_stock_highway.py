@@ -16,7 +16,8 @@ from tendency.evaluation.metrics import aggregate
 from tendency.evaluation.rollout import run_episode
 from tendency.resolve import resolve_configs
 from tendency.scenarios import make_scenario
-from tendency.scenarios.stock_highway import STOCK_ENV_IDS, StockHighwayEnv, changed_config, stock_defaults
+from tendency.scenarios.stock_highway import STOCK_ENV_IDS, changed_config, stock_defaults
+from tendency.scenarios.stock_highway_env import StockHighwayEnv
 
 FAST = "highway-env:highway-fast-v0"
 

@@ -9,7 +9,7 @@ import pytest
 from conftest import make_scene
 from tendency.cli import main
 from tendency.perception.scene import D, S, SPEED, LaneMap
-from tendency.scenarios import SCENARIOS, make_scenario
+from tendency.scenarios import make_scenario
 from tendency.stress import FAMILIES, families
 from tendency.stress.faults import FaultLog, InjectedSolverFault, inject_solver_faults, remove_solver_faults
 from tendency.stress.perception import Perception, PerceptionFaults

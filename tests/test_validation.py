@@ -19,7 +19,7 @@ from tendency.config import read_yaml
 from tendency.e2e.config import E2EConfig, PIDGains
 from tendency.errors import ConfigError
 from tendency.evaluation.metrics import aggregate, emergency_warning, rung_share
-from tendency.evaluation.rollout import EpisodeLog
+from tendency.episodes import EpisodeLog
 from tendency.geometry import VehicleGeometry
 from tendency.learning.config import (FeatureConfig, LearningConfig, RewardConfig, SacSettings, TrainingSettings,
                                       learning_config_from)

@@ -24,7 +24,7 @@ _API = {
     "train": "tendency.api", "stress": "tendency.api", "reproduce": "tendency.api", "drive": "tendency.api",
     "load_tendency_model": "tendency.api", "EvaluationResult": "tendency.api", "TrainingResult": "tendency.api",
     "StressResult": "tendency.api", "ReproduceResult": "tendency.api",
-    "MpcAgent": "tendency.agents", "TendencyAgent": "tendency.agents", "GreedyTendency": "tendency.agents",
+    "MpcAgent": "tendency.agents", "TendencyAgent": "tendency.api", "GreedyTendency": "tendency.agents",
     "Decision": "tendency.agents", "ConfigError": "tendency.errors", "PlannerConfig": "tendency.planning.config",
 }
 

@@ -6,7 +6,7 @@ input is a one-line :class:`~tendency.errors.ConfigError` raised before anything
 
 - :func:`make_env`: the gymnasium env of a scenario (the one ``tendency evaluate`` drives);
 - :func:`planner_config`: the planner settings ``tendency evaluate`` resolves for a scenario (to build
-  :class:`~tendency.agents.MpcAgent` / :class:`~tendency.agents.TendencyAgent` objects that drive as the CLI's);
+  :class:`~tendency.agents.MpcAgent` / :class:`TendencyAgent` objects that drive as the CLI's);
 - :func:`evaluate`, :func:`train`, :func:`stress`, :func:`reproduce`: the four commands;
 - :func:`drive`: an agent driving a highway-env environment the caller made (``gymnasium.make("highway-v0")``).
 
@@ -20,6 +20,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
+from tendency.agents import TendencyAgent as _PlannerTendencyAgent
 from tendency.errors import ConfigError
 
 AGENT_NAMES = ("mpc", "tendency", "sac-e2e")  # what evaluate() and stress() accept as a name
@@ -160,7 +161,7 @@ def planner_config(scenario: str = "dense-highway", variant: str = "default", *,
 
 
 def _seed(seed: Any, name: str = "seed") -> int:
-    from tendency.cli import MAX_SEED
+    from tendency.names import MAX_SEED
 
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
         raise ConfigError(f"{name}: an integer in [0, {MAX_SEED}], got {seed!r}")
@@ -168,7 +169,7 @@ def _seed(seed: Any, name: str = "seed") -> int:
 
 
 def _count(value: Any, name: str, low: int = 1) -> int:
-    from tendency.cli import MAX_EPISODES
+    from tendency.names import MAX_EPISODES
 
     if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= MAX_EPISODES:
         raise ConfigError(f"{name}: an integer in [{low}, {MAX_EPISODES}], got {value!r}")
@@ -176,9 +177,29 @@ def _count(value: Any, name: str, low: int = 1) -> int:
 
 
 # --- agents -------------------------------------------------------------------------------------------
+class TendencyAgent(_PlannerTendencyAgent):
+    """The proposed policy — interaction model -> tendency -> lane weights -> NMPC — with a constructor from a
+    trained model. ``TendencyAgent(tendency=0.5)``, ``TendencyAgent("greedy")`` or any callable tendency source
+    as :class:`tendency.agents.TendencyAgent` (which this is, plus :meth:`from_model`)."""
+
+    @classmethod
+    def from_model(cls, model: str | pathlib.Path, *, scenario: str | None = None, variant: str | None = None,
+                   config: str | pathlib.Path | Mapping[str, Any] | None = None) -> TendencyAgent:
+        """The agent driving with a trained tendency network (see :func:`load_tendency_model`).
+
+        :param model: a shipped model's name under ``models/`` (e.g. ``"tendency-dense-highway-paper"``) or a
+            path: an exported model directory, its ``policy.zip``, a checkpoint, a seed or a training run directory
+        :param scenario: the scenario it will drive (default: the one it was trained on)
+        :param variant: that scenario's variant (default: the one it was trained on, or ``"default"``)
+        :param config: a config file (path) or its sections (``{"planner": {...}}``) over the resolved settings
+        :return: a ready :class:`TendencyAgent`
+        """
+        return load_tendency_model(model, scenario=scenario, variant=variant, config=config)
+
+
 def load_tendency_model(model: str | pathlib.Path, *, scenario: str | None = None, variant: str | None = None,
                         config: str | pathlib.Path | Mapping[str, Any] | None = None):
-    """A :class:`~tendency.agents.TendencyAgent` driving with a trained network, loaded as ``tendency evaluate
+    """A :class:`TendencyAgent` driving with a trained network, loaded as ``tendency evaluate
     --checkpoint`` loads it (pickle-free; checked against the scenario); ``TendencyAgent.from_model`` calls this.
 
     :param model: a shipped model's name under ``models/`` or a path (model directory, ``policy.zip``,
@@ -209,7 +230,8 @@ def load_tendency_model(model: str | pathlib.Path, *, scenario: str | None = Non
         variant = meta.get("variant", "default") if scenario == meta.get("scenario") else "default"
     setup = evaluation_agent(AgentFlags(agent="tendency", checkpoint=path), scenario=scenario, variant=variant,
                              sections=_sections(config))
-    return setup.agent
+    learned = setup.agent  # the planner agent evaluate builds; the same source and planner, with from_model
+    return TendencyAgent(learned.tendency_source, planner=learned.planner, n_lanes=setup.scenario_config.n_lanes)
 
 
 def _agent_setup(agent: Any, *, tendency, checkpoint, seed: int, scenario: str, variant: str,
@@ -266,7 +288,8 @@ def evaluate(agent: Any = "mpc", scenario: str = "dense-highway", variant: str =
     :param scenario_settings: further scenario settings (``scenario_file``, ``scenario_dir``, ``reactive``)
     :return: an :class:`EvaluationResult`
     """
-    from tendency.evaluation.runner import AgentRecipe, check_out_dir
+    from tendency.evaluation.runner import AgentRecipe
+    from tendency.outdir import check_out_dir
     from tendency.evaluation.runner import evaluate as run_evaluation
     from tendency.fanout import check_jobs
     from tendency.scenarios import make_scenario
@@ -344,7 +367,7 @@ def train(scenario: str = "dense-highway", variant: str = "default", *, steps: i
     :param show_progress: show a progress bar per seed (on stderr)
     :return: a :class:`TrainingResult`; ``TendencyAgent.from_model(result.out)`` drives its best seed
     """
-    from tendency.evaluation.runner import check_out_dir
+    from tendency.outdir import check_out_dir
     from tendency.fanout import check_jobs
     from tendency.learning import train as training
     from tendency.learning.config import read_training_file
@@ -394,7 +417,7 @@ def stress(agent: str = "tendency", families: list[str] | str | None = None, *, 
     :param config: a config file (path) or its content: its ``planner:`` section
     :return: a :class:`StressResult`
     """
-    from tendency.cli import END_TO_END, TENDENCY
+    from tendency.names import END_TO_END, TENDENCY
     from tendency.resolve import resolve_configs
     from tendency.stress import families as family_list
     from tendency.stress.families import BASE_SCENARIO, DEFAULT_FAULT_RATE, STRESS_DURATION_S
@@ -477,9 +500,10 @@ def drive(env, agent: Any = "mpc", *, episodes: int = 1, seed: int | None = None
     import numpy as np
 
     from tendency.evaluation.metrics import aggregate
-    from tendency.evaluation.rollout import episode_seeds, run_episode
-    from tendency.scenarios.stock_highway import (PREFIX, STOCK_ENV_IDS, StockHighwayEnv, StockHighwaySimulator,
-                                                  stock_config)
+    from tendency.episodes import episode_seeds
+    from tendency.evaluation.rollout import run_episode
+    from tendency.scenarios.stock_highway import PREFIX, STOCK_ENV_IDS, StockHighwaySimulator, stock_config
+    from tendency.scenarios.stock_highway_env import StockHighwayEnv
 
     base = getattr(env, "unwrapped", env)
     if not (hasattr(base, "road") and hasattr(base, "vehicle") and callable(getattr(base, "configure", None))):

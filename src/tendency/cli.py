@@ -13,8 +13,7 @@ import signal
 import sys
 
 from tendency.errors import ConfigError, TendencyError
-from tendency.evaluation.agents import EVALUATED_AGENTS
-from tendency.learning.learners import AGENTS, END_TO_END, TENDENCY
+from tendency.names import END_TO_END, EVALUATED_AGENTS, LEARNED_AGENTS, MAX_EPISODES, MAX_SEED, TENDENCY
 from tendency.prediction.motion import LATERAL_PREDICTIONS
 from tendency.reproduce.plan import PRESETS
 from tendency.stress.families import DEFAULT_FAULT_RATE, FAMILIES as STRESS_FAMILIES, STRESS_DURATION_S
@@ -39,8 +38,6 @@ def _finite_float(text: str) -> float:
     return value
 
 
-MAX_SEED = 2**32 - 1  # numpy's SeedSequence takes no negative seed; torch and the run records take this range
-MAX_EPISODES = 10_000  # per run (or per stress family): every episode's log is held for the metrics
 
 
 def _seed(text: str) -> int:
@@ -115,7 +112,7 @@ def build_parser() -> argparse.ArgumentParser:
 
     tr = sub.add_parser("train", help="train the driving tendency network with SAC through the planner "
                                            "(or the end-to-end SAC baseline)")
-    tr.add_argument("--agent", default=None, choices=AGENTS,
+    tr.add_argument("--agent", default=None, choices=LEARNED_AGENTS,
                     help=f"the learner (default: {TENDENCY}; {END_TO_END}: end-to-end SAC baseline, no planner)")
     tr.add_argument("--scenario", default=None, help="scenario name (see `tendency scenarios`)")
     tr.add_argument("--variant", default="default", help="scenario variant (default: %(default)s)")
@@ -426,7 +423,7 @@ def _falsify(args: argparse.Namespace) -> int:
 
 def _evaluate_case(args: argparse.Namespace) -> int:
     """``evaluate --case FILE``: drive a falsified case again and say whether it reproduced the recorded one."""
-    from tendency.evaluation.runner import check_out_dir
+    from tendency.outdir import check_out_dir
     from tendency.resolve import read_config_sections
     from tendency.stress.falsify import read_case, replay_case, write_replay
     from tendency.stress.families import BASE_SCENARIO
@@ -483,7 +480,8 @@ def _scenarios() -> int:
 def _evaluate(args: argparse.Namespace) -> int:
     # --- validate everything before anything is written -------------------------------------------
     from tendency.evaluation.agents import AgentFlags, evaluation_agent
-    from tendency.evaluation.runner import AgentRecipe, check_out_dir, evaluate
+    from tendency.evaluation.runner import AgentRecipe, evaluate
+    from tendency.outdir import check_out_dir
     from tendency.fanout import check_jobs, uses_ray
     from tendency.resolve import read_config_sections
     from tendency.scenarios import make_scenario
@@ -579,7 +577,7 @@ def _evaluate(args: argparse.Namespace) -> int:
 def _evolve(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from tendency.learning.evolve import EvolveSpec, prepare, run
+    from tendency.evaluation.evolve import EvolveSpec, prepare, run
 
     spec = EvolveSpec(model=args.model, scenario=args.scenario, episodes=args.episodes, seed=args.seed,
                       variant=args.variant, simulator=args.simulator, config=args.config, duration_s=args.duration)
@@ -733,7 +731,7 @@ def _train(args: argparse.Namespace) -> int:
             raise ConfigError("--scenario: required (or --resume DIR)")
         if args.out is None:
             raise ConfigError("--out: required (or --resume DIR)")
-        from tendency.evaluation.runner import check_out_dir
+        from tendency.outdir import check_out_dir
         from tendency.learning.config import read_training_file
 
         check_out_dir(args.out)

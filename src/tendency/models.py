@@ -22,7 +22,7 @@ import shutil
 import tendency
 from tendency.errors import ConfigError
 from tendency.learning import checkpoint as ckpt
-from tendency.learning.learners import END_TO_END, TENDENCY
+from tendency.names import END_TO_END, TENDENCY
 from tendency.learning.policy import ResolvedCheckpoint, check_policy_loads, resolve_checkpoint
 from tendency.learning.summary import SUMMARY
 
@@ -85,7 +85,7 @@ def export_model(source: pathlib.Path, out: pathlib.Path) -> ResolvedCheckpoint:
     Everything is checked before ``out`` is created: ``out`` is new or empty, the checkpoint resolves, its
     seed finished training (a summary exists), and its policy loads against the scenario it records.
     """
-    from tendency.evaluation.runner import check_out_dir
+    from tendency.outdir import check_out_dir
 
     check_out_dir(out)
     resolved = resolve_checkpoint(source, flag="RUN_DIR")

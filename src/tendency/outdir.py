@@ -5,7 +5,12 @@ import os
 import pathlib
 import tempfile
 
+import yaml
+
 from tendency.errors import ConfigError
+
+CONFIG_FILE = "config.yaml"  # a run directory's resolved settings
+METRICS_FILE = "metrics.json"  # an evaluation's results: present once it finished
 
 
 def check_writable(out: pathlib.Path, flag: str = "--out") -> None:
@@ -41,3 +46,23 @@ def write_atomically(path: pathlib.Path, data: bytes | str) -> None:
         fh.flush()
         os.fsync(fh.fileno())
     os.replace(tmp, path)
+
+
+def check_out_dir(out: pathlib.Path, *, resumable: bool = False) -> None:
+    """Refuse an output directory that cannot be written or already holds files: a run never overwrites
+    another's. ``resumable``: also let through an unfinished evaluation (``config.yaml`` of ``tendency
+    evaluate``, no ``metrics.json``); :func:`evaluate` then checks that it is the same configuration."""
+    check_writable(out)
+    if out.is_dir() and any(out.iterdir()) and not (resumable and is_partial_evaluation(out)):
+        raise ConfigError(f"--out '{out}' already exists and is not empty; choose a new directory")
+
+
+def is_partial_evaluation(out: pathlib.Path) -> bool:
+    """``out`` holds the config of an evaluation and not yet its metrics: an interrupted ``tendency evaluate``."""
+    if (out / METRICS_FILE).exists() or not (out / CONFIG_FILE).is_file():
+        return False
+    try:
+        stored = yaml.safe_load((out / CONFIG_FILE).read_text())
+    except (OSError, ValueError, yaml.YAMLError):
+        return False
+    return isinstance(stored, dict) and stored.get("command") == "evaluate"

@@ -3,9 +3,10 @@ from __future__ import annotations
 
 from tendency.agents.base import Agent, Decision, TendencySource
 from tendency.agents.planner_agents import GreedyTendency, MpcAgent, TendencyAgent
+from tendency.names import PLANNER_AGENTS
 from tendency.planning.weights import lane_tendency
 
-AGENTS = ("mpc", "tendency")
+AGENTS = PLANNER_AGENTS
 
 __all__ = ["AGENTS", "Agent", "Decision", "GreedyTendency", "MpcAgent", "TendencyAgent", "TendencySource",
            "lane_tendency"]

@@ -2,7 +2,6 @@
 from __future__ import annotations
 
 import math
-import pathlib
 
 import numpy as np
 
@@ -82,22 +81,6 @@ class TendencyAgent:
 
         self._committed: int | None = None
         self._committed_at = -float("inf")  # [s] scene time the committed lane last changed
-
-    @classmethod
-    def from_model(cls, model: str | pathlib.Path, *, scenario: str | None = None, variant: str | None = None,
-                   config=None) -> TendencyAgent:
-        """The agent driving with a trained tendency network (see :func:`tendency.api.load_tendency_model`).
-
-        :param model: a shipped model's name under ``models/`` (e.g. ``"tendency-dense-highway-paper"``) or a
-            path: an exported model directory, its ``policy.zip``, a checkpoint, a seed or a training run directory
-        :param scenario: the scenario it will drive (default: the one it was trained on)
-        :param variant: that scenario's variant (default: the one it was trained on, or ``"default"``)
-        :param config: a config file (path) or its sections (``{"planner": {...}}``) over the resolved settings
-        :return: a ready :class:`TendencyAgent`
-        """
-        from tendency.api import load_tendency_model
-
-        return load_tendency_model(model, scenario=scenario, variant=variant, config=config)
 
     def reset(self) -> None:
         self.planner.reset()

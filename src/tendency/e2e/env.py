@@ -39,7 +39,7 @@ from tendency.e2e.config import E2EConfig
 from tendency.e2e.controller import E2EController
 from tendency.env_state import decode_plain, encode_plain, read_state, restore_schedule, schedule_state
 from tendency.errors import ConfigError
-from tendency.evaluation.rollout import EpisodeLog, TrainingEpisodes, end_reason
+from tendency.episodes import EpisodeLog, TrainingEpisodes, end_reason
 from tendency.perception.scene import D, SPEED
 
 E2E_SEED_STREAM = 2  # second word of the end-to-end baseline's training episodes' SeedSequence
@@ -70,7 +70,7 @@ class EndToEndEnv(TrainingEpisodes, gym.Env):
         :class:`~tendency.scenarios.env.DrivingEnv` (it provides ``scene``, ``config`` and ``step_plant``).
     config : the baseline's settings (default :class:`E2EConfig`).
     seed_schedule : explicit episode seeds (episode ``k`` uses ``seed_schedule[k]``, cycling).
-    record : keep an :class:`~tendency.evaluation.rollout.EpisodeLog` of every finished episode in
+    record : keep an :class:`~tendency.episodes.EpisodeLog` of every finished episode in
         :attr:`episode_logs` (the same content :func:`~tendency.evaluation.rollout.run_episode` writes for
         :class:`~tendency.e2e.agent.E2EAgent`).
     """

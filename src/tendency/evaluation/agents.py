@@ -19,14 +19,12 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Mapping
 
 from tendency.errors import ConfigError
-from tendency.learning.learners import END_TO_END, TENDENCY
+from tendency.names import END_TO_END, EVALUATED_AGENTS, MPC, TENDENCY
 
 if TYPE_CHECKING:  # the planner stack is imported on use: the CLI imports this module to parse --agent
     from tendency.agents.base import Agent, TendencySource
     from tendency.planning.config import PlannerConfig
 
-MPC = "mpc"
-EVALUATED_AGENTS = (MPC, TENDENCY, END_TO_END)  # what `evaluate --agent` accepts
 DEFAULT_TENDENCY = 0.0  # the tendency agent's constant without --tendency and without a trained network
 
 

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from tendency.evaluation.rollout import EpisodeLog
+from tendency.episodes import EpisodeLog
 from tendency.planning.nmpc import Rung
 
 

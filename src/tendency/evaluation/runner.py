@@ -27,38 +27,17 @@ from tendency.config import to_dict
 from tendency.errors import ConfigError
 from tendency.evaluation.agents import AgentFlags, evaluation_agent
 from tendency.evaluation.metrics import aggregate
-from tendency.evaluation.rollout import EpisodeLog, episode_seeds, run_episode
+from tendency.episodes import EpisodeLog, episode_seeds
+from tendency.evaluation.rollout import run_episode
 from tendency.realtime import thaw
 from tendency.fanout import map_tasks, uses_ray
-from tendency.outdir import check_writable, write_atomically
+from tendency.outdir import CONFIG_FILE, METRICS_FILE, write_atomically
 from tendency.planning.config import PlannerConfig
 from tendency.resolve import planner_limits_from as planner_config_for  # noqa: F401 - the old name
 
 log = logging.getLogger(__name__)
 
 
-CONFIG_FILE = "config.yaml"
-METRICS_FILE = "metrics.json"
-
-
-def check_out_dir(out: pathlib.Path, *, resumable: bool = False) -> None:
-    """Refuse an output directory that cannot be written or already holds files: a run never overwrites
-    another's. ``resumable``: also let through an unfinished evaluation (``config.yaml`` of ``tendency
-    evaluate``, no ``metrics.json``); :func:`evaluate` then checks that it is the same configuration."""
-    check_writable(out)
-    if out.is_dir() and any(out.iterdir()) and not (resumable and is_partial_evaluation(out)):
-        raise ConfigError(f"--out '{out}' already exists and is not empty; choose a new directory")
-
-
-def is_partial_evaluation(out: pathlib.Path) -> bool:
-    """``out`` holds the config of an evaluation and not yet its metrics: an interrupted ``tendency evaluate``."""
-    if (out / METRICS_FILE).exists() or not (out / CONFIG_FILE).is_file():
-        return False
-    try:
-        stored = yaml.safe_load((out / CONFIG_FILE).read_text())
-    except (OSError, ValueError, yaml.YAMLError):
-        return False
-    return isinstance(stored, dict) and stored.get("command") == "evaluate"
 
 
 def _first_difference(mine: Any, theirs: Any, key: str = "") -> str | None:

@@ -1,6 +1,6 @@
 """The SB3 callback of a training seed: bookkeeping, log rows, progress bar, checkpoints and stops.
 
-What is counted per step is the learner's (:class:`~tendency.learning.learners.StepAccounting`); the
+What is counted per step is the learner's (:class:`~tendency.learning.protocols.StepAccounting`); the
 episodes, safety counters, the timing and everything at the step boundaries are shared.
 """
 from __future__ import annotations
@@ -14,7 +14,7 @@ from stable_baselines3.common.callbacks import BaseCallback
 from tqdm import tqdm
 
 from tendency.learning import checkpoint as ckpt
-from tendency.learning.learners import StepAccounting
+from tendency.learning.protocols import StepAccounting
 from tendency.learning.progress import TrainingProgress
 from tendency.learning.run import RunSpec
 from tendency.learning.seed_checkpoint import save_seed

@@ -46,7 +46,7 @@ from typing import Any
 import numpy as np
 
 from tendency.errors import ConfigError
-from tendency.learning.learners import TENDENCY
+from tendency.names import TENDENCY
 
 FORMAT = "tendency-sac-checkpoint-2"
 VERSION = 2

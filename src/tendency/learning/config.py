@@ -14,7 +14,6 @@ from typing import Any
 
 from tendency.config import from_dict
 from tendency.e2e.config import E2EConfig
-from tendency.errors import ConfigError
 from tendency.resolve import SCENARIO_PLANNER_SECTIONS, read_config_sections
 from tendency.validation import Bound, check_fields, count, fail, finite, non_negative, positive, register
 

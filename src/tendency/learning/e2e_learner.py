@@ -13,7 +13,7 @@ from typing import Any
 
 import numpy as np
 
-from tendency.learning.learners import END_TO_END
+from tendency.names import END_TO_END
 from tendency.learning.run import RunSpec
 from tendency.learning.sac import load_sac, make_sac
 

@@ -8,7 +8,7 @@ constrained planner, which is what makes exploration safe.
 
 Episode seeds: ``reset(seed=k)`` restarts a schedule of episode seeds derived from ``k``
 (``SeedSequence([k, 1, episode])``, a stream disjoint from the evaluation seeds of
-:func:`tendency.evaluation.rollout.episode_seeds`); ``reset()`` takes the next one. ``seed_schedule`` fixes
+:func:`tendency.episodes.episode_seeds`); ``reset()`` takes the next one. ``seed_schedule`` fixes
 them explicitly instead.
 """
 from __future__ import annotations
@@ -24,7 +24,7 @@ import numpy as np
 from gymnasium import spaces
 
 from tendency.errors import ConfigError
-from tendency.evaluation.rollout import EpisodeLog, TrainingEpisodes, end_reason
+from tendency.episodes import EpisodeLog, TrainingEpisodes, end_reason
 from tendency.env_state import decode_plain, encode_plain, read_state, restore_schedule, schedule_state
 from tendency.planning.nmpc import Rung, interaction_progress
 from tendency.learning.config import FeatureConfig, RewardConfig
@@ -78,7 +78,7 @@ class TendencyEnv(TrainingEpisodes, gym.Env):
     agent : a :class:`~tendency.agents.TendencyAgent`; this env hands it the commanded tendency each step.
     features, reward : settings of ``s^eps`` and of ``r``.
     seed_schedule : explicit episode seeds (episode ``k`` uses ``seed_schedule[k]``, cycling).
-    record : keep an :class:`~tendency.evaluation.rollout.EpisodeLog` of every finished episode in
+    record : keep an :class:`~tendency.episodes.EpisodeLog` of every finished episode in
         :attr:`episode_logs` (same content as :func:`~tendency.evaluation.rollout.run_episode` writes).
     """
 

@@ -32,7 +32,7 @@ from tendency.learning import checkpoint as ckpt
 from tendency.learning.config import FeatureConfig, RewardConfig, learning_config_from
 from tendency.learning.env import open_lane
 from tendency.learning.features import feature_names, tendency_features
-from tendency.learning.learners import END_TO_END, TENDENCY
+from tendency.names import END_TO_END, TENDENCY
 from tendency.learning.reward import reward_terms
 from tendency.learning.summary import SUMMARY
 from tendency.perception.scene import SPEED, Scene

@@ -21,9 +21,9 @@ from typing import Any
 from tendency import __version__
 from tendency.config import from_dict, to_dict, write_yaml
 from tendency.errors import ConfigError
-from tendency.learning import checkpoint as ckpt
+
 from tendency.learning.config import LEARNING_SECTIONS, TRAINING_SECTIONS, LearningConfig, learning_config_from
-from tendency.learning.learners import TENDENCY, learner_for
+from tendency.names import LEARNED_AGENTS, TENDENCY
 
 
 @dataclass(frozen=True)
@@ -85,7 +85,8 @@ def resolve_run(*, scenario: str, variant: str = "default", steps: int | None = 
     """
     from tendency.resolve import check_sections, resolve_configs
 
-    learner_for(agent)  # refuses an unknown or not yet available --agent
+    if agent not in LEARNED_AGENTS:
+        raise ConfigError(f"--agent: unknown agent '{agent}'; allowed: {', '.join(LEARNED_AGENTS)}")
     from tendency.scenarios import SCENARIOS
 
     if scenario in SCENARIOS and "replay" in SCENARIOS[scenario].simulators:
@@ -141,21 +142,6 @@ def load_run(out: pathlib.Path) -> RunSpec:
     if data.get("command") != "train":
         raise ConfigError(f"--resume: '{cfg_path}' is not a training run's config")
     return RunSpec.from_yaml_dict(data, str(cfg_path))
-
-
-def validate_resume(out: pathlib.Path, spec: RunSpec) -> None:
-    """Before resuming anything: every existing checkpoint must be readable and match the run."""
-    from tendency.learning.seed_checkpoint import check_seed_checkpoint
-
-    names = learner_for(spec.agent).observation_names(spec)
-    for seed in spec.seeds:
-        path = seed_dir(out, seed) / ckpt.FILENAME
-        if path.exists():  # every member read (nothing unpickled), so a bad one stops the run before it starts
-            from tendency.learning.sac import read_weights
-
-            state = ckpt.read_checkpoint(path)
-            read_weights(state.model.weights, f"checkpoint '{path}'")
-            check_seed_checkpoint(state.meta, spec=spec, seed=seed, observation_names=names, path=path)
 
 
 def versions() -> dict[str, str | None]:

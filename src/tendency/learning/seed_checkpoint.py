@@ -16,9 +16,10 @@ import numpy as np
 from tendency.config import to_dict
 from tendency.errors import ConfigError
 from tendency.learning import checkpoint as ckpt
-from tendency.learning.learners import Learner
+from tendency.learning.protocols import Learner
 from tendency.learning.progress import TrainingProgress
-from tendency.learning.run import RunSpec, versions
+from tendency.learning.learners import learner_for
+from tendency.learning.run import RunSpec, seed_dir, versions
 
 
 def checkpoint_meta(spec: RunSpec, seed: int, step: int, feature_names: tuple[str, ...]) -> dict[str, Any]:
@@ -107,3 +108,16 @@ def restore_rng(model, state: dict[str, Any], where: str = "rng state") -> None:
         model.action_space.np_random.bit_generator.state = action_space
     except (KeyError, TypeError, ValueError, RuntimeError, OverflowError) as exc:
         raise ConfigError(f"{where}: unusable RNG state ({type(exc).__name__}: {exc})") from None
+
+
+def validate_resume(out: pathlib.Path, spec: RunSpec) -> None:
+    """Before resuming anything: every existing checkpoint must be readable and match the run."""
+    names = learner_for(spec.agent).observation_names(spec)
+    for seed in spec.seeds:
+        path = seed_dir(out, seed) / ckpt.FILENAME
+        if path.exists():  # every member read (nothing unpickled), so a bad one stops the run before it starts
+            from tendency.learning.sac import read_weights
+
+            state = ckpt.read_checkpoint(path)
+            read_weights(state.model.weights, f"checkpoint '{path}'")
+            check_seed_checkpoint(state.meta, spec=spec, seed=seed, observation_names=names, path=path)

@@ -11,7 +11,7 @@ from typing import Any
 import numpy as np
 
 from tendency.learning.curves import moving_average, plateau_and_convergence, write_learning_curve
-from tendency.learning.learners import StepAccounting
+from tendency.learning.protocols import StepAccounting
 from tendency.learning.progress import TrainingProgress
 from tendency.learning.run import RunSpec
 

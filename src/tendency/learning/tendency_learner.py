@@ -13,7 +13,7 @@ from typing import Any
 import numpy as np
 
 from tendency.learning.features import feature_names
-from tendency.learning.learners import TENDENCY
+from tendency.names import TENDENCY
 from tendency.learning.run import RunSpec
 from tendency.learning.sac import load_sac, make_sac
 from tendency.learning.summary import rounded

@@ -15,9 +15,9 @@ from __future__ import annotations
 from tendency.learning.learners import learner_for
 from tendency.learning.loop import configure_torch, train_seed
 from tendency.learning.parallel import run_seeds
-from tendency.learning.run import RunSpec, load_run, resolve_run, start_run, validate_resume, with_steps
+from tendency.learning.run import RunSpec, load_run, resolve_run, start_run, with_steps
 from tendency.learning.sac import make_sac
-from tendency.learning.seed_checkpoint import checkpoint_meta, restore_rng, rng_state
+from tendency.learning.seed_checkpoint import checkpoint_meta, restore_rng, rng_state, validate_resume
 from tendency.learning.signals import Interrupted, request_stop
 from tendency.learning.summary import SUMMARY, training_summary, write_run_curve
 

@@ -38,7 +38,7 @@ from dataclasses import replace
 
 import numpy as np
 
-from tendency.perception.scene import S, Scene
+from tendency.perception.scene import Scene
 from tendency.perception.selection import ImpactSet, select_potential_impact
 from tendency.planning.config import STEP_BUDGET_SHARES, PlannerConfig
 from tendency.planning.emergency import (EMERGENCY_SWITCH_GAIN_M, EMERGENCY_SWITCH_STEPS, emergency_plan,

@@ -13,7 +13,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from tendency.perception.scene import D, S, SPEED, Scene
+from tendency.perception.scene import S, SPEED, Scene
 from tendency.perception.selection import ImpactSet
 
 

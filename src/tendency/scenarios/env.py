@@ -17,9 +17,9 @@ from gymnasium import spaces
 from tendency.errors import ConfigError
 from tendency.perception.scene import D, HEADING, SPEED, LaneMap, Scene
 from tendency.collision import box_corners, boxes_overlap, min_box_distance
-from tendency.scenarios.config import ScenarioConfig
 from tendency.scenarios.control import bicycle_steering_for_plant
-from tendency.scenarios.simulator import Simulator, make_simulator
+from tendency.scenarios.config import SIMULATORS, ScenarioConfig
+from tendency.scenarios.simulator import Simulator
 
 OBS_FEATURES = ("present", "s", "d", "heading", "speed")  # columns of each observation row
 _OBS_SPEED_BOUND = 50.0  # [m/s]
@@ -33,6 +33,32 @@ MERGING_LATERAL_SPEED = 0.2
 NUPLAN_STOPPED_SPEED = 0.05  # [m/s] at or below this a vehicle counts as stopped
 NUPLAN_BEHIND_ANGLE_DEG = 150.0  # [deg] a track whose centre is this far off the ego's heading, seen from its rear
 # axle, is behind the ego
+
+
+def make_simulator(config: ScenarioConfig) -> Simulator:
+    """The backend ``config.simulator`` names, built for ``config``. Imported on use: SUMO, CommonRoad and
+    highway-env are optional or heavy, and a run needs only its own."""
+    if config.simulator == "highway":
+        from tendency.scenarios.highway import HighwaySimulator
+
+        return HighwaySimulator(config)
+    if config.simulator == "sumo":
+        from tendency.scenarios.sumo import SumoSimulator
+
+        return SumoSimulator(config)
+    if config.simulator == "replay":
+        from tendency.scenarios.replay import ReplaySimulator
+
+        return ReplaySimulator(config)
+    if config.simulator == "highway-env":
+        from tendency.scenarios.stock_highway import StockHighwaySimulator
+
+        return StockHighwaySimulator(config)
+    if config.simulator == "interactive":
+        from tendency.scenarios.interactive import InteractiveSimulator
+
+        return InteractiveSimulator(config)
+    raise ConfigError(f"scenario setting 'simulator' = {config.simulator!r}; allowed: {', '.join(SIMULATORS)}")
 
 
 class DrivingEnv(gym.Env):

@@ -168,7 +168,7 @@ def make_scenario(name: str, variant: str = "default", *, duration_s: float | No
         resolved = with_recorded_road(dataclasses.replace(config, name=name, variant=variant,
                                                           **coerce_fields(overrides)))
     if resolved.simulator == "highway-env":
-        from tendency.scenarios.stock_highway import StockHighwayEnv
+        from tendency.scenarios.stock_highway_env import StockHighwayEnv
 
         return StockHighwayEnv(resolved, render_mode=render_mode)
     return DrivingEnv(resolved, render_mode=render_mode)

@@ -22,9 +22,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from tendency.errors import ConfigError
 from tendency.perception.scene import LaneMap
-from tendency.scenarios.config import SIMULATORS, ScenarioConfig
+from tendency.scenarios.config import ScenarioConfig
 
 
 class Simulator(Protocol):
@@ -84,28 +83,3 @@ def uniform_lane_map(config: ScenarioConfig) -> LaneMap:
                                    route_length=config.route_length)
     return LaneMap(n_lanes=config.n_lanes, lane_width=config.lane_width, right_edge=-config.lane_width / 2.0,
                    route_length=config.route_length)
-
-
-def make_simulator(config: ScenarioConfig) -> Simulator:
-    """The backend ``config.simulator`` names, built for ``config``."""
-    if config.simulator == "highway":
-        from tendency.scenarios.highway import HighwaySimulator
-
-        return HighwaySimulator(config)
-    if config.simulator == "sumo":
-        from tendency.scenarios.sumo import SumoSimulator
-
-        return SumoSimulator(config)
-    if config.simulator == "replay":
-        from tendency.scenarios.replay import ReplaySimulator
-
-        return ReplaySimulator(config)
-    if config.simulator == "highway-env":
-        from tendency.scenarios.stock_highway import StockHighwaySimulator
-
-        return StockHighwaySimulator(config)
-    if config.simulator == "interactive":
-        from tendency.scenarios.interactive import InteractiveSimulator
-
-        return InteractiveSimulator(config)
-    raise ConfigError(f"scenario setting 'simulator' = {config.simulator!r}; allowed: {', '.join(SIMULATORS)}")

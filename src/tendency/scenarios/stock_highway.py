@@ -41,7 +41,6 @@ from tendency.errors import ConfigError
 from tendency.perception.scene import LaneMap
 from tendency.scenarios.config import ScenarioConfig
 from tendency.scenarios.control import acceleration_for_speed, bicycle_steering_for_plant, plant_steering_for_bicycle
-from tendency.scenarios.env import DrivingEnv
 
 PREFIX = "highway-env:"  # --scenario highway-env:ENV_ID
 SIMULATOR = "highway-env"
@@ -271,35 +270,3 @@ class StockHighwaySimulator:
         if not self._traffic:
             return np.zeros((0, 2))
         return np.array([[o.LENGTH, o.WIDTH] for o in self._traffic], dtype=float)
-
-
-class StockHighwayEnv(DrivingEnv):
-    """:class:`DrivingEnv` over a stock highway-env environment.
-
-    Same action and observation as every scenario; the reward is highway-env's own (per 0.1 s step), and the
-    episode also ends where highway-env ends it (its ``crashed`` termination; its ``duration``). ``info`` adds
-    ``highway_env_reward``, ``highway_env_crashed`` (``vehicle.crashed``, beside our exact-box ``collided``)
-    and ``highway_env_return_weight`` (:attr:`StockHighwaySimulator.return_weight`).
-    """
-
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
-              ) -> tuple[np.ndarray, dict[str, Any]]:
-        self._sim.pending_seed = seed
-        obs, info = super().reset(seed=seed, options=options)
-        return obs, {**info, **self._stock_info()}
-
-    def _advance(self, command: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        obs, _, terminated, truncated, info = super()._advance(command)
-        sim: StockHighwaySimulator = self._sim
-        if sim.env_terminated and not terminated:
-            terminated, truncated, info["completed"] = True, False, False
-        elif sim.env_truncated and not (terminated or truncated):
-            truncated = True
-            info["completed"] = not self._collided_ever and not info["off_road"]
-        info.update(self._stock_info())
-        return obs, sim.last_reward, terminated, truncated, info
-
-    def _stock_info(self) -> dict[str, Any]:
-        sim: StockHighwaySimulator = self._sim
-        return {"highway_env_reward": sim.last_reward, "highway_env_crashed": sim.crashed,
-                "highway_env_return_weight": sim.return_weight}

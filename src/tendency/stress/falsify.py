@@ -240,7 +240,7 @@ def run_falsify(choice: AgentChoice, families_: list[Family], *, budget: int, se
     import optuna
 
     from tendency.config import to_dict, write_yaml
-    from tendency.evaluation.runner import check_out_dir
+    from tendency.outdir import check_out_dir
     from tendency.fanout import check_jobs, map_tasks, ray_session, uses_ray
 
     check_falsify(choice, families_, budget, duration_s, sampler, batch)

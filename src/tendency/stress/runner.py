@@ -22,8 +22,8 @@ import numpy as np
 
 from tendency.errors import ConfigError
 from tendency.evaluation.agents import AgentFlags, evaluation_agent
-from tendency.evaluation.rollout import EpisodeLog, end_reason
-from tendency.learning.learners import END_TO_END, TENDENCY
+from tendency.episodes import EpisodeLog, end_reason
+from tendency.names import END_TO_END
 from tendency.planning.results import Rung
 from tendency.realtime import collector_off
 from tendency.stress.faults import FaultLog, inject_solver_faults, remove_solver_faults

@@ -35,7 +35,7 @@ import yaml
 
 from tendency.errors import ConfigError
 from tendency.learning import checkpoint as ckpt
-from tendency.learning.learners import TENDENCY
+from tendency.names import MAX_EPISODES, TENDENCY
 from tendency.outdir import check_writable, write_atomically
 
 SPEC_FILE = "evolve.yaml"  # the command's settings, written first: what a rerun is checked against
@@ -46,7 +46,6 @@ CHECKPOINT = "checkpoint.zip"
 MODEL_DIR = "model"
 FROZEN, EVOLVING = "frozen", "evolving"
 LAST_EPISODES = 10  # the paired difference is judged on the last this many episodes (all, if fewer)
-MAX_EPISODES = 10_000
 
 
 @dataclass(frozen=True)
@@ -173,7 +172,7 @@ def _check_out(out: pathlib.Path, record: dict[str, Any]) -> bool:
 def run(prepared: Prepared, *, on_episode=None, on_arm=None) -> dict[str, Any]:
     """Drive both arms (continuing an unfinished run), save the evolved model, write the report; return it.
     ``on_episode(arm, k, log)`` after each episode driven, ``on_arm(arm, already_done)`` before each arm."""
-    from tendency.evaluation.rollout import EpisodeLog
+    from tendency.episodes import EpisodeLog
 
     spec, out = prepared.spec, prepared.out
     started = time.perf_counter()
