@@ -13,6 +13,8 @@ nav:
   - Home: index.md
   - Python API: api.md
   - API reference: reference.md
+  - Command line: cli.md
+  - Results in full: results.md
   - Reproducing the paper: reproduce.md
   - Design: design.md
   - Learning: learning.md
