@@ -185,3 +185,20 @@ def test_example_train(tmp_path):
     out = _example("train_2000_steps.py", str(tmp_path / "run"))
     assert "trained 300 steps" in out and "learned tendency" in out
     assert (tmp_path / "run" / "seed_0" / "training_summary.json").is_file()
+
+
+def test_the_readme_api_snippet_runs(tmp_path):
+    """The README's "Python API at a glance" block, as a user would paste it (in a fresh directory)."""
+    import re
+
+    readme = (REPO / "README.md").read_text()
+    section = readme[readme.index("Python API at a glance"):]
+    code = re.search(r"```python\n(.*?)```", section, flags=re.S).group(1)
+    assert "evaluate(" in code and "from_model(" in code and "train(" in code and "drive(" in code
+    env = dict(os.environ, SDL_VIDEODRIVER="dummy")
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, env=env,
+                         timeout=900)
+    assert out.returncode == 0, out.stderr[-3000:]
+    speed, collisions, completion = out.stdout.split()[:3]
+    assert 5.0 < float(speed) < 15.0 and int(collisions) == 0 and float(completion) == 1.0
+    assert (tmp_path / "runs" / "t" / "config.yaml").is_file()
