@@ -2,7 +2,7 @@
 whole step.
 
 ``--solver sqp`` (the default planner): every CasADi function evaluation of the Gauss-Newton SQP (roll-out,
-residuals, rows and their sparse Jacobians, through ``sqp.Buffered``) and every daqp QP (``sqp.solve_qp``) is
+residuals, rows and their sparse Jacobians, through ``sqp.Buffered``) and every daqp QP (``qp.solve_qp``) is
 timed; the rest of the solver call is its numpy work (condensing the Jacobians, Gauss-Newton Hessian,
 screening, line search). ``--solver ipopt``: IPOPT's own timers per solve, split by CasADi's solver statistics
 into function evaluations (``t_wall_nlp_f`` / ``_g`` / ``_grad_f`` / ``_jac_g`` / ``_hess_l``) and the rest of
@@ -26,6 +26,7 @@ import numpy as np
 from tendency.agents import TendencyAgent
 from tendency.episodes import episode_seeds
 from tendency.planning import nlp, sqp
+from tendency.planning import qp as qp_layer
 from tendency.planning.config import CODEGEN, SOLVERS
 from tendency.resolve import planner_limits_from
 from tendency.scenarios import make_scenario
@@ -52,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
     original = nlp.solve
     # the SQP's pieces, summed over the solve in progress
     sqp_ms = {"functions": 0.0, "qp": 0.0, "qps": 0}
-    buffered_call, solve_qp = sqp.Buffered.__call__, sqp.solve_qp
+    buffered_call, solve_qp = sqp.Buffered.__call__, qp_layer.solve_qp
 
     def timed_buffered(self, *a):
         t0 = time.perf_counter()
@@ -83,7 +84,7 @@ def main(argv: list[str] | None = None) -> int:
 
     import tendency.planning.nmpc as nmpc
     nmpc.solve = timed_solve  # the ladder calls nlp.solve through this name
-    sqp.Buffered.__call__, sqp.solve_qp = timed_buffered, timed_qp  # every CasADi call and QP of the SQP
+    sqp.Buffered.__call__, qp_layer.solve_qp = timed_buffered, timed_qp  # every CasADi call and QP of the SQP
     step_ms, per_step_solves = [], []
     for ep_seed in episode_seeds(args.seed, args.episodes):
         env.reset(seed=ep_seed)
@@ -98,7 +99,7 @@ def main(argv: list[str] | None = None) -> int:
             if terminated or truncated:
                 break
     nmpc.solve = original
-    sqp.Buffered.__call__, sqp.solve_qp = buffered_call, solve_qp
+    sqp.Buffered.__call__, qp_layer.solve_qp = buffered_call, solve_qp
 
     total = float(np.sum(step_ms))
     wall = sum(s["wall_ms"] for s in solves)

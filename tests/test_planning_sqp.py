@@ -10,7 +10,7 @@ from conftest import make_scene
 from test_planning import GOLDEN, golden_scene, plan_for
 
 from tendency.errors import ConfigError
-from tendency.planning import sqp
+from tendency.planning import qp, sqp
 from tendency.planning.config import PlannerConfig
 from tendency.planning.nlp import solve
 from tendency.planning.nmpc import Objective, Rung, TendencyPlanner
@@ -78,7 +78,7 @@ def test_sqp__screened_qp_has_the_full_qps_solution():
     lo = np.full(40, -np.inf)
     hi = rng.uniform(0.5, 50.0, size=40)  # most rows far from their bound
     bounds = np.full(n, 10.0)
-    dz, _, ok = sqp.GaussNewtonSqp._qp(H, grad, A, lo, hi, -bounds, bounds)
+    dz, _, ok = qp.screened_qp(H, grad, A, lo, hi, -bounds, bounds)
     import daqp
 
     full, _, flag, _ = daqp.solve(H, grad, A, np.concatenate([bounds, hi]), np.concatenate([-bounds, np.full(40, -1e30)]),
@@ -142,9 +142,9 @@ def test_sqp__elastic_qp_answers_contradictory_linearised_rows():
     A = np.array([[1.0], [1.0]])
     lo, hi = np.array([-np.inf, 1.0]), np.array([-1.0, np.inf])
     bounds = np.array([10.0])
-    _, _, ok = sqp.GaussNewtonSqp._qp(H, grad, A, lo, hi, -bounds, bounds)
+    _, _, ok = qp.screened_qp(H, grad, A, lo, hi, -bounds, bounds)
     assert not ok
-    dz, _, leftover, ok = sqp.GaussNewtonSqp._elastic_qp(H, grad, A, lo, hi, -bounds, bounds)
+    dz, _, leftover, ok = qp.elastic_qp(H, grad, A, lo, hi, -bounds, bounds)
     assert ok and leftover == pytest.approx(2.0, abs=1e-6) and -1.0 - 1e-6 <= dz[0] <= 1.0 + 1e-6
 
 
@@ -200,7 +200,7 @@ def test_sqp_relaxed__soft_qp_with_slack_on_demand_has_the_full_sl1qps_solution(
     ubg = np.where(lower, np.inf, 0.0)
     lbg[slack_of_row < 0], ubg[slack_of_row < 0] = -5.0, 5.0  # hard rows, satisfied at dz = 0
     weights = rng.uniform(0.5, 3.0, size=blocks)
-    soft = sqp.SoftRows(slack_of_row, lbg, ubg, weights)
+    soft = qp.SoftRows(slack_of_row, lbg, ubg, weights)
     g = rng.normal(scale=1.0, size=rows)  # the rows' values at the linearisation point: some soft ones violated
     g[slack_of_row < 0] = 0.0
     bounds = np.full(n, 3.0)
@@ -209,7 +209,7 @@ def test_sqp_relaxed__soft_qp_with_slack_on_demand_has_the_full_sl1qps_solution(
     # reference: every block with its slack, every row in the QP
     He = np.zeros((n + blocks, n + blocks))
     He[:n, :n] = H
-    He[np.arange(n, n + blocks), np.arange(n, n + blocks)] = sqp.GN_REGULARISATION
+    He[np.arange(n, n + blocks), np.arange(n, n + blocks)] = qp.GN_REGULARISATION
     Aq = np.hstack([A, np.zeros((rows, blocks))])
     soft_rows = np.flatnonzero(slack_of_row >= 0)
     Aq[soft_rows, n + slack_of_row[soft_rows]] = np.where(lower[soft_rows], 1.0, -1.0)

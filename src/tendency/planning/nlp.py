@@ -37,7 +37,8 @@ from tendency.planning.codegen import compiled_functions, compiled_solver
 from tendency.planning.config import PlannerConfig
 from tendency.planning.layout import Layout
 from tendency.planning.model import bicycle_step_casadi
-from tendency.planning.sqp import GaussNewtonSqp, SoftRows, sqp_functions
+from tendency.planning.qp import SoftRows
+from tendency.planning.sqp import GaussNewtonSqp, sqp_functions
 
 SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
 
