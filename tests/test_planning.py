@@ -9,6 +9,7 @@ import pytest
 from conftest import make_scene
 
 from tendency.geometry import VehicleGeometry
+from tendency.planning import checks
 from tendency.planning.model import bicycle_rollout
 from tendency.planning.nmpc import Objective, Rung, two_circle_clearance
 from tendency.planning.weights import lane_coordinate, tendency_lane_weights
@@ -297,17 +298,17 @@ def test_step_data__target_lane_rows_and_the_checks_of_lane_changes(planner):
     assert step.target_lane == 0
     assert step.p[L.p_slices["target_stop"]][0] == pytest.approx(limit)
     np.testing.assert_allclose(step.p[L.p_slices["target_lead_s"]], 22.0 + 7.0 * 0.1 * np.arange(1, 31))
-    assert not step.target_enterable(cfg)  # 15 m/s onto a car doing 7 m/s 22 m ahead: not with moderate braking
+    assert not checks.target_enterable(step, cfg)  # 15 m/s onto a car doing 7 m/s 22 m ahead: not with moderate braking
     own = step.with_objective(Objective(targets, np.array([0.0, 1.0, 0.0])), cfg)
-    assert own.target_enterable(cfg) and own.p[L.p_slices["target_stop"]][0] == NO_LEADER
+    assert checks.target_enterable(own, cfg) and own.p[L.p_slices["target_stop"]][0] == NO_LEADER
     # the check of a solution: ending in the right lane at 12 m/s is too fast; staying, or passing the car, is not
     end = np.zeros((31, 3))
     for d_end, s_end, conflict in ((0.0, 35.0, 0), (3.5, 35.0, None), (0.0, 50.0, None)):
         end[-1] = (s_end, d_end, 0.0)
-        assert step.terminal_conflict(end, 12.0, cfg) == conflict
+        assert checks.terminal_conflict(step, end, 12.0, cfg) == conflict
     open_scene = make_scene([0, 3.5, 0, 12], [[60.0, 0.0, 0, 12.0]])  # the right lane's leader far and as fast
     far = planner.step_data(open_scene, Objective(targets, np.array([1.0, 0.0, 0.0])), planner.select(open_scene))
-    assert far.target_enterable(cfg)
+    assert checks.target_enterable(far, cfg)
 
 
 def test_step_data__a_change_across_two_lanes_stays_behind_the_leader_of_the_lane_between(planner):
@@ -327,18 +328,18 @@ def test_step_data__a_change_across_two_lanes_stays_behind_the_leader_of_the_lan
                                10.0 + 8.6 * t + 8.6**2 / (2 * cfg.lead_brake_decel))
     assert step.p[L.p_slices["target_stop"]][0] == pytest.approx(
         10.0 + 8.6 * 3.0 + 8.6**2 / (2 * cfg.lead_brake_decel) - gap)
-    assert gap > 0 and not step.target_enterable(cfg)  # it cannot stop behind a hard brake of the middle car
+    assert gap > 0 and not checks.target_enterable(step, cfg)  # it cannot stop behind a hard brake of the middle car
     # the left lane alone would have let it in; so does the middle lane once its car is far ahead
     assert step.with_objective(Objective(targets, np.array([0.0, 1.0, 0.0])), cfg).entered_leaders() == [1]
     open_scene = make_scene([0, 0.0, 0, 12.0], [[60.0, 3.5, 0, 12.0], [40.0, 7.0, 0, 12.0]])
     far = planner.step_data(open_scene, Objective(targets, np.array([0.0, 0.0, 1.0])), planner.select(open_scene))
-    assert far.entered_leaders() == [1, 2] and far.target_enterable(cfg)
+    assert far.entered_leaders() == [1, 2] and checks.target_enterable(far, cfg)
     # the NLP's every-step rows keep a change that goes ahead able to stop behind the middle car at every step
     # (20 m ahead: enterable; without those rows the plan's stopping points ran up to 18 m past that car's)
     scene = make_scene([0, 0.0, 0, 12.0], [[20.0, 3.5, 0, 8.6], [60.0, 7.0, 0, 14.0]])
     impact = planner.select(scene)
     objective = Objective(planner.lane_targets(scene, impact).target, np.array([0.0, 0.0, 1.0]))
-    assert planner.step_data(scene, objective, impact).target_enterable(cfg)
+    assert checks.target_enterable(planner.step_data(scene, objective, impact), cfg)
     planner.reset()
     plan = planner.plan(scene, objective, impact)
     planner.reset()
@@ -362,24 +363,24 @@ def test_step_data__a_plan_may_not_move_slow_in_front_of_another_lanes_faster_fo
     step = planner.step_data(scene, Objective(targets, np.array([1.0, 0.0, 0.0])), impact)
     assert step.follower_v[0].tolist() == [14.0] and step.follower_v[1].size == step.follower_v[2].size == 0
     np.testing.assert_allclose(step.follower_front[0][0, -1], -15.0 + 0.5 * cfg.geometry.length + 14.0 * 3.0)
-    assert step.follower_conflict(*plan(8.0, 0.0), cfg) == 0  # into the right lane at 8 m/s: no
-    assert step.follower_conflict(*plan(8.0, 3.5), cfg) is None  # staying: yes
-    assert step.follower_conflict(*plan(14.0, 0.0), cfg) is None  # as fast as the follower, 12 m ahead of it: yes
-    assert step.follower_conflict(*plan(8.0, 0.0, s_start=30.0), cfg) is None  # far ahead of it: yes
+    assert checks.follower_conflict(step, *plan(8.0, 0.0), cfg) == 0  # into the right lane at 8 m/s: no
+    assert checks.follower_conflict(step, *plan(8.0, 3.5), cfg) is None  # staying: yes
+    assert checks.follower_conflict(step, *plan(14.0, 0.0), cfg) is None  # as fast as the follower, 12 m ahead of it: yes
+    assert checks.follower_conflict(step, *plan(8.0, 0.0, s_start=30.0), cfg) is None  # far ahead of it: yes
     # a plan that starts on the lane line already overlaps the right lane: left to the circles
     on_line = make_scene([0, 2.2, 0, 8], [[-15.0, 0.0, 0, 14.0]])
     line_step = planner.step_data(on_line, Objective(targets, np.array([1.0, 0.0, 0.0])), planner.select(on_line))
-    assert line_step.follower_conflict(*plan(8.0, 0.0, d_start=2.2), cfg) is None
+    assert checks.follower_conflict(line_step, *plan(8.0, 0.0, d_start=2.2), cfg) is None
     # a slow car straddling the lane line in front of the fast one hides it from the selection, not from the check
     hidden = make_scene([0, 3.5, 0, 8], [[-4.0, 1.8, 0, 2.0], [-15.0, 0.0, 0, 14.0]])
     hidden_impact = planner.select(hidden)
     assert hidden_impact.rear_index[0] == 0
     hidden_step = planner.step_data(hidden, Objective(targets, np.array([1.0, 0.0, 0.0])), hidden_impact)
-    assert hidden_step.follower_conflict(*plan(8.0, 0.0, s_start=6.0), cfg) == 0
+    assert checks.follower_conflict(hidden_step, *plan(8.0, 0.0, s_start=6.0), cfg) == 0
     # the same car as the ego's own follower is left to the circles and the follower's braking
     own = make_scene([0, 3.5, 0, 8], [[-15.0, 3.5, 0, 14.0]])
     own_step = planner.step_data(own, Objective(targets, np.array([0.0, 1.0, 0.0])), planner.select(own))
-    assert own_step.follower_conflict(*plan(8.0, 3.5), cfg) is None
+    assert checks.follower_conflict(own_step, *plan(8.0, 3.5), cfg) is None
 
 
 def test_step_data__a_plan_that_leaves_its_lane_is_checked_against_the_follower_there(planner):
@@ -395,15 +396,15 @@ def test_step_data__a_plan_that_leaves_its_lane_is_checked_against_the_follower_
     half_lane = 0.5 * step.lane_widths[1]
     stay = np.stack([6.0 * t, np.full(31, 3.5), np.zeros(31)], axis=1)
     leave = np.stack([6.0 * t, 3.5 - 3.5 * t / 3.0, np.zeros(31)], axis=1)
-    assert step.lane_excursion(stay, cfg) == pytest.approx(0.5 * cfg.geometry.width - half_lane)
-    assert step.lane_excursion(leave, cfg) > 1.0
+    assert checks.lane_excursion(step, stay, cfg) == pytest.approx(0.5 * cfg.geometry.width - half_lane)
+    assert checks.lane_excursion(step, leave, cfg) > 1.0
     # leaving at 6 m/s, the follower's prediction reaches the ego's box before it is out of the lane
-    assert step.own_follower_clearance(leave, cfg) == 0.0
+    assert checks.own_follower_clearance(step, leave, cfg) == 0.0
     fast = np.stack([14.0 * t, 3.5 - 3.5 * t / 3.0, np.zeros(31)], axis=1)  # as fast as it: it stays behind
-    assert step.own_follower_clearance(fast, cfg) > 5.0
+    assert checks.own_follower_clearance(step, fast, cfg) > 5.0
     no_follower = make_scene([0, 3.5, 0, 6], [])
     lone = planner.step_data(no_follower, step.objective, planner.select(no_follower))
-    assert lone.own_follower is None and lone.own_follower_clearance(leave, cfg) == np.inf
+    assert lone.own_follower is None and checks.own_follower_clearance(lone, leave, cfg) == np.inf
 
 
 def test_relaxed_rung__a_plan_that_gives_up_the_following_distance_must_keep_a_stopping_gap(planner):
@@ -427,10 +428,10 @@ def test_relaxed_rung__a_plan_that_gives_up_the_following_distance_must_keep_a_s
     impact = planner.select(scene)
     step = planner.step_data(scene, Objective(planner.lane_targets(scene, impact).target,
                                               np.array([0.0, 1.0, 0.0])), impact)
-    assert not step.following_reachable(cfg)
+    assert not checks.following_reachable(step, cfg)
     # no plan of the NLP can keep the gap (braking at the rate limit keeps the largest): the pre-check sees it
     # and the emergency plan answers without a relaxed solve
-    assert step.braking_stop_gap(cfg) < cfg.relaxed_min_stop_gap
+    assert checks.braking_stop_gap(step, cfg) < cfg.relaxed_min_stop_gap
     planner.reset()
     result = planner.plan(scene, step.objective, impact)
     assert result.rung == Rung.EMERGENCY and result.iterations == 0, result.failures
@@ -445,11 +446,11 @@ def test_relaxed_rung__a_plan_that_gives_up_the_following_distance_must_keep_a_s
     assert accepted.rung == Rung.RELAXED
     held = accepted.states.copy()
     held[:, 0] -= step.s0
-    assert step.stop_gap(held, accepted.controls[:, 0], cfg) < cfg.relaxed_min_stop_gap
+    assert checks.stop_gap(step, held, accepted.controls[:, 0], cfg) < cfg.relaxed_min_stop_gap
     # the gap is the every-step stopping rows' without d_s: bumper to bumper behind the leader's hard stop
     still = np.zeros((L.N + 1, 3))
     lead_stop = 9.0 + 6.0 * 0.1 * np.arange(1, L.N + 1) + 6.0**2 / (2 * cfg.lead_brake_decel) - cfg.geometry.length
-    assert step.stop_gap(still, np.zeros(L.N), cfg) == pytest.approx(lead_stop.min())
+    assert checks.stop_gap(step, still, np.zeros(L.N), cfg) == pytest.approx(lead_stop.min())
     assert SolveAttempt(ok=True, z=np.zeros(L.nx), status="", iterations=0, cost=0.0, lam_g=np.zeros(0),
                         lam_x=np.zeros(0)).follow_slack == 0.0
 
@@ -495,7 +496,7 @@ def test_plan__keeps_a_truck_s_own_box_clear_and_passes_it_in_the_next_lane(plan
     assert result.states[-1, 0] > 20.0 + 6.0 * 3.0  # passes alongside the truck's centre
     rel = result.states.copy()
     rel[:, 0] -= scene.ego[0]
-    assert step.box_clearance(rel, cfg) > 0.3  # the truck's own box, not a car's, stays clear
+    assert checks.box_clearance(step, rel, cfg) > 0.3  # the truck's own box, not a car's, stays clear
 
 
 def test_following_rows__keep_d_s_to_a_long_leader_s_rear_bumper(planner):
@@ -593,7 +594,7 @@ def test_step_data__a_car_riding_on_the_lane_line_behind_is_constrained_not_left
     result, _ = plan_for(planner, scene, 1.0)  # even pointed at the left lane, it does not steer into the truck
     rel = result.states.copy()
     rel[:, 0] -= scene.ego[0]
-    assert step.box_clearance(rel, cfg) > 0.25  # 0.3 m between the boxes with the ego on its lane centre
+    assert checks.box_clearance(step, rel, cfg) > 0.25  # 0.3 m between the boxes with the ego on its lane centre
     # a genuine follower in the ego's own lane is still left to brake for the ego
     own = make_scene([0, 3.5, 0, 7], [[-8.0, 3.5, 0.0, 14.0]])
     own_step = planner.step_data(own, Objective(planner.lane_targets(own, planner.select(own)).target,
@@ -646,12 +647,12 @@ def test_clearance_profile__pruned_pairs_give_every_pair_s_minimum_bit_for_bit(p
     others = np.broadcast_to(step.obstacles.transpose(1, 0, 2), (len(plans), n, K, 3)).reshape(-1, 3)
     sizes = np.broadcast_to(step.obstacle_size, (len(plans), n, K, 2)).reshape(-1, 2)
     every_pair = paired_box_distance(ego, others, [GEO.length, GEO.width], sizes).reshape(len(plans), n, K).min(-1)
-    profile = step.clearance_profile(plans, cfg)
+    profile = checks.clearance_profile(step, plans, cfg)
     np.testing.assert_array_equal(profile, every_pair)
     assert np.min(profile) == 0.0 and np.max(profile) > 1.0  # some plans touch traffic, some keep clear of it
     for plan, expected in zip(plans, every_pair):
-        np.testing.assert_array_equal(step.clearance_profile(plan, cfg), expected)
-        assert step.box_clearance(plan, cfg) == float(np.min(expected))
+        np.testing.assert_array_equal(checks.clearance_profile(step, plan, cfg), expected)
+        assert checks.box_clearance(step, plan, cfg) == float(np.min(expected))
     nan_plan = plans[0].copy()
     nan_plan[5, 1] = np.nan  # a NaN state counts as touching (as every pair's exact test has it), never as clear
-    assert step.clearance_profile(nan_plan, cfg)[4] == 0.0
+    assert checks.clearance_profile(step, nan_plan, cfg)[4] == 0.0

@@ -10,7 +10,7 @@ from conftest import make_scene
 from test_planning import GOLDEN, golden_scene, plan_for
 
 from tendency.errors import ConfigError
-from tendency.planning import qp, sqp
+from tendency.planning import checks, qp
 from tendency.planning.config import PlannerConfig
 from tendency.planning.nlp import solve
 from tendency.planning.nmpc import Objective, Rung, TendencyPlanner
@@ -229,7 +229,7 @@ def test_sqp_relaxed__answers_ipopts_relaxed_problem_with_its_cost_and_slack():
     sqp_planner = TendencyPlanner(PlannerConfig(solver="sqp"))
     scene = closing_on_a_slower_car()
     step, guesses = relaxed_step(sqp_planner, scene)
-    assert not step.following_reachable(sqp_planner.config)
+    assert not checks.following_reachable(step, sqp_planner.config)
     relaxed, L = sqp_planner._relaxed, sqp_planner.layout
     assert relaxed.kind == "sqp" and relaxed.relaxed
     attempt = solve(relaxed, L, guesses[0], step.p)

@@ -76,7 +76,7 @@ class PlannerConfig:
     # answers (docs/design.md, "What the relaxed rung may give up")
     relaxed_min_stop_gap: float | None = 1.0
     # a plan moving into another lane ahead of that lane's followers must leave them room to stop behind the
-    # ego braking at this rate [m/s^2] (MOBIL's safe braking; StepData.follower_conflict; None: no check) ...
+    # ego braking at this rate [m/s^2] (MOBIL's safe braking; checks.follower_conflict; None: no check) ...
     follower_brake_decel: float | None = 4.0
     follower_gap: float = 2.0  # [m] ... this far behind the ego's rear bumper
     road_margin: float = 0.1  # [m] between the ego's box and the road edge

@@ -17,6 +17,7 @@ from __future__ import annotations
 import numpy as np
 
 from tendency.perception.scene import D, HEADING, S, SPEED, Scene
+from tendency.planning import checks
 from tendency.planning.config import PlannerConfig
 from tendency.planning.model import bicycle_step
 from tendency.planning.step import StepData
@@ -107,7 +108,7 @@ def emergency_clearances(cfg: PlannerConfig, scene: Scene, rollouts, step: StepD
     try:
         rel = np.stack([states for _, states in rollouts])  # (candidates, N_p + 1, 3)
         rel[:, :, 0] -= scene.ego[S]
-        clear = step.clearance_profile(rel, cfg)  # every candidate in one call
+        clear = checks.clearance_profile(step, rel, cfg)  # every candidate in one call
         return clear if np.all(np.isfinite(clear)) else None
     except Exception:  # noqa: BLE001 - choosing a candidate must never stop the emergency plan
         return None

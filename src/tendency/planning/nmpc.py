@@ -7,19 +7,19 @@ rung, :mod:`~tendency.planning.results` what a step returns.
 
 Lane changes keep the following rule. The NLP holds the following and stopping rows for the leader of the
 ego's lane and of the target lane (the objective's heaviest). Before solving, a cheap check says whether the
-target lane's rows can be met with moderate braking (:meth:`StepData.target_enterable`); if not, the lane
+target lane's rows can be met with moderate braking (:func:`~tendency.planning.checks.target_enterable`); if not, the lane
 change is deferred and the step aims at the ego's own lane (the result's status says so). And every accepted
 solution is checked against the leader of every other lane its terminal box overlaps
-(:meth:`StepData.terminal_conflict`) and against the cars behind in every lane it moves into
-(:meth:`StepData.follower_conflict`: they must be able to stop behind the ego without braking harder than
+(:func:`~tendency.planning.checks.terminal_conflict`) and against the cars behind in every lane it moves into
+(:func:`~tendency.planning.checks.follower_conflict`: they must be able to stop behind the ego without braking harder than
 ``follower_brake_decel``). A plan that leaves the ego's lane must keep its boxes clear of the predicted
-follower of that lane too (:meth:`StepData.own_follower_clearance`), which the NLP leaves out: it brakes for
+follower of that lane too (:func:`~tendency.planning.checks.own_follower_clearance`), which the NLP leaves out: it brakes for
 an ego that stays in front of it, not for one whose rear swings across its path.
 
 Failure ladder (every rung is reported in :class:`PlanResult`):
     0 nominal   solve from the better of the two hot starts (shifted previous plan, interaction model)
     1 retry     solve from the other hot start; if a solution ended in a lane where it could not stop behind
-                that lane's leader (:meth:`StepData.terminal_conflict`, checked on every accepted solution
+                that lane's leader (:func:`~tendency.planning.checks.terminal_conflict`, checked on every accepted solution
                 rather than inside the NLP), this rung and the next keep the ego's lane instead (the lane
                 change is called off). Not run after the SQP's ``Infeasible_QP`` on the nominal rung (the
                 linearised hard rows contradict each other; the other hot start meets the same rows)
@@ -28,7 +28,7 @@ Failure ladder (every rung is reported in :class:`PlanResult`):
                 it gives up some of the following distance, keeps the ego able to stop behind the leader at
                 every step (``relaxed_min_stop_gap``; else the emergency plan, which brakes harder
                 than any NLP plan may, answers). Not run when even braking at the rate limit cannot keep that
-                gap (:meth:`StepData.braking_stop_gap`): its plan would be turned down after the solve
+                gap (:func:`~tendency.planning.checks.braking_stop_gap`): its plan would be turned down after the solve
     3 emergency brake in lane toward the lane centre (no optimisation, cannot fail)
 """
 from __future__ import annotations
@@ -40,6 +40,7 @@ import numpy as np
 
 from tendency.perception.scene import Scene
 from tendency.perception.selection import ImpactSet, select_potential_impact
+from tendency.planning import checks
 from tendency.planning.config import STEP_BUDGET_SHARES, PlannerConfig
 from tendency.planning.emergency import (EMERGENCY_SWITCH_GAIN_M, EMERGENCY_SWITCH_STEPS, emergency_plan,
                                          first_contact)
@@ -146,10 +147,10 @@ class TendencyPlanner:
         try:
             step = self.step_data(scene, objective, impact)
             deferred = None
-            if not step.target_enterable(cfg):
+            if not checks.target_enterable(step, cfg):
                 deferred = step.target_lane
                 step = step.with_objective(self._keep_lane(scene, step.objective), cfg)
-            if cfg.stopping_rows == "every-step" and not step.stopping_reachable(cfg):
+            if cfg.stopping_rows == "every-step" and not checks.stopping_reachable(step, cfg):
                 # the leader is (predicted to be) closer than braking at the rate limit can make safe: the
                 # emergency plan brakes harder than any NLP plan may (the rule's premise), so it answers at once
                 failures.append("nominal:stopping distance behind the leader unreachable (pre-check)")
@@ -157,7 +158,7 @@ class TendencyPlanner:
             guesses = hot_starts(cfg, L, step, lane_rollout, self._prev_z)
             order = rank(self._nominal, guesses, step.p)
             attempts: list[tuple[Rung, Problem, np.ndarray, bool]] = []
-            if step.following_reachable(cfg):
+            if checks.following_reachable(step, cfg):
                 attempts.append((Rung.NOMINAL, self._nominal, guesses[order[0]], True))
                 if len(order) > 1:
                     attempts.append((Rung.RETRY, self._retry, guesses[order[1]], False))
@@ -227,37 +228,37 @@ class TendencyPlanner:
         speeds = L.held(controls)[:, 0]
         if cfg.relaxed_min_stop_gap is not None and attempt.follow_slack > 1e-4:
             # following distance given up: accept only if the ego can still stop behind the leader at every step
-            gap = step.stop_gap(states, speeds, cfg)
+            gap = checks.stop_gap(step, states, speeds, cfg)
             if gap < cfg.relaxed_min_stop_gap:
                 return attempt.rejected(f"stopping gap {gap:.2f} m behind the leader below the minimum")
         if attempt.circle_slack > 1e-4:
             # circles were given up somewhere: accept only if the exact boxes keep their distance
-            clearance = step.box_clearance(states, cfg)
+            clearance = checks.box_clearance(step, states, cfg)
             if clearance < cfg.relaxed_min_clearance:
                 return attempt.rejected(f"box clearance {clearance:.2f} m below the minimum")
-        conflict = step.terminal_conflict(states, float(speeds[-1]), cfg)
+        conflict = checks.terminal_conflict(step, states, float(speeds[-1]), cfg)
         if conflict is not None:
             return attempt.rejected(f"ends in lane {conflict} unable to stop behind its leader", conflict)
-        conflict = None if cfg.follower_brake_decel is None else step.follower_conflict(states, speeds, cfg)
+        conflict = None if cfg.follower_brake_decel is None else checks.follower_conflict(step, states, speeds, cfg)
         if conflict is not None:
             return attempt.rejected(f"enters lane {conflict} too close ahead of its follower", conflict)
-        if step.lane_excursion(states[1:], cfg) > max(step.lane_excursion(step.x0[None, :], cfg), 0.0) + LANE_TOLERANCE_M:
+        if checks.lane_excursion(step, states[1:], cfg) > max(checks.lane_excursion(step, step.x0[None, :], cfg), 0.0) + LANE_TOLERANCE_M:
             # the plan leaves the ego's lane: the follower there no longer brakes for the ego
-            clearance = step.own_follower_clearance(states, cfg)
+            clearance = checks.own_follower_clearance(step, states, cfg)
             if clearance < cfg.relaxed_min_clearance:
                 return attempt.rejected(f"leaves its lane across its follower's path ({clearance:.2f} m)",
                                         step.ego_lane)
         return replace(attempt, states=states)
 
     def _unreachable_stop_gap(self, step: StepData) -> float | None:
-        """The stopping gap [m] braking at the rate limit keeps (:meth:`StepData.braking_stop_gap`) when it is
+        """The stopping gap [m] braking at the rate limit keeps (:func:`~tendency.planning.checks.braking_stop_gap`) when it is
         below ``relaxed_min_stop_gap``, so no relaxed plan could pass the stopping-gap check; else None. Asked
         only once the hard rungs found no plan (or the following distance is out of reach), so a relaxed plan
         would give up following distance and be held to that gap."""
         cfg = self.config
         if cfg.relaxed_min_stop_gap is None:
             return None
-        gap = step.braking_stop_gap(cfg)
+        gap = checks.braking_stop_gap(step, cfg)
         return gap if gap < cfg.relaxed_min_stop_gap else None
 
     @staticmethod
