@@ -5,7 +5,7 @@ bumper), then at ``cut_in_time_s`` changes into the ego's lane and settles at ``
 speed at that moment, without further lane changes. It cuts in only from that gap at about the ego's speed
 (:func:`in_position`; until then it goes on shadowing), and never into a car: while the target lane is
 occupied alongside it holds its speed and waits. Each backend applies these decisions with its own vehicle
-model (highway-env: :class:`~tendency.scenarios.highway.CutInVehicle`; SUMO: speed commands and a lane change).
+model (highway-env: :class:`~tendency.scenarios.highway.vehicles.CutInVehicle`; SUMO: speed commands and a lane change).
 """
 from __future__ import annotations
 
