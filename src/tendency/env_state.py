@@ -3,7 +3,7 @@
 The envs do not serialise their simulator. They keep the episode's seed and the inputs applied since its
 reset, and restore by resetting with that seed and applying them again (the simulators are deterministic
 given the seed and the inputs). This module holds what both envs share: the seed schedule of
-:class:`~tendency.episodes.TrainingEpisodes`, plain values (numbers, NumPy scalars and arrays)
+:class:`~tendency.training_env.TrainingEnv`, plain values (numbers, NumPy scalars and arrays)
 written with their dtype so that they come back bit-identical, and reading a state.
 """
 from __future__ import annotations
@@ -42,7 +42,7 @@ def decode_plain(value: Any) -> Any:
 
 
 def schedule_state(env) -> dict[str, Any]:
-    """The episode-seed schedule of a :class:`~tendency.episodes.TrainingEpisodes` env, and the state
+    """The episode-seed schedule of a :class:`~tendency.training_env.TrainingEnv` env, and the state
     of gymnasium's ``np_random`` (drawn from for the base seed when ``reset()`` had no seed)."""
     rng = env._np_random
     return {"base_seed": env._base_seed, "episode_index": env._episode_index,

@@ -1,6 +1,6 @@
 """What an episode leaves behind: its per-step log and safety accounting (:class:`EpisodeLog`), why it ended,
-and the seed schedules of evaluation and training episodes. Shared by the evaluation roll-out, the training
-environments and the stress suite, so it sits below all of them."""
+and the evaluation episodes' seeds. Shared by the evaluation roll-out, the training environments and the stress
+suite, so it sits below all of them."""
 from __future__ import annotations
 
 import csv
@@ -24,47 +24,6 @@ def end_reason(info: dict, truncated: bool) -> str:
     """Why an episode ended, from the simulator's final ``info``."""
     reasons = ("collided", "highway_env_crashed", "off_road", "goal_reached", "route_end", "standstill")
     return next((k for k in reasons if info.get(k)), "time_limit" if truncated else "terminated")
-
-
-class TrainingEpisodes:
-    """Episode seeds of a training env: ``reset(seed=k)`` restarts the schedule ``SeedSequence([k, stream,
-    episode])``, ``reset()`` takes the next one; an explicit ``seed_schedule`` (cycled) replaces it. Streams
-    differ per learner and from the evaluation seeds of :func:`episode_seeds`, so training never drives the
-    evaluation traffic. A mixin for gymnasium envs that set ``seed_schedule``, ``_base_seed = None`` and
-    ``_episode_index = 0`` (those three are part of the env's saved state); the episode-log helpers also use
-    ``record``, ``driving_env``, ``_log`` and ``episode_logs``."""
-
-    seed_stream: int  # second word of the SeedSequence
-
-    def next_episode_seed(self, seed: int | None) -> int:
-        """Call from ``reset`` after ``gym.Env.reset(seed=seed)``: the seed of the episode that starts now."""
-        if seed is not None:
-            self._base_seed, self._episode_index = int(seed), 0
-        elif self._base_seed is None:
-            self._base_seed = int(self.np_random.integers(2**31 - 1))
-        ep_seed = self.episode_seed(self._episode_index)
-        self._episode_index += 1
-        return ep_seed
-
-    def new_episode_log(self, ep_seed: int) -> EpisodeLog | None:
-        """The log of the episode that starts now, if the env records (``self.record``), else None."""
-        if not self.record:
-            return None
-        lanes = self.driving_env.unwrapped.lane_map
-        return EpisodeLog(seed=ep_seed, n_lanes=lanes.n_lanes, lane_width=lanes.lane_width)
-
-    def close_episode_log(self, info: dict, truncated: bool, collided: bool) -> None:
-        """Finish the current episode's log (if recording) and keep it in ``self.episode_logs``."""
-        if self._log is not None:
-            self._log.finish(info, truncated)
-            self._log.collided = collided  # any contact during the episode, not only on its last step
-            self.episode_logs.append(self._log)
-
-    def episode_seed(self, index: int) -> int:
-        if self.seed_schedule:
-            return int(self.seed_schedule[index % len(self.seed_schedule)])
-        seq = np.random.SeedSequence([self._base_seed or 0, self.seed_stream, index])
-        return int(seq.generate_state(1, dtype=np.uint32)[0])
 
 
 def episode_seeds(seed: int, episodes: int) -> list[int]:

@@ -27,7 +27,6 @@ evaluation seeds); ``reset()`` takes the next one; ``seed_schedule`` fixes them 
 from __future__ import annotations
 
 import json
-import math
 import time
 from dataclasses import dataclass, field
 from typing import Any
@@ -39,7 +38,7 @@ from tendency.e2e.config import E2EConfig
 from tendency.e2e.controller import E2EController
 from tendency.env_state import decode_plain, encode_plain, read_state, restore_schedule, schedule_state
 from tendency.errors import ConfigError
-from tendency.episodes import EpisodeLog, TrainingEpisodes, end_reason
+from tendency.training_env import EpisodeTotals, TrainingEnv
 from tendency.perception.scene import D, SPEED
 
 E2E_SEED_STREAM = 2  # second word of the end-to-end baseline's training episodes' SeedSequence
@@ -48,20 +47,13 @@ REWARD_TERMS = ("speed", "comfort", "lane", "collision", "off_road")
 
 
 @dataclass
-class _Episode:
-    """Running totals of the current episode."""
+class _Episode(EpisodeTotals):
+    """Running totals of the current episode: the shared ones and the reward's terms."""
 
-    seed: int
-    started: float = field(default_factory=time.perf_counter)
-    steps: int = 0
-    ret: float = 0.0
-    speed_sum: float = 0.0
     terms: dict[str, float] = field(default_factory=lambda: dict.fromkeys(REWARD_TERMS, 0.0))
-    min_gap_m: float = math.inf
-    collided: bool = False
 
 
-class EndToEndEnv(TrainingEpisodes, gym.Env):
+class EndToEndEnv(TrainingEnv):
     """Gymnasium env of the end-to-end baseline (module doc): the policy drives the plant through PID loops.
 
     Parameters
@@ -80,32 +72,17 @@ class EndToEndEnv(TrainingEpisodes, gym.Env):
 
     def __init__(self, driving_env: gym.Env, config: E2EConfig | None = None, *,
                  seed_schedule: list[int] | None = None, record: bool = False, keep_traffic: bool = True) -> None:
-        self.driving_env = driving_env
+        super().__init__(driving_env, seed_schedule=seed_schedule, record=record, keep_traffic=keep_traffic)
         self.config = config if config is not None else E2EConfig()
         self.scenario = driving_env.unwrapped.config
         self.controller = E2EController(self.config, self.scenario)
-        self.seed_schedule = list(seed_schedule) if seed_schedule is not None else None
-        self.record, self.keep_traffic = record, keep_traffic
         self.n_lanes = self.scenario.n_lanes
         self.feature_names = self.controller.observation_names
         self.observation_space = self.controller.observation_space
         self.action_space = self.controller.action_space
-        self.episode_logs: list[EpisodeLog] = []
-        self._base_seed: int | None = None
-        self._episode_index = 0
-        self._ep: _Episode | None = None
-        self._log: EpisodeLog | None = None
-        self._obs: np.ndarray | None = None
         self._actions: list[np.ndarray] = []
 
     # --- gymnasium API -----------------------------------------------------------------------------
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
-              ) -> tuple[np.ndarray, dict[str, Any]]:
-        super().reset(seed=seed)
-        ep_seed = self.next_episode_seed(seed)
-        self._start_episode(ep_seed)
-        return self._obs.copy(), {"episode_seed": ep_seed}
-
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._ep is None:
             raise RuntimeError("call reset() before step()")
@@ -123,14 +100,9 @@ class EndToEndEnv(TrainingEpisodes, gym.Env):
         reward = float(sum(terms.values()))
         self._obs = self.controller.observe(new)
 
-        ep = self._ep
-        ep.steps += 1
-        ep.ret += reward
-        ep.speed_sum += float(scene.ego[SPEED])
+        ep = self._account(scene, reward, env_info)
         for k, v in terms.items():
             ep.terms[k] += v
-        ep.min_gap_m = min(ep.min_gap_m, float(env_info.get("min_gap_m", math.inf)))
-        ep.collided |= bool(env_info.get("collided", False))
         if self._log is not None:
             decision = self.controller.decision(scene, ctl, solve_ms)
             self._log.record(scene, decision, decision.control, env_info, keep_traffic=self.keep_traffic)
@@ -153,8 +125,7 @@ class EndToEndEnv(TrainingEpisodes, gym.Env):
             "emergency": False,
         }
         if terminated or truncated:
-            info["episode"] = {"r": ep.ret, "l": ep.steps, "t": round(time.perf_counter() - ep.started, 6)}
-            info["episode_summary"] = self._finish(env_info, truncated)
+            self._episode_end(info, env_info, truncated)
         return self._obs.copy(), reward, bool(terminated), bool(truncated), info
 
     # --- seeds and state ---------------------------------------------------------------------------
@@ -195,11 +166,11 @@ class EndToEndEnv(TrainingEpisodes, gym.Env):
                               "observation (other scenario settings or simulator version?)")
 
     # --- internals ---------------------------------------------------------------------------------
-    def _start_episode(self, ep_seed: int) -> None:
-        self.driving_env.reset(seed=ep_seed)
+    def _new_totals(self, ep_seed: int) -> _Episode:
+        return _Episode(seed=ep_seed)
+
+    def _on_reset(self) -> None:
         self.controller.reset()
-        self._ep = _Episode(seed=ep_seed)
-        self._log = self.new_episode_log(ep_seed)
         self._actions: list[np.ndarray] = []  # since the reset, as given to step (get_state)
         self._obs = self.controller.observe(self.driving_env.unwrapped.scene)
 
@@ -222,22 +193,5 @@ class EndToEndEnv(TrainingEpisodes, gym.Env):
             "off_road": -c.off_road_penalty if info.get("off_road") else 0.0,
         }
 
-    def _finish(self, info: dict[str, Any], truncated: bool) -> dict[str, Any]:
-        ep = self._ep
-        reason = end_reason(info, truncated)
-        self.close_episode_log(info, truncated, ep.collided)
-        n = max(ep.steps, 1)
-        return {
-            "seed": ep.seed,
-            "steps": ep.steps,
-            "return": ep.ret,
-            **{f"reward_{k}": v for k, v in ep.terms.items()},
-            "mean_speed_mps": ep.speed_sum / n,
-            "collided": ep.collided,
-            "off_road": bool(info.get("off_road", False)),
-            "completed": bool(info.get("completed", False)),
-            "end_reason": reason,
-            "fallbacks": 0,
-            "emergency_steps": 0,
-            "min_gap_m": ep.min_gap_m,
-        }
+    def _reward_summary(self, ep: _Episode) -> dict[str, float]:
+        return {f"reward_{k}": v for k, v in ep.terms.items()}

@@ -14,8 +14,6 @@ them explicitly instead.
 from __future__ import annotations
 
 import json
-import math
-import time
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -24,7 +22,7 @@ import numpy as np
 from gymnasium import spaces
 
 from tendency.errors import ConfigError
-from tendency.episodes import EpisodeLog, TrainingEpisodes, end_reason
+from tendency.training_env import EpisodeTotals, TrainingEnv
 from tendency.env_state import decode_plain, encode_plain, read_state, restore_schedule, schedule_state
 from tendency.planning.nmpc import Rung, interaction_progress
 from tendency.learning.config import FeatureConfig, RewardConfig
@@ -53,23 +51,14 @@ def open_lane(scene, impact, reward: RewardConfig, *, planner_config, max_distan
 
 
 @dataclass
-class _Episode:
-    """Running totals of the current episode."""
+class _Episode(EpisodeTotals):
+    """Running totals of the current episode: the shared ones and the tendency's."""
 
-    seed: int
-    started: float = field(default_factory=time.perf_counter)
-    steps: int = 0
-    ret: float = 0.0
-    speed_sum: float = 0.0
     tendency_sum: float = 0.0
     terms: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
-    fallbacks: int = 0
-    emergency_steps: int = 0
-    min_gap_m: float = math.inf
-    collided: bool = False
 
 
-class TendencyEnv(TrainingEpisodes, gym.Env):
+class TendencyEnv(TrainingEnv):
     """Gymnasium env whose action is the driving tendency; the planner is part of the environment.
 
     Parameters
@@ -88,12 +77,10 @@ class TendencyEnv(TrainingEpisodes, gym.Env):
     def __init__(self, driving_env: gym.Env, agent, *, features: FeatureConfig | None = None,
                  reward: RewardConfig | None = None, seed_schedule: list[int] | None = None,
                  record: bool = False, keep_traffic: bool = True) -> None:
-        self.driving_env = driving_env
+        super().__init__(driving_env, seed_schedule=seed_schedule, record=record, keep_traffic=keep_traffic)
         self.agent = agent
         self.features = features or FeatureConfig()
         self.reward_config = reward or RewardConfig()
-        self.seed_schedule = list(seed_schedule) if seed_schedule is not None else None
-        self.record, self.keep_traffic = record, keep_traffic
         scenario = driving_env.unwrapped.config
         self.n_lanes = scenario.n_lanes
         self.v_max = scenario.v_max
@@ -102,26 +89,12 @@ class TendencyEnv(TrainingEpisodes, gym.Env):
         low, high = feature_bounds(self.n_lanes, self.features)
         self.observation_space = spaces.Box(low=low, high=high, dtype=np.float32)
         self.action_space = spaces.Box(low=-1.0, high=1.0, shape=(1,), dtype=np.float32)
-        self.episode_logs: list[EpisodeLog] = []
-        self._base_seed: int | None = None
-        self._episode_index = 0
-        self._ep: _Episode | None = None
-        self._log: EpisodeLog | None = None
-        self._obs: np.ndarray | None = None
         self._target_lane = 0
         self._command = 0.0
         self._observed: tuple[Any, Any] | None = None  # (scene, its potential-impact set) of the last _observe
         self._controls: list[np.ndarray] = []
 
     # --- gymnasium API -----------------------------------------------------------------------------
-    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
-              ) -> tuple[np.ndarray, dict[str, Any]]:
-        super().reset(seed=seed)
-        ep_seed = self.next_episode_seed(seed)
-        self._start_episode(ep_seed)
-        self._observe()
-        return self._obs.copy(), {"episode_seed": ep_seed, "target_lane": self._target_lane}
-
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         if self._ep is None:
             raise RuntimeError("call reset() before step()")
@@ -143,17 +116,11 @@ class TendencyEnv(TrainingEpisodes, gym.Env):
                              neighbours=new.traffic[impact.unique_indices], tendency=decision.tendency,
                              target_lane=target, n_lanes=self.n_lanes, config=self.reward_config)
         reward = terms.total
-        ep = self._ep
-        ep.steps += 1
-        ep.ret += reward
-        ep.speed_sum += float(scene.ego[SPEED])
+        ep = self._account(scene, reward, env_info)
         ep.tendency_sum += decision.tendency
         ep.terms = [a + b for a, b in zip(ep.terms, terms)]
         ep.fallbacks += int(plan.fallback)
         ep.emergency_steps += int(plan.rung == Rung.EMERGENCY)
-        gap = float(env_info.get("min_gap_m", math.inf))
-        ep.min_gap_m = min(ep.min_gap_m, gap)
-        ep.collided |= bool(env_info.get("collided", False))
         if self._log is not None:
             self._log.record(scene, decision, control, env_info, keep_traffic=self.keep_traffic)
         info: dict[str, Any] = {
@@ -173,9 +140,7 @@ class TendencyEnv(TrainingEpisodes, gym.Env):
             "lane": int(new.ego_lane),
         }
         if terminated or truncated:
-            summary = self._finish(env_info, truncated)
-            info["episode"] = {"r": ep.ret, "l": ep.steps, "t": round(time.perf_counter() - ep.started, 6)}
-            info["episode_summary"] = summary
+            self._episode_end(info, env_info, truncated)
         return self._obs.copy(), float(reward), bool(terminated), bool(truncated), info
 
     # --- seeds and state ---------------------------------------------------------------------------
@@ -235,12 +200,16 @@ class TendencyEnv(TrainingEpisodes, gym.Env):
                               "observation (other scenario settings or simulator version?)")
 
     # --- internals ---------------------------------------------------------------------------------
-    def _start_episode(self, ep_seed: int) -> None:
-        self.driving_env.reset(seed=ep_seed)
+    def _new_totals(self, ep_seed: int) -> _Episode:
+        return _Episode(seed=ep_seed)
+
+    def _on_reset(self) -> None:
         self.agent.reset()
-        self._ep = _Episode(seed=ep_seed)
-        self._log = self.new_episode_log(ep_seed)
         self._controls: list[np.ndarray] = []  # plant inputs since the reset (get_state)
+        self._observe()
+
+    def _reset_info(self) -> dict[str, Any]:
+        return {"target_lane": self._target_lane}
 
     def _observe(self):
         """Features of the current scene (and the lane ``r_dt`` will ask the next tendency to point at)."""
@@ -258,28 +227,11 @@ class TendencyEnv(TrainingEpisodes, gym.Env):
                                       progress=progress if same_lookahead else None)
         return impact
 
-    def _finish(self, info: dict[str, Any], truncated: bool) -> dict[str, Any]:
-        ep = self._ep
-        reason = end_reason(info, truncated)
-        self.close_episode_log(info, truncated, ep.collided)
-        n = max(ep.steps, 1)
-        return {
-            "seed": ep.seed,
-            "steps": ep.steps,
-            "return": ep.ret,
-            "reward_speed": ep.terms[0],
-            "reward_proximity": ep.terms[1],
-            "reward_tendency": ep.terms[2],
-            "mean_speed_mps": ep.speed_sum / n,
-            "mean_tendency": ep.tendency_sum / n,
-            "collided": ep.collided,
-            "off_road": bool(info.get("off_road", False)),
-            "completed": bool(info.get("completed", False)),
-            "end_reason": reason,
-            "fallbacks": ep.fallbacks,
-            "emergency_steps": ep.emergency_steps,
-            "min_gap_m": ep.min_gap_m,
-        }
+    def _reward_summary(self, ep: _Episode) -> dict[str, float]:
+        return {"reward_speed": ep.terms[0], "reward_proximity": ep.terms[1], "reward_tendency": ep.terms[2]}
+
+    def _extra_summary(self, ep: _Episode, n: int) -> dict[str, float]:
+        return {"mean_tendency": ep.tendency_sum / n}
 
 
 def _plain_data(value: Any) -> bool:
