@@ -5,7 +5,7 @@
 
 WARNING: this script UNPICKLES its input (stable-baselines3's ``SAC.load`` of the ``model.zip`` member, whose
 ``data`` is cloudpickled), which can run any code the file carries. Run it only on files you made yourself or
-otherwise trust. ``tendency`` itself never does this: it refuses such files (``tendency.learning.checkpoint``).
+otherwise trust. ``tendency`` itself never does this: it refuses such files (``tendency.learning.harness.checkpoint``).
 
 Input: a policy export (format ``tendency-sac-policy``, version 1) or a training checkpoint
 (``tendency-sac-checkpoint``, version 1; only its policy is kept: the pickled replay buffer, env state and RNG
@@ -27,8 +27,8 @@ import zipfile
 import numpy as np
 import torch
 
-from tendency.learning import checkpoint as ckpt
-from tendency.learning.sac import describe_sac, load_sac, sac_weights
+from tendency.learning.harness import checkpoint as ckpt
+from tendency.learning.harness.sac import describe_sac, load_sac, sac_weights
 
 OLD = {"tendency-sac-policy": 1, "tendency-sac-checkpoint": 1}
 

@@ -13,10 +13,10 @@ import torch
 
 from tendency.cli import main
 from tendency.episodes import EpisodeLog
-from tendency.learning import checkpoint as ckpt
+from tendency.learning.harness import checkpoint as ckpt
 from tendency.evaluation.evolve import CHECKPOINT, EVOLVING, FROZEN, EvolveSpec, prepare, run
 from tendency.learning.policy import resolve_checkpoint
-from tendency.learning.sac import read_weights
+from tendency.learning.harness.sac import read_weights
 from tendency.models import models_dir
 
 EPISODES, SEED, DURATION = 3, 1, 3.0

@@ -7,7 +7,7 @@ from conftest import make_scene
 
 from tendency.errors import ConfigError
 from tendency.learning.config import FeatureConfig, RewardConfig, learning_config_from, read_training_file
-from tendency.learning.curves import moving_average, plateau_and_convergence
+from tendency.learning.harness.curves import moving_average, plateau_and_convergence
 from tendency.learning.features import feature_bounds, feature_names, front_gaps, tendency_features
 from tendency.learning.reward import (preferred_lane, proximity_penalty, reward_terms, speed_reward,
                                       tendency_reward)

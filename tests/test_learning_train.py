@@ -17,9 +17,9 @@ import yaml
 
 from tendency.cli import main
 from tendency.errors import ConfigError
-from tendency.learning import checkpoint as ckpt
+from tendency.learning.harness import checkpoint as ckpt
 from tendency.learning.policy import load_model, resolve_checkpoint
-from tendency.learning.sac import describe_sac, load_sac, sac_weights
+from tendency.learning.harness.sac import describe_sac, load_sac, sac_weights
 from tendency.learning.train import RunSpec, resolve_run, start_run, train_seed
 from training_helpers import TINY, rewrite_meta, rows
 

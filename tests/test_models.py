@@ -15,7 +15,7 @@ from tendency import models
 from tendency.cli import main
 from tendency.e2e import observation_names
 from tendency.evaluation.agents import AgentFlags, evaluation_agent
-from tendency.learning import checkpoint as ckpt
+from tendency.learning.harness import checkpoint as ckpt
 from tendency.learning.learners import END_TO_END, TENDENCY
 from tendency.learning.policy import load_policy, resolve_checkpoint
 from tendency.learning.train import resolve_run, start_run, train_seed

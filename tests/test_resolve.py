@@ -6,7 +6,7 @@ import yaml
 
 from tendency.cli import main
 from tendency.errors import ConfigError
-from tendency.learning.run import RunSpec, resolve_run
+from tendency.learning.harness.run import RunSpec, resolve_run
 from tendency.resolve import planner_limits_from, resolve_configs
 
 VEHICLE_LIMITS = {"max_accel": 2.0, "max_decel": 4.0, "v_max": 18.0, "max_steer": 0.4}

@@ -18,7 +18,7 @@ import torch
 from tendency import models
 from tendency.cli import main
 from tendency.errors import ConfigError
-from tendency.learning import checkpoint as ckpt
+from tendency.learning.harness import checkpoint as ckpt
 from tendency.learning.policy import resolve_checkpoint
 from tendency.learning.train import resolve_run, start_run, train_seed
 from training_helpers import TINY

@@ -371,7 +371,7 @@ def train(scenario: str = "dense-highway", variant: str = "default", *, steps: i
     from tendency.fanout import check_jobs
     from tendency.learning import train as training
     from tendency.learning.config import read_training_file
-    from tendency.learning.run import TRAINING_SECTIONS
+    from tendency.learning.harness.run import TRAINING_SECTIONS
 
     out = _path(out, "out")
     if out is None:

@@ -3,7 +3,7 @@
 
 A model directory ``models/NAME`` holds
 
-- ``policy.zip``: a policy export (:mod:`tendency.learning.checkpoint`): the checkpoint's ``meta.json``
+- ``policy.zip``: a policy export (:mod:`tendency.learning.harness.checkpoint`): the checkpoint's ``meta.json``
   (agent, scenario, variant, lane count, feature / observation names, learning, scenario and planner
   settings, versions, seed, step, plus ``exported_from``), ``model.json`` (the SAC described: hyper-parameters,
   spaces, counters) and ``weights.pt`` (tensors and state dicts only, loaded with ``weights_only=True``); no
@@ -21,10 +21,10 @@ import shutil
 
 import tendency
 from tendency.errors import ConfigError
-from tendency.learning import checkpoint as ckpt
+from tendency.learning.harness import checkpoint as ckpt
 from tendency.names import END_TO_END, TENDENCY
 from tendency.learning.policy import ResolvedCheckpoint, check_policy_loads, resolve_checkpoint
-from tendency.learning.summary import SUMMARY
+from tendency.learning.harness.summary import SUMMARY
 
 # (agent, scenario, variant) -> directory under models/: the policy `tendency evaluate` uses by default
 SHIPPED: dict[tuple[str, str, str], str] = {

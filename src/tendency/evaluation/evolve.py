@@ -14,7 +14,7 @@ episodes' paired mean difference ± standard error, both arms' collisions and th
 pickle-free ``policy.zip`` of ``tendency export-model``).
 
 Resumable: after every evolving episode ``DIR/checkpoint.zip`` (a training checkpoint of
-:mod:`tendency.learning.checkpoint`: weights, optimiser states, replay buffer, RNG states, the learner's
+:mod:`tendency.learning.harness.checkpoint`: weights, optimiser states, replay buffer, RNG states, the learner's
 counters) is written atomically. The same command on ``DIR`` again keeps the frozen episodes already there and
 restarts the evolving arm from the checkpoint after its last finished episode; an episode log written after
 that checkpoint (a kill between the two writes) is driven again. The episodes are deterministic in their
@@ -34,7 +34,7 @@ import numpy as np
 import yaml
 
 from tendency.errors import ConfigError
-from tendency.learning import checkpoint as ckpt
+from tendency.learning.harness import checkpoint as ckpt
 from tendency.names import MAX_EPISODES, TENDENCY
 from tendency.outdir import check_writable, write_atomically
 
@@ -253,8 +253,8 @@ def _restore(prepared: Prepared, learner) -> dict[str, Any]:
     import torch
     from stable_baselines3.common.logger import Logger
 
-    from tendency.learning.sac import load_sac, restore_replay_buffer
-    from tendency.learning.seed_checkpoint import restore_rng
+    from tendency.learning.harness.sac import load_sac, restore_replay_buffer
+    from tendency.learning.harness.seed_checkpoint import restore_rng
 
     state, seed = prepared.resume, prepared.spec.seed
     if state is None:  # as `evaluate --online` seeds it; the frozen arm ran in between
@@ -291,14 +291,14 @@ def _evolved_meta(prepared: Prepared, learner, progress: dict[str, Any]) -> dict
 
 
 def _saved_model(model) -> ckpt.SavedModel:
-    from tendency.learning.sac import describe_sac, sac_weights
+    from tendency.learning.harness.sac import describe_sac, sac_weights
 
     return ckpt.SavedModel(description=describe_sac(model), weights=sac_weights(model))
 
 
 def _save_checkpoint(prepared: Prepared, learner, progress: dict[str, Any]) -> None:
-    from tendency.learning.sac import replay_buffer_arrays
-    from tendency.learning.seed_checkpoint import rng_state
+    from tendency.learning.harness.sac import replay_buffer_arrays
+    from tendency.learning.harness.seed_checkpoint import rng_state
 
     model = learner.model
     ckpt.write_checkpoint(prepared.out / CHECKPOINT, meta=_evolved_meta(prepared, learner, progress),
@@ -310,7 +310,7 @@ def _save_checkpoint(prepared: Prepared, learner, progress: dict[str, Any]) -> N
 
 def _save_model(prepared: Prepared, learner, progress: dict[str, Any]) -> None:
     """``DIR/model/``: the evolved network as ``tendency export-model`` writes a model directory."""
-    from tendency.learning.summary import SUMMARY
+    from tendency.learning.harness.summary import SUMMARY
 
     model_dir = prepared.out / MODEL_DIR
     model_dir.mkdir(exist_ok=True)

@@ -18,7 +18,7 @@ import numpy as np
 import yaml
 
 from tendency.config import from_dict
-from tendency.learning import checkpoint as ckpt
+from tendency.learning.harness import checkpoint as ckpt
 from tendency.learning.config import FeatureConfig, RewardConfig
 from tendency.learning.env import open_lane
 from tendency.planning.config import PlannerConfig

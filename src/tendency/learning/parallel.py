@@ -12,10 +12,11 @@ import threading
 from typing import Any
 
 from tendency.fanout import map_tasks, ray_session
-from tendency.learning.loop import train_seed
-from tendency.learning.run import RunSpec, seed_dir
-from tendency.learning.signals import StopSignals, mark_stop_requested, stop_requested
-from tendency.learning.summary import write_run_curve
+from tendency.learning.harness.loop import train_seed
+from tendency.learning.learners import learner_for
+from tendency.learning.harness.run import RunSpec, seed_dir
+from tendency.learning.harness.signals import StopSignals, mark_stop_requested, stop_requested
+from tendency.learning.harness.summary import write_run_curve
 
 SeedResult = tuple[int, dict[str, Any] | None]  # (seed, its summary or None if it was interrupted)
 
@@ -44,7 +45,7 @@ def _run_sequential(out: pathlib.Path, spec: RunSpec, show_progress: bool) -> li
             if stop_requested():  # the seeds after an interrupted one are not started
                 results.append((seed, None))
                 continue
-            results.append((seed, train_seed(spec, seed, seed_dir(out, seed), show_progress=show_progress)))
+            results.append((seed, train_seed(learner_for(spec.agent), spec, seed, seed_dir(out, seed), show_progress=show_progress)))
     return results
 
 
@@ -74,7 +75,7 @@ def _seed_task(args) -> SeedResult:
     watcher = _StopFileWatcher(out / STOP_FILE)
     watcher.start()
     try:
-        return seed, train_seed(spec, seed, seed_dir(out, seed), show_progress=show_progress, position=position)
+        return seed, train_seed(learner_for(spec.agent), spec, seed, seed_dir(out, seed), show_progress=show_progress, position=position)
     finally:
         watcher.done.set()
 

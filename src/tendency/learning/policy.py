@@ -28,13 +28,13 @@ import numpy as np
 
 from tendency.e2e.config import E2EConfig
 from tendency.errors import ConfigError
-from tendency.learning import checkpoint as ckpt
+from tendency.learning.harness import checkpoint as ckpt
 from tendency.learning.config import FeatureConfig, RewardConfig, learning_config_from
 from tendency.learning.env import open_lane
 from tendency.learning.features import feature_names, tendency_features
 from tendency.names import END_TO_END, TENDENCY
 from tendency.learning.reward import reward_terms
-from tendency.learning.summary import SUMMARY
+from tendency.learning.harness.summary import SUMMARY
 from tendency.perception.scene import SPEED, Scene
 from tendency.planning.config import SAFETY_ENVELOPE
 
@@ -114,7 +114,7 @@ def load_policy(resolved: ResolvedCheckpoint, *, agent: str, scenario: str, n_la
     """The SB3 SAC model of a checkpoint or policy export, after checking that ``agent`` trained it on
     ``scenario`` with ``n_lanes`` lanes and ``observation_names``. ``with_replay_buffer``: a training
     checkpoint's buffer is loaded; an export's model keeps SB3's empty one."""
-    from tendency.learning.sac import load_sac, restore_replay_buffer
+    from tendency.learning.harness.sac import load_sac, restore_replay_buffer
 
     meta, where = resolved.meta, resolved.path
     ckpt.check_trained_by(meta, agent, where)
@@ -139,7 +139,7 @@ def check_policy_loads(resolved: ResolvedCheckpoint) -> None:
     """Load the policy against the scenario and settings it records, with the observation names its learner
     produces in this code: refuses an unknown agent, a changed observation and an unreadable model."""
     from tendency.learning.learners import learner_for
-    from tendency.learning.run import RunSpec
+    from tendency.learning.harness.run import RunSpec
 
     meta = resolved.meta
     try:

@@ -17,7 +17,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 import yaml  # noqa: E402
 
-from tendency.learning.curves import curve_on_grid  # noqa: E402
+from tendency.learning.harness.curves import curve_on_grid  # noqa: E402
 from tendency.reporting import figures as episode_figures  # noqa: E402
 from tendency.reproduce.plan import AGENTS, DENSITY_AGENTS, THREE_AGENTS, Job, Plan  # noqa: E402
 from tendency.reproduce.results import LEARNERS, training_summaries  # noqa: E402

@@ -7,7 +7,7 @@ functions (``tendency train`` / ``tendency evaluate``), plus the models the eval
   main scenario (``--scenario``/``--variant``), every agent on the same episode seeds;
 - ``static-obstacles-*``, ``blocked-*``: the weave and the blocked stop, greedy tendency and MPC;
   ``cut-in-*``: greedy tendency, tendency 0 (yield) and MPC. The learned networks are trained on
-  ``dense-highway`` and refuse another scenario's state (:func:`tendency.learning.checkpoint.check_compatible`),
+  ``dense-highway`` and refuse another scenario's state (:func:`tendency.learning.harness.checkpoint.check_compatible`),
   so these scenarios are driven by the rule that the learner is rewarded to follow;
 - ``density-NN-*``: MPC, greedy and learned on ``dense-highway``/``paper`` with ``scenario.n_traffic = NN``
   (the point at the variant's own count is the ``main-*`` job when the main run is that scenario);

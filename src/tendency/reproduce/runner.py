@@ -75,7 +75,7 @@ def redraw(out: pathlib.Path) -> dict[str, Any]:
 def versions() -> dict[str, Any]:
     """Package versions, Python and the git revision of the source tree."""
     from tendency import __version__
-    from tendency.learning.run import versions as run_versions
+    from tendency.learning.harness.run import versions as run_versions
 
     packages = {}
     for name in PACKAGES:

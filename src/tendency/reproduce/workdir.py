@@ -27,7 +27,7 @@ from tendency.errors import ConfigError
 from tendency.reproduce.plan import Job, Plan
 
 PLAN_FILE = "reproduce.yaml"
-SUMMARY = "training_summary.json"  # tendency.learning.summary.SUMMARY (not imported: it pulls in the learners)
+SUMMARY = "training_summary.json"  # tendency.learning.harness.summary.SUMMARY (not imported: it pulls in the learners)
 JOBS = "jobs"
 MODELS = "models"
 OUTPUTS = ("comparison.json", "comparison.md", "figures", "videos", "report.html")

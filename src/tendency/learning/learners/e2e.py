@@ -14,8 +14,8 @@ from typing import Any
 import numpy as np
 
 from tendency.names import END_TO_END
-from tendency.learning.run import RunSpec
-from tendency.learning.sac import load_sac, make_sac
+from tendency.learning.harness.run import RunSpec
+from tendency.learning.harness.sac import load_sac, make_sac
 
 REWARD_TERMS = ("speed", "comfort", "lane", "collision", "off_road")  # EndToEndEnv's info["reward_<term>"]
 

@@ -6,28 +6,28 @@ import logging
 import pathlib
 from typing import Any
 
-from tendency.learning import checkpoint as ckpt
+from tendency.learning.harness import checkpoint as ckpt
 from tendency.learning.config import LearningConfig
-from tendency.learning.learners import learner_for
-from tendency.learning.progress import TrainingProgress
-from tendency.learning.run import RunSpec
-from tendency.learning.signals import Interrupted, StopSignals
-from tendency.learning.summary import SUMMARY, training_summary, write_json_atomic
+from tendency.learning.harness.protocols import Learner
+from tendency.learning.harness.progress import TrainingProgress
+from tendency.learning.harness.run import RunSpec
+from tendency.learning.harness.signals import Interrupted, StopSignals
+from tendency.learning.harness.summary import SUMMARY, training_summary, write_json_atomic
 
 log = logging.getLogger(__name__)
 
 
-def train_seed(spec: RunSpec, seed: int, seed_dir: pathlib.Path, *, show_progress: bool = True, position: int = 0,
-               stop_after: int | None = None) -> dict[str, Any] | None:
-    """Train (or resume) one seed to ``spec.total_steps``. Returns its summary, or None if it was interrupted
-    (a checkpoint is on disk). ``stop_after`` simulates a signal at that step (tests)."""
+def train_seed(learner: Learner, spec: RunSpec, seed: int, seed_dir: pathlib.Path, *, show_progress: bool = True,
+               position: int = 0, stop_after: int | None = None) -> dict[str, Any] | None:
+    """Train (or resume) one seed of ``learner`` (the one ``spec.agent`` names) to ``spec.total_steps``. Returns
+    its summary, or None if it was interrupted (a checkpoint is on disk). ``stop_after`` simulates a signal at
+    that step (tests)."""
     from stable_baselines3.common.vec_env import DummyVecEnv
 
-    from tendency.learning.callback import TrainingCallback
-    from tendency.learning.sb3_logging import make_logger
-    from tendency.learning.seed_checkpoint import restore_seed
+    from tendency.learning.harness.callback import TrainingCallback
+    from tendency.learning.harness.sb3_logging import make_logger
+    from tendency.learning.harness.seed_checkpoint import restore_seed
 
-    learner = learner_for(spec.agent)
     configure_torch(spec.learning)
     seed_dir.mkdir(parents=True, exist_ok=True)
     env = learner.build_env(spec)

@@ -7,7 +7,7 @@ refused). ``checkpoint.zip`` members:
 
 - ``meta.json``           format, version, agent, scenario, variant, seed, step, feature names and settings,
                            resolved configs, versions;
-- ``model.json``          the SB3 SAC described (:mod:`tendency.learning.sac`): hyper-parameters, observation
+- ``model.json``          the SB3 SAC described (:mod:`tendency.learning.harness.sac`): hyper-parameters, observation
                            and action spaces, seed, step and update counters, episode info buffers, last
                            observation;
 - ``weights.pt``          policy (actor, twin critics, target critics), the optimisers' states, the log
@@ -63,7 +63,7 @@ _MEMBERS = {FORMAT: ("meta.json", *_MODEL_MEMBERS, "replay_buffer.npz", "replay_
 
 @dataclass
 class SavedModel:
-    """A SAC model as saved: its JSON description and its weights file (:mod:`tendency.learning.sac`)."""
+    """A SAC model as saved: its JSON description and its weights file (:mod:`tendency.learning.harness.sac`)."""
 
     description: dict[str, Any]
     weights: bytes
@@ -200,7 +200,7 @@ def read_npz(data: bytes, keys: tuple[str, ...], where: str) -> dict[str, np.nda
 
 def read_checkpoint(path: pathlib.Path) -> Checkpoint:
     """Every member of a training checkpoint (a policy export is refused: it cannot resume training)."""
-    from tendency.learning.sac import BUFFER_ARRAYS
+    from tendency.learning.harness.sac import BUFFER_ARRAYS
 
     path = pathlib.Path(path)
     meta = read_meta(path)

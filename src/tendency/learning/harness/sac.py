@@ -1,7 +1,7 @@
 """The stable-baselines3 SAC of a learner, built from the run's ``sac`` and ``training`` settings, and its
 saved form without pickle.
 
-A saved model is two parts (:mod:`tendency.learning.checkpoint` puts them in a zip):
+A saved model is two parts (:mod:`tendency.learning.harness.checkpoint` puts them in a zip):
 
 - a JSON description (:func:`describe_sac`): the SAC hyper-parameters, the observation and action spaces
   (``Box``: shape, dtype, bounds), the seed, and the counters and last observation that training continues

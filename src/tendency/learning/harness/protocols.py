@@ -12,7 +12,7 @@ from collections.abc import Mapping
 from typing import TYPE_CHECKING, Any, Protocol
 
 if TYPE_CHECKING:
-    from tendency.learning.run import RunSpec
+    from tendency.learning.harness.run import RunSpec
 
 
 class StepAccounting(Protocol):
@@ -45,7 +45,7 @@ class Learner(Protocol):
         """A new SB3 off-policy model on ``vec_env``."""
 
     def load_model(self, saved: Any, vec_env: Any, *, where: str = "model") -> Any:
-        """The model saved in a checkpoint (a :class:`~tendency.learning.checkpoint.SavedModel`), continuing on
+        """The model saved in a checkpoint (a :class:`~tendency.learning.harness.checkpoint.SavedModel`), continuing on
         ``vec_env``; ``where`` names the file in errors."""
 
     def accounting(self, totals: Any) -> StepAccounting:

@@ -14,9 +14,9 @@ import numpy as np
 
 from tendency.learning.features import feature_names
 from tendency.names import TENDENCY
-from tendency.learning.run import RunSpec
-from tendency.learning.sac import load_sac, make_sac
-from tendency.learning.summary import rounded
+from tendency.learning.harness.run import RunSpec
+from tendency.learning.harness.sac import load_sac, make_sac
+from tendency.learning.harness.summary import rounded
 
 
 @dataclass

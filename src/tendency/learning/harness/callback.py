@@ -1,6 +1,6 @@
 """The SB3 callback of a training seed: bookkeeping, log rows, progress bar, checkpoints and stops.
 
-What is counted per step is the learner's (:class:`~tendency.learning.protocols.StepAccounting`); the
+What is counted per step is the learner's (:class:`~tendency.learning.harness.protocols.StepAccounting`); the
 episodes, safety counters, the timing and everything at the step boundaries are shared.
 """
 from __future__ import annotations
@@ -13,13 +13,13 @@ import time
 from stable_baselines3.common.callbacks import BaseCallback
 from tqdm import tqdm
 
-from tendency.learning import checkpoint as ckpt
-from tendency.learning.protocols import StepAccounting
-from tendency.learning.progress import TrainingProgress
-from tendency.learning.run import RunSpec
-from tendency.learning.seed_checkpoint import save_seed
-from tendency.learning.signals import Interrupted, stop_requested
-from tendency.learning.summary import write_episodes_csv
+from tendency.learning.harness import checkpoint as ckpt
+from tendency.learning.harness.protocols import StepAccounting
+from tendency.learning.harness.progress import TrainingProgress
+from tendency.learning.harness.run import RunSpec
+from tendency.learning.harness.seed_checkpoint import save_seed
+from tendency.learning.harness.signals import Interrupted, stop_requested
+from tendency.learning.harness.summary import write_episodes_csv
 
 
 class TrainingCallback(BaseCallback):

@@ -2,7 +2,7 @@
 
 Everything around the learning algorithm is shared by every learner: the seed loop (``loop.py``), the
 SB3 callback, logging, checkpoints, signals, summaries and the seeds' fan-out (Ray). A learner supplies only what
-differs (:class:`~tendency.learning.protocols.Learner`): its environment, its SB3 model, and the per-step
+differs (:class:`~tendency.learning.harness.protocols.Learner`): its environment, its SB3 model, and the per-step
 accounting of what its environment reports.
 """
 from __future__ import annotations
@@ -10,20 +10,20 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from tendency.errors import ConfigError
-from tendency.learning.protocols import Learner
+from tendency.learning.harness.protocols import Learner
 from tendency.names import END_TO_END, LEARNED_AGENTS, TENDENCY
 
 AGENTS = LEARNED_AGENTS  # what --agent accepts
 
 
 def _tendency_learner() -> Learner:
-    from tendency.learning.tendency_learner import TendencyLearner
+    from tendency.learning.learners.tendency import TendencyLearner
 
     return TendencyLearner()
 
 
 def _end_to_end_learner() -> Learner:
-    from tendency.learning.e2e_learner import EndToEndLearner
+    from tendency.learning.learners.e2e import EndToEndLearner
 
     return EndToEndLearner()
 

@@ -10,10 +10,10 @@ from typing import Any
 
 import numpy as np
 
-from tendency.learning.curves import moving_average, plateau_and_convergence, write_learning_curve
-from tendency.learning.protocols import StepAccounting
-from tendency.learning.progress import TrainingProgress
-from tendency.learning.run import RunSpec
+from tendency.learning.harness.curves import moving_average, plateau_and_convergence, write_learning_curve
+from tendency.learning.harness.protocols import StepAccounting
+from tendency.learning.harness.progress import TrainingProgress
+from tendency.learning.harness.run import RunSpec
 
 SUMMARY = "training_summary.json"
 COLLISION_BLOCK_STEPS = 10_000  # [steps] block of collisions_per_10k_steps

@@ -15,11 +15,10 @@ import numpy as np
 
 from tendency.config import to_dict
 from tendency.errors import ConfigError
-from tendency.learning import checkpoint as ckpt
-from tendency.learning.protocols import Learner
-from tendency.learning.progress import TrainingProgress
-from tendency.learning.learners import learner_for
-from tendency.learning.run import RunSpec, seed_dir, versions
+from tendency.learning.harness import checkpoint as ckpt
+from tendency.learning.harness.protocols import Learner
+from tendency.learning.harness.progress import TrainingProgress
+from tendency.learning.harness.run import RunSpec, versions
 
 
 def checkpoint_meta(spec: RunSpec, seed: int, step: int, feature_names: tuple[str, ...]) -> dict[str, Any]:
@@ -52,7 +51,7 @@ def check_seed_checkpoint(meta: dict[str, Any], *, spec: RunSpec, seed: int, obs
 
 def save_seed(path: pathlib.Path, *, spec: RunSpec, seed: int, model, env, progress: TrainingProgress,
               observation_names: tuple[str, ...]) -> None:
-    from tendency.learning.sac import describe_sac, replay_buffer_arrays, sac_weights
+    from tendency.learning.harness.sac import describe_sac, replay_buffer_arrays, sac_weights
 
     ckpt.write_checkpoint(
         path, meta=checkpoint_meta(spec, seed, progress.step, observation_names),
@@ -63,7 +62,7 @@ def save_seed(path: pathlib.Path, *, spec: RunSpec, seed: int, model, env, progr
 def restore_seed(path: pathlib.Path, *, learner: Learner, spec: RunSpec, seed: int, env, vec_env
                  ) -> tuple[Any, TrainingProgress]:
     """The model and progress saved in ``path``, with ``env`` and every RNG back where they were."""
-    from tendency.learning.sac import restore_replay_buffer
+    from tendency.learning.harness.sac import restore_replay_buffer
 
     state = ckpt.read_checkpoint(path)
     check_seed_checkpoint(state.meta, spec=spec, seed=seed, observation_names=learner.observation_names(spec),
@@ -108,16 +107,3 @@ def restore_rng(model, state: dict[str, Any], where: str = "rng state") -> None:
         model.action_space.np_random.bit_generator.state = action_space
     except (KeyError, TypeError, ValueError, RuntimeError, OverflowError) as exc:
         raise ConfigError(f"{where}: unusable RNG state ({type(exc).__name__}: {exc})") from None
-
-
-def validate_resume(out: pathlib.Path, spec: RunSpec) -> None:
-    """Before resuming anything: every existing checkpoint must be readable and match the run."""
-    names = learner_for(spec.agent).observation_names(spec)
-    for seed in spec.seeds:
-        path = seed_dir(out, seed) / ckpt.FILENAME
-        if path.exists():  # every member read (nothing unpickled), so a bad one stops the run before it starts
-            from tendency.learning.sac import read_weights
-
-            state = ckpt.read_checkpoint(path)
-            read_weights(state.model.weights, f"checkpoint '{path}'")
-            check_seed_checkpoint(state.meta, spec=spec, seed=seed, observation_names=names, path=path)

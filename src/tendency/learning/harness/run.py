@@ -4,7 +4,7 @@ Run layout (``DIR``)::
 
     config.yaml                    resolved: agent, scenario, seeds, steps, learning / scenario / planner settings
     learning_curve.png, .csv       mean ± std over seeds of the moving-average return (after all seeds)
-    seed_K/checkpoint.zip          see tendency.learning.checkpoint; every checkpoint_every steps and on a signal
+    seed_K/checkpoint.zip          see tendency.learning.harness.checkpoint; every checkpoint_every steps and on a signal
     seed_K/progress.csv            SB3 logger: rollout/, train/, safety/, time/ every log_every steps
     seed_K/tb/                     the same scalars for TensorBoard
     seed_K/episodes.csv            one row per training episode
