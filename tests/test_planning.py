@@ -272,7 +272,7 @@ def test_step_data__is_what_the_parameter_vector_packs(planner):
     L = planner.layout
     assert step.p.shape == (L.np,)
     for name, value in (("x0", step.x0), ("u_prev", step.u_prev), ("obst", step.obstacles.ravel()),
-                        ("lead_s", step.lead_s), ("lead_v", [step.lead_v]), ("targets", step.targets.ravel()),
+                        ("lead_s", step.lead_s), ("lead_stop", step.lead_stop), ("targets", step.targets.ravel()),
                         ("weights", step.objective.weights), ("edges", step.edges), ("lane_d", [step.lane_d])):
         np.testing.assert_array_equal(step.p[L.p_slices[name]], value, err_msg=name)
     assert step.x0[0] == 0.0 and step.s0 == 100.0 and step.targets[1, 0] == lt.target[1, 0] - 100.0
@@ -346,6 +346,47 @@ def test_step_data__a_change_across_two_lanes_stays_behind_the_leader_of_the_lan
     assert plan.rung == Rung.NOMINAL and plan.lane_weights.tolist() == [0.0, 0.0, 1.0] and plan.states[-1, 1] > 5.0
     stop = plan.states[1:, 0] + plan.controls[:, 0] ** 2 / (2 * cfg.emergency_decel)
     assert np.all(stop <= 20.0 + 8.6 * t + 8.6**2 / (2 * cfg.lead_brake_decel) - gap + 1e-3)
+
+
+def test_step_data__a_car_cutting_in_joins_the_ego_lanes_stopping_rows(planner):
+    """Found by the falsifier: a car of the next lane, sliding into the ego's lane while it braked hard, was hit
+    by an ego that had only its own lane's leader in its stopping rows. A neighbour moving toward the ego's lane
+    (faster than cut_in_lateral_speed sideways) is a leader from the step its predicted box enters that lane."""
+    import math
+
+    from tendency.planning.step import NO_LEADER
+
+    cfg, L = planner.config, planner.layout
+    t = 0.1 * np.arange(1, 31)
+    heading = math.asin(1.5 / 9.0)  # 1.5 m/s sideways at 9 m/s
+
+    def step_for(neighbour_d, neighbour_heading):
+        scene = make_scene([0, 7.0, 0, 12.0], [[10.0, neighbour_d, neighbour_heading, 9.0]])  # ego: left lane
+        impact = planner.select(scene)
+        return planner.step_data(scene, Objective(planner.lane_targets(scene, impact).target,
+                                                  np.array([0.0, 0.0, 1.0])), impact)
+
+    quiet = step_for(3.5, 0.0)  # the middle lane's car keeps its lane: the ego's lane has no leader
+    assert np.all(quiet.lead_stop >= NO_LEADER) and np.all(quiet.p[L.p_slices["lead_stop"]] >= NO_LEADER)
+    merging = step_for(3.5, heading)  # it moves toward the ego's lane
+    enters = np.abs(merging.obstacles[:, :, 1] - 7.0).min(axis=0) < 1.75 + 1.0  # roughly where its box enters
+    first = int(np.argmax(merging.lead_stop < NO_LEADER))
+    assert 0 < first < 30 and np.all(merging.lead_stop[first:] < NO_LEADER) and enters[first:].all()
+    along = 9.0 * math.cos(heading)
+    np.testing.assert_allclose(merging.lead_stop[first:], 10.0 + along * t[first:] + 9.0**2 / (2 * cfg.lead_brake_decel))
+    np.testing.assert_array_equal(merging.p[L.p_slices["lead_stop"]], merging.lead_stop)
+    assert checks.braking_stop_gap(merging, cfg) < checks.braking_stop_gap(quiet, cfg) == float("inf")
+    away = step_for(3.5, -heading)  # moving away, or too slowly sideways: not a leader
+    slow = step_for(3.5, math.asin(0.3 / 9.0))
+    assert np.all(away.lead_stop >= NO_LEADER) and np.all(slow.lead_stop >= NO_LEADER)
+    off = dataclasses.replace(cfg, cut_in_lateral_speed=None)
+    scene = make_scene([0, 7.0, 0, 12.0], [[10.0, 3.5, heading, 9.0]])
+    impact = planner.select(scene)
+    from tendency.planning.step import StepData
+
+    unguarded = StepData.build(off, L, scene, Objective(planner.lane_targets(scene, impact).target,
+                                                          np.array([0.0, 0.0, 1.0])), impact)
+    assert np.all(unguarded.lead_stop >= NO_LEADER)
 
 
 def test_step_data__a_plan_may_not_move_slow_in_front_of_another_lanes_faster_follower(planner):

@@ -87,10 +87,10 @@ def stop_gap(step: StepData, states: np.ndarray, speeds: np.ndarray, cfg: Planne
 
 def _stop_gap(step: StepData, ego_s: np.ndarray, speeds: np.ndarray, cfg: PlannerConfig) -> float:
     """:func:`stop_gap` of the ego at ``ego_s`` (N_p,) with ``speeds`` (N_p,) at steps 1..N_p."""
-    if step.lead_v <= 0.0 and np.all(step.lead_s >= NO_LEADER):
+    if np.all(step.lead_stop >= NO_LEADER):
         return float("inf")
     ego_stop = ego_s + speeds**2 / (2 * cfg.emergency_decel)
-    lead_stop = step.lead_s + step.lead_v**2 / (2 * cfg.lead_brake_decel) - cfg.geometry.length
+    lead_stop = step.lead_stop - cfg.geometry.length
     return float(np.min(lead_stop - ego_stop))
 
 

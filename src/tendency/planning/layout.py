@@ -23,13 +23,13 @@ class Layout:
         # multiple shooting: states and inputs are decision variables; single shooting: inputs only
         self.nx = 2 * self.Nc if self.single else 3 * (self.N + 1) + 2 * self.Nc
         # parameters: x0 (3), u_prev (2), obstacles (K * N * 3), each obstacle's circle geometry (K * 3:
-        # offset, along, scale; step.obstacle_circles), lead s (N), lead speed (1),
+        # offset, along, scale; step.obstacle_circles), lead s (N), the lead's hard-stop points (N),
         # targets (m * 3), weights (m), road edges (2), centre of the ego's lane (1), and for the leaders of the
         # lanes a lane change enters (StepData.entered_leaders): the stopping limit at the horizon's end (1),
         # their predicted s (N) and their hard-stop points (N), each the nearest of those leaders'
         sizes = [("x0", 3), ("u_prev", 2), ("obst", self.K * self.N * 3), ("obst_circles", self.K * 3),
                  ("lead_s", self.N),
-                 ("lead_v", 1), ("targets", 3 * self.m), ("weights", self.m), ("edges", 2),
+                 ("lead_stop", self.N), ("targets", 3 * self.m), ("weights", self.m), ("edges", 2),
                  ("lane_d", 1), ("target_stop", 1), ("target_lead_s", self.N),
                  ("target_lead_stop", self.N)]
         self.p_slices: dict[str, slice] = {}

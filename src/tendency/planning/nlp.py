@@ -192,9 +192,10 @@ def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int,
             add(expr, -ca.inf, 0.0, soft=i - 1)
 
     # the leader of the ego's lane
-    add_following(P["lead_s"], P["lead_s"][N - 1] + P["lead_v"] ** 2 / (2 * cfg.lead_brake_decel) - follow_gap)
+    # (lead_stop: its hard-stop points, or a car cutting in once it is predicted in the lane; StepData.lead_stop)
+    add_following(P["lead_s"], P["lead_stop"][N - 1] - follow_gap)
     if cfg.stopping_rows == "every-step":
-        add_stopping(P["lead_s"] + P["lead_v"] ** 2 / (2 * cfg.lead_brake_decel))
+        add_stopping(P["lead_stop"])
     # A lane change keeps the following distance behind the leaders of the lanes it enters (StepData.
     # entered_leaders: the target's and any lane crossed on the way) at every step (once the ego is in such a
     # lane these are its own following rows: entering closer than d_s leaves the next step infeasible) and must

@@ -34,6 +34,9 @@ class StepData:
     circles: np.ndarray  # (K, 3) each slot's circle geometry in the NLP's rows (:func:`obstacle_circles`)
     lead_s: np.ndarray  # (N_p,) predicted s of the leader of the ego's lane (NO_LEADER without one)
     lead_v: float  # its speed (>= 0; 0 without one)
+    # (N_p,) the hard-stop point ``s + v^2 / (2 lead_brake_decel)`` of the nearest leader at steps 1..N_p: the
+    # lane's own, or a car cutting in from a neighbouring lane once it is predicted in the lane (NO_LEADER: none)
+    lead_stop: np.ndarray
     objective: Objective  # the step's objective (absolute s)
     targets: np.ndarray  # (m, 3) its lane targets, relative s
     edges: tuple[float, float]  # [m] right and left road edge
@@ -114,6 +117,26 @@ class StepData:
         else:
             lead_s = np.full(L.N, NO_LEADER)
             lead_v = 0.0
+        lead_stop = lead_s + lead_v**2 / (2 * cfg.lead_brake_decel)
+        # A car of a neighbouring lane moving into the ego's lane (RSS's cut-in) is, from the step its predicted
+        # box enters that lane, a leader whose hard brake the ego must be able to stop behind: its hard-stop
+        # point joins the ego lane's stopping rows there (the following rows keep to the lane's own leader).
+        for j in (ego_lane - 1, ego_lane + 1):
+            idx = int(impact.front_index[j]) if 0 <= j < lanes.n_lanes else -1
+            if idx < 0 or idx == lead:
+                continue
+            st = impact.front_states[j]
+            toward = np.sign(lanes.centres[ego_lane] - st[D]) * st[SPEED] * np.sin(st[HEADING])
+            if cfg.cut_in_lateral_speed is None or toward < cfg.cut_in_lateral_speed:
+                continue
+            path = predict(st)
+            half_width = 0.5 * sizes[idx, 0] * np.abs(np.sin(path[:, 2])) + 0.5 * sizes[idx, 1] * np.cos(path[:, 2])
+            enters = np.abs(path[:, 1] - lanes.centres[ego_lane]) < 0.5 * lanes.widths[ego_lane] + half_width
+            if not enters.any():
+                continue
+            cut_in_stop = path[:, 0] - rear_shift[idx] + max(st[SPEED], 0.0) ** 2 / (2 * cfg.lead_brake_decel)
+            lead_stop = np.where(np.arange(L.N) >= int(np.argmax(enters)), np.minimum(lead_stop, cut_in_stop),
+                                 lead_stop)
         x0 = np.array([0.0, scene.ego[D], scene.ego[HEADING]])
         u_prev = np.array([max(scene.ego[SPEED], 0.0), scene.ego_control[1]])
         # every lane's leader over the horizon, for the target-lane rows and the terminal stopping check
@@ -135,7 +158,8 @@ class StepData:
             (traffic[rows, S] + 0.5 * sizes[rows, 0] - s0)[:, None] + along[rows, None] * t
             for rows in (np.flatnonzero(in_lane[:, j] & behind) for j in range(lanes.n_lanes)))
         step = cls(s0=s0, x0=x0, u_prev=u_prev, obstacles=obst, obstacle_size=slot_size,
-                   circles=obstacle_circles(slot_size, cfg), lead_s=lead_s, lead_v=lead_v, objective=objective,
+                   circles=obstacle_circles(slot_size, cfg), lead_s=lead_s, lead_v=lead_v, lead_stop=lead_stop,
+                   objective=objective,
                    targets=np.empty((0, 3)), edges=(lanes.right_edge, lanes.left_edge),
                    lane_d=lanes.centres[ego_lane], ego_lane=ego_lane, lane_centres=lanes.centres,
                    lane_width=lanes.lane_width, lane_widths=np.asarray(lanes.widths, dtype=float), leader_index=leader_index, leader_v=leader_v, leader_s=leader_s,
@@ -152,7 +176,7 @@ class StepData:
         step = dataclasses.replace(self, objective=objective, targets=targets, target_lane=target)
         target_stop, target_lead_s, target_lead_stop = step.entered_limits(cfg)
         p = np.concatenate([self.x0, self.u_prev, self.obstacles.ravel(), self.circles.ravel(),
-                            self.lead_s, [self.lead_v], targets.ravel(), objective.weights,
+                            self.lead_s, self.lead_stop, targets.ravel(), objective.weights,
                             list(self.edges), [self.lane_d], [target_stop], target_lead_s, target_lead_stop])
         return dataclasses.replace(step, p=p)
 
