@@ -93,7 +93,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=pathlib.Path, required=True, help="directory of CommonRoad windows")
     ap.add_argument("--agent", required=True, help="as tendency evaluate --agent")
-    ap.add_argument("--tendency", default=None, help="as tendency evaluate --tendency")
+    ap.add_argument("--tendency", default=None, type=lambda text: text if text == "greedy" else float(text),
+                    help="as tendency evaluate --tendency")
     ap.add_argument("--config", default=None, help="as tendency evaluate --config (e.g. configs/solver_ipopt.yaml)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--reactive", action="store_true", help="as tendency evaluate --reactive")
@@ -111,15 +112,12 @@ def main(argv: list[str] | None = None) -> int:
     if not files:
         print(f"replay_windows: no {' or '.join(SUFFIXES)} files in '{args.data}'", file=sys.stderr)
         return 2
-    extra = ["--tendency", args.tendency] if args.tendency is not None else []
-    extra += ["--config", args.config] if args.config is not None else []
-    extra += ["--reactive"] if args.reactive else []
+    def evaluate_kwargs(path: pathlib.Path) -> dict:
+        return {"agent": args.agent, "tendency": args.tendency, "config": args.config, "reactive": args.reactive,
+                "scenario": "commonroad", "scenario_file": path, "seed": args.seed}
 
-    def evaluate_args(path: pathlib.Path, run: pathlib.Path) -> list[str]:
-        return ["--agent", args.agent, *extra, "--scenario", "commonroad", "--scenario-file", str(path),
-                "--seed", str(args.seed), "--out", str(run)]
-
-    runs = evaluate_each(files, out=args.out, name=window_name, evaluate_args=evaluate_args, shard=shard)
+    runs = evaluate_each(files, out=args.out, name=window_name, evaluate_kwargs=evaluate_kwargs, shard=shard,
+                         label="replay_windows")
     if isinstance(runs, int):
         return runs
     if shard is not None:

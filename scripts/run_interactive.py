@@ -67,7 +67,8 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--data", type=pathlib.Path, required=True, help="directory of interactive scenario folders")
     ap.add_argument("--agent", required=True, help="as tendency evaluate --agent")
-    ap.add_argument("--tendency", default=None, help="as tendency evaluate --tendency")
+    ap.add_argument("--tendency", default=None, type=lambda text: text if text == "greedy" else float(text),
+                    help="as tendency evaluate --tendency")
     ap.add_argument("--checkpoint", default=None, help="as tendency evaluate --checkpoint")
     ap.add_argument("--config", default=None, help="as tendency evaluate --config")
     ap.add_argument("--include", default="*", metavar="GLOB", help="folder names to run (default: all)")
@@ -90,15 +91,12 @@ def main(argv: list[str] | None = None) -> int:
         print(f"run_interactive: no complete scenario folder matching '{args.include}' in '{args.data}'",
               file=sys.stderr)
         return 2
-    extra = [a for flag in ("tendency", "checkpoint", "config") if getattr(args, flag) is not None
-             for a in (f"--{flag}", getattr(args, flag))]
+    def evaluate_kwargs(folder: pathlib.Path) -> dict:
+        return {"agent": args.agent, "tendency": args.tendency, "checkpoint": args.checkpoint, "config": args.config,
+                "scenario": "commonroad-interactive", "scenario_dir": folder, "seed": args.seed}
 
-    def evaluate_args(folder: pathlib.Path, run: pathlib.Path) -> list[str]:
-        return ["--agent", args.agent, *extra, "--scenario", "commonroad-interactive", "--scenario-dir", str(folder),
-                "--seed", str(args.seed), "--out", str(run)]
-
-    runs = evaluate_each(folders, out=args.out, name=lambda folder: folder.name, evaluate_args=evaluate_args,
-                         shard=shard)
+    runs = evaluate_each(folders, out=args.out, name=lambda folder: folder.name, evaluate_kwargs=evaluate_kwargs,
+                         shard=shard, label="run_interactive")
     if isinstance(runs, int):
         return runs
     if shard is not None:

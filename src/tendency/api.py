@@ -235,7 +235,7 @@ def load_tendency_model(model: str | pathlib.Path, *, scenario: str | None = Non
 
 
 def _agent_setup(agent: Any, *, tendency, checkpoint, seed: int, scenario: str, variant: str,
-                 duration: float | None, settings: dict, sections: dict):
+                 duration: float | None, settings: dict, sections: dict, online: bool = False):
     """``(agent object, scenario config, planner config, flags or None, notes)`` for an agent name or object."""
     from tendency.evaluation.agents import AgentFlags, evaluation_agent
     from tendency.resolve import resolve_configs
@@ -243,14 +243,15 @@ def _agent_setup(agent: Any, *, tendency, checkpoint, seed: int, scenario: str, 
     if isinstance(agent, str):
         if agent not in AGENT_NAMES:
             raise ConfigError(f"agent: unknown agent '{agent}'; allowed: {', '.join(AGENT_NAMES)} or an agent object")
-        flags = AgentFlags(agent=agent, tendency=tendency, checkpoint=_path(checkpoint, "checkpoint"), seed=seed)
+        flags = AgentFlags(agent=agent, tendency=tendency, checkpoint=_path(checkpoint, "checkpoint"), online=online,
+                           seed=seed)
         setup = evaluation_agent(flags, scenario=scenario, variant=variant, duration_s=duration,
                                  scenario_settings=settings, sections=sections)
         return setup, flags
     if not callable(getattr(agent, "act", None)) or not callable(getattr(agent, "reset", None)):
         raise ConfigError(f"agent: a name ({', '.join(AGENT_NAMES)}) or an object with act(scene) and reset(), "
                           f"got {type(agent).__name__}")
-    for name, given in (("tendency", tendency), ("checkpoint", checkpoint)):
+    for name, given in (("tendency", tendency), ("checkpoint", checkpoint), ("online", online or None)):
         if given is not None:
             raise ConfigError(f"{name}: only applies to an agent given by name; the agent object has its own")
     from tendency.evaluation.agents import EvaluationAgent
@@ -261,78 +262,106 @@ def _agent_setup(agent: Any, *, tendency, checkpoint, seed: int, scenario: str, 
 
 
 # --- evaluate -----------------------------------------------------------------------------------------
-def evaluate(agent: Any = "mpc", scenario: str = "dense-highway", variant: str = "default", *, episodes: int = 1,
-             duration: float | None = None, seed: int = 0, out: str | pathlib.Path | None = None,
-             config: str | pathlib.Path | Mapping[str, Any] | None = None, jobs: int = 1,
-             tendency: float | str | None = None, checkpoint: str | pathlib.Path | None = None,
-             simulator: str | None = None, on_episode: Callable[[int, dict], None] | None = None,
-             **scenario_settings: Any) -> EvaluationResult:
-    """Drive ``episodes`` episodes, as ``tendency evaluate`` does; the same arguments give the same metrics.
+def evaluate(agent: Any = "mpc", scenario: str = "dense-highway", variant: str = "default", *,
+             episodes: int | None = 1, duration: float | None = None, seed: int = 0,
+             out: str | pathlib.Path | None = None, config: str | pathlib.Path | Mapping[str, Any] | None = None,
+             jobs: int = 1, ray_address: str | None = None, tendency: float | str | None = None,
+             checkpoint: str | pathlib.Path | None = None, online: bool = False, simulator: str | None = None,
+             on_episode: Callable[[int, dict], None] | None = None, on_resume: Callable[[int, int], None] | None = None,
+             on_note: Callable[[str], None] | None = None, **scenario_settings: Any) -> EvaluationResult:
+    """Drive ``episodes`` episodes: what ``tendency evaluate`` runs (the command calls this).
 
     :param agent: a name (``"mpc"``, ``"tendency"``: with ``tendency=``, ``checkpoint=`` or the shipped model,
         ``"sac-e2e"``), resolved exactly as ``--agent``; or an agent object (``MpcAgent``, ``TendencyAgent``, anything
         with ``act(scene) -> Decision`` and ``reset()``), which drives with its own planner settings
     :param scenario: a scenario name
     :param variant: one of its variants
-    :param episodes: how many episodes (a replay: at most one per recorded vehicle)
+    :param episodes: how many episodes; None: a replay's every recorded vehicle (a replay drives at most one
+        episode per recorded vehicle), an interactive scenario's 1
     :param duration: the episode's time limit [s]; default the scenario's
     :param seed: the run seed (each episode's seed derives from it)
     :param out: the run directory to write (new or empty, or an unfinished evaluation of the same settings, which
         is continued); None: written to a temporary directory that is removed afterwards
     :param config: a config file (path) or its content (``scenario:`` and ``planner:`` sections)
     :param jobs: episodes in parallel as Ray tasks (only for an agent given by name)
+    :param ray_address: run the episodes on the Ray cluster at this address (``"auto"`` or ``HOST:PORT``)
     :param tendency: ``agent="tendency"``: a constant in [-1, 1] or ``"greedy"`` instead of a network
     :param checkpoint: ``agent="tendency"`` or ``"sac-e2e"``: the trained policy (default the shipped model)
+    :param online: ``agent="tendency"``: keep training its network (SAC) while it drives (``jobs=1``, a new ``out``)
     :param simulator: the backend, as ``--simulator``
     :param on_episode: called ``(k, summary)`` after each episode
-    :param scenario_settings: further scenario settings (``scenario_file``, ``scenario_dir``, ``reactive``)
+    :param on_resume: called ``(done, episodes)`` when an unfinished evaluation in ``out`` is continued
+    :param on_note: called with each note on the run's settings (e.g. a model trained on other traffic)
+    :param scenario_settings: ``scenario_file`` (a replay's CommonRoad file), ``scenario_dir`` (an interactive
+        scenario's folder), ``reactive`` (a replay's vehicles hand over to IDM), as the options of the same names
     :return: an :class:`EvaluationResult`
     """
     from tendency.evaluation.runner import AgentRecipe
-    from tendency.outdir import check_out_dir
     from tendency.evaluation.runner import evaluate as run_evaluation
-    from tendency.fanout import check_jobs
+    from tendency.fanout import check_jobs, uses_ray
+    from tendency.outdir import check_out_dir
+    from tendency.resolve import scenario_settings as checked_settings
     from tendency.scenarios import make_scenario
 
+    note = on_note or (lambda text: None)
     seed = _seed(seed)
-    episodes = _count(episodes, "episodes")
+    if episodes is not None:
+        episodes = _count(episodes, "episodes")
     out = _path(out, "out")
     if isinstance(jobs, bool) or not isinstance(jobs, int):
         raise ConfigError(f"jobs: an integer >= 1, got {jobs!r}")
-    check_jobs(jobs, None)
-    settings, sections = _settings(simulator, scenario_settings), _sections(config)
+    known = {k: scenario_settings.pop(k) for k in ("scenario_file", "scenario_dir", "reactive")
+             if k in scenario_settings}
+    settings, episodes = checked_settings(scenario, simulator=simulator, duration=duration, episodes=episodes,
+                                          **known)
+    settings.update(scenario_settings)
     if out is not None:
-        check_out_dir(out, resumable=True)
+        check_out_dir(out, resumable=True)  # an interrupted run of the same settings is continued
+    check_jobs(jobs, ray_address)
+    if online and uses_ray(jobs, ray_address):
+        raise ConfigError("--online: one network keeps learning from episode to episode; run it with --jobs 1")
+    if online and out is not None and (out / "config.yaml").exists():
+        raise ConfigError(f"--out '{out}' holds an unfinished evaluation; --online cannot continue one "
+                          f"(the network's learning is not saved with the episodes); choose a new directory")
+    sections = _sections(config)
     setup, flags = _agent_setup(agent, tendency=tendency, checkpoint=checkpoint, seed=seed, scenario=scenario,
-                                variant=variant, duration=duration, settings=settings, sections=sections)
-    if flags is None and jobs > 1:
+                                variant=variant, duration=duration, settings=settings, sections=sections,
+                                online=online)
+    if flags is None and uses_ray(jobs, ray_address):
         raise ConfigError("jobs: an agent object drives in this process; give the agent by name for jobs > 1")
     recipe = None if flags is None else AgentRecipe(flags, scenario, variant, duration, tuple(sections.items()),
                                                     tuple(settings.items()))
+    for text in getattr(setup, "notes", ()):
+        note(text)
     cfg = setup.scenario_config
     env = make_scenario(scenario, cfg.variant, config=cfg)
     episode_options, extra = None, {}
-    if cfg.simulator == "replay":  # one episode per recorded vehicle the ego can replace (as the CLI)
+    if cfg.simulator == "replay":  # one episode per recorded vehicle the ego can replace
         replay = env.unwrapped.simulator
-        episodes = min(episodes, replay.n_episodes)
+        if episodes is not None and episodes > replay.n_episodes:
+            note(f"{replay.recording.scenario_id} has {replay.n_episodes} vehicles tracked over the whole window; "
+                 f"running {replay.n_episodes} episodes")
+        episodes = min(episodes or replay.n_episodes, replay.n_episodes)
         extra["replaced_vehicles"] = [int(replay.recording.ids[i]) for i in replay.recording.tracked[:episodes]]
 
         def episode_options(k: int) -> dict:
             return {"ego_vehicle": k}
-    if cfg.simulator == "highway-env":
+    if cfg.simulator == "highway-env":  # the stock env's config keys the adapter changed, and why
         from tendency.scenarios.stock_highway import config_record, stock_env_id
 
         extra["highway_env"] = config_record(stock_env_id(scenario), cfg.dt)
     extra = {**setup.config_entries(), "config_file": str(config) if isinstance(config, (str, pathlib.Path)) else None,
              **extra}
     callback = None if on_episode is None else (lambda k, ep: on_episode(k, ep.summary()))
+    resumed = None if on_resume is None else (lambda done: on_resume(done, episodes))
     with tempfile.TemporaryDirectory(prefix="tendency-evaluate-") if out is None else _nullcontext(out) as where:
         try:
             metrics = run_evaluation(agent=setup.agent, env=env, scenario_config=cfg,
                                      planner_config=setup.planner_config, episodes=episodes, seed=seed,
                                      out=pathlib.Path(where) / "run" if out is None else out, extra_config=extra,
                                      on_episode=callback, final_entries=setup.metrics_entries,
-                                     episode_options=episode_options, recipe=recipe, jobs=jobs)
+                                     episode_options=episode_options, recipe=recipe, jobs=jobs,
+                                     ray_address=ray_address, on_resume=resumed)
         finally:
             env.close()
     return EvaluationResult.from_metrics(metrics, out)

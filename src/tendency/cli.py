@@ -478,13 +478,10 @@ def _scenarios() -> int:
 
 
 def _evaluate(args: argparse.Namespace) -> int:
-    # --- validate everything before anything is written -------------------------------------------
-    from tendency.evaluation.agents import AgentFlags, evaluation_agent
-    from tendency.evaluation.runner import AgentRecipe, evaluate
-    from tendency.outdir import check_out_dir
-    from tendency.fanout import check_jobs, uses_ray
-    from tendency.resolve import read_config_sections
-    from tendency.scenarios import make_scenario
+    from tqdm import tqdm
+
+    from tendency import api
+    from tendency.evaluation.metrics import emergency_warning
 
     if args.case is not None:
         return _evaluate_case(args)
@@ -493,66 +490,31 @@ def _evaluate(args: argparse.Namespace) -> int:
             raise ConfigError(f"--{flag}: required (or --case FILE)")
     if args.episodes is not None and not 1 <= args.episodes <= MAX_EPISODES:
         raise ConfigError(f"--episodes: must be >= 1 and <= {MAX_EPISODES}, got {args.episodes}")
-    settings = _scenario_settings(args)
-    check_out_dir(args.out, resumable=True)  # an interrupted run of the same command is continued
-    check_jobs(args.jobs, args.ray_address)
-    if args.online and uses_ray(args.jobs, args.ray_address):
-        raise ConfigError("--online: one network keeps learning from episode to episode; run it with --jobs 1")
-    if args.online and (args.out / "config.yaml").exists():
-        raise ConfigError(f"--out '{args.out}' holds an unfinished evaluation; --online cannot continue one "
-                          f"(the network's learning is not saved with the episodes); choose a new directory")
-    flags = AgentFlags(agent=args.agent, tendency=args.tendency, checkpoint=args.checkpoint, online=args.online,
-                       seed=args.seed)
-    sections = read_config_sections(args.config) if args.config else {}
-    setup = evaluation_agent(flags, scenario=args.scenario, variant=args.variant, duration_s=args.duration,
-                             scenario_settings=settings, sections=sections)
-    recipe = AgentRecipe(flags, args.scenario, args.variant, args.duration, tuple(sections.items()),
-                         tuple(settings.items()))
-    for note in setup.notes:
-        print(f"tendency: note: {note}", file=sys.stderr)
-    scenario_config = setup.scenario_config
-    env = make_scenario(args.scenario, scenario_config.variant, config=scenario_config)
-    episodes, episode_options, replay_entries = args.episodes, None, {}
-    if scenario_config.simulator == "replay":  # one episode per recorded vehicle the ego can replace
-        replay = env.unwrapped.simulator
-        episodes = min(args.episodes or replay.n_episodes, replay.n_episodes)
-        if args.episodes is not None and args.episodes > replay.n_episodes:
-            print(f"tendency: note: {replay.recording.scenario_id} has {replay.n_episodes} vehicles tracked over "
-                  f"the whole window; running {episodes} episodes", file=sys.stderr)
-        tracked = replay.recording.tracked
-        replay_entries = {"replaced_vehicles": [int(replay.recording.ids[i]) for i in tracked[:episodes]]}
-
-        def episode_options(k: int) -> dict:
-            return {"ego_vehicle": k}
-
-    # --- run ----------------------------------------------------------------------------------------
-    from tqdm import tqdm
-
-    bar = tqdm(total=episodes, desc=f"{args.agent} on {args.scenario}", unit="ep", file=sys.stderr,
+    bar = tqdm(total=args.episodes, desc=f"{args.agent} on {args.scenario}", unit="ep", file=sys.stderr,
                disable=None, leave=False)
 
-    def on_episode(k, ep):
-        s = ep.summary()
-        bar.set_postfix(collided=s["collided"], speed=f"{s['mean_speed_mps']:.2f}", fallbacks=s["fallbacks"])
+    def on_episode(k: int, summary: dict) -> None:
+        bar.set_postfix(collided=summary["collided"], speed=f"{summary['mean_speed_mps']:.2f}",
+                        fallbacks=summary["fallbacks"])
         bar.update()
 
-    def on_resume(done: int) -> None:
+    def on_resume(done: int, episodes: int) -> None:
         print(f"tendency: note: continuing the unfinished evaluation in {args.out}: {done} of {episodes} "
               f"episodes are there; driving the other {episodes - done}", file=sys.stderr)
         bar.update(done)
 
-    if scenario_config.simulator == "highway-env":  # the stock env's config keys the adapter changed, and why
-        from tendency.scenarios.stock_highway import config_record, stock_env_id
+    def on_note(text: str) -> None:
+        print(f"tendency: note: {text}", file=sys.stderr)
 
-        replay_entries = {"highway_env": config_record(stock_env_id(args.scenario), scenario_config.dt)}
-    extra = {**setup.config_entries(), "config_file": str(args.config) if args.config else None, **replay_entries}
+    scenario_files = {k: v for k, v in (("scenario_file", args.scenario_file), ("scenario_dir", args.scenario_dir),
+                                        ("reactive", args.reactive)) if v}
     sigterm = _sigterm_as_interrupt()  # a kill stops as Ctrl-C does: the finished episodes stay, with the hint
     try:
-        metrics = evaluate(agent=setup.agent, env=env, scenario_config=scenario_config,
-                           planner_config=setup.planner_config, episodes=episodes, seed=args.seed, out=args.out,
-                           extra_config=extra, on_episode=on_episode, final_entries=setup.metrics_entries,
-                           episode_options=episode_options, recipe=recipe, jobs=args.jobs,
-                           ray_address=args.ray_address, on_resume=on_resume)
+        result = api.evaluate(args.agent, args.scenario, args.variant, episodes=args.episodes,
+                              duration=args.duration, seed=args.seed, out=args.out, config=args.config,
+                              jobs=args.jobs, ray_address=args.ray_address, tendency=args.tendency,
+                              checkpoint=args.checkpoint, online=args.online, simulator=args.simulator,
+                              on_episode=on_episode, on_resume=on_resume, on_note=on_note, **scenario_files)
     except KeyboardInterrupt:
         bar.close()
         if not (args.out / "config.yaml").exists():
@@ -564,12 +526,9 @@ def _evaluate(args: argparse.Namespace) -> int:
     finally:
         if sigterm is not None:
             signal.signal(signal.SIGTERM, sigterm)
-        env.close()
     bar.close()
-    _print_summary(metrics, args.out)
-    from tendency.evaluation.metrics import emergency_warning
-
-    if (warning := emergency_warning(metrics)) is not None:
+    _print_summary(result.metrics, args.out)
+    if (warning := emergency_warning(result.metrics)) is not None:
         print(f"tendency: warning: {warning}", file=sys.stderr)
     return 0
 
@@ -627,74 +586,6 @@ def _sigterm_as_interrupt():
         return signal.signal(signal.SIGTERM, interrupt)
     except ValueError:  # signal handlers can only be set in the main thread
         return None
-
-
-def _scenario_settings(args: argparse.Namespace) -> dict:
-    """``--simulator`` and ``--scenario-file`` as scenario settings, checked against ``--scenario`` (one line each)."""
-    from tendency.scenarios import SCENARIOS
-
-    spec = SCENARIOS.get(args.scenario)
-    if spec is None:
-        raise ConfigError(f"--scenario: unknown scenario '{args.scenario}'; allowed: {', '.join(sorted(SCENARIOS))}")
-    replay = "replay" in spec.simulators
-    settings: dict = _interactive_settings(args, spec)
-    if settings:
-        return settings
-    if args.scenario_file is not None:
-        if not replay:
-            replays = [name for name, s in SCENARIOS.items() if "replay" in s.simulators]
-            raise ConfigError(f"--scenario-file: only applies to --scenario {' or '.join(replays)}")
-        from tendency.scenarios.commonroad import check_scenario_file
-
-        settings["scenario_file"] = str(check_scenario_file(args.scenario_file))
-    elif replay:
-        raise ConfigError(f"--scenario {args.scenario}: needs --scenario-file PATH (.xml or .xml.gz)")
-    if getattr(args, "reactive", False):
-        if not replay:
-            raise ConfigError(f"--reactive: only applies to a replay (--scenario commonroad), not {args.scenario}")
-        settings["reactive"] = True
-    if args.simulator is not None:
-        if replay:
-            raise ConfigError(f"--simulator: --scenario {args.scenario} replays its recording; drop --simulator")
-        if args.simulator not in spec.simulators:
-            raise ConfigError(f"--simulator: '{args.simulator}' does not run {args.scenario}; "
-                              f"allowed: {', '.join(spec.simulators)}")
-        settings["simulator"] = args.simulator
-    if args.episodes is None and not replay:
-        raise ConfigError("--episodes: required (>= 1)")
-    if replay and args.duration is not None:
-        from tendency.scenarios.commonroad import load_recording
-
-        window = load_recording(settings["scenario_file"]).duration_s
-        if args.duration > window + 1e-9:
-            raise ConfigError(f"--duration: {args.duration} s is longer than the recorded window ({window:.1f} s)")
-    return settings
-
-
-def _interactive_settings(args: argparse.Namespace, spec) -> dict:
-    """``--scenario-dir`` of ``--scenario commonroad-interactive`` as scenario settings (empty for any other
-    scenario); ``--episodes`` defaults to 1 there."""
-    interactive = "interactive" in spec.simulators
-    scenario_dir = getattr(args, "scenario_dir", None)
-    if not interactive:
-        if scenario_dir is not None:
-            raise ConfigError("--scenario-dir: only applies to --scenario commonroad-interactive")
-        return {}
-    if scenario_dir is None:
-        raise ConfigError(f"--scenario {args.scenario}: needs --scenario-dir DIR (a folder of the interactive "
-                          "benchmark)")
-    for flag, given in (("--scenario-file", args.scenario_file), ("--simulator", args.simulator)):
-        if given is not None:
-            raise ConfigError(f"{flag}: --scenario {args.scenario} runs its folder's SUMO files; drop {flag}")
-    from tendency.scenarios.interactive import check_scenario_dir, load_interactive
-
-    folder = str(check_scenario_dir(scenario_dir).resolve())
-    if args.duration is not None and args.duration > load_interactive(folder).duration_s + 1e-9:
-        raise ConfigError(f"--duration: {args.duration} s is longer than the scenario "
-                          f"({load_interactive(folder).duration_s:.1f} s)")
-    if args.episodes is None:
-        args.episodes = 1
-    return {"simulator": "interactive", "scenario_dir": folder}
 
 
 def _export_model(args: argparse.Namespace) -> int:

@@ -142,3 +142,70 @@ def planner_limits_from(scenario_config, base: PlannerConfig | None = None) -> P
         accel_rate=scenario_config.max_accel,
         emergency_decel=scenario_config.max_decel,
     )
+
+
+def scenario_settings(scenario: str, *, simulator: str | None = None, scenario_file: str | pathlib.Path | None = None,
+                      scenario_dir: str | pathlib.Path | None = None, reactive: bool = False,
+                      duration: float | None = None, episodes: int | None = None) -> tuple[dict[str, Any], int | None]:
+    """The scenario settings an evaluation's options name (``--simulator``, ``--scenario-file``,
+    ``--scenario-dir``, ``--reactive``), checked against the scenario, and its episode count: a replay's default
+    is every recorded vehicle (None here), an interactive scenario's 1; any other scenario needs one. Each
+    refusal is one line naming the option."""
+    from tendency.scenarios import SCENARIOS
+
+    spec = SCENARIOS.get(scenario)
+    if spec is None:
+        raise ConfigError(f"--scenario: unknown scenario '{scenario}'; allowed: {', '.join(sorted(SCENARIOS))}")
+    if "interactive" in spec.simulators:
+        return _interactive_settings(scenario, simulator=simulator, scenario_file=scenario_file,
+                                     scenario_dir=scenario_dir, duration=duration), episodes or 1
+    if scenario_dir is not None:
+        raise ConfigError("--scenario-dir: only applies to --scenario commonroad-interactive")
+    replay = "replay" in spec.simulators
+    settings: dict[str, Any] = {}
+    if scenario_file is not None:
+        if not replay:
+            replays = [name for name, s in SCENARIOS.items() if "replay" in s.simulators]
+            raise ConfigError(f"--scenario-file: only applies to --scenario {' or '.join(replays)}")
+        from tendency.scenarios.commonroad import check_scenario_file
+
+        settings["scenario_file"] = str(check_scenario_file(scenario_file))
+    elif replay:
+        raise ConfigError(f"--scenario {scenario}: needs --scenario-file PATH (.xml or .xml.gz)")
+    if reactive:
+        if not replay:
+            raise ConfigError(f"--reactive: only applies to a replay (--scenario commonroad), not {scenario}")
+        settings["reactive"] = True
+    if simulator is not None:
+        if replay:
+            raise ConfigError(f"--simulator: --scenario {scenario} replays its recording; drop --simulator")
+        if simulator not in spec.simulators:
+            raise ConfigError(f"--simulator: '{simulator}' does not run {scenario}; "
+                              f"allowed: {', '.join(spec.simulators)}")
+        settings["simulator"] = simulator
+    if episodes is None and not replay:
+        raise ConfigError("--episodes: required (>= 1)")
+    if replay and duration is not None:
+        from tendency.scenarios.commonroad import load_recording
+
+        window = load_recording(settings["scenario_file"]).duration_s
+        if duration > window + 1e-9:
+            raise ConfigError(f"--duration: {duration} s is longer than the recorded window ({window:.1f} s)")
+    return settings, episodes
+
+
+def _interactive_settings(scenario: str, *, simulator, scenario_file, scenario_dir, duration) -> dict[str, Any]:
+    """``--scenario-dir`` of ``--scenario commonroad-interactive`` as scenario settings."""
+    if scenario_dir is None:
+        raise ConfigError(f"--scenario {scenario}: needs --scenario-dir DIR (a folder of the interactive "
+                          "benchmark)")
+    for flag, given in (("--scenario-file", scenario_file), ("--simulator", simulator)):
+        if given is not None:
+            raise ConfigError(f"{flag}: --scenario {scenario} runs its folder's SUMO files; drop {flag}")
+    from tendency.scenarios.interactive import check_scenario_dir, load_interactive
+
+    folder = str(check_scenario_dir(scenario_dir).resolve())
+    if duration is not None and duration > load_interactive(folder).duration_s + 1e-9:
+        raise ConfigError(f"--duration: {duration} s is longer than the scenario "
+                          f"({load_interactive(folder).duration_s:.1f} s)")
+    return {"simulator": "interactive", "scenario_dir": folder}

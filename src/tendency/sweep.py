@@ -1,15 +1,15 @@
 """A directory sweep of the measurement scripts (``scripts/replay_windows.py``, ``scripts/run_interactive.py``):
-one ``tendency evaluate`` run per input under one output directory, optionally one shard of the inputs, runs
-that already have their metrics skipped (so an interrupted sweep continues). It drives the command line, so it
-sits above ``cli`` in the layers."""
+one evaluation (:func:`tendency.api.evaluate`, what ``tendency evaluate`` runs) per input under one output
+directory, optionally one shard of the inputs; runs that already have their metrics are skipped and an
+interrupted one is continued, so an interrupted sweep continues."""
 from __future__ import annotations
 
 import pathlib
-import shutil
-from collections.abc import Callable, Sequence
-from typing import TypeVar
+import sys
+from collections.abc import Callable, Mapping, Sequence
+from typing import Any, TypeVar
 
-from tendency.cli import main as tendency_main
+from tendency import api
 from tendency.errors import ConfigError
 
 T = TypeVar("T")
@@ -29,12 +29,13 @@ def parse_shard(text: str | None) -> tuple[int, int] | None:
 
 
 def evaluate_each(items: Sequence[T], *, out: pathlib.Path, name: Callable[[T], str],
-                  evaluate_args: Callable[[T, pathlib.Path], list[str]],
-                  shard: tuple[int, int] | None = None) -> list[pathlib.Path] | int:
-    """Run ``tendency evaluate *evaluate_args(item, run_dir)`` for every item of this shard (every ``N``-th from
-    the ``K``-th) into ``out / name(item)``, unless that run already has its ``metrics.json`` (a run directory
-    without one, an interrupted run, is started again). Returns the run directories, or the first non-zero
-    exit code of an evaluation."""
+                  evaluate_kwargs: Callable[[T], Mapping[str, Any]], shard: tuple[int, int] | None = None,
+                  label: str = "sweep") -> list[pathlib.Path] | int:
+    """Run :func:`tendency.api.evaluate` with ``evaluate_kwargs(item)`` for every item of this shard (every
+    ``N``-th from the ``K``-th) into ``out / name(item)``, unless that run already has its ``metrics.json`` (an
+    unfinished run is continued: only its missing episodes are driven). One line per run on stdout, notes on
+    stderr. Returns the run directories, or 2 after the first refused evaluation (its one-line reason on
+    stderr, prefixed with ``label``)."""
     out.mkdir(parents=True, exist_ok=True)
     runs = []
     for index, item in enumerate(items):
@@ -42,10 +43,13 @@ def evaluate_each(items: Sequence[T], *, out: pathlib.Path, name: Callable[[T], 
             continue
         run = out / name(item)
         if not (run / "metrics.json").exists():
-            if run.exists():
-                shutil.rmtree(run)
-            code = tendency_main(["evaluate", *evaluate_args(item, run)])
-            if code:
-                return code
+            try:
+                result = api.evaluate(**{"episodes": None, **evaluate_kwargs(item)}, out=run,
+                                      on_note=lambda text: print(f"{label}: note: {text}", file=sys.stderr))
+            except ConfigError as exc:
+                print(f"{label}: error: {exc}", file=sys.stderr)
+                return 2
+            print(f"{run.name}: {len(result.episodes)} episodes, {result.mean_speed_mps:.2f} m/s, "
+                  f"{result.collisions} collisions ({result.at_fault_collisions} at fault)")
         runs.append(run)
     return runs
