@@ -21,7 +21,8 @@ __version__ = "0.1.0"
 # public name -> the module that defines it
 _API = {
     "make_env": "tendency.api", "planner_config": "tendency.api", "evaluate": "tendency.api",
-    "train": "tendency.api", "stress": "tendency.api", "reproduce": "tendency.api", "drive": "tendency.api",
+    "train": "tendency.api", "resume_training": "tendency.api", "stress": "tendency.api",
+    "resume_stress": "tendency.api", "reproduce": "tendency.api", "drive": "tendency.api",
     "load_tendency_model": "tendency.api", "EvaluationResult": "tendency.api", "TrainingResult": "tendency.api",
     "StressResult": "tendency.api", "ReproduceResult": "tendency.api",
     "MpcAgent": "tendency.agents", "TendencyAgent": "tendency.api", "GreedyTendency": "tendency.agents",

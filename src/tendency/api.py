@@ -172,7 +172,7 @@ def _count(value: Any, name: str, low: int = 1) -> int:
     from tendency.names import MAX_EPISODES
 
     if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= MAX_EPISODES:
-        raise ConfigError(f"{name}: an integer in [{low}, {MAX_EPISODES}], got {value!r}")
+        raise ConfigError(f"{name}: must be >= {low} and <= {MAX_EPISODES}, got {value!r}")
     return value
 
 
@@ -382,35 +382,36 @@ class _nullcontext:
 def train(scenario: str = "dense-highway", variant: str = "default", *, steps: int | None = None,
           seeds: tuple[int, ...] | list[int] = (0,), out: str | pathlib.Path,
           config: str | pathlib.Path | Mapping[str, Any] | None = None, agent: str = "tendency", jobs: int = 1,
-          show_progress: bool = False) -> TrainingResult:
-    """Train a policy, as ``tendency train`` does (checkpoints, episodes.csv, training_summary.json per seed).
+          ray_address: str | None = None, show_progress: bool = False) -> TrainingResult:
+    """Train a policy: what ``tendency train`` runs (checkpoints, episodes.csv, training_summary.json per seed).
 
     :param scenario: the scenario to train on (not a replay)
     :param variant: one of its variants
     :param steps: the step budget per seed; default the config's (``training.total_steps``)
     :param seeds: the training seeds (each in its own ``seed_K/``)
-    :param out: the new run directory (new or empty); ``tendency train --resume OUT`` continues an interrupted one
+    :param out: the new run directory (new or empty); :func:`resume_training` continues an interrupted one
     :param config: a training config file (path) or its content (``training:``, ``sac:``, ``scenario:``, ... sections)
     :param agent: ``"tendency"`` (the planner steered by a learned tendency) or ``"sac-e2e"`` (the end-to-end baseline)
     :param jobs: seeds in parallel as Ray tasks
+    :param ray_address: train the seeds on the Ray cluster at this address (its run directory on a shared disk)
     :param show_progress: show a progress bar per seed (on stderr)
     :return: a :class:`TrainingResult`; ``TendencyAgent.from_model(result.out)`` drives its best seed
     """
-    from tendency.outdir import check_out_dir
     from tendency.fanout import check_jobs
     from tendency.learning import train as training
     from tendency.learning.config import read_training_file
     from tendency.learning.harness.run import TRAINING_SECTIONS
+    from tendency.outdir import check_out_dir
 
     out = _path(out, "out")
     if out is None:
-        raise ConfigError("out: required (the run directory)")
+        raise ConfigError("--out: required (the run directory)")
     if not isinstance(seeds, (tuple, list)) or not all(isinstance(s, int) and not isinstance(s, bool)
                                                         for s in seeds):
-        raise ConfigError(f"seeds: a tuple of integers, got {seeds!r}")
+        raise ConfigError(f"--seeds: a tuple of integers, got {seeds!r}")
     if steps is not None and (isinstance(steps, bool) or not isinstance(steps, int)):
-        raise ConfigError(f"steps: an integer >= 1, got {steps!r}")
-    check_jobs(jobs, None)
+        raise ConfigError(f"--steps: an integer >= 1, got {steps!r}")
+    check_jobs(jobs, ray_address)
     check_out_dir(out)
     if isinstance(config, (str, pathlib.Path)):
         overrides = read_training_file(config)
@@ -421,29 +422,59 @@ def train(scenario: str = "dense-highway", variant: str = "default", *, steps: i
                                 config_file=str(config) if isinstance(config, (str, pathlib.Path)) else None,
                                 agent=agent)
     training.start_run(out, spec)
-    result = training.run_seeds(out, spec, jobs=jobs, show_progress=show_progress)
+    return _run_training(out, spec, jobs, ray_address, show_progress)
+
+
+def resume_training(run: str | pathlib.Path, *, jobs: int = 1, ray_address: str | None = None,
+                    show_progress: bool = False) -> TrainingResult:
+    """Continue an interrupted training run from its checkpoints (``tendency train --resume``), bit for bit.
+
+    :param run: the run directory
+    :param jobs: seeds in parallel as Ray tasks
+    :param ray_address: train the seeds on the Ray cluster at this address
+    :param show_progress: show a progress bar per seed (on stderr)
+    :return: a :class:`TrainingResult`
+    """
+    from tendency.fanout import check_jobs
+    from tendency.learning import train as training
+
+    run = _path(run, "run")
+    check_jobs(jobs, ray_address)
+    spec = training.load_run(run)
+    training.validate_resume(run, spec)
+    return _run_training(run, spec, jobs, ray_address, show_progress)
+
+
+def _run_training(out: pathlib.Path, spec, jobs: int, ray_address: str | None, show_progress: bool) -> TrainingResult:
+    from tendency.learning import train as training
+
+    result = training.run_seeds(out, spec, jobs=jobs, ray_address=ray_address, show_progress=show_progress)
     return TrainingResult(out=out, summaries=dict(result["summaries"]), interrupted=list(result["interrupted"]))
 
 
 # --- stress -------------------------------------------------------------------------------------------
 def stress(agent: str = "tendency", families: list[str] | str | None = None, *, episodes_per_family: int = 1,
-           seed: int = 0, out: str | pathlib.Path | None = None, jobs: int = 1,
+           seed: int = 0, out: str | pathlib.Path | None = None, jobs: int = 1, ray_address: str | None = None,
            checkpoint: str | pathlib.Path | None = None, duration: float | None = None,
-           fault_rate: float | None = None, config: str | pathlib.Path | Mapping[str, Any] | None = None
-           ) -> StressResult:
-    """The stress suite, as ``tendency stress`` runs it (sampled hazards, injected solver faults).
+           fault_rate: float | None = None, prediction: str | None = None,
+           config: str | pathlib.Path | Mapping[str, Any] | None = None,
+           on_episode: Callable[[dict], None] | None = None) -> StressResult:
+    """The stress suite: what ``tendency stress`` runs (sampled hazards, injected solver faults).
 
     :param agent: ``"tendency"`` (``checkpoint`` or the shipped model), ``"mpc"`` or ``"sac-e2e"``
     :param families: family names (a list, or comma-separated as ``--families``); None: every family
     :param episodes_per_family: episodes of each family
     :param seed: the run seed
-    :param out: the run directory (new, or an unfinished stress run of the same settings); None: a temporary
-        directory that is removed afterwards
+    :param out: the run directory (new, or a stress run of the same settings: its missing episodes are driven, so
+        a run grows by asking for more episodes); None: a temporary directory that is removed afterwards
     :param jobs: episodes in parallel as Ray tasks
+    :param ray_address: run the episodes on the Ray cluster at this address (``"auto"`` or ``HOST:PORT``)
     :param checkpoint: the trained policy of ``tendency`` or ``sac-e2e`` (default the shipped model)
     :param duration: the episode length [s] (default 20 s)
     :param fault_rate: the injected solver-fault rate per call (default 0.1)
+    :param prediction: the planner's lateral prediction (``planner.lateral_prediction``), over ``config``'s
     :param config: a config file (path) or its content: its ``planner:`` section
+    :param on_episode: called with each finished episode's record
     :return: a :class:`StressResult`
     """
     from tendency.names import END_TO_END, TENDENCY
@@ -451,10 +482,9 @@ def stress(agent: str = "tendency", families: list[str] | str | None = None, *, 
     from tendency.stress import families as family_list
     from tendency.stress.families import BASE_SCENARIO, DEFAULT_FAULT_RATE, STRESS_DURATION_S
     from tendency.stress.runner import AgentChoice
-    from tendency.stress.suite import run_stress
 
-    seed = _seed(seed)
-    episodes_per_family = _count(episodes_per_family, "episodes_per_family")
+    seed = _seed(seed, "--seed")
+    episodes_per_family = _count(episodes_per_family, "--episodes-per-family")
     out = _path(out, "out")
     if isinstance(families, str):
         families = [f.strip() for f in families.split(",") if f.strip()]
@@ -462,18 +492,46 @@ def stress(agent: str = "tendency", families: list[str] | str | None = None, *, 
     duration = STRESS_DURATION_S if duration is None else duration
     fault_rate = DEFAULT_FAULT_RATE if fault_rate is None else fault_rate
     planner = dict(_sections(config, ("planner",)).get("planner") or {})
+    if prediction is not None:
+        planner["lateral_prediction"] = prediction
+    # the planner section and the episode length checked before the run directory exists (one line)
     resolve_configs(*BASE_SCENARIO, duration_s=duration, sections={"planner": planner})
     if checkpoint is not None and agent not in (TENDENCY, END_TO_END):
-        raise ConfigError(f"checkpoint: only applies to agent {TENDENCY} or {END_TO_END}")
+        raise ConfigError(f"--checkpoint: only applies to --agent {TENDENCY} or {END_TO_END}")
     choice = AgentChoice(agent, str(_path(checkpoint, "checkpoint")) if checkpoint is not None else None,
                          tuple(planner.items()))
-    request = dict(families_=chosen, episodes_per_family=episodes_per_family, seed=seed, duration_s=duration,
-                   fault_rate=fault_rate, jobs=jobs)
+    request = dict(choice=choice, families_=chosen, episodes_per_family=episodes_per_family, seed=seed,
+                   duration_s=duration, fault_rate=fault_rate)
+    return _run_stress(request, out, jobs, ray_address, on_episode)
+
+
+def resume_stress(run: str | pathlib.Path, *, jobs: int = 1, ray_address: str | None = None,
+                  on_episode: Callable[[dict], None] | None = None) -> StressResult:
+    """Continue an interrupted stress run with the settings it was started with (``tendency stress --resume``):
+    only the episodes without a record are driven.
+
+    :param run: the run directory
+    :param jobs: episodes in parallel as Ray tasks
+    :param ray_address: run the episodes on the Ray cluster at this address
+    :param on_episode: called with each finished episode's record
+    :return: a :class:`StressResult` over every episode of the run
+    """
+    from tendency.stress.suite import resume_request
+
+    run = _path(run, "run")
+    return _run_stress(resume_request(run), run, jobs, ray_address, on_episode)
+
+
+def _run_stress(request: dict, out: pathlib.Path | None, jobs: int, ray_address: str | None,
+                on_episode: Callable[[dict], None] | None) -> StressResult:
+    from tendency.stress.suite import run_stress
+
+    options = dict(jobs=jobs, address=ray_address, on_episode=on_episode)
     if out is None:
         with tempfile.TemporaryDirectory(prefix="tendency-stress-") as where:
-            content = run_stress(choice, out=pathlib.Path(where) / "run", **request)
+            content = run_stress(**request, out=pathlib.Path(where) / "run", **options)
     else:
-        content = run_stress(choice, out=out, **request)
+        content = run_stress(**request, out=out, **options)
     return StressResult(total=content["total"], families=content["families"], stress=content, out=out)
 
 

@@ -325,8 +325,7 @@ def _reproduce(args: argparse.Namespace) -> int:
 def _stress(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from tendency.stress import families
-    from tendency.stress.suite import resume_request, run_stress
+    from tendency import api
 
     if args.resume is not None:
         given = [f"--{n.replace('_', '-')}" for n in ("agent", "checkpoint", "families", "episodes_per_family", "seed",
@@ -334,28 +333,13 @@ def _stress(args: argparse.Namespace) -> int:
                  if getattr(args, n) is not None]
         if given:
             raise ConfigError(f"--resume: continues with the run's own settings; drop {given[0]}")
-        request = resume_request(args.resume)
-        args.out, args.agent = args.resume, request["choice"].agent
+        args.out = args.resume
     else:
         for flag in ("agent", "episodes_per_family", "seed", "out"):
             if getattr(args, flag) is None:
                 raise ConfigError(f"--{flag.replace('_', '-')}: required (or --resume DIR)")
-        chosen = families(args.families)
-        if args.episodes_per_family > MAX_EPISODES:
-            raise ConfigError(f"--episodes-per-family: must be >= 1 and <= {MAX_EPISODES}, "
-                              f"got {args.episodes_per_family}")
-        from tendency.resolve import resolve_configs
-        from tendency.stress.families import BASE_SCENARIO
-
-        choice = _adversarial_agent(args, {"lateral_prediction": args.prediction} if args.prediction else {})
-        # the planner section and the episode length checked before the run directory exists (one line)
-        resolve_configs(*BASE_SCENARIO, duration_s=STRESS_DURATION_S if args.duration is None else args.duration,
-                        sections={"planner": dict(choice.planner)})
-        request = {"choice": choice,
-                   "families_": chosen, "episodes_per_family": args.episodes_per_family, "seed": args.seed,
-                   "duration_s": STRESS_DURATION_S if args.duration is None else args.duration,
-                   "fault_rate": DEFAULT_FAULT_RATE if args.fault_rate is None else args.fault_rate}
-    bar = tqdm(total=None, desc=f"stress {args.agent}", unit="ep", file=sys.stderr, disable=None, leave=False)
+    bar = tqdm(total=None, desc=f"stress {args.agent or ''}".rstrip(), unit="ep", file=sys.stderr, disable=None,
+               leave=False)
     counts = {"collisions": 0, "at_fault": 0, "unhandled": 0}
     done = [0]
 
@@ -371,7 +355,14 @@ def _stress(args: argparse.Namespace) -> int:
                   f"min gap {record['min_distance_m']:.2f} m ({counts})", file=sys.stderr, flush=True)
 
     try:
-        stress = run_stress(**request, out=args.out, jobs=args.jobs, address=args.ray_address, on_episode=on_episode)
+        if args.resume is not None:
+            result = api.resume_stress(args.resume, jobs=args.jobs, ray_address=args.ray_address,
+                                       on_episode=on_episode)
+        else:
+            result = api.stress(args.agent, args.families, episodes_per_family=args.episodes_per_family,
+                                seed=args.seed, out=args.out, jobs=args.jobs, ray_address=args.ray_address,
+                                checkpoint=args.checkpoint, duration=args.duration, fault_rate=args.fault_rate,
+                                prediction=args.prediction, config=args.config, on_episode=on_episode)
     except KeyboardInterrupt:
         bar.close()
         if not (args.out / "config.yaml").is_file():  # stopped before the run began: nothing to continue
@@ -381,7 +372,7 @@ def _stress(args: argparse.Namespace) -> int:
         return 130
     bar.close()
     print((args.out / "stress.md").read_text().split("\n## Families")[0].rstrip())
-    total = stress["total"]
+    total = result.total
     print(f"\n{total['episodes']} episodes: {total['collisions']} collisions ({total['at_fault_collisions']} at fault), "
           f"{total['unhandled_failures']} unhandled failures; run directory: {args.out}")
     return 0
@@ -603,44 +594,30 @@ def _export_model(args: argparse.Namespace) -> int:
 
 
 def _train(args: argparse.Namespace) -> int:
-    # --- validate everything before anything is written -------------------------------------------
-    from tendency.learning import train as training
+    from tendency import api
 
-    from tendency.fanout import check_jobs
-
-    check_jobs(args.jobs, args.ray_address)
     if args.resume is not None:
         given = [f"--{n}" for n in ("agent", "scenario", "steps", "seeds", "config", "out")
                  if getattr(args, n) is not None]
         if given:
             raise ConfigError(f"--resume: continues with the run's own settings; drop {given[0]}")
         out = args.resume
-        spec = training.load_run(out)
-        training.validate_resume(out, spec)
+        result = api.resume_training(out, jobs=args.jobs, ray_address=args.ray_address, show_progress=True)
     else:
         if args.scenario is None:
             raise ConfigError("--scenario: required (or --resume DIR)")
         if args.out is None:
             raise ConfigError("--out: required (or --resume DIR)")
-        from tendency.outdir import check_out_dir
-        from tendency.learning.config import read_training_file
-
-        check_out_dir(args.out)
-        overrides = read_training_file(args.config) if args.config else {}
-        spec = training.resolve_run(scenario=args.scenario, variant=args.variant, steps=args.steps,
-                                    seeds=tuple(args.seeds) if args.seeds is not None else (0,),
-                                    overrides=overrides, config_file=str(args.config) if args.config else None,
-                                    agent=args.agent or TENDENCY)
         out = args.out
-        training.start_run(out, spec)
-
-    # --- run ----------------------------------------------------------------------------------------
-    result = training.run_seeds(out, spec, jobs=args.jobs, ray_address=args.ray_address)
-    if result["interrupted"]:
+        result = api.train(args.scenario, args.variant, steps=args.steps,
+                           seeds=tuple(args.seeds) if args.seeds is not None else (0,), out=out, config=args.config,
+                           agent=args.agent or TENDENCY, jobs=args.jobs, ray_address=args.ray_address,
+                           show_progress=True)
+    if result.interrupted:
         print(f"tendency: interrupted; checkpoints saved. Continue with: tendency train --resume {out}",
               file=sys.stderr)
         return 130
-    _print_training(result["summaries"], out)
+    _print_training(result.summaries, out)
     return 0
 
 
