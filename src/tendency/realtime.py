@@ -1,11 +1,9 @@
 """The cyclic garbage collector kept out of the control loop.
 
 CPython's collector stops the process for as long as it takes to scan the objects of the generation it
-collects. With the libraries a run holds (torch, CasADi, gymnasium, SB3) a full collection takes a quarter of
-a second on this 2-core machine — more than two control steps — and it starts whenever allocations cross a
-threshold, inside whichever step is running (measured: 6 full collections of up to 246 ms in 4 congested
-episodes; the slowest step of a 30-episode table, 60 ms, was a 7-iteration solve of 5 ms). A controller must
-not stop at random. So an episode's control loop runs with the collector off (:func:`collector_off`), and
+collects. With the libraries a run holds (torch, CasADi, gymnasium, SB3) a full collection can take longer
+than several control steps, and it starts whenever allocations cross a threshold, inside whichever step is
+running (docs/design.md has the measurements). A controller must not stop at random. So an episode's control loop runs with the collector off (:func:`collector_off`), and
 the episode's cyclic garbage (a few dozen objects: reference counting frees everything else as usual) is
 collected before the next episode starts. That collection is short because what existed before the first
 episode (modules, models, the planner's solvers) is frozen then (``gc.freeze``: never scanned again) until

@@ -258,8 +258,8 @@ def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int,
         "ipopt.acceptable_iter": 5, "ipopt.warm_start_init_point": "yes",
         "ipopt.warm_start_bound_push": 1e-6, "ipopt.warm_start_mult_bound_push": 1e-6,
         "ipopt.mu_init": 1e-2, "ipopt.linear_solver": "mumps",
-        # measured on closed-loop dense traffic: adaptive barrier updates halve the iterations of a
-        # hot-started solve, and MUMPS' own scaling/permutation costs more than it saves on this KKT size
+        # adaptive barrier updates suit a hot-started solve (fewer iterations), and MUMPS' own scaling and
+        # permutation cost more than they save at this KKT size (docs/design.md)
         "ipopt.mu_strategy": "adaptive", "ipopt.mumps_permuting_scaling": 0, "ipopt.mumps_scaling": 0,
     }
     if max_time_ms is not None:

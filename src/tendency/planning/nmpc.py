@@ -202,8 +202,8 @@ class TendencyPlanner:
                     return self._result(step, attempt, problem.layout, rung, t0, iterations, failures)
                 failures.append(f"{rung.name.lower()}:{attempt.status}")
                 # the SQP found the linearised hard rows inconsistent (even its elastic QPs left them violated):
-                # the retry's other hot start meets the same rows (measured: 0 of 22 such retries succeeded over
-                # the paper table's 30 episodes), so the relaxed rung answers at once
+                # the retry's other hot start linearises the same inconsistent rows, so the relaxed rung answers
+                # at once (docs/design.md)
                 skip_retry = rung == Rung.NOMINAL and problem.kind == "sqp" and attempt.status == "Infeasible_QP"
                 if keep_guesses is None and attempt.lane_conflict is not None:
                     step = step.with_objective(self._keep_lane(scene, step.objective), cfg)

@@ -143,9 +143,9 @@ class GaussNewtonSqp:
                 status = "Solve_Succeeded"
                 break
             # IPOPT's "acceptable level", the SQP's way: (nearly) feasible, and the model promised almost nothing,
-            # several iterations in a row. Gauss-Newton creeps along a flat valley where the residuals bend (seen:
-            # 42 iterations of full steps, each 4e-6 of the cost), and on a curved row whose linearisation each
-            # step meets while the row stays violated by a shrinking 1e-4 (50 iterations, the cap)
+            # several iterations in a row. Gauss-Newton can creep along a flat valley where the residuals bend, or
+            # meet a curved row's linearisation every step while the row stays slightly violated: both would
+            # otherwise run to the iteration cap
             nearly_feasible = worst_row <= ACCEPTABLE_FEAS_TOL
             acceptable = acceptable + 1 if nearly_feasible and -slope <= ACCEPTABLE_TOL * max(1.0, abs(phi0)) else 0
             if acceptable >= ACCEPTABLE_ITER:
