@@ -130,3 +130,14 @@ def test_shipped_config_files__resolve(path):
     for key, value in sections.get("planner", {}).items():
         if not isinstance(value, dict):
             assert getattr(resolved.planner_config, key) == value
+
+
+def test_the_command_line_starts_without_torch_or_casadi():
+    """``tendency --help`` and the refusals of bad input answer at once: parsing imports neither torch, SB3 nor
+    CasADi (they load with the command that needs them)."""
+    import subprocess
+    import sys
+
+    code = "import sys, tendency.cli; print(sorted(m for m in ('torch', 'stable_baselines3', 'casadi') if m in sys.modules))"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0 and out.stdout.strip() == "[]", out.stdout + out.stderr

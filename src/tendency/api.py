@@ -22,6 +22,30 @@ from typing import Any, Callable
 
 from tendency.agents import TendencyAgent as _PlannerTendencyAgent
 from tendency.errors import ConfigError
+from tendency.episodes import episode_seeds
+from tendency.evaluation.agents import AgentFlags, EvaluationAgent, evaluation_agent
+from tendency.evaluation.metrics import aggregate
+from tendency.evaluation.rollout import run_episode
+from tendency.evaluation.runner import AgentRecipe, evaluate as run_evaluation
+from tendency.fanout import check_jobs, uses_ray
+from tendency.learning import train as training
+from tendency.learning.config import read_training_file
+from tendency.learning.harness.run import TRAINING_SECTIONS
+from tendency.learning.policy import resolve_checkpoint
+from tendency.models import models_dir
+from tendency.names import END_TO_END, MAX_EPISODES, MAX_SEED, TENDENCY
+from tendency.outdir import check_out_dir
+from tendency.reproduce import Request, reproduce as run_reproduce
+from tendency.resolve import (check_sections, read_config_sections, resolve_configs,
+                              scenario_settings as checked_settings)
+from tendency.scenarios import make_scenario
+from tendency.scenarios.stock_highway import (PREFIX, STOCK_ENV_IDS, StockHighwaySimulator, config_record, stock_config,
+                                              stock_env_id)
+from tendency.scenarios.stock_highway_env import StockHighwayEnv
+from tendency.stress import families as family_list
+from tendency.stress.families import BASE_SCENARIO, DEFAULT_FAULT_RATE, STRESS_DURATION_S
+from tendency.stress.runner import AgentChoice
+from tendency.stress.suite import resume_request, run_stress
 
 AGENT_NAMES = ("mpc", "tendency", "sac-e2e")  # what evaluate() and stress() accept as a name
 
@@ -84,8 +108,6 @@ class ReproduceResult:
 def _sections(config: str | pathlib.Path | Mapping[str, Any] | None,
               allowed: tuple[str, ...] = ("planner", "scenario")) -> dict[str, Any]:
     """A config file (path) or its content (``{"scenario": {...}, "planner": {...}}``) as checked sections."""
-    from tendency.resolve import check_sections, read_config_sections
-
     if config is None:
         return {}
     if isinstance(config, (str, pathlib.Path)):
@@ -132,9 +154,6 @@ def make_env(scenario: str = "dense-highway", variant: str = "default", *, seed:
         ``scenario_dir`` (an interactive folder), ``reactive=True``
     :return: the env (a :class:`~tendency.scenarios.DrivingEnv`)
     """
-    from tendency.resolve import resolve_configs
-    from tendency.scenarios import make_scenario
-
     resolved = resolve_configs(scenario, variant, duration_s=duration,
                                scenario_settings=_settings(simulator, scenario_settings), sections=_sections(config))
     cfg = resolved.scenario_config
@@ -154,23 +173,17 @@ def planner_config(scenario: str = "dense-highway", variant: str = "default", *,
     :param scenario_settings: further scenario settings (as :func:`make_env`'s)
     :return: a :class:`~tendency.planning.config.PlannerConfig`, e.g. for ``MpcAgent(planner_config(...))``
     """
-    from tendency.resolve import resolve_configs
-
     return resolve_configs(scenario, variant, scenario_settings=_settings(None, scenario_settings),
                            sections=_sections(config)).planner_config
 
 
 def _seed(seed: Any, name: str = "seed") -> int:
-    from tendency.names import MAX_SEED
-
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed <= MAX_SEED:
         raise ConfigError(f"{name}: an integer in [0, {MAX_SEED}], got {seed!r}")
     return seed
 
 
 def _count(value: Any, name: str, low: int = 1) -> int:
-    from tendency.names import MAX_EPISODES
-
     if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= MAX_EPISODES:
         raise ConfigError(f"{name}: must be >= {low} and <= {MAX_EPISODES}, got {value!r}")
     return value
@@ -209,10 +222,6 @@ def load_tendency_model(model: str | pathlib.Path, *, scenario: str | None = Non
     :param config: a config file (path) or its content (``scenario:`` and ``planner:`` sections)
     :return: the agent, its planner built with the settings the network was trained through
     """
-    from tendency.evaluation.agents import AgentFlags, evaluation_agent
-    from tendency.learning.policy import resolve_checkpoint
-    from tendency.models import models_dir
-
     if not isinstance(model, (str, pathlib.Path)):
         raise ConfigError(f"model: a shipped model's name or a path, got {type(model).__name__}")
     path = pathlib.Path(model)
@@ -237,9 +246,6 @@ def load_tendency_model(model: str | pathlib.Path, *, scenario: str | None = Non
 def _agent_setup(agent: Any, *, tendency, checkpoint, seed: int, scenario: str, variant: str,
                  duration: float | None, settings: dict, sections: dict, online: bool = False):
     """``(agent object, scenario config, planner config, flags or None, notes)`` for an agent name or object."""
-    from tendency.evaluation.agents import AgentFlags, evaluation_agent
-    from tendency.resolve import resolve_configs
-
     if isinstance(agent, str):
         if agent not in AGENT_NAMES:
             raise ConfigError(f"agent: unknown agent '{agent}'; allowed: {', '.join(AGENT_NAMES)} or an agent object")
@@ -254,7 +260,6 @@ def _agent_setup(agent: Any, *, tendency, checkpoint, seed: int, scenario: str, 
     for name, given in (("tendency", tendency), ("checkpoint", checkpoint), ("online", online or None)):
         if given is not None:
             raise ConfigError(f"{name}: only applies to an agent given by name; the agent object has its own")
-    from tendency.evaluation.agents import EvaluationAgent
 
     resolved = resolve_configs(scenario, variant, duration_s=duration, scenario_settings=settings, sections=sections)
     planner = getattr(getattr(agent, "planner", None), "config", None) or resolved.planner_config
@@ -296,13 +301,6 @@ def evaluate(agent: Any = "mpc", scenario: str = "dense-highway", variant: str =
         scenario's folder), ``reactive`` (a replay's vehicles hand over to IDM), as the options of the same names
     :return: an :class:`EvaluationResult`
     """
-    from tendency.evaluation.runner import AgentRecipe
-    from tendency.evaluation.runner import evaluate as run_evaluation
-    from tendency.fanout import check_jobs, uses_ray
-    from tendency.outdir import check_out_dir
-    from tendency.resolve import scenario_settings as checked_settings
-    from tendency.scenarios import make_scenario
-
     note = on_note or (lambda text: None)
     seed = _seed(seed)
     if episodes is not None:
@@ -347,7 +345,6 @@ def evaluate(agent: Any = "mpc", scenario: str = "dense-highway", variant: str =
         def episode_options(k: int) -> dict:
             return {"ego_vehicle": k}
     if cfg.simulator == "highway-env":  # the stock env's config keys the adapter changed, and why
-        from tendency.scenarios.stock_highway import config_record, stock_env_id
 
         extra["highway_env"] = config_record(stock_env_id(scenario), cfg.dt)
     extra = {**setup.config_entries(), "config_file": str(config) if isinstance(config, (str, pathlib.Path)) else None,
@@ -397,12 +394,6 @@ def train(scenario: str = "dense-highway", variant: str = "default", *, steps: i
     :param show_progress: show a progress bar per seed (on stderr)
     :return: a :class:`TrainingResult`; ``TendencyAgent.from_model(result.out)`` drives its best seed
     """
-    from tendency.fanout import check_jobs
-    from tendency.learning import train as training
-    from tendency.learning.config import read_training_file
-    from tendency.learning.harness.run import TRAINING_SECTIONS
-    from tendency.outdir import check_out_dir
-
     out = _path(out, "out")
     if out is None:
         raise ConfigError("--out: required (the run directory)")
@@ -435,9 +426,6 @@ def resume_training(run: str | pathlib.Path, *, jobs: int = 1, ray_address: str 
     :param show_progress: show a progress bar per seed (on stderr)
     :return: a :class:`TrainingResult`
     """
-    from tendency.fanout import check_jobs
-    from tendency.learning import train as training
-
     run = _path(run, "run")
     check_jobs(jobs, ray_address)
     spec = training.load_run(run)
@@ -446,8 +434,6 @@ def resume_training(run: str | pathlib.Path, *, jobs: int = 1, ray_address: str 
 
 
 def _run_training(out: pathlib.Path, spec, jobs: int, ray_address: str | None, show_progress: bool) -> TrainingResult:
-    from tendency.learning import train as training
-
     result = training.run_seeds(out, spec, jobs=jobs, ray_address=ray_address, show_progress=show_progress)
     return TrainingResult(out=out, summaries=dict(result["summaries"]), interrupted=list(result["interrupted"]))
 
@@ -477,12 +463,6 @@ def stress(agent: str = "tendency", families: list[str] | str | None = None, *, 
     :param on_episode: called with each finished episode's record
     :return: a :class:`StressResult`
     """
-    from tendency.names import END_TO_END, TENDENCY
-    from tendency.resolve import resolve_configs
-    from tendency.stress import families as family_list
-    from tendency.stress.families import BASE_SCENARIO, DEFAULT_FAULT_RATE, STRESS_DURATION_S
-    from tendency.stress.runner import AgentChoice
-
     seed = _seed(seed, "--seed")
     episodes_per_family = _count(episodes_per_family, "--episodes-per-family")
     out = _path(out, "out")
@@ -516,16 +496,12 @@ def resume_stress(run: str | pathlib.Path, *, jobs: int = 1, ray_address: str | 
     :param on_episode: called with each finished episode's record
     :return: a :class:`StressResult` over every episode of the run
     """
-    from tendency.stress.suite import resume_request
-
     run = _path(run, "run")
     return _run_stress(resume_request(run), run, jobs, ray_address, on_episode)
 
 
 def _run_stress(request: dict, out: pathlib.Path | None, jobs: int, ray_address: str | None,
                 on_episode: Callable[[dict], None] | None) -> StressResult:
-    from tendency.stress.suite import run_stress
-
     options = dict(jobs=jobs, address=ray_address, on_episode=on_episode)
     if out is None:
         with tempfile.TemporaryDirectory(prefix="tendency-stress-") as where:
@@ -551,9 +527,6 @@ def reproduce(preset: str = "quick", *, out: str | pathlib.Path, seed: int = 0, 
     :param show_progress: show the progress bar (on stderr)
     :return: a :class:`ReproduceResult`
     """
-    from tendency.reproduce import Request
-    from tendency.reproduce import reproduce as run_reproduce
-
     out = _path(out, "out")
     if out is None:
         raise ConfigError("out: required (the reproduction directory)")
@@ -585,12 +558,6 @@ def drive(env, agent: Any = "mpc", *, episodes: int = 1, seed: int | None = None
         return and crash)
     """
     import numpy as np
-
-    from tendency.evaluation.metrics import aggregate
-    from tendency.episodes import episode_seeds
-    from tendency.evaluation.rollout import run_episode
-    from tendency.scenarios.stock_highway import PREFIX, STOCK_ENV_IDS, StockHighwaySimulator, stock_config
-    from tendency.scenarios.stock_highway_env import StockHighwayEnv
 
     base = getattr(env, "unwrapped", env)
     if not (hasattr(base, "road") and hasattr(base, "vehicle") and callable(getattr(base, "configure", None))):

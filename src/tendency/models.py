@@ -25,6 +25,7 @@ from tendency.learning.harness import checkpoint as ckpt
 from tendency.names import END_TO_END, TENDENCY
 from tendency.learning.policy import ResolvedCheckpoint, check_policy_loads, resolve_checkpoint
 from tendency.learning.harness.summary import SUMMARY
+from tendency.outdir import check_out_dir
 
 # (agent, scenario, variant) -> directory under models/: the policy `tendency evaluate` uses by default
 SHIPPED: dict[tuple[str, str, str], str] = {
@@ -85,8 +86,6 @@ def export_model(source: pathlib.Path, out: pathlib.Path) -> ResolvedCheckpoint:
     Everything is checked before ``out`` is created: ``out`` is new or empty, the checkpoint resolves, its
     seed finished training (a summary exists), and its policy loads against the scenario it records.
     """
-    from tendency.outdir import check_out_dir
-
     check_out_dir(out)
     resolved = resolve_checkpoint(source, flag="RUN_DIR")
     summary = resolved.path.parent / SUMMARY

@@ -25,6 +25,10 @@ from tendency.config import from_dict, read_yaml
 from tendency.errors import ConfigError
 from tendency.planning.config import PlannerConfig
 from tendency.validation import fail
+from tendency.scenarios import SCENARIOS, ScenarioConfig
+from tendency.scenarios.commonroad import check_scenario_file, load_recording
+from tendency.scenarios.interactive import check_scenario_dir, load_interactive
+from tendency.scenarios.registry import with_recorded_road
 
 # The config-file sections every command understands; train adds its learning sections.
 SCENARIO_PLANNER_SECTIONS = ("planner", "scenario")
@@ -103,9 +107,6 @@ def resolve_scenario_config(scenario: str, variant: str = "default", *, duration
                             settings: Mapping[str, Any] | None = None, overrides: Mapping[str, Any] | None = None):
     """Steps 1-3: the variant's ``ScenarioConfig`` with the episode length, the command line's scenario
     ``settings`` and the ``scenario:`` section."""
-    from tendency.scenarios import SCENARIOS, ScenarioConfig
-    from tendency.scenarios.registry import with_recorded_road
-
     if scenario not in SCENARIOS:
         raise ConfigError(f"--scenario: unknown scenario '{scenario}'; allowed: {', '.join(sorted(SCENARIOS))}")
     spec = SCENARIOS[scenario]
@@ -151,8 +152,6 @@ def scenario_settings(scenario: str, *, simulator: str | None = None, scenario_f
     ``--scenario-dir``, ``--reactive``), checked against the scenario, and its episode count: a replay's default
     is every recorded vehicle (None here), an interactive scenario's 1; any other scenario needs one. Each
     refusal is one line naming the option."""
-    from tendency.scenarios import SCENARIOS
-
     spec = SCENARIOS.get(scenario)
     if spec is None:
         raise ConfigError(f"--scenario: unknown scenario '{scenario}'; allowed: {', '.join(sorted(SCENARIOS))}")
@@ -167,7 +166,6 @@ def scenario_settings(scenario: str, *, simulator: str | None = None, scenario_f
         if not replay:
             replays = [name for name, s in SCENARIOS.items() if "replay" in s.simulators]
             raise ConfigError(f"--scenario-file: only applies to --scenario {' or '.join(replays)}")
-        from tendency.scenarios.commonroad import check_scenario_file
 
         settings["scenario_file"] = str(check_scenario_file(scenario_file))
     elif replay:
@@ -186,8 +184,6 @@ def scenario_settings(scenario: str, *, simulator: str | None = None, scenario_f
     if episodes is None and not replay:
         raise ConfigError("--episodes: required (>= 1)")
     if replay and duration is not None:
-        from tendency.scenarios.commonroad import load_recording
-
         window = load_recording(settings["scenario_file"]).duration_s
         if duration > window + 1e-9:
             raise ConfigError(f"--duration: {duration} s is longer than the recorded window ({window:.1f} s)")
@@ -202,7 +198,6 @@ def _interactive_settings(scenario: str, *, simulator, scenario_file, scenario_d
     for flag, given in (("--scenario-file", scenario_file), ("--simulator", simulator)):
         if given is not None:
             raise ConfigError(f"{flag}: --scenario {scenario} runs its folder's SUMO files; drop {flag}")
-    from tendency.scenarios.interactive import check_scenario_dir, load_interactive
 
     folder = str(check_scenario_dir(scenario_dir).resolve())
     if duration is not None and duration > load_interactive(folder).duration_s + 1e-9:

@@ -19,6 +19,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from tendency.errors import ConfigError
+from tendency.geometry import VehicleGeometry
+from tendency.prediction.idm import IdmParams
 
 
 @dataclass(frozen=True)
@@ -181,9 +183,6 @@ def _has_non_finite(value: Any) -> bool:
 def _register_leaf_classes() -> None:
     """Bounds of the shared leaf classes (the vehicle's box, the IDM parameters), which have no module of
     settings of their own."""
-    from tendency.geometry import VehicleGeometry
-    from tendency.prediction.idm import IdmParams
-
     register(VehicleGeometry, {
         "length": Bound(gt=0, le=30, unit="m"),
         "width": Bound(gt=0, le=5, unit="m"),

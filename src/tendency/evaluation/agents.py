@@ -20,6 +20,11 @@ from typing import TYPE_CHECKING, Any, Mapping
 
 from tendency.errors import ConfigError
 from tendency.names import END_TO_END, EVALUATED_AGENTS, MPC, TENDENCY
+from tendency.agents import GreedyTendency, MpcAgent, TendencyAgent
+from tendency.learning.policy import learned_end_to_end, learned_tendency, resolve_checkpoint
+from tendency.models import resolve_shipped
+from tendency.resolve import resolve_configs
+from tendency.scenarios.interactive import GoalReference, goal_lane
 
 if TYPE_CHECKING:  # the planner stack is imported on use: the CLI imports this module to parse --agent
     from tendency.agents.base import Agent, TendencySource
@@ -92,8 +97,6 @@ def make_agent(name: str, planner_config: PlannerConfig, n_lanes: int,
                mpc_terminal_s=None) -> Agent:
     """A planner agent: ``mpc`` (on the road's middle lane, or ``mpc_lane="start"``: the lane it starts in), or
     ``tendency`` with a constant, ``"greedy"`` or a callable tendency source."""
-    from tendency.agents import GreedyTendency, MpcAgent, TendencyAgent
-
     if name == MPC:
         return MpcAgent(planner_config, n_lanes=n_lanes, lane=mpc_lane, terminal_s=mpc_terminal_s)
     if name == TENDENCY:
@@ -106,8 +109,6 @@ def evaluation_agent(flags: AgentFlags, *, scenario: str, variant: str = "defaul
                      scenario_settings: Mapping[str, Any] | None = None,
                      sections: Mapping[str, Any] | None = None) -> EvaluationAgent:
     """Check the flags, resolve the run's settings and build its agent (module doc); writes nothing."""
-    from tendency.resolve import resolve_configs
-
     flags.check()
     loader = _PolicyLoader(flags)
     configs = resolve_configs(scenario, variant, duration_s=duration_s, scenario_settings=scenario_settings,
@@ -126,7 +127,6 @@ def evaluation_agent(flags: AgentFlags, *, scenario: str, variant: str = "defaul
     # on a replay the baseline keeps the lane of the driver it replaces (docs/scenarios.md, "Replay")
     mpc_lane, terminal_s = ("start" if scenario_config.simulator == "replay" else "middle"), None
     if scenario_config.simulator == "interactive":  # toward the goal region (docs/scenarios.md)
-        from tendency.scenarios.interactive import GoalReference, goal_lane
 
         mpc_lane = goal_lane(scenario_config.scenario_dir)
         terminal_s = GoalReference(scenario_config.scenario_dir)
@@ -147,8 +147,6 @@ class _PolicyLoader:
         self.trained_on: str | None = None
 
     def trained_planner(self, scenario_config) -> dict[str, Any]:
-        from tendency.learning.policy import learned_end_to_end, learned_tendency
-
         flags = self.flags
         resolved = self._resolve(scenario_config)
         if resolved is None:
@@ -172,9 +170,6 @@ class _PolicyLoader:
 
     def _resolve(self, scenario_config):
         """``--checkpoint``, else the shipped model; None (with a note) where the tendency agent has neither."""
-        from tendency.learning.policy import resolve_checkpoint
-        from tendency.models import resolve_shipped
-
         flags = self.flags
         if flags.checkpoint is not None:
             return resolve_checkpoint(flags.checkpoint)

@@ -37,6 +37,17 @@ from tendency.errors import ConfigError
 from tendency.learning.harness import checkpoint as ckpt
 from tendency.names import MAX_EPISODES, TENDENCY
 from tendency.outdir import check_writable, write_atomically
+from tendency.episodes import EpisodeLog
+from tendency.evaluation.agents import AgentFlags, evaluation_agent
+from tendency.evaluation.runner import METRICS_FILE, evaluate
+from tendency.learning.harness.sac import (describe_sac, load_sac, replay_buffer_arrays, restore_replay_buffer,
+                                           sac_weights)
+from tendency.learning.harness.seed_checkpoint import restore_rng, rng_state
+from tendency.learning.harness.summary import SUMMARY
+from tendency.learning.policy import OnlineTendencyLearner, resolve_checkpoint
+from tendency.reporting.evolve import draw_evolve
+from tendency.resolve import read_config_sections
+from tendency.scenarios import SCENARIOS, make_scenario
 
 SPEC_FILE = "evolve.yaml"  # the command's settings, written first: what a rerun is checked against
 REPORT_JSON = "evolve.json"
@@ -68,8 +79,6 @@ class EvolveSpec:
                 "duration_s": self.duration_s}
 
     def sections(self) -> dict[str, Any]:
-        from tendency.resolve import read_config_sections
-
         return dict(read_config_sections(self.config)) if self.config else {}
 
     def scenario_settings(self) -> dict[str, Any]:
@@ -90,8 +99,6 @@ class Prepared:
 
 def check_spec(spec: EvolveSpec) -> None:
     """The flags that need no model: scenario, simulator, episode count (one line each)."""
-    from tendency.scenarios import SCENARIOS
-
     if not 1 <= spec.episodes <= MAX_EPISODES:
         raise ConfigError(f"--episodes: must be >= 1 and <= {MAX_EPISODES}, got {spec.episodes}")
     known = SCENARIOS.get(spec.scenario)
@@ -109,9 +116,6 @@ def check_spec(spec: EvolveSpec) -> None:
 def prepare(spec: EvolveSpec, out: pathlib.Path) -> Prepared:
     """Check the command, the model against the traffic and ``out`` (new, or this command's unfinished run);
     build both arms' agents. Writes nothing."""
-    from tendency.evaluation.agents import AgentFlags, evaluation_agent
-    from tendency.learning.policy import OnlineTendencyLearner, resolve_checkpoint
-
     check_spec(spec)
     out = pathlib.Path(out)
     check_writable(out)
@@ -172,8 +176,6 @@ def _check_out(out: pathlib.Path, record: dict[str, Any]) -> bool:
 def run(prepared: Prepared, *, on_episode=None, on_arm=None) -> dict[str, Any]:
     """Drive both arms (continuing an unfinished run), save the evolved model, write the report; return it.
     ``on_episode(arm, k, log)`` after each episode driven, ``on_arm(arm, already_done)`` before each arm."""
-    from tendency.episodes import EpisodeLog
-
     spec, out = prepared.spec, prepared.out
     started = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
@@ -191,7 +193,6 @@ def run(prepared: Prepared, *, on_episode=None, on_arm=None) -> dict[str, Any]:
             for arm in (FROZEN, EVOLVING)}
     report = build_report(spec, logs, progress, learner, prepared.frozen.learned.resolved.record())
     report["wall_time_s"] = time.perf_counter() - started  # of this invocation (a resumed run: its part)
-    from tendency.reporting.evolve import draw_evolve
 
     draw_evolve(report, out / FIGURE)
     write_atomically(out / REPORT_MD, report_markdown(report))
@@ -208,9 +209,6 @@ def _config_entries(prepared: Prepared, arm: str) -> dict[str, Any]:
 def _drive(prepared: Prepared, arm: str, setup, extra: dict[str, Any], on_episode, on_arm, *, learner=None,
            progress: dict[str, Any] | None = None) -> None:
     """One arm through ``evaluation.runner.evaluate`` (which continues an unfinished run directory)."""
-    from tendency.evaluation.runner import METRICS_FILE, evaluate
-    from tendency.scenarios import make_scenario
-
     spec, out = prepared.spec, prepared.out / arm
     if (out / METRICS_FILE).is_file():  # finished (a resumed run): its episodes are on disk
         if on_arm:
@@ -253,9 +251,6 @@ def _restore(prepared: Prepared, learner) -> dict[str, Any]:
     import torch
     from stable_baselines3.common.logger import Logger
 
-    from tendency.learning.harness.sac import load_sac, restore_replay_buffer
-    from tendency.learning.harness.seed_checkpoint import restore_rng
-
     state, seed = prepared.resume, prepared.spec.seed
     if state is None:  # as `evaluate --online` seeds it; the frozen arm ran in between
         torch.manual_seed(seed)
@@ -291,15 +286,10 @@ def _evolved_meta(prepared: Prepared, learner, progress: dict[str, Any]) -> dict
 
 
 def _saved_model(model) -> ckpt.SavedModel:
-    from tendency.learning.harness.sac import describe_sac, sac_weights
-
     return ckpt.SavedModel(description=describe_sac(model), weights=sac_weights(model))
 
 
 def _save_checkpoint(prepared: Prepared, learner, progress: dict[str, Any]) -> None:
-    from tendency.learning.harness.sac import replay_buffer_arrays
-    from tendency.learning.harness.seed_checkpoint import rng_state
-
     model = learner.model
     ckpt.write_checkpoint(prepared.out / CHECKPOINT, meta=_evolved_meta(prepared, learner, progress),
                           model=_saved_model(model), replay_buffer=replay_buffer_arrays(model),
@@ -310,8 +300,6 @@ def _save_checkpoint(prepared: Prepared, learner, progress: dict[str, Any]) -> N
 
 def _save_model(prepared: Prepared, learner, progress: dict[str, Any]) -> None:
     """``DIR/model/``: the evolved network as ``tendency export-model`` writes a model directory."""
-    from tendency.learning.harness.summary import SUMMARY
-
     model_dir = prepared.out / MODEL_DIR
     model_dir.mkdir(exist_ok=True)
     ckpt.write_policy(model_dir / ckpt.POLICY_FILENAME, meta=_evolved_meta(prepared, learner, progress),

@@ -34,6 +34,7 @@ from tendency.fanout import map_tasks, uses_ray
 from tendency.outdir import CONFIG_FILE, METRICS_FILE, write_atomically
 from tendency.planning.config import PlannerConfig
 from tendency.resolve import planner_limits_from as planner_config_for  # noqa: F401 - the old name
+from tendency.scenarios import make_scenario
 
 log = logging.getLogger(__name__)
 
@@ -102,8 +103,6 @@ class AgentRecipe:
     scenario_settings: tuple[tuple[str, Any], ...] = ()  # --simulator, --scenario-file, as items
 
     def build(self):
-        from tendency.scenarios import make_scenario
-
         setup = evaluation_agent(self.flags, scenario=self.scenario, variant=self.variant,
                                  duration_s=self.duration_s, scenario_settings=dict(self.scenario_settings),
                                  sections=dict(self.sections))

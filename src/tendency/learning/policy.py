@@ -37,6 +37,13 @@ from tendency.learning.reward import reward_terms
 from tendency.learning.harness.summary import SUMMARY
 from tendency.perception.scene import SPEED, Scene
 from tendency.planning.config import SAFETY_ENVELOPE
+from tendency.agents.lane_window import LaneWindowTendency
+from tendency.e2e import E2EAgent, observation_names, sb3_policy
+from tendency.learning.harness.run import RunSpec
+from tendency.learning.harness.sac import load_sac, restore_replay_buffer
+from tendency.learning.learners import learner_for
+from tendency.planning.nmpc import interaction_progress
+from tendency.resolve import SCENARIO_PLANNER_LIMITS
 
 if TYPE_CHECKING:
     from tendency.e2e.agent import E2EAgent
@@ -114,8 +121,6 @@ def load_policy(resolved: ResolvedCheckpoint, *, agent: str, scenario: str, n_la
     """The SB3 SAC model of a checkpoint or policy export, after checking that ``agent`` trained it on
     ``scenario`` with ``n_lanes`` lanes and ``observation_names``. ``with_replay_buffer``: a training
     checkpoint's buffer is loaded; an export's model keeps SB3's empty one."""
-    from tendency.learning.harness.sac import load_sac, restore_replay_buffer
-
     meta, where = resolved.meta, resolved.path
     ckpt.check_trained_by(meta, agent, where)
     ckpt.check_compatible(meta, scenario=scenario, n_lanes=n_lanes, feature_names=observation_names, path=where)
@@ -138,9 +143,6 @@ def load_policy(resolved: ResolvedCheckpoint, *, agent: str, scenario: str, n_la
 def check_policy_loads(resolved: ResolvedCheckpoint) -> None:
     """Load the policy against the scenario and settings it records, with the observation names its learner
     produces in this code: refuses an unknown agent, a changed observation and an unreadable model."""
-    from tendency.learning.learners import learner_for
-    from tendency.learning.harness.run import RunSpec
-
     meta = resolved.meta
     try:
         spec = RunSpec.from_yaml_dict({**meta, "seeds": [meta.get("seed", 0)]}, where="meta.json")
@@ -185,8 +187,6 @@ class LearnedTendency:
     def observe(self, scene: Scene, impact) -> np.ndarray:
         progress = None
         if self.features.interaction_progress:
-            from tendency.planning.nmpc import interaction_progress
-
             progress = interaction_progress(self.planner.config, scene, impact, self.features.progress_lookahead_s)
         return tendency_features(scene, impact, self.features, vehicle_length=self.vehicle_length, v_max=self.v_max,
                                  progress=progress)
@@ -299,9 +299,6 @@ def learned_tendency(resolved: ResolvedCheckpoint, scenario_config, *, online: b
                                  n_lanes=trained_lanes, with_replay_buffer=online)
     geometry = dict(vehicle_length=scenario_config.vehicle.length, v_max=scenario_config.v_max)
     if transfer or windowed:
-        from tendency.agents.lane_window import LaneWindowTendency
-        from tendency.resolve import SCENARIO_PLANNER_LIMITS
-
         window = LaneWindowTendency(LearnedTendency(model, features, **geometry), window=trained_lanes)
         trained = trained_planner_settings(resolved.meta)
         if transfer:  # the planner as trained, within the recording's limits (its desired speed, not the training road's)
@@ -342,8 +339,6 @@ class LearnedEndToEnd:
 def learned_end_to_end(resolved: ResolvedCheckpoint, scenario_config) -> LearnedEndToEnd:
     """The end-to-end policy of ``resolved`` driving ``scenario_config`` with the settings it was trained with;
     refuse other agents, scenarios, lane counts and observations."""
-    from tendency.e2e import E2EAgent, observation_names, sb3_policy
-
     n_lanes = scenario_config.n_lanes
     model = load_policy(resolved, agent=END_TO_END, scenario=scenario_config.name, n_lanes=n_lanes,
                         observation_names=tuple(observation_names(n_lanes)))

@@ -26,6 +26,7 @@ from tendency.learning.harness.signals import Interrupted, request_stop
 from tendency.learning.harness.summary import SUMMARY, training_summary, write_run_curve
 from tendency.learning.learners import learner_for
 from tendency.learning.parallel import run_seeds
+from tendency.learning.learners.tendency import TendencyLearner
 
 __all__ = ["SUMMARY", "Interrupted", "RunSpec", "build_env", "checkpoint_meta", "configure_torch", "learner_for",
            "load_run", "make_sac", "request_stop", "resolve_run", "restore_rng", "rng_state", "run_seeds",
@@ -34,8 +35,6 @@ __all__ = ["SUMMARY", "Interrupted", "RunSpec", "build_env", "checkpoint_meta", 
 
 def build_env(spec: RunSpec, *, record: bool = False, seed_schedule: list[int] | None = None):
     """The tendency env of a run (see :meth:`TendencyLearner.build_env`)."""
-    from tendency.learning.learners.tendency import TendencyLearner
-
     return TendencyLearner().build_env(spec, record=record, seed_schedule=seed_schedule)
 
 

@@ -14,7 +14,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from tendency.evaluation.compare import compare
-from tendency.reproduce.plan import AGENTS, E2E_LEARNER, MAIN_AGENTS, SCENARIO_GROUPS, TENDENCY_LEARNER, Plan, model_path
+from tendency.reproduce.plan import (AGENTS, E2E_LEARNER, MAIN_AGENTS, SCENARIO_GROUPS, TENDENCY_LEARNER, Plan,
+                                     model_path)
 from tendency.reproduce.workdir import MODELS, SUMMARY, job_dir
 
 PAPER_LABEL = "paper (CARLA)"

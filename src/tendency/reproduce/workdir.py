@@ -25,6 +25,8 @@ import yaml
 from tendency.config import read_yaml, write_yaml
 from tendency.errors import ConfigError
 from tendency.reproduce.plan import Job, Plan
+from tendency.outdir import check_writable
+from tendency.reproduce.plan import model_path
 
 PLAN_FILE = "reproduce.yaml"
 SUMMARY = "training_summary.json"  # tendency.learning.harness.summary.SUMMARY (not imported: it pulls in the learners)
@@ -52,8 +54,6 @@ def open_dir(root: pathlib.Path, plan: Plan, header: dict[str, Any]) -> bool:
     """Check ``root`` before anything is written; create it with ``reproduce.yaml`` if it is new.
     Returns whether an earlier run of the same reproduction is continued. Refuses (one line) a file, a
     directory with unrelated files, or one holding another reproduction."""
-    from tendency.outdir import check_writable
-
     check_writable(root)  # a file, a path under a file, or a place where nothing can be created
     entries = sorted(p.name for p in root.iterdir()) if root.exists() else []
     if not entries:
@@ -90,8 +90,6 @@ def _check_same(root: pathlib.Path, stored: dict[str, Any], plan: Plan) -> None:
 def keep_model_summaries(root: pathlib.Path, plan: Plan) -> None:
     """Copy each shipped model's training_summary.json to ``root/models/NAME/`` (once), so that the
     directory alone redraws its learning figures."""
-    from tendency.reproduce.plan import model_path
-
     for key, entry in plan.models.items():
         kept = root / MODELS / entry["name"] / SUMMARY if entry["source"] == "shipped" else None
         if kept is not None and not kept.is_file():

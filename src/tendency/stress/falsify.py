@@ -44,6 +44,11 @@ from tendency.perception.scene import D, HEADING, S, SPEED
 from tendency.stress.families import BASE_SCENARIO, DEFAULT_FAULT_RATE, FAMILIES, STRESS_DURATION_S, Family, Param
 from tendency.stress.runner import (AgentChoice, EpisodeTask, _cached_agent, build_agent, check_request,
                                     drive_episode, episode_config, summarise, unsupported)
+from tendency.config import from_dict, to_dict, write_yaml
+from tendency.evaluation.agents import EVALUATED_AGENTS, evaluation_agent
+from tendency.fanout import check_jobs, map_tasks, ray_session, uses_ray
+from tendency.outdir import check_out_dir
+from tendency.scenarios.config import ScenarioConfig
 
 CASE_FORMAT = "tendency-falsify-case"
 CASE_VERSION = 1
@@ -239,10 +244,6 @@ def run_falsify(choice: AgentChoice, families_: list[Family], *, budget: int, se
     returns the content of falsify.json."""
     import optuna
 
-    from tendency.config import to_dict, write_yaml
-    from tendency.outdir import check_out_dir
-    from tendency.fanout import check_jobs, map_tasks, ray_session, uses_ray
-
     check_falsify(choice, families_, budget, duration_s, sampler, batch)
     check_jobs(jobs, address)
     check_out_dir(out)
@@ -418,8 +419,6 @@ def case_document(choice: AgentChoice, agent_setup, task: TrialTask, record: Map
                   ) -> dict[str, Any]:
     """A trial as a self-contained JSON case: who drove (agent, checkpoint and its identity, resolved planner),
     which episode (family, parameters, run seed and trial: the streams; the resolved scenario), what happened."""
-    from tendency.config import to_dict
-
     ep = task.episode
     return {
         "format": CASE_FORMAT,
@@ -476,7 +475,6 @@ def read_case(path: pathlib.Path) -> dict[str, Any]:
         raise ConfigError(f"--case: family '{case['family']}' is unknown; allowed: {', '.join(FAMILIES)}")
     if not isinstance(case["parameters"], dict):
         raise ConfigError(f"--case: {path}: 'parameters' must be a mapping")
-    from tendency.evaluation.agents import EVALUATED_AGENTS
 
     if case["agent"] not in EVALUATED_AGENTS:
         raise ConfigError(f"--case: agent '{case['agent']}' is unknown; allowed: {', '.join(EVALUATED_AGENTS)}")
@@ -499,10 +497,6 @@ def replay_case(case: Mapping[str, Any], *, pinned: bool = True, checkpoint: str
     bit-for-bit reproduction); otherwise with today's default planner (the case's planner overrides dropped)
     and today's scenario settings for its family and parameters: a regression test of today's planner.
     ``checkpoint`` replaces the case's policy; ``planner`` settings go over the planner's."""
-    from tendency.config import from_dict
-    from tendency.evaluation.agents import evaluation_agent
-    from tendency.scenarios.config import ScenarioConfig
-
     notes: list[str] = []
     ckpt = checkpoint if checkpoint is not None else case.get("checkpoint")
     overrides = dict(case.get("planner_overrides") or {})

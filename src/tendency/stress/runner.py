@@ -29,6 +29,9 @@ from tendency.realtime import collector_off
 from tendency.stress.faults import FaultLog, inject_solver_faults, remove_solver_faults
 from tendency.stress.families import BASE_SCENARIO, DEFAULT_FAULT_RATE, FAMILIES, STRESS_DURATION_S, Family
 from tendency.stress.perception import Perception
+from tendency.evaluation.agents import EVALUATED_AGENTS
+from tendency.scenarios import SCENARIOS
+from tendency.scenarios.env import DrivingEnv
 
 log = logging.getLogger(__name__)
 
@@ -114,8 +117,6 @@ def _cached_agent(choice: AgentChoice, n_lanes: int):
 def episode_config(task: EpisodeTask, parameters: dict[str, Any] | None = None):
     """(the episode's ScenarioConfig, its EpisodeSetup, and the streams it drives with); ``parameters``: the
     family's explicit parameters instead of its random draw (the traffic, noise and fault streams are the same)."""
-    from tendency.scenarios import SCENARIOS
-
     draw, traffic_seed, noise, faults = episode_streams(task.seed, task.family, task.index)
     family = FAMILIES[task.family]
     setup = (family.sample(draw, task.duration_s, task.fault_rate) if parameters is None
@@ -136,8 +137,6 @@ def drive_episode(task: EpisodeTask, config, setup, agent, traffic_seed: int, no
                   fault_rng: np.random.Generator, keep_log: bool = False) -> dict[str, Any]:
     """Drive one episode of ``config`` and ``setup`` with ``agent``; ``keep_log``: return the step log under
     ``"log"`` whatever happened (otherwise only for collided or unhandled episodes)."""
-    from tendency.scenarios.env import DrivingEnv
-
     env = DrivingEnv(config)
     env.reset(seed=traffic_seed)
     agent.reset()
@@ -288,8 +287,6 @@ def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
 def check_request(agent: str, families_: list[Family], episodes_per_family: int, duration_s: float,
                   fault_rate: float) -> None:
     """Refuse bad input with one line naming the flag and what is allowed."""
-    from tendency.evaluation.agents import EVALUATED_AGENTS
-
     if agent not in EVALUATED_AGENTS:
         raise ConfigError(f"--agent: unknown agent '{agent}'; allowed: {', '.join(EVALUATED_AGENTS)}")
     if episodes_per_family < 1:

@@ -47,6 +47,7 @@ import numpy as np
 
 from tendency.errors import ConfigError
 from tendency.names import TENDENCY
+from tendency.learning.harness.sac import BUFFER_ARRAYS
 
 FORMAT = "tendency-sac-checkpoint-2"
 VERSION = 2
@@ -200,8 +201,6 @@ def read_npz(data: bytes, keys: tuple[str, ...], where: str) -> dict[str, np.nda
 
 def read_checkpoint(path: pathlib.Path) -> Checkpoint:
     """Every member of a training checkpoint (a policy export is refused: it cannot resume training)."""
-    from tendency.learning.harness.sac import BUFFER_ARRAYS
-
     path = pathlib.Path(path)
     meta = read_meta(path)
     if is_policy_export(meta):

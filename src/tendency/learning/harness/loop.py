@@ -13,6 +13,9 @@ from tendency.learning.harness.progress import TrainingProgress
 from tendency.learning.harness.run import RunSpec
 from tendency.learning.harness.signals import Interrupted, StopSignals
 from tendency.learning.harness.summary import SUMMARY, training_summary, write_json_atomic
+from tendency.learning.harness.callback import TrainingCallback
+from tendency.learning.harness.sb3_logging import make_logger
+from tendency.learning.harness.seed_checkpoint import restore_seed
 
 log = logging.getLogger(__name__)
 
@@ -23,10 +26,6 @@ def train_seed(learner: Learner, spec: RunSpec, seed: int, seed_dir: pathlib.Pat
     its summary, or None if it was interrupted (a checkpoint is on disk). ``stop_after`` simulates a signal at
     that step (tests)."""
     from stable_baselines3.common.vec_env import DummyVecEnv
-
-    from tendency.learning.harness.callback import TrainingCallback
-    from tendency.learning.harness.sb3_logging import make_logger
-    from tendency.learning.harness.seed_checkpoint import restore_seed
 
     configure_torch(spec.learning)
     seed_dir.mkdir(parents=True, exist_ok=True)

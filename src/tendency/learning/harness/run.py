@@ -24,6 +24,10 @@ from tendency.errors import ConfigError
 
 from tendency.learning.config import LEARNING_SECTIONS, TRAINING_SECTIONS, LearningConfig, learning_config_from
 from tendency.names import LEARNED_AGENTS, TENDENCY
+from tendency.config import read_yaml
+from tendency.planning.config import PlannerConfig
+from tendency.resolve import check_sections, resolve_configs
+from tendency.scenarios import SCENARIOS, ScenarioConfig
 
 
 @dataclass(frozen=True)
@@ -60,9 +64,6 @@ class RunSpec:
 
     @classmethod
     def from_yaml_dict(cls, data: dict[str, Any], where: str) -> RunSpec:
-        from tendency.planning.config import PlannerConfig
-        from tendency.scenarios import ScenarioConfig
-
         try:
             return cls(scenario=str(data["scenario"]), variant=str(data["variant"]),
                        seeds=tuple(int(s) for s in data["seeds"]),
@@ -83,11 +84,8 @@ def resolve_run(*, scenario: str, variant: str = "default", steps: int | None = 
     ``overrides`` is the config file's content; the scenario and planner follow
     :func:`tendency.resolve.resolve_configs` with the training episode length.
     """
-    from tendency.resolve import check_sections, resolve_configs
-
     if agent not in LEARNED_AGENTS:
         raise ConfigError(f"--agent: unknown agent '{agent}'; allowed: {', '.join(LEARNED_AGENTS)}")
-    from tendency.scenarios import SCENARIOS
 
     if scenario in SCENARIOS and "replay" in SCENARIOS[scenario].simulators:
         trainable = [name for name, spec in SCENARIOS.items() if "replay" not in spec.simulators]
@@ -131,8 +129,6 @@ def start_run(out: pathlib.Path, spec: RunSpec) -> None:
 
 def load_run(out: pathlib.Path) -> RunSpec:
     """The spec of an existing run directory (for ``--resume``)."""
-    from tendency.config import read_yaml
-
     cfg_path = out / "config.yaml"
     if not out.is_dir():
         raise ConfigError(f"--resume: '{out}' is not a directory")

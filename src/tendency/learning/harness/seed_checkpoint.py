@@ -19,6 +19,7 @@ from tendency.learning.harness import checkpoint as ckpt
 from tendency.learning.harness.protocols import Learner
 from tendency.learning.harness.progress import TrainingProgress
 from tendency.learning.harness.run import RunSpec, versions
+from tendency.learning.harness.sac import describe_sac, replay_buffer_arrays, restore_replay_buffer, sac_weights
 
 
 def checkpoint_meta(spec: RunSpec, seed: int, step: int, feature_names: tuple[str, ...]) -> dict[str, Any]:
@@ -51,8 +52,6 @@ def check_seed_checkpoint(meta: dict[str, Any], *, spec: RunSpec, seed: int, obs
 
 def save_seed(path: pathlib.Path, *, spec: RunSpec, seed: int, model, env, progress: TrainingProgress,
               observation_names: tuple[str, ...]) -> None:
-    from tendency.learning.harness.sac import describe_sac, replay_buffer_arrays, sac_weights
-
     ckpt.write_checkpoint(
         path, meta=checkpoint_meta(spec, seed, progress.step, observation_names),
         model=ckpt.SavedModel(describe_sac(model), sac_weights(model)), replay_buffer=replay_buffer_arrays(model),
@@ -62,8 +61,6 @@ def save_seed(path: pathlib.Path, *, spec: RunSpec, seed: int, model, env, progr
 def restore_seed(path: pathlib.Path, *, learner: Learner, spec: RunSpec, seed: int, env, vec_env
                  ) -> tuple[Any, TrainingProgress]:
     """The model and progress saved in ``path``, with ``env`` and every RNG back where they were."""
-    from tendency.learning.harness.sac import restore_replay_buffer
-
     state = ckpt.read_checkpoint(path)
     check_seed_checkpoint(state.meta, spec=spec, seed=seed, observation_names=learner.observation_names(spec),
                           path=path)

@@ -12,19 +12,17 @@ from collections.abc import Callable
 from tendency.errors import ConfigError
 from tendency.learning.harness.protocols import Learner
 from tendency.names import END_TO_END, LEARNED_AGENTS, TENDENCY
+from tendency.learning.learners.e2e import EndToEndLearner
+from tendency.learning.learners.tendency import TendencyLearner
 
 AGENTS = LEARNED_AGENTS  # what --agent accepts
 
 
 def _tendency_learner() -> Learner:
-    from tendency.learning.learners.tendency import TendencyLearner
-
     return TendencyLearner()
 
 
 def _end_to_end_learner() -> Learner:
-    from tendency.learning.learners.e2e import EndToEndLearner
-
     return EndToEndLearner()
 
 

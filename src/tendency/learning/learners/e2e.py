@@ -16,6 +16,9 @@ import numpy as np
 from tendency.names import END_TO_END
 from tendency.learning.harness.run import RunSpec
 from tendency.learning.harness.sac import load_sac, make_sac
+from tendency.e2e.controller import observation_names
+from tendency.e2e.env import EndToEndEnv
+from tendency.scenarios import make_scenario
 
 REWARD_TERMS = ("speed", "comfort", "lane", "collision", "off_road")  # EndToEndEnv's info["reward_<term>"]
 
@@ -70,14 +73,9 @@ class EndToEndLearner:
     totals_type = EndToEndTotals
 
     def observation_names(self, spec: RunSpec) -> tuple[str, ...]:
-        from tendency.e2e.controller import observation_names
-
         return tuple(observation_names(spec.scenario_config.n_lanes))
 
     def build_env(self, spec: RunSpec, *, record: bool = False, seed_schedule: list[int] | None = None):
-        from tendency.e2e.env import EndToEndEnv
-        from tendency.scenarios import make_scenario
-
         driving = make_scenario(spec.scenario, spec.variant, config=spec.scenario_config)
         return EndToEndEnv(driving, spec.learning.e2e, seed_schedule=seed_schedule, record=record)
 

@@ -17,6 +17,9 @@ from tendency.names import TENDENCY
 from tendency.learning.harness.run import RunSpec
 from tendency.learning.harness.sac import load_sac, make_sac
 from tendency.learning.harness.summary import rounded
+from tendency.agents import TendencyAgent
+from tendency.learning.env import TendencyEnv
+from tendency.scenarios import make_scenario
 
 
 @dataclass
@@ -88,10 +91,6 @@ class TendencyLearner:
 
     def build_env(self, spec: RunSpec, *, record: bool = False, seed_schedule: list[int] | None = None):
         """Scenario env + TendencyAgent (planner built once) + features + reward."""
-        from tendency.agents import TendencyAgent
-        from tendency.learning.env import TendencyEnv
-        from tendency.scenarios import make_scenario
-
         driving = make_scenario(spec.scenario, spec.variant, config=spec.scenario_config)
         agent = TendencyAgent(0.0, spec.planner_config, n_lanes=spec.scenario_config.n_lanes)
         return TendencyEnv(driving, agent, features=spec.learning.features, reward=spec.learning.reward,
