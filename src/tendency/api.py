@@ -33,7 +33,7 @@ from tendency.learning.config import read_training_file
 from tendency.learning.harness.run import TRAINING_SECTIONS
 from tendency.learning.policy import resolve_checkpoint
 from tendency.models import models_dir
-from tendency.names import END_TO_END, MAX_EPISODES, MAX_SEED, TENDENCY
+from tendency.names import END_TO_END, EVALUATED_AGENTS, MAX_EPISODES, MAX_SEED, TENDENCY
 from tendency.outdir import check_out_dir
 from tendency.reproduce import Request, reproduce as run_reproduce
 from tendency.resolve import (check_sections, read_config_sections, resolve_configs,
@@ -47,7 +47,7 @@ from tendency.stress.families import BASE_SCENARIO, DEFAULT_FAULT_RATE, STRESS_D
 from tendency.stress.runner import AgentChoice
 from tendency.stress.suite import resume_request, run_stress
 
-AGENT_NAMES = ("mpc", "tendency", "sac-e2e")  # what evaluate() and stress() accept as a name
+AGENT_NAMES = EVALUATED_AGENTS  # what evaluate() and stress() accept as a name
 
 
 # --- results ------------------------------------------------------------------------------------------

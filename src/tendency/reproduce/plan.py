@@ -26,8 +26,9 @@ from typing import Any
 
 from tendency.config import to_dict
 from tendency.errors import ConfigError
+from tendency.names import END_TO_END, MPC, TENDENCY
 
-TENDENCY_LEARNER, E2E_LEARNER = "tendency", "sac-e2e"  # tendency.learning.learners.TENDENCY / END_TO_END
+TENDENCY_LEARNER, E2E_LEARNER = TENDENCY, END_TO_END  # the two learners a reproduction trains
 DENSITY_SCENARIO, DENSITY_VARIANT = "dense-highway", "paper"
 SHARED_EPISODE = 0  # the episode every per-episode figure and video shows (the same seed for every agent)
 STEP_S = 0.1  # [s] policy step of every scenario (ScenarioConfig.dt), for cost estimates
@@ -82,14 +83,14 @@ class AgentKind:
 
 
 AGENTS: dict[str, AgentKind] = {a.key: a for a in (
-    AgentKind("learned", "learned tendency (SAC + NMPC)", "tendency", learner=TENDENCY_LEARNER, ms_per_step=21.0),
-    AgentKind("mpc", "MPC", "mpc", ms_per_step=12.0),
-    AgentKind("sac-e2e", "SAC end-to-end", "sac-e2e", learner=E2E_LEARNER, ms_per_step=8.0),
-    AgentKind("greedy", "greedy tendency (rule)", "tendency", tendency="greedy", ms_per_step=14.0),
-    AgentKind("tendency-0", "tendency 0 (middle lane)", "tendency", tendency=0.0, ms_per_step=10.0),
+    AgentKind("learned", "learned tendency (SAC + NMPC)", TENDENCY, learner=TENDENCY_LEARNER, ms_per_step=21.0),
+    AgentKind(MPC, "MPC", MPC, ms_per_step=12.0),
+    AgentKind(END_TO_END, "SAC end-to-end", END_TO_END, learner=E2E_LEARNER, ms_per_step=8.0),
+    AgentKind("greedy", "greedy tendency (rule)", TENDENCY, tendency="greedy", ms_per_step=14.0),
+    AgentKind("tendency-0", "tendency 0 (middle lane)", TENDENCY, tendency=0.0, ms_per_step=10.0),
 )}
-MAIN_AGENTS = ("learned", "mpc", "sac-e2e", "greedy", "tendency-0")
-THREE_AGENTS = ("learned", "mpc", "sac-e2e")  # the paper's three columns
+MAIN_AGENTS = ("learned", MPC, END_TO_END, "greedy", "tendency-0")
+THREE_AGENTS = ("learned", MPC, END_TO_END)  # the paper's three columns
 # (group, scenario, variant, agents) of the scenarios beyond the main comparison
 SCENARIO_GROUPS = (("static-obstacles", "static-obstacles", "default", ("greedy", "mpc")),
                    ("blocked", "static-obstacles", "blocked", ("greedy", "mpc")),
