@@ -31,8 +31,6 @@ import json
 import math
 import os
 import pathlib
-import shutil
-import tempfile
 from dataclasses import dataclass
 from typing import Any
 
@@ -323,7 +321,7 @@ def interactive_config(config: ScenarioConfig) -> ScenarioConfig:
         n_traffic=0, recycle=False)
 
 
-class InteractiveSimulator:
+class InteractiveSimulator(sumo_backend.SumoSession):
     """SUMO traffic of one interactive-benchmark folder around an agent-driven ego (module doc)."""
 
     def __init__(self, config: ScenarioConfig) -> None:
@@ -338,9 +336,7 @@ class InteractiveSimulator:
         self.traffic_static = np.zeros(0, dtype=bool)
         self.traffic_crashes = 0
         self.goal_time_s: float | None = None
-        self._sumo = sumo_backend._libsumo()
-        self._dir = tempfile.mkdtemp(prefix="tendency-interactive-")
-        self._running = False
+        super().__init__("tendency-interactive-")
         self._ego: EgoPlant | None = None
         self._steps = 0
         self._ids: dict[str, int] = {}
@@ -354,22 +350,18 @@ class InteractiveSimulator:
         at the planning problem's initial state (``options`` are not used)."""
         sc, traci = self.scenario, self._sumo
         sumo_seed = int(rng.integers(2**31 - 1))
-        owner = sumo_backend._owner
-        if owner is not None and owner._running:
-            owner._stop()
         # The output files the .sumo.cfg names go to a temporary folder: the scenario folder is only read.
         # The .sumo.cfg runs as it is (its lane-change settings included); only the seed, the step length, the
         # collision handling (SUMO must not teleport the ego away) and the output file (the scenario folder is
         # only read) are set here.
         try:
-            traci.start(["sumo", "-c", sc.sumo_cfg, "--seed", str(sumo_seed), "--step-length", f"{sc.dt}",
+            self._start(["sumo", "-c", sc.sumo_cfg, "--seed", str(sumo_seed), "--step-length", f"{sc.dt}",
                          "--no-step-log", "true", "--no-warnings", "true", "--verbose", "false",
                          "--collision.action", "warn", "--collision.check-junctions", "false",
                          "--lanechange-output", os.path.join(self._dir, "lanechange.xml"),
                          "--ignore-route-errors", "true"])
         except traci.TraCIException as exc:
             raise ConfigError(f"--scenario-dir: SUMO cannot run '{sc.sumo_cfg}' ({exc})") from None
-        sumo_backend._owner, self._running = self, True
         for _ in range(sc.presimulation_steps):
             traci.simulationStep()
         self._ego = EgoPlant(self.config, sc.start.copy())
@@ -435,8 +427,7 @@ class InteractiveSimulator:
 
     def advance(self) -> None:
         """One step: the ego's plant, its SUMO twin moved to it, one SUMO step, then the goal check."""
-        if sumo_backend._owner is not self or not self._running:
-            raise RuntimeError("this SUMO simulation was closed or taken over by another env; call reset()")
+        self._check_running()
         traci = self._sumo
         self._ego.advance()
         if self._ego_in_sumo and EGO not in traci.vehicle.getIDList():
@@ -467,23 +458,6 @@ class InteractiveSimulator:
     def cut_in_event(self) -> None:
         """No scripted cut-in."""
         return None
-
-    def close(self) -> None:
-        """Stop the SUMO simulation and remove the temporary outputs."""
-        self._stop()
-        shutil.rmtree(self._dir, ignore_errors=True)
-
-    def _stop(self) -> None:
-        if self._running and sumo_backend._owner is self:
-            self._sumo.close()
-            sumo_backend._owner = None
-        self._running = False
-
-    def __del__(self) -> None:  # a forgotten env must not leave SUMO running or files behind
-        try:
-            self.close()
-        except Exception:  # noqa: BLE001 - interpreter shutdown: nothing left to report to
-            pass
 
     # --- states ------------------------------------------------------------------------------------
     def ego_state(self) -> np.ndarray:

@@ -42,7 +42,7 @@ EDGE = "road"
 EGO = "ego"
 LANE_CHANGE_DURATION_S = 2.0  # [s] SUMO --lanechange.duration: a lane change moves sideways over this time
 _SPEED_LIMIT = 40.0  # [m/s] the edge's speed limit: above every desired speed
-_owner: SumoSimulator | None = None  # the simulator whose simulation libsumo runs now
+_owner: SumoSession | None = None  # the session whose simulation libsumo runs now
 
 
 def _libsumo():
@@ -68,7 +68,48 @@ def _binary(name: str) -> str:
     return path
 
 
-class SumoSimulator:
+class SumoSession:
+    """libsumo runs one simulation per process: the session that starts one stops whichever runs, and a session
+    whose simulation was taken over (or closed) refuses to step. Each session has a temporary folder for the
+    files SUMO writes, removed on close; a forgotten session closes itself."""
+
+    def __init__(self, prefix: str) -> None:
+        self._sumo = _libsumo()
+        self._dir = tempfile.mkdtemp(prefix=prefix)
+        self._running = False
+
+    def _start(self, args: list[str]) -> None:
+        """Start a simulation with SUMO's command line ``args``, stopping the one running."""
+        global _owner
+        if _owner is not None and _owner._running:
+            _owner._stop()
+        self._sumo.start(args)
+        _owner, self._running = self, True
+
+    def _check_running(self) -> None:
+        if _owner is not self or not self._running:
+            raise RuntimeError("this SUMO simulation was closed or taken over by another env; call reset()")
+
+    def close(self) -> None:
+        """Stop the simulation and remove the session's files."""
+        self._stop()
+        shutil.rmtree(self._dir, ignore_errors=True)
+
+    def _stop(self) -> None:
+        global _owner
+        if self._running and _owner is self:
+            self._sumo.close()
+            _owner = None
+        self._running = False
+
+    def __del__(self) -> None:  # a forgotten env must not leave SUMO running or files behind
+        try:
+            self.close()
+        except Exception:  # noqa: BLE001 - interpreter shutdown: nothing left to report to
+            pass
+
+
+class SumoSimulator(SumoSession):
     """A SUMO world for one :class:`ScenarioConfig` (no static obstacles), seen in Frenet coordinates.
 
     Traffic rows are ordered by id: the scripted cut-in vehicle first (if any), then spawn order.
@@ -84,10 +125,8 @@ class SumoSimulator:
         self.traffic_ids = np.zeros(0, dtype=int)
         self.traffic_static = np.zeros(0, dtype=bool)
         self.traffic_crashes = 0
-        self._sumo = _libsumo()
-        self._dir = tempfile.mkdtemp(prefix="tendency-sumo-")
+        super().__init__("tendency-sumo-")
         self._net = self._write_network()
-        self._running = False
         self._ego: EgoPlant | None = None
         self._rng: np.random.Generator | None = None
         self._steps = 0
@@ -117,19 +156,15 @@ class SumoSimulator:
     # --- episode -----------------------------------------------------------------------------------
     def reset(self, rng: np.random.Generator, options: dict[str, Any] | None = None) -> None:
         """A new SUMO simulation: seed, traffic and ego from ``rng`` (``options`` are not used by this backend)."""
-        global _owner
         c, traci = self.config, self._sumo
         self._rng = rng
         sumo_seed = int(rng.integers(2**31 - 1))  # SUMO's own randomness (driver imperfection, lane changes)
-        if _owner is not None and _owner._running:
-            _owner._stop()
         step = 1.0 / c.sim_frequency
-        traci.start(["sumo", "-n", self._net, "--step-length", f"{step}", "--seed", str(sumo_seed),
+        self._start(["sumo", "-n", self._net, "--step-length", f"{step}", "--seed", str(sumo_seed),
                      "--no-step-log", "true", "--no-warnings", "true", "--collision.action", "warn",
                      "--collision.check-junctions", "false", "--time-to-teleport", "-1",
                      "--lanechange.duration", f"{LANE_CHANGE_DURATION_S}", "--default.speeddev", "0",
                      "--random", "false"])
-        _owner, self._running = self, True
         self._lane0_y = float(np.mean([p[1] for p in traci.lane.getShape(f"{EDGE}_0")]))
         traci.route.add("route", [EDGE])
         length, width = c.vehicle.length, c.vehicle.width
@@ -189,8 +224,7 @@ class SumoSimulator:
     def advance(self) -> None:
         """One policy step: the ego's plant, the ego's SUMO twin moved to it, the cut-in script, SUMO's steps,
         then recycling of far-away traffic."""
-        if _owner is not self or not self._running:
-            raise RuntimeError("this SUMO simulation was closed or taken over by another env; call reset()")
+        self._check_running()
         traci, c = self._sumo, self.config
         self._ego.advance()
         s, d, heading, speed = self._ego.state()
@@ -211,24 +245,6 @@ class SumoSimulator:
                         self.traffic_crashes += 1
         if c.recycle:
             self._recycle()
-
-    def close(self) -> None:
-        """Stop the SUMO simulation and remove the network files."""
-        self._stop()
-        shutil.rmtree(self._dir, ignore_errors=True)
-
-    def _stop(self) -> None:
-        global _owner
-        if self._running and _owner is self:
-            self._sumo.close()
-            _owner = None
-        self._running = False
-
-    def __del__(self) -> None:  # a forgotten env must not leave SUMO running or files behind
-        try:
-            self.close()
-        except Exception:  # noqa: BLE001 - interpreter shutdown: nothing left to report to
-            pass
 
     # --- states ------------------------------------------------------------------------------------
     def ego_state(self) -> np.ndarray:
