@@ -304,21 +304,22 @@ def _compare(args: argparse.Namespace) -> int:
 
 
 def _reproduce(args: argparse.Namespace) -> int:
-    from tendency.reproduce import Request, reproduce
+    from tendency import api
+    from tendency.reproduce import Request
     from tendency.reproduce.jobs import TrainingInterrupted
+    from tendency.reproduce.results import paper_table
 
-    request = Request(preset=args.preset, scenario=args.scenario, variant=args.variant, retrain=args.retrain,
-                      seed=args.seed)
     try:
-        done = reproduce(request, args.out, jobs=args.jobs)
+        done = api.reproduce(args.preset, out=args.out, seed=args.seed, jobs=args.jobs, scenario=args.scenario,
+                             variant=args.variant, retrain=args.retrain, show_progress=True)
     except (KeyboardInterrupt, TrainingInterrupted):
+        request = Request(preset=args.preset, scenario=args.scenario, variant=args.variant, retrain=args.retrain,
+                          seed=args.seed)
         print(f"tendency: interrupted; finished jobs are kept. Continue with: {request.command(args.out, args.jobs)}",
               file=sys.stderr)
         return 130
-    from tendency.reproduce.results import paper_table
-
-    print(paper_table(done["comparison"]).markdown())
-    print(f"report: {done['report']}")
+    print(paper_table(done.comparison).markdown())
+    print(f"report: {done.report}")
     return 0
 
 
