@@ -48,7 +48,8 @@ def test_public_entries_document_every_parameter():
 
     from tendency import TendencyAgent, api
 
-    for fn in (api.make_env, api.planner_config, api.evaluate, api.train, api.stress, api.reproduce, api.drive,
+    for fn in (api.make_env, api.planner_config, api.evaluate, api.train, api.resume_training, api.stress,
+               api.resume_stress, api.falsify, api.evolve, api.reproduce, api.drive,
                api.load_tendency_model, TendencyAgent.from_model, TendencyAgent.__init__):
         doc = inspect.getdoc(fn) or ""
         for name in inspect.signature(fn).parameters:

@@ -22,9 +22,10 @@ __version__ = "0.1.0"
 _API = {
     "make_env": "tendency.api", "planner_config": "tendency.api", "evaluate": "tendency.api",
     "train": "tendency.api", "resume_training": "tendency.api", "stress": "tendency.api",
-    "resume_stress": "tendency.api", "reproduce": "tendency.api", "drive": "tendency.api",
+    "resume_stress": "tendency.api", "falsify": "tendency.api", "evolve": "tendency.api",
+    "reproduce": "tendency.api", "drive": "tendency.api",
     "load_tendency_model": "tendency.api", "EvaluationResult": "tendency.api", "TrainingResult": "tendency.api",
-    "StressResult": "tendency.api", "ReproduceResult": "tendency.api",
+    "StressResult": "tendency.api", "FalsifyResult": "tendency.api", "ReproduceResult": "tendency.api",
     "MpcAgent": "tendency.agents", "TendencyAgent": "tendency.api", "GreedyTendency": "tendency.agents",
     "Decision": "tendency.agents", "ConfigError": "tendency.errors", "PlannerConfig": "tendency.planning.config",
 }

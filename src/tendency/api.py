@@ -511,6 +511,99 @@ def _run_stress(request: dict, out: pathlib.Path | None, jobs: int, ray_address:
     return StressResult(total=content["total"], families=content["families"], stress=content, out=out)
 
 
+@dataclass(frozen=True)
+class FalsifyResult:
+    """A falsification: ``falsify.json``'s content."""
+
+    total: dict[str, Any]  # over every searched episode: collisions, at_fault_collisions, min_distance_m, ...
+    families: dict[str, dict[str, Any]]  # the same per family, with the worst parameters and case file
+    falsify: dict[str, Any]  # the whole falsify.json
+    out: pathlib.Path  # the run directory (its cases/ replay with evaluate --case)
+
+
+def falsify(agent: str = "tendency", families: list[str] | str | None = None, *, budget: int = 20, seed: int = 0,
+            out: str | pathlib.Path, jobs: int = 1, checkpoint: str | pathlib.Path | None = None,
+            duration: float | None = None, sampler: str = "cmaes", batch: int | None = None,
+            stress: str | pathlib.Path | None = None, config: str | pathlib.Path | Mapping[str, Any] | None = None,
+            on_trial: Callable[[dict], None] | None = None) -> FalsifyResult:
+    """Search the stress families' parameter boxes for the worst episodes (Optuna): what ``tendency falsify`` runs.
+
+    :param agent: ``"tendency"``, ``"mpc"`` or ``"sac-e2e"``
+    :param families: family names (a list, or comma-separated); None: every family the agent can be searched on
+    :param budget: searched episodes per family
+    :param seed: the run seed (the sampler's and the episodes')
+    :param out: the new run directory (``falsify.json``, ``falsify.md``, ``cases/``)
+    :param jobs: episodes in parallel as Ray tasks (a batch of trials at a time)
+    :param checkpoint: the trained policy of ``tendency`` or ``sac-e2e`` (default the shipped model)
+    :param duration: the episode length [s] (default 20 s)
+    :param sampler: ``"cmaes"`` (Optuna's CMA-ES) or ``"tpe"``
+    :param batch: trials asked of the sampler at a time (default the module's)
+    :param stress: a random suite's ``stress.json`` (or its run directory) to set beside the search
+    :param config: a config file (path) or its content: its ``planner:`` section
+    :param on_trial: called with each trial's record
+    :return: a :class:`FalsifyResult`
+    """
+    from tendency.stress.falsify import DEFAULT_BATCH, default_families, read_stress_json, run_falsify
+    from tendency.stress.families import STRESS_DURATION_S
+
+    seed = _seed(seed, "--seed")
+    out = _path(out, "out")
+    if out is None:
+        raise ConfigError("--out: required (the run directory)")
+    duration = STRESS_DURATION_S if duration is None else duration
+    if isinstance(families, str):
+        families = [f.strip() for f in families.split(",") if f.strip()]
+    chosen = family_list(list(families)) if families else default_families(agent, duration)
+    planner = dict(_sections(config, ("planner",)).get("planner") or {})
+    if checkpoint is not None and agent not in (TENDENCY, END_TO_END):
+        raise ConfigError(f"--checkpoint: only applies to --agent {TENDENCY} or {END_TO_END}")
+    choice = AgentChoice(agent, str(_path(checkpoint, "checkpoint")) if checkpoint is not None else None,
+                         tuple(planner.items()))
+    content = run_falsify(choice, chosen, budget=budget, seed=seed, out=out, duration_s=duration, sampler=sampler,
+                          batch=DEFAULT_BATCH if batch is None else batch, jobs=jobs,
+                          stress=read_stress_json(stress), on_trial=on_trial)
+    return FalsifyResult(total=content["total"], families=content["families"], falsify=content, out=out)
+
+
+# --- evolve -------------------------------------------------------------------------------------------
+def evolve(model: str | pathlib.Path, scenario: str = "dense-highway", variant: str = "default", *, episodes: int,
+           seed: int = 0, out: str | pathlib.Path, simulator: str | None = None,
+           config: str | pathlib.Path | None = None, duration: float | None = None,
+           on_episode: Callable[[str, int, dict], None] | None = None,
+           on_arm: Callable[[str, int], None] | None = None,
+           on_note: Callable[[str], None] | None = None) -> dict[str, Any]:
+    """Self-evolution measured: ``model`` drives the same episodes frozen and learning online (SAC on the
+    planner's own transitions), paired; what ``tendency evolve`` runs. An unfinished run in ``out`` continues.
+
+    :param model: the trained tendency (whatever ``--checkpoint`` accepts: an exported model, a run, a checkpoint)
+    :param scenario: the traffic it drives (one it was not trained on, to measure self-evolution)
+    :param variant: its variant
+    :param episodes: episodes per arm
+    :param seed: the run seed (both arms meet the same episodes)
+    :param out: the run directory (``evolve.json``, ``evolve.md``, the figure, the evolved model)
+    :param simulator: the backend, as ``--simulator``
+    :param config: a config file with ``scenario:`` / ``planner:`` sections
+    :param duration: the episode length [s]; default the scenario's
+    :param on_episode: called ``(arm, k, summary)`` after each episode driven
+    :param on_arm: called ``(arm, already_done)`` before each arm
+    :param on_note: called with each note on the run's settings
+    :return: the content of ``evolve.json``
+    """
+    from tendency.evaluation.evolve import EvolveSpec, prepare, run
+
+    out = _path(out, "out")
+    if out is None:
+        raise ConfigError("--out: required (the run directory)")
+    spec = EvolveSpec(model=pathlib.Path(model), scenario=scenario, episodes=episodes, seed=seed, variant=variant,
+                      simulator=simulator, config=None if config is None else pathlib.Path(config),
+                      duration_s=duration)
+    prepared = prepare(spec, out)  # everything checked; nothing written yet
+    for text in prepared.notes:
+        (on_note or (lambda _: None))(text)
+    callback = None if on_episode is None else (lambda arm, k, ep: on_episode(arm, k, ep.summary()))
+    return run(prepared, on_episode=callback, on_arm=on_arm)
+
+
 # --- reproduce ----------------------------------------------------------------------------------------
 def reproduce(preset: str = "quick", *, out: str | pathlib.Path, seed: int = 0, jobs: int = 1,
               scenario: str = "dense-highway", variant: str = "paper", retrain: bool = False,

@@ -379,35 +379,18 @@ def _stress(args: argparse.Namespace) -> int:
     return 0
 
 
-def _adversarial_agent(args: argparse.Namespace, planner_extra: dict | None = None):
-    """The agent ``stress`` and ``falsify`` drive (an ``AgentChoice``): ``--agent``, ``--checkpoint`` (only for a
-    trained agent) and the ``planner:`` section of ``--config``, with ``planner_extra`` over it."""
-    from tendency.resolve import read_config_sections
-    from tendency.stress.runner import AgentChoice
-
-    planner = dict(read_config_sections(args.config, ("planner",)).get("planner") or {}) if args.config else {}
-    planner.update(planner_extra or {})
-    if args.checkpoint is not None and args.agent not in (TENDENCY, END_TO_END):
-        raise ConfigError(f"--checkpoint: only applies to --agent {TENDENCY} or {END_TO_END}")
-    return AgentChoice(args.agent, str(args.checkpoint) if args.checkpoint else None, tuple(planner.items()))
-
-
 def _falsify(args: argparse.Namespace) -> int:
-    from tendency.stress import families
-    from tendency.stress.falsify import default_families, read_stress_json, run_falsify
-
-    chosen = families(args.family) if args.family else default_families(args.agent, args.duration)
-    choice = _adversarial_agent(args)
-    stress = read_stress_json(args.stress)
+    from tendency import api
 
     def on_trial(r: dict) -> None:
         print(f"tendency falsify: {r['family']} trial {r['trial']}: {r['end_reason']}, objective {r['objective']:.2f}",
               file=sys.stderr, flush=True)
 
-    result = run_falsify(choice, chosen, budget=args.budget, seed=args.seed, out=args.out, duration_s=args.duration,
-                         sampler=args.sampler, batch=args.batch, jobs=args.jobs, stress=stress, on_trial=on_trial)
+    result = api.falsify(args.agent, args.family, budget=args.budget, seed=args.seed, out=args.out, jobs=args.jobs,
+                         checkpoint=args.checkpoint, duration=args.duration, sampler=args.sampler, batch=args.batch,
+                         stress=args.stress, config=args.config, on_trial=on_trial)
     print((args.out / "falsify.md").read_text().split("\n## Worst")[0].rstrip())
-    total = result["total"]
+    total = result.total
     print(f"\n{total['episodes']} episodes: {total['collisions']} collisions ({total['at_fault_collisions']} at fault), "
           f"{total['unhandled_failures']} unhandled failures; cases in {args.out / 'cases'}")
     return 0
@@ -528,28 +511,26 @@ def _evaluate(args: argparse.Namespace) -> int:
 def _evolve(args: argparse.Namespace) -> int:
     from tqdm import tqdm
 
-    from tendency.evaluation.evolve import EvolveSpec, prepare, run
+    from tendency import api
 
-    spec = EvolveSpec(model=args.model, scenario=args.scenario, episodes=args.episodes, seed=args.seed,
-                      variant=args.variant, simulator=args.simulator, config=args.config, duration_s=args.duration)
-    prepared = prepare(spec, args.out)  # everything checked; nothing written yet
-    for note in prepared.notes:
-        print(f"tendency: note: {note}", file=sys.stderr)
     bars: dict = {}
 
     def on_arm(arm: str, done: int) -> None:
         if done:
-            print(f"tendency: note: {arm}: {done} of {spec.episodes} episodes already in {args.out}", file=sys.stderr)
-        bars[arm] = tqdm(total=spec.episodes, initial=done, desc=arm, unit="ep", file=sys.stderr, disable=None,
+            print(f"tendency: note: {arm}: {done} of {args.episodes} episodes already in {args.out}", file=sys.stderr)
+        bars[arm] = tqdm(total=args.episodes, initial=done, desc=arm, unit="ep", file=sys.stderr, disable=None,
                          leave=False)
 
-    def on_episode(arm: str, k: int, ep) -> None:
-        bars[arm].set_postfix(speed=f"{ep.summary()['mean_speed_mps']:.2f}", collided=ep.summary()["collided"])
+    def on_episode(arm: str, k: int, summary: dict) -> None:
+        bars[arm].set_postfix(speed=f"{summary['mean_speed_mps']:.2f}", collided=summary["collided"])
         bars[arm].update()
 
     sigterm = _sigterm_as_interrupt()
     try:
-        report = run(prepared, on_episode=on_episode, on_arm=on_arm)
+        report = api.evolve(args.model, args.scenario, args.variant, episodes=args.episodes, seed=args.seed,
+                            out=args.out, simulator=args.simulator, config=args.config, duration=args.duration,
+                            on_episode=on_episode, on_arm=on_arm,
+                            on_note=lambda text: print(f"tendency: note: {text}", file=sys.stderr))
     except KeyboardInterrupt:
         print(f"tendency: interrupted; continue with the same command (finished episodes are kept in {args.out})",
               file=sys.stderr)
