@@ -12,6 +12,7 @@ import zipfile
 
 import numpy as np
 import pytest
+from conftest import load_script
 import torch
 import yaml
 
@@ -124,7 +125,7 @@ def test_cli_evaluate__learned_tendency_records_its_checkpoint(smoke, tmp_path, 
     assert m["checkpoint"]["seed"] == 0 and m["tendency"] == "learned" and m["collisions"] == 0
     assert yaml.safe_load((out / "config.yaml").read_text())["checkpoint"]["trained_steps"] == STEPS
     assert np.isfinite(np.load(out / "episodes" / "episode_000.npz")["tendency"]).all()
-    from tendency.learning.analysis import main as analyse
+    analyse = load_script("scripts/tendency_vs_open_lane.py").main
 
     capsys.readouterr()
     assert analyse([str(out)]) == 0

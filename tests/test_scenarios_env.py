@@ -9,9 +9,9 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 from tendency.geometry import VehicleGeometry
+from conftest import load_script
 from tendency.perception.scene import Scene
 from tendency.scenarios import SCENARIOS, make_scenario
-from tendency.scenarios.benchmark import lane_following_speed
 from tendency.collision import boxes_overlap
 from tendency.scenarios.control import (
     acceleration_for_speed,
@@ -19,6 +19,8 @@ from tendency.scenarios.control import (
     plant_steering_for_bicycle,
 )
 from tendency.scenarios.highway import StaticObstacle, TrafficVehicle
+
+lane_following_speed = load_script("benchmarks/scenario_benchmark.py").lane_following_speed
 
 GEO = VehicleGeometry()
 

@@ -5,7 +5,7 @@ lane is computed exactly as the training reward did (:func:`tendency.learning.en
 checkpoint's reward settings and the run's interaction model), and the tendency the agent used is binned by
 where that lane lies relative to the ego.
 
-    python -m tendency.learning.analysis runs/eval_learned [--figure docs/figures/tendency_vs_open_lane.png]
+    python scripts/tendency_vs_open_lane.py runs/eval_learned [--figure docs/figures/tendency_vs_open_lane.png]
 """
 from __future__ import annotations
 
@@ -120,7 +120,7 @@ def figure(t: dict[str, np.ndarray], path: pathlib.Path, title: str) -> None:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tendency.learning.analysis", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python scripts/tendency_vs_open_lane.py", description=__doc__.splitlines()[0])
     ap.add_argument("run_dir", type=pathlib.Path, help="a `tendency evaluate` run directory")
     ap.add_argument("--figure", type=pathlib.Path, default=None, help="write a box plot here (PNG)")
     args = ap.parse_args(argv)

@@ -1,6 +1,6 @@
 """Measurements of the scenarios themselves: env throughput and traffic safety.
 
-``python -m tendency.scenarios.benchmark`` prints both; the functions return the figures.
+``python benchmarks/scenario_benchmark.py`` prints both; the functions return the figures.
 """
 from __future__ import annotations
 
