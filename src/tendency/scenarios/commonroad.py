@@ -186,10 +186,30 @@ def open_commonroad(path: pathlib.Path, *, scenario: str, flag: str):
         raise ConfigError(f"--scenario {scenario}: needs commonroad-io; install tendency[commonroad]") from None
     data = read_capped(path)
     try:
-        return CommonRoadFileReader(io.BytesIO(data)).open()
+        return _reader(CommonRoadFileReader, data).open()
     except Exception as exc:  # noqa: BLE001 - any parse failure of a user's file is one line, not a traceback
         raise ConfigError(f"{flag}: cannot read '{path}' as a CommonRoad scenario "
                           f"({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''})") from None
+
+
+def _reader(reader_class, data: bytes):
+    """A ``CommonRoadFileReader`` of the XML ``data``: commonroad-io 2023 and later read bytes given with their
+    format; 2022.1 reads a file object."""
+    try:
+        from commonroad.common.util import FileFormat
+    except ImportError:  # commonroad-io 2022.1
+        return reader_class(io.BytesIO(data))
+    return reader_class(data, file_format=FileFormat.XML)
+
+
+def goal_state(**values):
+    """A commonroad-io state with exact ``values`` (for ``GoalRegion.is_reached``): ``CustomState`` from
+    commonroad-io 2023 on, ``State`` in 2022.1."""
+    try:
+        from commonroad.scenario.state import CustomState as State
+    except ImportError:  # commonroad-io 2022.1
+        from commonroad.scenario.trajectory import State
+    return State(**values)
 
 
 def read_capped(path: pathlib.Path, limit: int = MAX_XML_BYTES) -> bytes:

@@ -42,7 +42,8 @@ from tendency.collision import box_corners
 from tendency.errors import ConfigError
 from tendency.perception.scene import LaneMap
 from tendency.scenarios import sumo as sumo_backend
-from tendency.scenarios.commonroad import FrenetFrame, _lane_map, _reference_frame, _wrap, open_commonroad, read_capped
+from tendency.scenarios.commonroad import (FrenetFrame, _lane_map, _reference_frame, _wrap, goal_state, open_commonroad,
+                                          read_capped)
 from tendency.scenarios.config import ScenarioConfig
 from tendency.scenarios.ego import EgoPlant
 from tendency.scenarios.replay import START_EDGE_CLEARANCE_M
@@ -457,12 +458,10 @@ class InteractiveSimulator:
 
     def goal_reached(self) -> bool:
         """Whether the ego's current state is in the goal region (``GoalRegion.is_reached``)."""
-        from commonroad.scenario.trajectory import State
-
         state = self._ego.state()
         xy, orientation = self.scenario.to_global(state)
-        return bool(self.scenario.goal.is_reached(State(position=xy, orientation=orientation,
-                                                        velocity=float(state[3]), time_step=self.time_step)))
+        return bool(self.scenario.goal.is_reached(goal_state(position=xy, orientation=orientation,
+                                                             velocity=float(state[3]), time_step=self.time_step)))
 
     def cut_in_event(self) -> None:
         """No scripted cut-in."""
