@@ -47,7 +47,7 @@ from tendency.stress.families import BASE_SCENARIO, DEFAULT_FAULT_RATE, STRESS_D
 from tendency.stress.runner import AgentChoice
 from tendency.stress.suite import resume_request, run_stress
 
-AGENT_NAMES = EVALUATED_AGENTS  # what evaluate() and stress() accept as a name
+AGENT_NAMES = EVALUATED_AGENTS  # what evaluate() accepts as a name (stress(): tendency.names.STRESSED_AGENTS)
 
 
 # --- results ------------------------------------------------------------------------------------------

@@ -13,7 +13,8 @@ import signal
 import sys
 
 from tendency.errors import ConfigError, TendencyError
-from tendency.names import END_TO_END, EVALUATED_AGENTS, LEARNED_AGENTS, MAX_EPISODES, MAX_SEED, TENDENCY
+from tendency.names import (END_TO_END, EVALUATED_AGENTS, LEARNED_AGENTS, MAX_EPISODES, MAX_SEED, STRESSED_AGENTS,
+                             TENDENCY)
 from tendency.prediction.motion import LATERAL_PREDICTIONS
 from tendency.reproduce.plan import PRESETS
 from tendency.stress.families import DEFAULT_FAULT_RATE, FAMILIES as STRESS_FAMILIES, STRESS_DURATION_S
@@ -158,7 +159,7 @@ def build_parser() -> argparse.ArgumentParser:
                     help="the reproduction directory; the same command on it again continues where it stopped")
     st = sub.add_parser("stress", help="adversarial episode families (hard braking, cut-in/out, trucks, stalled cars, "
                                        "dense traffic, other roads, perception noise, solver faults) for one agent")
-    st.add_argument("--agent", default=None, choices=EVALUATED_AGENTS, help="the agent (required unless --resume)")
+    st.add_argument("--agent", default=None, choices=STRESSED_AGENTS, help="the agent (required unless --resume)")
     st.add_argument("--checkpoint", type=pathlib.Path, default=None,
                     help=f"trained policy (--agent {TENDENCY} or {END_TO_END}); default: the shipped model of "
                          "dense-highway, paper")
@@ -186,7 +187,7 @@ def build_parser() -> argparse.ArgumentParser:
                          "may be given)")
     fz = sub.add_parser("falsify", help="search each stress family's parameter box (Optuna) for the episodes an "
                                         "agent handles worst; every trial a replayable case file")
-    fz.add_argument("--agent", required=True, choices=EVALUATED_AGENTS)
+    fz.add_argument("--agent", required=True, choices=STRESSED_AGENTS)
     fz.add_argument("--family", nargs="+", action="extend", default=None, metavar="F",
                     help="families to search (repeatable; default: all of them, sac-e2e: not lanes): "
                          f"{', '.join(n for n, f in STRESS_FAMILIES.items() if f.box(STRESS_DURATION_S))}")

@@ -7,6 +7,9 @@
   ``--online`` keeps training the network while it drives (:mod:`tendency.learning.policy`).
 - ``sac-e2e``: the end-to-end baseline's trained policy: ``--checkpoint``, else the shipped model; there is
   no untrained fallback.
+- ``reactive-planner``: a peer, CommonRoad's reactive planner with its published settings
+  (:mod:`tendency.agents.reactive_planner`, the ``tendency[peers]`` extra): on a replay its reference path is
+  the lane the ego starts in, on an interactive scenario the goal's lane (as the MPC baseline's).
 
 A trained policy is checked against the resolved scenario (agent, scenario, lane count, observation names)
 before anything is written; the tendency network's planner settings come before the config file's
@@ -19,7 +22,7 @@ from dataclasses import dataclass, field
 from typing import TYPE_CHECKING, Any, Mapping
 
 from tendency.errors import ConfigError
-from tendency.names import END_TO_END, EVALUATED_AGENTS, MPC, TENDENCY
+from tendency.names import END_TO_END, EVALUATED_AGENTS, MPC, REACTIVE_PLANNER, TENDENCY
 from tendency.agents import GreedyTendency, MpcAgent, TendencyAgent
 from tendency.learning.policy import learned_end_to_end, learned_tendency, resolve_checkpoint
 from tendency.models import resolve_shipped
@@ -54,7 +57,7 @@ class AgentFlags:
                 raise ConfigError(f"--tendency: must be in [-1, 1] or 'greedy', got {self.tendency}")
             if self.checkpoint is not None:
                 raise ConfigError("--checkpoint: give either --tendency or --checkpoint, not both")
-        if self.checkpoint is not None and self.agent == MPC:
+        if self.checkpoint is not None and self.agent not in (TENDENCY, END_TO_END):
             raise ConfigError(f"--checkpoint: only applies to --agent {TENDENCY} or {END_TO_END}")
         if self.online:
             if self.agent != TENDENCY:
@@ -119,6 +122,9 @@ def evaluation_agent(flags: AgentFlags, *, scenario: str, variant: str = "defaul
     if flags.agent == END_TO_END:
         return EvaluationAgent(learned.agent, scenario_config, planner_config, tendency=None, learned=learned,
                                notes=loader.notes, trained_on=loader.trained_on)
+    if flags.agent == REACTIVE_PLANNER:
+        return EvaluationAgent(reactive_planner_agent(scenario_config, planner_config), scenario_config,
+                               planner_config, tendency=None, notes=loader.notes)
     if learned is not None:
         agent = make_agent(TENDENCY, planner_config, scenario_config.n_lanes, learned.source)
         label = "learned (online)" if flags.online else "learned"
@@ -134,6 +140,16 @@ def evaluation_agent(flags: AgentFlags, *, scenario: str, variant: str = "defaul
                        mpc_terminal_s=terminal_s)
     label = flags.tendency if flags.tendency is not None else (DEFAULT_TENDENCY if flags.agent == TENDENCY else None)
     return EvaluationAgent(agent, scenario_config, planner_config, tendency=label, notes=loader.notes)
+
+
+def reactive_planner_agent(scenario_config, planner_config: PlannerConfig) -> Agent:
+    """The reactive planner (module doc); one line naming ``tendency[peers]`` where it is not installed."""
+    from tendency.agents.reactive_planner import ReactivePlannerAgent  # the optional package is imported on use
+
+    lane = "start"
+    if scenario_config.simulator == "interactive":
+        lane = goal_lane(scenario_config.scenario_dir)
+    return ReactivePlannerAgent(planner_config, lane=lane)
 
 
 class _PolicyLoader:

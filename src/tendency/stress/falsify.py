@@ -45,7 +45,8 @@ from tendency.stress.families import BASE_SCENARIO, DEFAULT_FAULT_RATE, FAMILIES
 from tendency.stress.runner import (AgentChoice, EpisodeTask, _cached_agent, build_agent, check_request,
                                     drive_episode, episode_config, summarise, unsupported)
 from tendency.config import from_dict, to_dict, write_yaml
-from tendency.evaluation.agents import EVALUATED_AGENTS, evaluation_agent
+from tendency.evaluation.agents import evaluation_agent
+from tendency.names import STRESSED_AGENTS
 from tendency.fanout import check_jobs, map_tasks, ray_session, uses_ray
 from tendency.outdir import check_out_dir
 from tendency.scenarios.config import ScenarioConfig
@@ -476,8 +477,8 @@ def read_case(path: pathlib.Path) -> dict[str, Any]:
     if not isinstance(case["parameters"], dict):
         raise ConfigError(f"--case: {path}: 'parameters' must be a mapping")
 
-    if case["agent"] not in EVALUATED_AGENTS:
-        raise ConfigError(f"--case: agent '{case['agent']}' is unknown; allowed: {', '.join(EVALUATED_AGENTS)}")
+    if case["agent"] not in STRESSED_AGENTS:
+        raise ConfigError(f"--case: agent '{case['agent']}' is unknown; allowed: {', '.join(STRESSED_AGENTS)}")
     return case
 
 

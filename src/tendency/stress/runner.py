@@ -23,13 +23,12 @@ import numpy as np
 from tendency.errors import ConfigError
 from tendency.evaluation.agents import AgentFlags, evaluation_agent
 from tendency.episodes import EpisodeLog, end_reason
-from tendency.names import END_TO_END
+from tendency.names import END_TO_END, STRESSED_AGENTS
 from tendency.planning.results import Rung
 from tendency.realtime import collector_off
 from tendency.stress.faults import FaultLog, inject_solver_faults, remove_solver_faults
 from tendency.stress.families import BASE_SCENARIO, DEFAULT_FAULT_RATE, FAMILIES, STRESS_DURATION_S, Family
 from tendency.stress.perception import Perception
-from tendency.evaluation.agents import EVALUATED_AGENTS
 from tendency.scenarios import SCENARIOS
 from tendency.scenarios.env import DrivingEnv
 
@@ -287,8 +286,8 @@ def summarise(records: list[dict[str, Any]]) -> dict[str, Any]:
 def check_request(agent: str, families_: list[Family], episodes_per_family: int, duration_s: float,
                   fault_rate: float) -> None:
     """Refuse bad input with one line naming the flag and what is allowed."""
-    if agent not in EVALUATED_AGENTS:
-        raise ConfigError(f"--agent: unknown agent '{agent}'; allowed: {', '.join(EVALUATED_AGENTS)}")
+    if agent not in STRESSED_AGENTS:
+        raise ConfigError(f"--agent: unknown agent '{agent}'; allowed: {', '.join(STRESSED_AGENTS)}")
     if episodes_per_family < 1:
         raise ConfigError(f"--episodes-per-family: must be >= 1, got {episodes_per_family}")
     if not duration_s >= 10.0:
