@@ -113,6 +113,10 @@ def evaluation_agent(flags: AgentFlags, *, scenario: str, variant: str = "defaul
                      sections: Mapping[str, Any] | None = None) -> EvaluationAgent:
     """Check the flags, resolve the run's settings and build its agent (module doc); writes nothing."""
     flags.check()
+    if flags.agent == REACTIVE_PLANNER:  # a missing optional package is refused before the scenario is read
+        from tendency.agents.reactive_planner import load_library
+
+        load_library()
     loader = _PolicyLoader(flags)
     configs = resolve_configs(scenario, variant, duration_s=duration_s, scenario_settings=scenario_settings,
                               sections=sections,
