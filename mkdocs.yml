@@ -22,6 +22,7 @@ nav:
   - Scenarios: scenarios.md
   - Stress and falsification: stress.md
   - SAC end-to-end baseline: e2e.md
+  - Peer planners: peers.md
   - Results and history: history.md
 plugins:
   - search
