@@ -100,10 +100,9 @@ def test_no_trajectory__brakes_records_the_fallback_and_plans_again(replay, monk
 
     agent, env = replay
 
-    def plan(self, *args, **kwargs):
+    def plan(self, *args, **kwargs):  # no trajectory (None), or an error
         if outcome == "raise":
             raise RuntimeError("boom")
-        return None
 
     monkeypatch.setattr(ReactivePlanner, "plan", plan)
     env.reset(seed=0, options={"ego_vehicle": 0})
