@@ -279,7 +279,8 @@ def test_step_data__is_what_the_parameter_vector_packs(planner):
     # each lane's leader at the end of the 3 s horizon, relative to the ego: right (135 m, 8 m/s), own (118 m,
     # 7 m/s), left (110 m, 11 m/s)
     np.testing.assert_allclose(step.leader_s_end, [35.0 + 8.0 * 3.0, 18.0 + 7.0 * 3.0, 10.0 + 11.0 * 3.0])
-    assert step.lead_s[-1] == pytest.approx(18.0 + 7.0 * 3.0) and step.lead_v == 7.0
+    assert step.lead_s[-1] == pytest.approx(18.0 + 7.0 * 3.0)
+    np.testing.assert_allclose(step.lead_stop, step.lead_s + 7.0**2 / (2 * planner.config.lead_brake_decel))
     keep = step.with_objective(Objective(lt.target, np.array([0.0, 1.0, 0.0])), planner.config)
     np.testing.assert_array_equal(keep.obstacles, step.obstacles)
     np.testing.assert_array_equal(keep.p[L.p_slices["weights"]], [0.0, 1.0, 0.0])

@@ -33,7 +33,6 @@ class StepData:
     obstacle_size: np.ndarray  # (K, 2) [length, width] [m] of each slot's vehicle (unused slots: the default)
     circles: np.ndarray  # (K, 3) each slot's circle geometry in the NLP's rows (:func:`obstacle_circles`)
     lead_s: np.ndarray  # (N_p,) predicted s of the leader of the ego's lane (NO_LEADER without one)
-    lead_v: float  # its speed (>= 0; 0 without one)
     # (N_p,) the hard-stop point ``s + v^2 / (2 lead_brake_decel)`` of the nearest leader at steps 1..N_p: the
     # lane's own, or a car cutting in from a neighbouring lane once it is predicted in the lane (NO_LEADER: none)
     lead_stop: np.ndarray
@@ -113,11 +112,10 @@ class StepData:
         if lead >= 0:
             ls = impact.front_states[ego_lane]
             lead_s = ls[S] - rear_shift[lead] - s0 + ls[SPEED] * np.cos(ls[HEADING]) * t
-            lead_v = max(ls[SPEED], 0.0)
+            lead_stop = hard_stop(lead_s, ls[SPEED], cfg)
         else:
             lead_s = np.full(L.N, NO_LEADER)
-            lead_v = 0.0
-        lead_stop = lead_s + lead_v**2 / (2 * cfg.lead_brake_decel)
+            lead_stop = lead_s.copy()
         # A car of a neighbouring lane moving into the ego's lane (RSS's cut-in) is, from the step its predicted
         # box enters that lane, a leader whose hard brake the ego must be able to stop behind: its hard-stop
         # point joins the ego lane's stopping rows there (the following rows keep to the lane's own leader).
@@ -130,11 +128,11 @@ class StepData:
             if cfg.cut_in_lateral_speed is None or toward < cfg.cut_in_lateral_speed:
                 continue
             path = predict(st)
-            half_width = 0.5 * sizes[idx, 0] * np.abs(np.sin(path[:, 2])) + 0.5 * sizes[idx, 1] * np.cos(path[:, 2])
+            half_width = box_half_extent(path[:, 2], sizes[idx, 0], sizes[idx, 1])
             enters = np.abs(path[:, 1] - lanes.centres[ego_lane]) < 0.5 * lanes.widths[ego_lane] + half_width
             if not enters.any():
                 continue
-            cut_in_stop = path[:, 0] - rear_shift[idx] + max(st[SPEED], 0.0) ** 2 / (2 * cfg.lead_brake_decel)
+            cut_in_stop = hard_stop(path[:, 0] - rear_shift[idx], st[SPEED], cfg)
             lead_stop = np.where(np.arange(L.N) >= int(np.argmax(enters)), np.minimum(lead_stop, cut_in_stop),
                                  lead_stop)
         x0 = np.array([0.0, scene.ego[D], scene.ego[HEADING]])
@@ -158,7 +156,7 @@ class StepData:
             (traffic[rows, S] + 0.5 * sizes[rows, 0] - s0)[:, None] + along[rows, None] * t
             for rows in (np.flatnonzero(in_lane[:, j] & behind) for j in range(lanes.n_lanes)))
         step = cls(s0=s0, x0=x0, u_prev=u_prev, obstacles=obst, obstacle_size=slot_size,
-                   circles=obstacle_circles(slot_size, cfg), lead_s=lead_s, lead_v=lead_v, lead_stop=lead_stop,
+                   circles=obstacle_circles(slot_size, cfg), lead_s=lead_s, lead_stop=lead_stop,
                    objective=objective,
                    targets=np.empty((0, 3)), edges=(lanes.right_edge, lanes.left_edge),
                    lane_d=lanes.centres[ego_lane], ego_lane=ego_lane, lane_centres=lanes.centres,
@@ -199,8 +197,7 @@ class StepData:
         if not lanes:
             return NO_LEADER, far, far.copy()
         lead_s = np.min([self.leader_s[j] for j in lanes], axis=0)
-        lead_stop = np.min([self.leader_s[j] + max(float(self.leader_v[j]), 0.0) ** 2 / (2 * cfg.lead_brake_decel)
-                            for j in lanes], axis=0)
+        lead_stop = np.min([hard_stop(self.leader_s[j], self.leader_v[j], cfg) for j in lanes], axis=0)
         return min(self.stop_limit(j, cfg) for j in lanes), lead_s, lead_stop
 
     @property
@@ -220,12 +217,23 @@ class StepData:
         lead_s = float(self.leader_s_end[lane])
         if ends_at >= lead_s + cfg.geometry.length:
             return NO_LEADER
-        return (lead_s + max(float(self.leader_v[lane]), 0.0) ** 2 / (2 * cfg.lead_brake_decel)
-                - (cfg.safety_distance + cfg.geometry.length))
+        return hard_stop(lead_s, self.leader_v[lane], cfg) - (cfg.safety_distance + cfg.geometry.length)
+
+def hard_stop(s, speed: float, cfg: PlannerConfig):
+    """[m] where a leader at ``s`` (scalar or per step) moving at ``speed`` stops if it brakes at
+    ``lead_brake_decel`` (the stopping rows' assumption); a negative speed counts as standing."""
+    return s + max(float(speed), 0.0) ** 2 / (2 * cfg.lead_brake_decel)
+
+
+def box_half_extent(heading, length: float, width: float) -> np.ndarray:
+    """[m] half the sideways extent of a ``length`` x ``width`` box at ``heading`` [rad] (scalar or array)
+    relative to the road."""
+    return 0.5 * length * np.abs(np.sin(heading)) + 0.5 * width * np.cos(heading)
+
 
 def lateral_half_extent(heading, geo) -> np.ndarray:
     """[m] half the sideways extent of the ego's box at ``heading`` [rad] (scalar or array) relative to the road."""
-    return 0.5 * geo.length * np.abs(np.sin(heading)) + 0.5 * geo.width * np.cos(heading)
+    return box_half_extent(heading, geo.length, geo.width)
 
 
 def obstacle_circles(sizes: np.ndarray, cfg: PlannerConfig) -> np.ndarray:
