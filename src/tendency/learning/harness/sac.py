@@ -254,3 +254,14 @@ def restore_replay_buffer(model, arrays: dict[str, np.ndarray], info: dict[str, 
     for k in BUFFER_ARRAYS:
         getattr(rb, k)[:n] = arrays[k]
     rb.pos, rb.full = pos, full
+
+
+class SacModels:
+    """The SB3 SAC model of a learner (:class:`~tendency.learning.harness.protocols.Learner`'s ``make_model`` and
+    ``load_model``): a new one from the run's ``sac`` settings, or the one a checkpoint saved."""
+
+    def make_model(self, vec_env: Any, spec: Any, seed: int) -> Any:
+        return make_sac(vec_env, spec.learning, seed)
+
+    def load_model(self, saved: Any, vec_env: Any, *, where: str = "model") -> Any:
+        return load_sac(saved.description, saved.weights, vec_env, where=where)

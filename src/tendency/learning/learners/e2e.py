@@ -15,7 +15,7 @@ import numpy as np
 
 from tendency.names import END_TO_END
 from tendency.learning.harness.run import RunSpec
-from tendency.learning.harness.sac import load_sac, make_sac
+from tendency.learning.harness.sac import SacModels
 from tendency.e2e.controller import observation_names
 from tendency.e2e.env import EndToEndEnv
 from tendency.scenarios import make_scenario
@@ -68,7 +68,7 @@ class EndToEndAccounting:
         return {"off_road": self.totals.off_road}
 
 
-class EndToEndLearner:
+class EndToEndLearner(SacModels):
     agent = END_TO_END
     totals_type = EndToEndTotals
 
@@ -78,12 +78,6 @@ class EndToEndLearner:
     def build_env(self, spec: RunSpec, *, record: bool = False, seed_schedule: list[int] | None = None):
         driving = make_scenario(spec.scenario, spec.variant, config=spec.scenario_config)
         return EndToEndEnv(driving, spec.learning.e2e, seed_schedule=seed_schedule, record=record)
-
-    def make_model(self, vec_env, spec: RunSpec, seed: int):
-        return make_sac(vec_env, spec.learning, seed)
-
-    def load_model(self, saved, vec_env, *, where: str = "model"):
-        return load_sac(saved.description, saved.weights, vec_env, where=where)
 
     def accounting(self, totals: EndToEndTotals) -> EndToEndAccounting:
         return EndToEndAccounting(totals)

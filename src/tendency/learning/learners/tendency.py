@@ -15,7 +15,7 @@ import numpy as np
 from tendency.learning.features import feature_names
 from tendency.names import TENDENCY
 from tendency.learning.harness.run import RunSpec
-from tendency.learning.harness.sac import load_sac, make_sac
+from tendency.learning.harness.sac import SacModels
 from tendency.learning.harness.summary import rounded
 from tendency.agents import TendencyAgent
 from tendency.learning.env import TendencyEnv
@@ -82,7 +82,7 @@ class TendencyAccounting:
                 "planner_ms": {k: rounded(f(solve)) if solve.size else None for k, f in stats.items()}}
 
 
-class TendencyLearner:
+class TendencyLearner(SacModels):
     agent = TENDENCY
     totals_type = PlannerTotals
 
@@ -95,12 +95,6 @@ class TendencyLearner:
         agent = TendencyAgent(0.0, spec.planner_config, n_lanes=spec.scenario_config.n_lanes)
         return TendencyEnv(driving, agent, features=spec.learning.features, reward=spec.learning.reward,
                            seed_schedule=seed_schedule, record=record)
-
-    def make_model(self, vec_env, spec: RunSpec, seed: int):
-        return make_sac(vec_env, spec.learning, seed)
-
-    def load_model(self, saved, vec_env, *, where: str = "model"):
-        return load_sac(saved.description, saved.weights, vec_env, where=where)
 
     def accounting(self, totals: PlannerTotals) -> TendencyAccounting:
         return TendencyAccounting(totals)
