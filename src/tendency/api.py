@@ -302,9 +302,9 @@ def evaluate(agent: Any = "mpc", scenario: str = "dense-highway", variant: str =
     :return: an :class:`EvaluationResult`
     """
     note = on_note or (lambda text: None)
-    seed = _seed(seed)
+    seed = _seed(seed, "--seed")
     if episodes is not None:
-        episodes = _count(episodes, "episodes")
+        episodes = _count(episodes, "--episodes")
     out = _path(out, "out")
     if isinstance(jobs, bool) or not isinstance(jobs, int):
         raise ConfigError(f"jobs: an integer >= 1, got {jobs!r}")

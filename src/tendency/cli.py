@@ -13,7 +13,7 @@ import signal
 import sys
 
 from tendency.errors import ConfigError, TendencyError
-from tendency.names import (END_TO_END, EVALUATED_AGENTS, LEARNED_AGENTS, MAX_EPISODES, MAX_SEED, STRESSED_AGENTS,
+from tendency.names import (END_TO_END, EVALUATED_AGENTS, LEARNED_AGENTS, MAX_SEED, STRESSED_AGENTS,
                              TENDENCY)
 from tendency.prediction.motion import LATERAL_PREDICTIONS
 from tendency.reproduce.plan import PRESETS
@@ -464,8 +464,6 @@ def _evaluate(args: argparse.Namespace) -> int:
     for flag in ("agent", "scenario", "seed"):
         if getattr(args, flag) is None:
             raise ConfigError(f"--{flag}: required (or --case FILE)")
-    if args.episodes is not None and not 1 <= args.episodes <= MAX_EPISODES:
-        raise ConfigError(f"--episodes: must be >= 1 and <= {MAX_EPISODES}, got {args.episodes}")
     bar = tqdm(total=args.episodes, desc=f"{args.agent} on {args.scenario}", unit="ep", file=sys.stderr,
                disable=None, leave=False)
 
