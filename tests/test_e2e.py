@@ -130,7 +130,7 @@ def test_env__info_reward_and_episode_summary():
     env = EndToEndEnv(make_scenario("dense-highway", duration_s=2.0, n_traffic=5))
     obs, info = env.reset(seed=3)
     assert obs.shape == (5 + 8 * 3,) and len(env.feature_names) == obs.shape[0] and "episode_seed" in info
-    done, steps = False, 0
+    steps = 0
     for action in _actions(100):
         _, reward, terminated, truncated, info = env.step(action)
         steps += 1

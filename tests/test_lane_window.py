@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from conftest import make_scene
+from tendency.learning.features import layout
 from tendency.agents.lane_window import (LaneWindowTendency, padded_features, padded_window_start, road_tendency,
                                          window_start)
 from tendency.cli import main
@@ -55,7 +56,7 @@ def test_padded_features__no_lane_reads_closed_and_beyond_the_road(planner, ego_
     impact = planner.select(scene)
     obs = tendency_features(scene, impact, cfg, vehicle_length=5.0, v_max=20.0, progress=np.array([30.0, 40.0]))
     first = padded_window_start(ego_lane, 2, 3)
-    padded = padded_features(obs, 2, first, 3, cfg)
+    padded = padded_features(obs, 2, first, 3, layout(cfg))
     names = feature_names(3, cfg)
     assert padded.shape == (len(names),)
     got = dict(zip(names, padded.tolist()))
@@ -68,10 +69,35 @@ def test_padded_features__no_lane_reads_closed_and_beyond_the_road(planner, ego_
             assert got[f"{kind}_{j - first}"] == pytest.approx(real[f"{kind}_{j}"])
     assert got["ego_speed"] == pytest.approx(real["ego_speed"])
     paper = FeatureConfig(ego_speed=False, relative_speeds=False, interaction_progress=False)
-    core = padded_features(obs[:4], 2, first, 3, paper)
+    core = padded_features(obs[:4], 2, first, 3, layout(paper))
     assert core.shape == (6,) and core[2 * pad] == 0.0
     with pytest.raises(ValueError):
-        padded_features(obs, 2, first, 3, paper)
+        padded_features(obs, 2, first, 3, layout(paper))
+
+
+@pytest.mark.parametrize("ego_lane", [0, 1])
+def test_padded_features__the_outcome_blocks_read_closed_too(planner, ego_lane):
+    """The longer roll-outs, the gaps behind and the lane flow of a "no lane" entry read blocked: no progress,
+    no gap behind, a follower closing at full speed, the slowest flow."""
+    cfg = FeatureConfig(progress_horizons_s=(16.0,), rear=True, lane_flow=True)
+    lanes = LaneMap(n_lanes=2)
+    ego_d = float(lanes.centres[ego_lane])
+    scene = make_scene([0.0, ego_d, 0.0, 10.0], [[40.0, float(lanes.centres[1 - ego_lane]), 0.0, 8.0],
+                                                 [-30.0, ego_d, 0.0, 12.0]], lane_map=lanes)
+    impact = planner.select(scene)
+    obs = tendency_features(scene, impact, cfg, vehicle_length=5.0, v_max=20.0, progress=np.array([30.0, 40.0]),
+                            horizon_progress=[np.array([60.0, 90.0])])
+    first = padded_window_start(ego_lane, 2, 3)
+    padded = padded_features(obs, 2, first, 3, layout(cfg))
+    names = feature_names(3, cfg)
+    assert padded.shape == (len(names),)
+    got = dict(zip(names, padded.tolist()))
+    real = dict(zip(feature_names(2, cfg), obs.tolist()))
+    pad = 0 if first < 0 else 2
+    assert (got[f"P16s_{pad}"], got[f"R_{pad}"], got[f"W_{pad}"], got[f"F_{pad}"]) == (-1.0, 0.0, 1.0, -1.0)
+    for j in range(2):
+        for kind in ("P16s", "R", "W", "F"):
+            assert got[f"{kind}_{j - first}"] == pytest.approx(real[f"{kind}_{j}"])
 
 
 # --- the shipped 3-lane model on 2 and 4 lanes ----------------------------------------------------

@@ -73,6 +73,50 @@ def test_features__interaction_progress_is_relative_to_the_own_lane_and_clipped(
         tendency_features(scene, impact, cfg, vehicle_length=L_VEH, v_max=V_MAX)
 
 
+def test_features__outcome_blocks_are_named_and_read_what_the_rule_does_not_see():
+    """The longer roll-outs (one block per horizon), the gap behind and the follower's closing speed per lane, and
+    the lane's flow (mean speed of its traffic ahead) -- appended after the default state, in that order."""
+    cfg = FeatureConfig(progress_horizons_s=(16.0, 24.0), rear=True, lane_flow=True)
+    names = feature_names(3, cfg)
+    assert names[:13] == feature_names(3, FeatureConfig())  # the default state first, unchanged
+    assert names[13:] == ("P16s_0", "P16s_1", "P16s_2", "P24s_0", "P24s_1", "P24s_2", "R_0", "R_1", "R_2",
+                          "W_0", "W_1", "W_2", "F_0", "F_1", "F_2")
+    # ego in the middle lane at 10 m/s; right lane: a slow car 30 m ahead and a fast one 80 m ahead; middle lane:
+    # a follower 25 m behind (gap 20 m) at 14 m/s; left lane free ahead, nobody behind
+    scene = make_scene([0, 3.5, 0, 10], [[30, 0, 0, 6], [80, 0, 0, 14], [-25, 3.5, 0, 14], [150, 7.0, 0, 30]])
+    impact = select_potential_impact(scene)
+    progress = np.array([50.0, 70.0, 80.0])
+    obs = tendency_features(scene, impact, cfg, vehicle_length=L_VEH, v_max=V_MAX, progress=progress,
+                            horizon_progress=[progress * 2, progress * 3])
+    got = dict(zip(names, obs.tolist()))
+    assert got["P16s_0"] == pytest.approx(-40.0 / cfg.progress_scale_m) and got["P24s_0"] == -1.0  # -60 m, clipped
+    assert got["R_1"] == pytest.approx(20.0 / cfg.max_distance_m) and got["W_1"] == pytest.approx(4.0 / V_MAX)
+    assert got["R_2"] == 1.0 and got["W_2"] == -1.0  # nobody behind: all the room, nothing closing
+    assert got["F_0"] == pytest.approx(0.0)  # (6 + 14) / 2 = 10 m/s, the ego's own speed
+    assert got["F_1"] == 1.0  # no traffic ahead in the own lane within reach
+    assert got["F_2"] == 1.0  # the left lane's car is beyond max_distance_m
+    low, high = feature_bounds(3, cfg)
+    assert obs.shape == low.shape and np.all(obs >= low) and np.all(obs <= high)
+    with pytest.raises(ValueError, match="horizon"):
+        tendency_features(scene, impact, cfg, vehicle_length=L_VEH, v_max=V_MAX, progress=progress)
+
+
+def test_scene_features__rolls_the_interaction_model_out_at_every_horizon(planner):
+    from tendency.learning.features import scene_features
+    from tendency.planning.nmpc import interaction_progress
+
+    cfg = FeatureConfig(progress_horizons_s=(16.0,), rear=True, lane_flow=True)
+    scene = make_scene([0, 3.5, 0, 10], [[30, 0, 0, 6], [40, 3.5, 0, 12], [-25, 7.0, 0, 14]])
+    impact = planner.select(scene)
+    obs, progress = scene_features(planner.config, scene, impact, cfg, vehicle_length=L_VEH, v_max=V_MAX)
+    np.testing.assert_array_equal(progress, interaction_progress(planner.config, scene, impact, 8.0))
+    long = interaction_progress(planner.config, scene, impact, 16.0)
+    expected = tendency_features(scene, impact, cfg, vehicle_length=L_VEH, v_max=V_MAX, progress=progress,
+                                 horizon_progress=[long])
+    np.testing.assert_array_equal(obs, expected)
+    assert long[0] > progress[0]  # the longer roll-out goes further
+
+
 # --- reward terms -----------------------------------------------------------------------------------
 def test_speed_reward__is_rho_s_v_over_vmax():
     assert speed_reward(10.0, 20.0) == pytest.approx(0.65)
@@ -174,6 +218,9 @@ def test_learning_config__defaults_are_the_papers():
     ({"features": {"ego_speed": "yes"}}, "'features.ego_speed'"),
     ({"reward": {"open_lane_rule": "widest"}}, "'reward.open_lane_rule' = 'widest': allowed: progress, gap"),
     ({"reward": {"lookahead_s": 0}}, "'reward.lookahead_s'"),
+    ({"features": {"progress_horizons_s": [16, -1]}}, "'features.progress_horizons_s'"),
+    ({"features": {"progress_horizons_s": [16, 16]}}, "each horizon at most once"),
+    ({"features": {"progress_horizons_s": 16}}, "'features.progress_horizons_s'"),
 ])
 def test_learning_config__bad_values_name_the_key(data, needle):
     with pytest.raises(ConfigError, match=needle.replace(".", r"\.")):

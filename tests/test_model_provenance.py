@@ -27,7 +27,8 @@ PAPER_STATE = ("D_0", "L_0", "D_1", "L_1", "D_2", "L_2")  # s^eps = [D_1, L_1, .
 FULL_STATE = PAPER_STATE + ("V_0", "V_1", "V_2", "ego_speed", "P_0", "P_1", "P_2")  # the default features
 
 # every shipped config with a features: section, and the state it gives on the 3-lane road
-EXPECTED_CONFIG_FEATURES = {"paper_faithful_learner.yaml": PAPER_STATE}
+OUTCOME_STATE = FULL_STATE + tuple(f"{k}_{j}" for k in ("P16s", "R", "W", "F") for j in range(3))
+EXPECTED_CONFIG_FEATURES = {"paper_faithful_learner.yaml": PAPER_STATE, "outcome_learner.yaml": OUTCOME_STATE}
 EXPECTED_MODEL_FEATURES = {
     "tendency-dense-highway-paper": FULL_STATE,
     "tendency-dense-highway-congested": FULL_STATE,

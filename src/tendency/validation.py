@@ -29,7 +29,7 @@ class Bound:
 
     ``integer``: an integer (not a float, not a bool). ``optional``: null (None) is allowed too (``null_means``
     says what it stands for). ``pair``: two numbers ``low <= high``, each within the bounds. ``items``: a
-    non-empty list of numbers, each within the bounds.
+    non-empty list of numbers, each within the bounds (``allow_empty``: the empty list too).
     """
 
     gt: float | None = None
@@ -40,6 +40,7 @@ class Bound:
     optional: bool = False
     pair: bool = False
     items: bool = False
+    allow_empty: bool = False
     unit: str = ""
     null_means: str = ""
 
@@ -61,7 +62,8 @@ class Bound:
             each = f", each {span}" if span else ""
             one = f"2 {'integers' if self.integer else 'finite numbers'} [low, high], low <= high{each}"
         elif self.items:
-            one = f"a non-empty list of {'integers' if self.integer else 'finite numbers'} {span}".rstrip()
+            size = "a" if self.allow_empty else "a non-empty"
+            one = f"{size} list of {'integers' if self.integer else 'finite numbers'} {span}".rstrip()
         unit = f" [{self.unit}]" if self.unit else ""
         null = f", or null ({self.null_means})" if self.optional and self.null_means else (
             ", or null" if self.optional else "")
@@ -74,7 +76,7 @@ class Bound:
         if self.pair or self.items:
             if isinstance(value, (str, bytes)) or not isinstance(value, (list, tuple)):
                 return False
-            if self.pair and len(value) != 2 or not value:
+            if self.pair and len(value) != 2 or not value and not self.allow_empty:
                 return False
             if not all(self._one(v) for v in value):
                 return False

@@ -29,7 +29,9 @@ from tendency.perception.scene import LaneMap, Scene
 from tendency.planning.weights import lane_coordinate, lane_tendency
 
 if TYPE_CHECKING:
-    from tendency.learning.config import FeatureConfig
+    from collections.abc import Sequence
+
+    from tendency.learning.features import LaneBlock
 
 
 def window_start(ego_lane: int, n_lanes: int, window: int) -> int:
@@ -43,31 +45,32 @@ def padded_window_start(ego_lane: int, n_lanes: int, window: int) -> int:
     return int(np.clip(ego_lane - window // 2, n_lanes - window, 0))
 
 
-def padded_features(obs: np.ndarray, n_lanes: int, first_lane: int, window: int, config: FeatureConfig) -> np.ndarray:
+def padded_features(obs: np.ndarray, n_lanes: int, first_lane: int, window: int,
+                    blocks: Sequence[LaneBlock | str]) -> np.ndarray:
     """``obs`` (the features of a road of ``n_lanes`` lanes, :func:`tendency.learning.features.tendency_features`)
     as the features of the window lanes ``first_lane .. first_lane + window - 1``; lanes outside the road are
-    "no lane" entries (module doc): ``D = 0``, ``L = 0`` right of the road / ``1`` left of it, ``V = P = -1``."""
+    "no lane" entries (module doc): ``D = 0``, ``L = 0`` right of the road / ``1`` left of it, every other per-lane
+    block at its closed end (``LaneBlock.closed``: ``V = P = F = -1``, no gap behind, a follower closing fast).
+    ``blocks``: the state's layout after the core (:func:`tendency.learning.features.layout`)."""
     obs = np.asarray(obs, dtype=np.float32)
     m = n_lanes
     lanes = np.arange(first_lane, first_lane + window)
     missing = (lanes < 0) | (lanes >= m)
     idx = np.clip(lanes, 0, m - 1)
-    core = obs[:2 * m].reshape(m, 2)[idx].copy()
+    core = obs[:2 * m].reshape(m, 2)[idx].copy() if obs.size >= 2 * m else None
+    if core is None:
+        raise ValueError(f"features of {obs.size} entries do not match {m} lanes and the feature settings")
     core[missing, 0] = 0.0
     core[missing, 1] = np.where(lanes[missing] < 0, 0.0, 1.0)
     parts, pos = [core.ravel()], 2 * m
-    if config.relative_speeds:
-        rel = obs[pos:pos + m][idx].copy()
-        rel[missing] = -1.0
-        parts.append(rel)
-        pos += m
-    if config.ego_speed:
-        parts.append(obs[pos:pos + 1])
-        pos += 1
-    if config.interaction_progress:
-        prog = obs[pos:pos + m][idx].copy()
-        prog[missing] = -1.0
-        parts.append(prog)
+    for block in blocks:
+        if isinstance(block, str):  # the one scalar entry (ego speed)
+            parts.append(obs[pos:pos + 1])
+            pos += 1
+            continue
+        values = obs[pos:pos + m][idx].copy()
+        values[missing] = block.closed
+        parts.append(values)
         pos += m
     if pos != obs.size:
         raise ValueError(f"features of {obs.size} entries do not match {m} lanes and the feature settings")
@@ -132,7 +135,8 @@ class LaneWindowTendency:
             tendency = float(self.inner(sub, self._planner.select(sub), None))
         else:
             first = padded_window_start(scene.ego_lane, m, self.window)
-            obs = padded_features(self.inner.observe(scene, impact), m, first, self.window, self.inner.features)
+            obs = padded_features(self.inner.observe(scene, impact), m, first, self.window,
+                                  self.inner.feature_layout)
             tendency = float(self.inner.decide(obs))
         if not np.isfinite(tendency):  # a broken network output: keep the own lane
             return lane_tendency(scene.ego_lane, m)

@@ -33,6 +33,10 @@ class FeatureConfig:
     interaction_progress: bool = True  # append, per lane, the interaction model's look-ahead progress vs own lane
     progress_lookahead_s: float = 8.0  # [s] IDM roll-out of those entries (the same as reward.lookahead_s)
     progress_scale_m: float = 40.0  # [m] a progress difference of this much reads +-1
+    # what the interaction model's rule does not look at (all off by default: the shipped models' state):
+    progress_horizons_s: tuple[float, ...] = ()  # [s] further roll-outs of the progress entries, one block each
+    rear: bool = False  # append, per lane, the gap behind (R_j) and the follower's relative speed (W_j)
+    lane_flow: bool = False  # append, per lane, the mean speed of the lane's traffic ahead vs the ego (F_j)
 
 
 @dataclass(frozen=True)
@@ -120,6 +124,9 @@ def validate(cfg: LearningConfig) -> None:
     _check(r.open_lane_rule in OPEN_LANE_RULES, "reward.open_lane_rule", r.open_lane_rule,
            f"allowed: {', '.join(OPEN_LANE_RULES)}")
     _check(_valid_ent_coef(s.ent_coef), "sac.ent_coef", s.ent_coef, "must be 'auto', 'auto_<init>' or a number > 0")
+    horizons = cfg.features.progress_horizons_s
+    _check(len(set(horizons)) == len(horizons), "features.progress_horizons_s", list(horizons),
+           "each horizon at most once")
     _check(s.batch_size <= s.buffer_size, "sac.batch_size", s.batch_size, "must not exceed sac.buffer_size")
 
 
@@ -131,6 +138,7 @@ register(FeatureConfig, {
     "max_distance_m": positive("m"),
     "progress_lookahead_s": Bound(gt=0, le=60, unit="s"),
     "progress_scale_m": positive("m"),
+    "progress_horizons_s": Bound(gt=0, le=60, unit="s", items=True, allow_empty=True),
 })
 register(RewardConfig, {
     "speed_weight": finite(),

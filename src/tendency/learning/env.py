@@ -26,7 +26,7 @@ from tendency.training_env import EpisodeTotals, TrainingEnv
 from tendency.env_state import decode_plain, encode_plain, read_state, restore_schedule, schedule_state
 from tendency.planning.nmpc import Rung, interaction_progress
 from tendency.learning.config import FeatureConfig, RewardConfig
-from tendency.learning.features import feature_bounds, feature_names, front_gaps, tendency_features
+from tendency.learning.features import feature_bounds, feature_names, front_gaps, scene_features
 from tendency.learning.reward import preferred_lane, reward_terms
 from tendency.perception.scene import SPEED
 from tendency.prediction.lane_choice import most_open_lane
@@ -217,10 +217,8 @@ class TendencyEnv(TrainingEnv):
         impact = self.agent.planner.select(scene)
         self._observed = (scene, impact)
         planner_config = self.agent.planner.config
-        progress = (interaction_progress(planner_config, scene, impact, self.features.progress_lookahead_s)
-                    if self.features.interaction_progress else None)
-        self._obs = tendency_features(scene, impact, self.features, vehicle_length=self.vehicle_length,
-                                      v_max=self.v_max, progress=progress)
+        self._obs, progress = scene_features(planner_config, scene, impact, self.features,
+                                             vehicle_length=self.vehicle_length, v_max=self.v_max)
         same_lookahead = self.features.progress_lookahead_s == self.reward_config.lookahead_s
         self._target_lane = open_lane(scene, impact, self.reward_config, planner_config=planner_config,
                                       max_distance=self.features.max_distance_m,

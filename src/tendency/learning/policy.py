@@ -31,7 +31,7 @@ from tendency.errors import ConfigError
 from tendency.learning.harness import checkpoint as ckpt
 from tendency.learning.config import FeatureConfig, RewardConfig, learning_config_from
 from tendency.learning.env import open_lane
-from tendency.learning.features import feature_names, tendency_features
+from tendency.learning.features import feature_names, layout, scene_features
 from tendency.names import END_TO_END, TENDENCY
 from tendency.learning.reward import reward_terms
 from tendency.learning.harness.summary import SUMMARY
@@ -42,7 +42,6 @@ from tendency.e2e import E2EAgent, observation_names, sb3_policy
 from tendency.learning.harness.run import RunSpec
 from tendency.learning.harness.sac import load_sac, restore_replay_buffer
 from tendency.learning.learners import learner_for
-from tendency.planning.nmpc import interaction_progress
 from tendency.resolve import SCENARIO_PLANNER_LIMITS
 
 if TYPE_CHECKING:
@@ -184,12 +183,15 @@ class LearnedTendency:
         self.vehicle_length, self.v_max = vehicle_length, v_max
         self.planner = None  # set by TendencyAgent: the progress features use its interaction model
 
+    @property
+    def feature_layout(self) -> list:
+        """The blocks of the state after its ``D_j, L_j`` core (a lane window pads them)."""
+        return layout(self.features)
+
     def observe(self, scene: Scene, impact) -> np.ndarray:
-        progress = None
-        if self.features.interaction_progress:
-            progress = interaction_progress(self.planner.config, scene, impact, self.features.progress_lookahead_s)
-        return tendency_features(scene, impact, self.features, vehicle_length=self.vehicle_length, v_max=self.v_max,
-                                 progress=progress)
+        obs, _ = scene_features(self.planner.config, scene, impact, self.features,
+                                vehicle_length=self.vehicle_length, v_max=self.v_max)
+        return obs
 
     def decide(self, obs: np.ndarray) -> float:
         """The tendency for the features ``obs`` (deterministic: the actor's mean)."""
