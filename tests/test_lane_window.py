@@ -79,7 +79,7 @@ def test_padded_features__no_lane_reads_closed_and_beyond_the_road(planner, ego_
 def test_padded_features__the_outcome_blocks_read_closed_too(planner, ego_lane):
     """The longer roll-outs, the gaps behind and the lane flow of a "no lane" entry read blocked: no progress,
     no gap behind, a follower closing at full speed, the slowest flow."""
-    cfg = FeatureConfig(progress_horizons_s=(16.0,), rear=True, lane_flow=True)
+    cfg = FeatureConfig(progress_horizons_s=(16.0,), rear=True, lane_flow=True, residual=True)
     lanes = LaneMap(n_lanes=2)
     ego_d = float(lanes.centres[ego_lane])
     scene = make_scene([0.0, ego_d, 0.0, 10.0], [[40.0, float(lanes.centres[1 - ego_lane]), 0.0, 8.0],
@@ -98,6 +98,9 @@ def test_padded_features__the_outcome_blocks_read_closed_too(planner, ego_lane):
     for j in range(2):
         for kind in ("P16s", "R", "W", "F"):
             assert got[f"{kind}_{j - first}"] == pytest.approx(real[f"{kind}_{j}"])
+    # the rule's tendency (toward lane 1, the one with more progress) points at the same lane in the window
+    assert real["rule_tendency"] == pytest.approx(1.0)
+    assert lane_coordinate(got["rule_tendency"], 3) == pytest.approx(1 - first)
 
 
 # --- the shipped 3-lane model on 2 and 4 lanes ----------------------------------------------------

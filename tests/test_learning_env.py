@@ -106,3 +106,26 @@ def test_open_lane__progress_rule_weighs_speed_gap_rule_only_distance():
     kw = dict(planner_config=PlannerConfig(), max_distance=100.0)
     assert open_lane(scene, impact, RewardConfig(), **kw) == 0
     assert open_lane(scene, impact, RewardConfig(open_lane_rule="gap"), **kw) == 2
+
+
+def test_tendency_env__residual_network_drives_the_rule_plus_its_output():
+    """features.residual: the state ends with the greedy rule's tendency, and the action is added to it -- a zero
+    action drives exactly the rule (GreedyTendency), a large one saturates at the road's edge lane."""
+    from tendency.agents.planner_agents import GreedyTendency
+    from tendency.learning.config import FeatureConfig
+
+    driving = make_scenario("dense-highway", duration_s=3.0)
+    agent = TendencyAgent(0.0, planner_limits_from(driving.unwrapped.config))
+    env = TendencyEnv(driving, agent, features=FeatureConfig(residual=True))
+    assert env.feature_names[-1] == "rule_tendency" and env.observation_space.shape == (14,)
+    rule = GreedyTendency(planner=agent.planner)
+    obs, _ = env.reset(seed=5)
+    for k in range(25):
+        scene = driving.unwrapped.scene
+        expected = rule(scene, agent.planner.select(scene), None)
+        assert obs[-1] == pytest.approx(expected)
+        action = 0.0 if k < 20 else 2.0  # the env's action space is [-1, 1]; the sum is clipped
+        obs, _, terminated, truncated, info = env.step(np.array([min(action, 1.0)], dtype=np.float32))
+        assert info["tendency"] == pytest.approx(expected if k < 20 else min(expected + 1.0, 1.0))
+        if terminated or truncated:
+            break

@@ -233,3 +233,16 @@ def test_training_file__unknown_section_is_refused(tmp_path):
     with pytest.raises(ConfigError, match="unknown section 'learner'"):
         read_training_file(path)
     assert learning_config_from({"sac": {"ent_coef": 0.1}}).sac.ent_coef == 0.1
+
+
+def test_network_tendency__residual_adds_to_the_rule_and_clips():
+    from tendency.learning.features import network_tendency
+
+    plain, residual = FeatureConfig(), FeatureConfig(residual=True)
+    obs = np.array([0.1, 0.2, 0.5], dtype=np.float32)  # ... ending with the rule's tendency 0.5
+    assert network_tendency(obs, -0.3, plain) == pytest.approx(-0.3)
+    assert network_tendency(obs, -0.3, residual) == pytest.approx(0.2)
+    assert network_tendency(obs, 0.9, residual) == 1.0
+    assert feature_names(3, residual)[-1] == "rule_tendency"
+    with pytest.raises(ConfigError, match="features.residual"):
+        learning_config_from({"features": {"residual": True, "interaction_progress": False}})

@@ -31,7 +31,7 @@ from tendency.planning.weights import lane_coordinate, lane_tendency
 if TYPE_CHECKING:
     from collections.abc import Sequence
 
-    from tendency.learning.features import LaneBlock
+    from tendency.learning.features import LaneBlock, Scalar
 
 
 def window_start(ego_lane: int, n_lanes: int, window: int) -> int:
@@ -46,7 +46,7 @@ def padded_window_start(ego_lane: int, n_lanes: int, window: int) -> int:
 
 
 def padded_features(obs: np.ndarray, n_lanes: int, first_lane: int, window: int,
-                    blocks: Sequence[LaneBlock | str]) -> np.ndarray:
+                    blocks: Sequence[LaneBlock | Scalar]) -> np.ndarray:
     """``obs`` (the features of a road of ``n_lanes`` lanes, :func:`tendency.learning.features.tendency_features`)
     as the features of the window lanes ``first_lane .. first_lane + window - 1``; lanes outside the road are
     "no lane" entries (module doc): ``D = 0``, ``L = 0`` right of the road / ``1`` left of it, every other per-lane
@@ -64,8 +64,11 @@ def padded_features(obs: np.ndarray, n_lanes: int, first_lane: int, window: int,
     core[missing, 1] = np.where(lanes[missing] < 0, 0.0, 1.0)
     parts, pos = [core.ravel()], 2 * m
     for block in blocks:
-        if isinstance(block, str):  # the one scalar entry (ego speed)
-            parts.append(obs[pos:pos + 1])
+        if not hasattr(block, "closed"):  # an entry that is not per lane
+            value = obs[pos:pos + 1]
+            if block.tendency:  # a tendency on the road's lanes: the same lane coordinate in the window
+                value = np.array([road_to_window_tendency(float(value[0]), first_lane, window, m)], dtype=np.float32)
+            parts.append(value)
             pos += 1
             continue
         values = obs[pos:pos + m][idx].copy()
@@ -75,6 +78,13 @@ def padded_features(obs: np.ndarray, n_lanes: int, first_lane: int, window: int,
     if pos != obs.size:
         raise ValueError(f"features of {obs.size} entries do not match {m} lanes and the feature settings")
     return np.concatenate(parts).astype(np.float32)
+
+
+def road_to_window_tendency(tendency: float, first_lane: int, window: int, n_lanes: int) -> float:
+    """A tendency on the road as the window's tendency toward the same lane coordinate (:func:`road_tendency`'s
+    inverse on the road's lanes)."""
+    coordinate = (lane_coordinate(tendency, n_lanes) if n_lanes >= 2 else 0.0) - first_lane
+    return float(np.clip(2.0 * coordinate / (window - 1) - 1.0, -1.0, 1.0))
 
 
 def road_tendency(window_tendency: float, first_lane: int, window: int, n_lanes: int) -> float:

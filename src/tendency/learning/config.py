@@ -37,6 +37,7 @@ class FeatureConfig:
     progress_horizons_s: tuple[float, ...] = ()  # [s] further roll-outs of the progress entries, one block each
     rear: bool = False  # append, per lane, the gap behind (R_j) and the follower's relative speed (W_j)
     lane_flow: bool = False  # append, per lane, the mean speed of the lane's traffic ahead vs the ego (F_j)
+    residual: bool = False  # append the greedy rule's tendency; the network's output is added to it (features.py)
 
 
 @dataclass(frozen=True)
@@ -124,6 +125,8 @@ def validate(cfg: LearningConfig) -> None:
     _check(r.open_lane_rule in OPEN_LANE_RULES, "reward.open_lane_rule", r.open_lane_rule,
            f"allowed: {', '.join(OPEN_LANE_RULES)}")
     _check(_valid_ent_coef(s.ent_coef), "sac.ent_coef", s.ent_coef, "must be 'auto', 'auto_<init>' or a number > 0")
+    _check(not cfg.features.residual or cfg.features.interaction_progress, "features.residual", True,
+           "needs features.interaction_progress: true (the rule's tendency is read from the progress roll-out)")
     horizons = cfg.features.progress_horizons_s
     _check(len(set(horizons)) == len(horizons), "features.progress_horizons_s", list(horizons),
            "each horizon at most once")

@@ -26,7 +26,8 @@ from tendency.training_env import EpisodeTotals, TrainingEnv
 from tendency.env_state import decode_plain, encode_plain, read_state, restore_schedule, schedule_state
 from tendency.planning.nmpc import Rung, interaction_progress
 from tendency.learning.config import FeatureConfig, RewardConfig
-from tendency.learning.features import feature_bounds, feature_names, front_gaps, scene_features
+from tendency.learning.features import (feature_bounds, feature_names, front_gaps, network_tendency,
+                                        scene_features)
 from tendency.learning.reward import preferred_lane, reward_terms
 from tendency.perception.scene import SPEED
 from tendency.prediction.lane_choice import most_open_lane
@@ -101,7 +102,9 @@ class TendencyEnv(TrainingEnv):
         base = self.driving_env.unwrapped
         scene = base.scene
         target = self._target_lane
-        self._command = float(np.asarray(action, dtype=float).reshape(-1)[0])
+        # the network's output is the tendency, or (features.residual) what it adds to the rule's
+        self._command = network_tendency(self._obs, float(np.asarray(action, dtype=float).reshape(-1)[0]),
+                                         self.features)
         # the agent clips the command and maps NaN to 0; the scene's impact set is the one _observe selected
         observed = self._observed
         impact = observed[1] if observed is not None and observed[0] is scene else None

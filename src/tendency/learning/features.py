@@ -26,6 +26,8 @@ import numpy as np
 from tendency.learning.config import FeatureConfig
 from tendency.perception.scene import D, S, SPEED, Scene
 from tendency.perception.selection import ImpactSet, lane_membership
+from tendency.prediction.lane_choice import most_open_lane
+from tendency.planning.weights import lane_tendency
 
 if TYPE_CHECKING:
     from tendency.planning.config import PlannerConfig
@@ -43,19 +45,32 @@ class LaneBlock(NamedTuple):
     closed: float
 
 
+class Scalar(NamedTuple):
+    """One entry of ``s^eps`` that is not per lane: its name and bounds. ``tendency``: the entry is a tendency on
+    the road's lanes (a lane window translates it to its own lanes)."""
+
+    name: str
+    low: float
+    high: float
+    tendency: bool = False
+
+
+RULE_TENDENCY = "rule_tendency"  # the greedy rule's tendency, the base a residual network adds to
+RULE_MARGIN_M = 2.0  # [m] the greedy rule's margin (agents.planner_agents.GreedyTendency's default)
+
+
 def progress_prefix(horizon_s: float) -> str:
     """Name prefix of an extra progress block: ``P16s`` for a 16 s roll-out."""
     return f"P{horizon_s:g}s"
 
 
-def layout(config: FeatureConfig) -> list[LaneBlock | str]:
-    """The blocks after the core, in order: a :class:`LaneBlock` per per-lane block, ``"ego_speed"`` for the
-    one scalar entry."""
-    blocks: list[LaneBlock | str] = []
+def layout(config: FeatureConfig) -> list[LaneBlock | Scalar]:
+    """The blocks after the core, in order."""
+    blocks: list[LaneBlock | Scalar] = []
     if config.relative_speeds:
         blocks.append(LaneBlock("V", -1.0, 1.0, -1.0))
     if config.ego_speed:
-        blocks.append("ego_speed")
+        blocks.append(Scalar("ego_speed", 0.0, 1.0))
     if config.interaction_progress:
         blocks.append(LaneBlock("P", -1.0, 1.0, -1.0))
     blocks += [LaneBlock(progress_prefix(h), -1.0, 1.0, -1.0) for h in config.progress_horizons_s]
@@ -63,6 +78,8 @@ def layout(config: FeatureConfig) -> list[LaneBlock | str]:
         blocks += [LaneBlock("R", 0.0, 1.0, 0.0), LaneBlock("W", -1.0, 1.0, 1.0)]
     if config.lane_flow:
         blocks.append(LaneBlock("F", -1.0, 1.0, -1.0))
+    if config.residual:
+        blocks.append(Scalar(RULE_TENDENCY, -1.0, 1.0, tendency=True))
     return blocks
 
 
@@ -70,7 +87,7 @@ def feature_names(n_lanes: int, config: FeatureConfig) -> tuple[str, ...]:
     """Names of the entries of ``s^eps``, in order (lane 0 = rightmost)."""
     names = [n for j in range(n_lanes) for n in (f"D_{j}", f"L_{j}")]
     for block in layout(config):
-        names += [block] if isinstance(block, str) else [f"{block.prefix}_{j}" for j in range(n_lanes)]
+        names += [block.name] if isinstance(block, Scalar) else [f"{block.prefix}_{j}" for j in range(n_lanes)]
     return tuple(names)
 
 
@@ -78,13 +95,18 @@ def feature_bounds(n_lanes: int, config: FeatureConfig) -> tuple[np.ndarray, np.
     """Lower and upper bounds of every entry (the observation space's box)."""
     low, high = [0.0] * (2 * n_lanes), [1.0] * (2 * n_lanes)
     for block in layout(config):
-        if isinstance(block, str):
-            low.append(0.0)
-            high.append(1.0)
-        else:
-            low += [block.low] * n_lanes
-            high += [block.high] * n_lanes
+        k = 1 if isinstance(block, Scalar) else n_lanes
+        low += [block.low] * k
+        high += [block.high] * k
     return np.array(low, dtype=np.float32), np.array(high, dtype=np.float32)
+
+
+def network_tendency(obs: np.ndarray, output: float, config: FeatureConfig) -> float:
+    """The tendency a network output stands for: the output itself, or with ``features.residual`` the greedy rule's
+    tendency (the state's last entry) plus the output, clipped to ``[-1, 1]``."""
+    if not config.residual:
+        return float(output)
+    return float(np.clip(float(obs[-1]) + float(output), -1.0, 1.0))
 
 
 def front_gaps(scene: Scene, impact: ImpactSet, vehicle_length: float) -> np.ndarray:
@@ -133,6 +155,11 @@ def tendency_features(scene: Scene, impact: ImpactSet, config: FeatureConfig, *,
         parts.append(np.clip(closing, -1.0, 1.0))
     if config.lane_flow:
         parts.append(lane_flow(scene, config.max_distance_m, v_max))
+    if config.residual:
+        if progress is None:
+            raise ValueError("features.residual needs the interaction model's progress per lane")
+        lane = most_open_lane(progress, scene.ego_lane, RULE_MARGIN_M)
+        parts.append([lane_tendency(lane, lanes.n_lanes)])
     return np.concatenate(parts).astype(np.float32)
 
 

@@ -31,7 +31,7 @@ from tendency.errors import ConfigError
 from tendency.learning.harness import checkpoint as ckpt
 from tendency.learning.config import FeatureConfig, RewardConfig, learning_config_from
 from tendency.learning.env import open_lane
-from tendency.learning.features import feature_names, layout, scene_features
+from tendency.learning.features import feature_names, layout, network_tendency, scene_features
 from tendency.names import END_TO_END, TENDENCY
 from tendency.learning.reward import reward_terms
 from tendency.learning.harness.summary import SUMMARY
@@ -194,9 +194,10 @@ class LearnedTendency:
         return obs
 
     def decide(self, obs: np.ndarray) -> float:
-        """The tendency for the features ``obs`` (deterministic: the actor's mean)."""
+        """The tendency for the features ``obs`` (deterministic: the actor's mean; with ``features.residual``
+        added to the rule's tendency the state carries)."""
         action, _ = self.model.predict(obs, deterministic=True)
-        return float(np.asarray(action).reshape(-1)[0])
+        return network_tendency(obs, float(np.asarray(action).reshape(-1)[0]), self.features)
 
     def __call__(self, scene: Scene, impact, lane_targets) -> float:
         return self.decide(self.observe(scene, impact))
@@ -218,7 +219,7 @@ class OnlineTendencyLearner(LearnedTendency):
 
         super().__init__(model, features, vehicle_length=vehicle_length, v_max=v_max)
         self.reward = reward
-        self._prev: tuple[np.ndarray, float, int, float] | None = None  # obs, tendency, target lane, time
+        self._prev: tuple[np.ndarray, float, float, int, float] | None = None  # obs, output, tendency, target, time
         self.updates = 0
         self.transitions = 0
         self.initial_buffer = model.replay_buffer.size()  # 0 from a policy export
@@ -234,12 +235,12 @@ class OnlineTendencyLearner(LearnedTendency):
         model = self.model
         obs = self.observe(scene, impact)
         n_lanes = scene.lane_map.n_lanes
-        if self._prev is not None and scene.time > self._prev[3]:
-            prev_obs, prev_eps, prev_target, _ = self._prev
+        if self._prev is not None and scene.time > self._prev[4]:
+            prev_obs, prev_output, prev_eps, prev_target, _ = self._prev
             terms = reward_terms(speed=float(scene.ego[SPEED]), v_max=self.v_max, ego=scene.ego,
                                  neighbours=scene.traffic[impact.unique_indices], tendency=prev_eps,
                                  target_lane=prev_target, n_lanes=n_lanes, config=self.reward)
-            model.replay_buffer.add(prev_obs[None], obs[None], np.array([[prev_eps]], dtype=np.float32),
+            model.replay_buffer.add(prev_obs[None], obs[None], np.array([[prev_output]], dtype=np.float32),
                                     np.array([terms.total]), np.array([False]), [{}])
             model.num_timesteps += 1
             self.transitions += 1
@@ -248,10 +249,11 @@ class OnlineTendencyLearner(LearnedTendency):
                 model.train(gradient_steps=model.gradient_steps, batch_size=model.batch_size)
                 self.updates += model.gradient_steps
         action, _ = model.predict(obs, deterministic=False)
-        eps = float(np.clip(np.asarray(action).reshape(-1)[0], -1.0, 1.0))
+        output = float(np.clip(np.asarray(action).reshape(-1)[0], -1.0, 1.0))  # what the buffer stores
+        eps = network_tendency(obs, output, self.features)  # what the planner drives
         target = open_lane(scene, impact, self.reward, planner_config=self.planner.config,
                            max_distance=self.features.max_distance_m)  # the lane r_dt of training points at
-        self._prev = (obs, eps, target, float(scene.time))
+        self._prev = (obs, output, eps, target, float(scene.time))
         return eps
 
 
