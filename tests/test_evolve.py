@@ -147,7 +147,7 @@ def test_evolve__interrupted_twice_then_resumed_is_the_uninterrupted_run(base, t
     ("episodes", "--episodes: must be >= 1"),
     ("other_agent", "was trained by agent 'sac-e2e', not 'tendency'"),
     ("other_scenario", "was trained on scenario 'dense-highway', not 'cut-in'"),
-    ("other_lanes", "this scenario has 4"),  # 3 lanes trained; online learning needs them
+    ("other_lanes", "this scenario has 2"),  # 3 lanes trained: a narrower road's "no lane" entries are not learned on
     ("simulator", "--simulator: 'carla' does not run dense-highway"),
     ("missing_model", "--from: '"),
 ])
@@ -167,7 +167,7 @@ def test_evolve__bad_input_is_one_line_exit_2_nothing_written(tiny_model, tmp_pa
         args[args.index("--variant") + 1] = "default"
     elif case == "other_lanes":
         config = tmp_path / "lanes.yaml"
-        config.write_text("scenario: {n_lanes: 4}\n")
+        config.write_text("scenario: {n_lanes: 2}\n")
         args += ["--config", str(config)]
     elif case == "simulator":
         args += ["--simulator", "carla"]
@@ -192,3 +192,20 @@ def test_evolve__refuses_a_finished_run_and_other_settings(base, tiny_model, tmp
     assert "holds a `tendency evolve` run of other settings (seed: 1 there, 2 here)" in capsys.readouterr().err
     assert sorted(p.name for p in unfinished.iterdir()) == ["evolve.yaml"]
     assert {p: p.stat().st_mtime_ns for p in base.rglob("*")} == before
+
+
+def test_evolve__a_wider_road_learns_through_the_lane_window(tiny_model, tmp_path):
+    """On 4 lanes the 3-lane network drives and learns through its lane window: the window's scene is a 3-lane
+    road, so its transitions are of the network's own kind; the evolved model is saved like any other."""
+    config = tmp_path / "lanes.yaml"
+    config.write_text("scenario: {n_lanes: 4}\n")
+    out = tmp_path / "wide"
+    args = _args(tiny_model, out, "--config", str(config))
+    args[args.index("--episodes") + 1] = "1"
+    assert main(args) == 0
+    r = _report(out)
+    assert r["learner"]["transitions"] == int(DURATION * 10) - 1 and r["learner"]["updates"] > 0
+    assert r["evolving"]["collisions"] == 0
+    log = np.load(out / EVOLVING / "episodes" / "episode_000.npz")
+    assert int(log["n_lanes"]) == 4 and np.all(np.isfinite(log["tendency"]))
+    assert (out / "model" / ckpt.POLICY_FILENAME).is_file()

@@ -125,14 +125,31 @@ def test_learned_model__drives_another_lane_count_on_highway_env(n_lanes):
         assert seen and all(o.shape == (13,) and min(o[0], o[4]) == 0.0 for o in seen)
 
 
-def test_learned_model__online_on_another_lane_count_is_refused(capsys, tmp_path):
-    (tmp_path / "c.yaml").write_text("scenario:\n  n_lanes: 4\n")
+def test_learned_model__online_on_a_narrower_road_is_refused(capsys, tmp_path):
+    (tmp_path / "c.yaml").write_text("scenario:\n  n_lanes: 2\n")
     out = tmp_path / "eval"
     assert main(["evaluate", "--agent", "tendency", "--online", "--scenario", "dense-highway", "--config",
                  str(tmp_path / "c.yaml"), "--episodes", "1", "--seed", "0", "--duration", "1", "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "--online" in err[0] and "lane window" in err[0]
+    assert len(err) == 1 and "--online" in err[0] and "no lane" in err[0]
     assert not out.exists()
+
+
+def test_learned_model__online_on_a_wider_road_learns_through_the_window(tmp_path):
+    from tendency.learning.policy import OnlineTendencyLearner
+
+    setup = evaluation_agent(AgentFlags(agent="tendency", online=True), scenario="dense-highway", variant="paper",
+                             duration_s=2.0, scenario_settings={"n_lanes": 4})
+    source = setup.agent.tendency_source
+    assert isinstance(source, LaneWindowTendency) and isinstance(source.inner, OnlineTendencyLearner)
+    assert setup.learned.learner is source.inner and setup.learned.windowed
+    env = make_scenario("dense-highway", config=setup.scenario_config)
+    run_episode(env, setup.agent, seed=0)
+    env.close()
+    learner = source.inner
+    assert learner.transitions == 19  # 20 steps, the last one without a successor
+    buffer = learner.model.replay_buffer
+    assert buffer.size() == 19 and buffer.observations.shape[-1] == 13  # the 3-lane window's state
 
 
 def test_cli_evaluate__learned_tendency_on_four_lanes(tmp_path):

@@ -128,7 +128,7 @@ def prepare(spec: EvolveSpec, out: pathlib.Path) -> Prepared:
         built[arm] = evaluation_agent(flags, scenario=spec.scenario, variant=spec.variant,
                                       duration_s=spec.duration_s, scenario_settings=spec.scenario_settings(),
                                       sections=spec.sections())
-    if not isinstance(built[EVOLVING].learned.source, OnlineTendencyLearner):
+    if not isinstance(built[EVOLVING].learned.learner, OnlineTendencyLearner):
         raise ConfigError(f"--from '{spec.model}': this traffic is driven through a lane window, which does not "
                           f"learn online")
     checkpoint = None
@@ -184,7 +184,7 @@ def run(prepared: Prepared, *, on_episode=None, on_arm=None) -> dict[str, Any]:
     # config.yaml entries before the learner's counters are restored: a resumed run records what a new one does
     extras = {arm: _config_entries(prepared, arm) for arm in (FROZEN, EVOLVING)}
     _drive(prepared, FROZEN, prepared.frozen, extras[FROZEN], on_episode, on_arm)
-    learner = prepared.evolving.learned.source
+    learner = prepared.evolving.learned.learner
     progress = _restore(prepared, learner)
     _drive(prepared, EVOLVING, prepared.evolving, extras[EVOLVING], on_episode, on_arm, learner=learner,
            progress=progress)

@@ -266,11 +266,22 @@ class LearnedSource:
     planner_config: dict[str, Any]  # the planner settings the policy was trained through
     online: bool
 
+    @property
+    def learner(self) -> OnlineTendencyLearner | None:
+        """The online learner driving (directly, or inside a lane window); None when the network is frozen."""
+        source = getattr(self.source, "inner", self.source)
+        return source if isinstance(source, OnlineTendencyLearner) else None
+
+    @property
+    def windowed(self) -> bool:
+        return isinstance(self.source, LaneWindowTendency)
+
     def record(self) -> dict[str, Any]:
         rec = {**self.resolved.record(), "online": self.online}
-        if isinstance(self.source, OnlineTendencyLearner):
-            rec.update(online_initial_buffer=self.source.initial_buffer, online_transitions=self.source.transitions,
-                       online_updates=self.source.updates)
+        learner = self.learner
+        if learner is not None:
+            rec.update(online_initial_buffer=learner.initial_buffer, online_transitions=learner.transitions,
+                       online_updates=learner.updates)
         return rec
 
 
@@ -283,7 +294,9 @@ def learned_tendency(resolved: ResolvedCheckpoint, scenario_config, *, online: b
     (:class:`~tendency.agents.lane_window.LaneWindowTendency`: lanes of a wider road, "no lane" entries on a
     narrower one). A replay of recorded traffic, or a stock highway-env environment, is driven by a network
     trained on generated traffic, through that window where the road has another lane count; neither is trained
-    further (``online`` is refused).
+    further (``online`` is refused). ``online`` on a wider road learns through the window (its scene is a road of
+    the network's own lane count); on a narrower one it is refused (the window's "no lane" entries are states the
+    network was never trained on).
     """
     # recorded traffic, highway-env's own environments and the interactive benchmark are driven by a network
     # trained on generated traffic
@@ -295,19 +308,17 @@ def learned_tendency(resolved: ResolvedCheckpoint, scenario_config, *, online: b
                           f"generated traffic)")
     trained_lanes = int(resolved.meta.get("n_lanes") or scenario_config.n_lanes)
     windowed = trained_lanes != scenario_config.n_lanes
-    if windowed and online:
+    if windowed and online and scenario_config.n_lanes < trained_lanes:
         raise ConfigError(f"--online: checkpoint '{resolved.path}' was trained on {trained_lanes} lanes and this "
-                          f"scenario has {scenario_config.n_lanes}; it drives there through a lane window, but is "
-                          f"not trained further (drop --online or set scenario.n_lanes: {trained_lanes})")
+                          f"scenario has {scenario_config.n_lanes}; it drives there with \"no lane\" entries in its "
+                          f"window, states it was never trained on, and is not trained further on them (drop "
+                          f"--online, or use a road of {trained_lanes} or more lanes)")
     model, features = load_model(resolved, scenario=resolved.meta.get("scenario") if transfer else scenario_config.name,
                                  n_lanes=trained_lanes, with_replay_buffer=online)
     geometry = dict(vehicle_length=scenario_config.vehicle.length, v_max=scenario_config.v_max)
-    if transfer or windowed:
-        window = LaneWindowTendency(LearnedTendency(model, features, **geometry), window=trained_lanes)
-        trained = trained_planner_settings(resolved.meta)
-        if transfer:  # the planner as trained, within the recording's limits (its desired speed, not the training road's)
-            trained = {k: v for k, v in trained.items() if k not in SCENARIO_PLANNER_LIMITS}
-        return LearnedSource(source=window, resolved=resolved, planner_config=trained, online=False)
+    trained = trained_planner_settings(resolved.meta)
+    if transfer:  # the planner as trained, within the recording's limits (its desired speed, not the training road's)
+        trained = {k: v for k, v in trained.items() if k not in SCENARIO_PLANNER_LIMITS}
     if online:
         import torch
 
@@ -318,8 +329,12 @@ def learned_tendency(resolved: ResolvedCheckpoint, scenario_config, *, online: b
         source: LearnedTendency = OnlineTendencyLearner(model, features, learning.reward, **geometry)
     else:
         source = LearnedTendency(model, features, **geometry)
-    return LearnedSource(source=source, resolved=resolved, planner_config=trained_planner_settings(resolved.meta),
-                         online=online)
+    if transfer or windowed:
+        # a wider road: the window's scene is a road of the network's own lane count (its lanes, its traffic), so
+        # an online learner's transitions there are transitions of the road it was trained on
+        return LearnedSource(source=LaneWindowTendency(source, window=trained_lanes), resolved=resolved,
+                             planner_config=trained, online=online)
+    return LearnedSource(source=source, resolved=resolved, planner_config=trained, online=online)
 
 
 def trained_planner_settings(meta: dict[str, Any]) -> dict[str, Any]:
