@@ -21,7 +21,7 @@ STOPPING_ROWS = ("terminal", "every-step")
 # which come from the defaults or the run's own ``planner:`` section (tendency.learning.policy).
 SAFETY_ENVELOPE = ("stopping_rows", "lead_brake_decel", "emergency_decel", "emergency_steer_rate", "collision_margin",
                    "collision_margin_along", "relaxed_min_clearance", "relaxed_min_stop_gap", "follower_brake_decel",
-                   "follower_gap", "road_margin", "cut_in_lateral_speed")
+                   "follower_gap", "road_margin", "cut_in_lateral_speed", "track_hold_s")
 
 
 @dataclass(frozen=True)
@@ -83,6 +83,10 @@ class PlannerConfig:
     # (lateral_prediction) in it within the horizon, is a leader for the stopping rows from the step it enters
     # (RSS's cut-in: StepData.lead_stop); None: only the lane's own leader
     cut_in_lateral_speed: float | None = 0.5
+    # [s] object permanence: a vehicle seen within this long that is missing from the scene (a perception dropout,
+    # an occlusion) stays in the planner's scene, predicted at constant velocity from where it was last seen
+    # (planning/tracks.py); 0: plan on each step's scene alone
+    track_hold_s: float = 0.5
     road_margin: float = 0.1  # [m] between the ego's box and the road edge
     desired_speed: float = 15.0  # v0 of the interaction model [m/s]
     idm: IdmParams = field(default_factory=IdmParams)
@@ -188,6 +192,7 @@ register(PlannerConfig, {
     "follower_brake_decel": positive("m/s^2", optional=True, null_means="no check"),
     "follower_gap": non_negative("m"),
     "cut_in_lateral_speed": non_negative("m/s", optional=True, null_means="only the lane's own leader"),
+    "track_hold_s": Bound(ge=0, le=5, unit="s"),
     "road_margin": non_negative("m"),
     "desired_speed": Bound(gt=0, le=100, unit="m/s"),
     "max_iter": count(1, 10_000),

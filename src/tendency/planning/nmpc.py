@@ -46,6 +46,7 @@ from tendency.planning.emergency import (EMERGENCY_SWITCH_GAIN_M, EMERGENCY_SWIT
                                          first_contact)
 from tendency.planning.hot_start import hot_starts
 from tendency.planning.latency import LatencyCompensator
+from tendency.planning.tracks import TrackMemory
 from tendency.planning.layout import Layout
 from tendency.planning.nlp import Problem, SolveAttempt, build_problem, rank, solve
 from tendency.planning.results import Objective, PlanResult, Rung
@@ -84,6 +85,7 @@ class TendencyPlanner:
         self._relaxed = build_problem(cfg, self.layout, relaxed=True, max_iter=cfg.max_iter_relaxed,
                                       max_time_ms=shares[Rung.RELAXED])
         self.latency = LatencyCompensator(cfg.dt, cfg.geometry.wheelbase) if cfg.latency_compensation else None
+        self.tracks = TrackMemory(cfg.track_hold_s, (cfg.geometry.length, cfg.geometry.width))
         self.reset()
 
     def _budget_shares_ms(self) -> dict[Rung, float | None]:
@@ -101,12 +103,16 @@ class TendencyPlanner:
     def reset(self) -> None:
         """Forget the previous plan and the commands sent (call at the start of an episode)."""
         self._forget_plan()
+        self.tracks.reset()
         if self.latency is not None:
             self.latency.reset()
 
     def compensate(self, scene: Scene) -> Scene:
-        """The scene to plan from: ``scene`` rolled forward through the commands still in flight to the vehicle,
-        if it applies them late (:mod:`~tendency.planning.latency`); ``scene`` itself otherwise."""
+        """The scene to plan from: ``scene`` with the vehicles seen within ``track_hold_s`` that it is missing put
+        back (:mod:`~tendency.planning.tracks`), rolled forward through the commands still in flight to the
+        vehicle if it applies them late (:mod:`~tendency.planning.latency`); ``scene`` itself where neither
+        changes anything."""
+        scene = self.tracks.fill(scene)
         return scene if self.latency is None else self.latency.compensate(scene)
 
     def _forget_plan(self) -> None:
