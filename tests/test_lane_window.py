@@ -47,20 +47,26 @@ def test_window__two_lane_road_points_only_at_its_lanes(ego_lane, first):
     assert padded_window_start(0, 1, 3) == -1 and road_tendency(0.7, -1, 3, 1) == 0.0
 
 
-@pytest.mark.parametrize("ego_lane", [0, 1])
-def test_padded_features__no_lane_reads_closed_and_beyond_the_road(planner, ego_lane):
-    cfg = FeatureConfig()
+def _padded_two_lanes(planner, cfg, ego_lane, *, follower=False, horizon_progress=None):
+    """A 2-lane scene's state (a car ahead in the other lane, optionally a follower in the ego's) padded into a
+    3-lane window: (the road's state, the window's first lane, the window's entries by name, the road's)."""
     lanes = LaneMap(n_lanes=2)
     ego_d = float(lanes.centres[ego_lane])
-    scene = make_scene([0.0, ego_d, 0.0, 10.0], [[40.0, float(lanes.centres[1 - ego_lane]), 0.0, 8.0]], lane_map=lanes)
-    impact = planner.select(scene)
-    obs = tendency_features(scene, impact, cfg, vehicle_length=5.0, v_max=20.0, progress=np.array([30.0, 40.0]))
+    traffic = [[40.0, float(lanes.centres[1 - ego_lane]), 0.0, 8.0]] + ([[-30.0, ego_d, 0.0, 12.0]] if follower else [])
+    scene = make_scene([0.0, ego_d, 0.0, 10.0], traffic, lane_map=lanes)
+    obs = tendency_features(scene, planner.select(scene), cfg, vehicle_length=5.0, v_max=20.0,
+                            progress=np.array([30.0, 40.0]), horizon_progress=horizon_progress)
     first = padded_window_start(ego_lane, 2, 3)
     padded = padded_features(obs, 2, first, 3, layout(cfg))
     names = feature_names(3, cfg)
     assert padded.shape == (len(names),)
-    got = dict(zip(names, padded.tolist()))
-    real = dict(zip(feature_names(2, cfg), obs.tolist()))
+    return obs, first, dict(zip(names, padded.tolist())), dict(zip(feature_names(2, cfg), obs.tolist()))
+
+
+@pytest.mark.parametrize("ego_lane", [0, 1])
+def test_padded_features__no_lane_reads_closed_and_beyond_the_road(planner, ego_lane):
+    cfg = FeatureConfig()
+    obs, first, got, real = _padded_two_lanes(planner, cfg, ego_lane)
     pad = 0 if first < 0 else 2  # the window lane with no road lane
     assert got[f"D_{pad}"] == 0.0 and got[f"V_{pad}"] == -1.0 and got[f"P_{pad}"] == -1.0
     assert got[f"L_{pad}"] == (0.0 if pad == 0 else 1.0)  # right of the road reads 0, left of it 1
@@ -80,19 +86,8 @@ def test_padded_features__the_outcome_blocks_read_closed_too(planner, ego_lane):
     """The longer roll-outs, the gaps behind and the lane flow of a "no lane" entry read blocked: no progress,
     no gap behind, a follower closing at full speed, the slowest flow."""
     cfg = FeatureConfig(progress_horizons_s=(16.0,), rear=True, lane_flow=True, residual=True)
-    lanes = LaneMap(n_lanes=2)
-    ego_d = float(lanes.centres[ego_lane])
-    scene = make_scene([0.0, ego_d, 0.0, 10.0], [[40.0, float(lanes.centres[1 - ego_lane]), 0.0, 8.0],
-                                                 [-30.0, ego_d, 0.0, 12.0]], lane_map=lanes)
-    impact = planner.select(scene)
-    obs = tendency_features(scene, impact, cfg, vehicle_length=5.0, v_max=20.0, progress=np.array([30.0, 40.0]),
-                            horizon_progress=[np.array([60.0, 90.0])])
-    first = padded_window_start(ego_lane, 2, 3)
-    padded = padded_features(obs, 2, first, 3, layout(cfg))
-    names = feature_names(3, cfg)
-    assert padded.shape == (len(names),)
-    got = dict(zip(names, padded.tolist()))
-    real = dict(zip(feature_names(2, cfg), obs.tolist()))
+    _, first, got, real = _padded_two_lanes(planner, cfg, ego_lane, follower=True,
+                                            horizon_progress=[np.array([60.0, 90.0])])
     pad = 0 if first < 0 else 2
     assert (got[f"P16s_{pad}"], got[f"R_{pad}"], got[f"W_{pad}"], got[f"F_{pad}"]) == (-1.0, 0.0, 1.0, -1.0)
     for j in range(2):

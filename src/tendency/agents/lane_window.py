@@ -57,9 +57,9 @@ def padded_features(obs: np.ndarray, n_lanes: int, first_lane: int, window: int,
     lanes = np.arange(first_lane, first_lane + window)
     missing = (lanes < 0) | (lanes >= m)
     idx = np.clip(lanes, 0, m - 1)
-    core = obs[:2 * m].reshape(m, 2)[idx].copy() if obs.size >= 2 * m else None
-    if core is None:
+    if obs.size < 2 * m:
         raise ValueError(f"features of {obs.size} entries do not match {m} lanes and the feature settings")
+    core = obs[:2 * m].reshape(m, 2)[idx].copy()
     core[missing, 0] = 0.0
     core[missing, 1] = np.where(lanes[missing] < 0, 0.0, 1.0)
     parts, pos = [core.ravel()], 2 * m

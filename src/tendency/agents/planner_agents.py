@@ -10,9 +10,9 @@ from tendency.perception.scene import S, SPEED, Scene
 from tendency.perception.selection import ImpactSet
 from tendency.planning.config import PlannerConfig
 from tendency.planning.nmpc import Objective, TendencyPlanner, interaction_progress
-from tendency.planning.weights import committed_lane, lane_tendency, tendency_lane_weights
+from tendency.planning.weights import (GREEDY_MARGIN_M, committed_lane, lane_tendency, most_open_tendency,
+                                       tendency_lane_weights)
 from tendency.prediction.idm import LaneTargets
-from tendency.prediction.lane_choice import most_open_lane
 
 
 def free_road_progress(speed: float, cfg: PlannerConfig) -> float:
@@ -201,11 +201,11 @@ class GreedyTendency:
     learned tendency should at least match.
     """
 
-    def __init__(self, lookahead_s: float = 8.0, margin_m: float = 2.0, planner: TendencyPlanner | None = None):
+    def __init__(self, lookahead_s: float = 8.0, margin_m: float = GREEDY_MARGIN_M,
+                 planner: TendencyPlanner | None = None):
         self.lookahead_s, self.margin_m = lookahead_s, margin_m
         self.planner = planner  # set by TendencyAgent when left out: the IDM settings are the planner's
 
     def __call__(self, scene: Scene, impact, lane_targets) -> float:
         progress = interaction_progress(self.planner.config, scene, impact, self.lookahead_s)
-        lane = most_open_lane(progress, scene.ego_lane, self.margin_m)
-        return lane_tendency(lane, scene.lane_map.n_lanes)
+        return most_open_tendency(progress, scene.ego_lane, self.margin_m)

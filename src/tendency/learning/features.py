@@ -26,8 +26,7 @@ import numpy as np
 from tendency.learning.config import FeatureConfig
 from tendency.perception.scene import D, S, SPEED, Scene
 from tendency.perception.selection import ImpactSet, lane_membership
-from tendency.prediction.lane_choice import most_open_lane
-from tendency.planning.weights import lane_tendency
+from tendency.planning.weights import most_open_tendency
 
 if TYPE_CHECKING:
     from tendency.planning.config import PlannerConfig
@@ -56,7 +55,6 @@ class Scalar(NamedTuple):
 
 
 RULE_TENDENCY = "rule_tendency"  # the greedy rule's tendency, the base a residual network adds to
-RULE_MARGIN_M = 2.0  # [m] the greedy rule's margin (agents.planner_agents.GreedyTendency's default)
 
 
 def progress_prefix(horizon_s: float) -> str:
@@ -158,8 +156,7 @@ def tendency_features(scene: Scene, impact: ImpactSet, config: FeatureConfig, *,
     if config.residual:
         if progress is None:
             raise ValueError("features.residual needs the interaction model's progress per lane")
-        lane = most_open_lane(progress, scene.ego_lane, RULE_MARGIN_M)
-        parts.append([lane_tendency(lane, lanes.n_lanes)])
+        parts.append([most_open_tendency(progress, scene.ego_lane)])
     return np.concatenate(parts).astype(np.float32)
 
 

@@ -30,7 +30,7 @@ class TrackMemory:
         self.default_size = (float(default_size[0]), float(default_size[1]))
         self._seen: dict[int, tuple[float, np.ndarray, np.ndarray]] = {}  # id -> (time, state [s d h v], size)
         self._time: float | None = None
-        self.held = 0  # vehicle-steps put back (reported)
+        self.held = 0  # vehicle-steps put back so far (for inspection)
 
     def reset(self) -> None:
         self._seen.clear()

@@ -9,6 +9,10 @@ from __future__ import annotations
 
 import numpy as np
 
+from tendency.prediction.lane_choice import most_open_lane
+
+GREEDY_MARGIN_M = 2.0  # [m] the greedy rule's margin: a neighbour must promise this much more progress
+
 
 def lane_coordinate(tendency: float, n_lanes: int) -> float:
     return (float(np.clip(tendency, -1.0, 1.0)) + 1.0) / 2.0 * (n_lanes - 1)
@@ -17,6 +21,13 @@ def lane_coordinate(tendency: float, n_lanes: int) -> float:
 def lane_tendency(lane: int, n_lanes: int) -> float:
     """The tendency whose lane coordinate is ``lane`` (inverse of :func:`lane_coordinate`); 0 on one lane."""
     return 0.0 if n_lanes < 2 else 2.0 * lane / (n_lanes - 1) - 1.0
+
+
+def most_open_tendency(progress: np.ndarray, ego_lane: int, margin_m: float = GREEDY_MARGIN_M) -> float:
+    """The greedy rule: the tendency toward the interaction model's most open lane
+    (:func:`~tendency.prediction.lane_choice.most_open_lane` of the per-lane ``progress``)."""
+    progress = np.asarray(progress, dtype=float)
+    return lane_tendency(most_open_lane(progress, ego_lane, margin_m), progress.shape[0])
 
 
 def tendency_lane_weights(tendency: float, n_lanes: int, sigma: float = 0.3) -> np.ndarray:
