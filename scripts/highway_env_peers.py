@@ -47,29 +47,41 @@ TRAIN_STEPS = 20_000  # int(2e4) in both scripts
 PEERS = ("dqn", "ppo", "idm")
 
 
-def train_dqn(seed: int, steps: int):
+def dqn(seed: int):
     from stable_baselines3 import DQN
 
     env = gymnasium.make(TRAIN_ENV)
-    model = DQN("MlpPolicy", env, policy_kwargs=dict(net_arch=[256, 256]), learning_rate=5e-4, buffer_size=15000,
-                learning_starts=200, batch_size=32, gamma=0.8, train_freq=1, gradient_steps=1,
-                target_update_interval=50, verbose=0, seed=seed)
-    model.learn(total_timesteps=steps)
-    return model
+    return DQN("MlpPolicy", env, policy_kwargs=dict(net_arch=[256, 256]), learning_rate=5e-4, buffer_size=15000,
+               learning_starts=200, batch_size=32, gamma=0.8, train_freq=1, gradient_steps=1,
+               target_update_interval=50, verbose=0, seed=seed)
 
 
-def train_ppo(seed: int, steps: int):
+def ppo(seed: int):
     from stable_baselines3 import PPO
     from stable_baselines3.common.env_util import make_vec_env
     from stable_baselines3.common.vec_env import DummyVecEnv
 
     n_cpu, batch_size = 6, 64
     env = make_vec_env(TRAIN_ENV, n_envs=n_cpu, vec_env_cls=DummyVecEnv, seed=seed)
-    model = PPO("MlpPolicy", env, policy_kwargs=dict(net_arch=dict(pi=[256, 256], vf=[256, 256])),
-                n_steps=batch_size * 12 // n_cpu, batch_size=batch_size, n_epochs=10, learning_rate=5e-4, gamma=0.8,
-                verbose=0, seed=seed)
+    return PPO("MlpPolicy", env, policy_kwargs=dict(net_arch=dict(pi=[256, 256], vf=[256, 256])),
+               n_steps=batch_size * 12 // n_cpu, batch_size=batch_size, n_epochs=10, learning_rate=5e-4, gamma=0.8,
+               verbose=0, seed=seed)
+
+
+LEARNERS = {"dqn": dqn, "ppo": ppo}
+
+
+def trained(peer: str, seed: int, steps: int, weights: pathlib.Path):
+    """The peer's network: trained here, or, where an interrupted run left its weights, those weights loaded."""
+    import torch
+
+    model = LEARNERS[peer](seed)
+    if weights.exists():
+        model.policy.load_state_dict(torch.load(weights, weights_only=True))
+        return model, False
     model.learn(total_timesteps=steps)
-    return model
+    save_weights(model, weights)
+    return model, True
 
 
 def idm_ego(env) -> None:
@@ -130,34 +142,47 @@ def save_weights(model, path: pathlib.Path) -> None:
 
 
 def run(args) -> int:
+    """Train and drive each peer; ``OUT/peers.json`` grows by a peer as each finishes, so the same command
+    continues a stopped run: finished peers are kept, a peer whose weights were written is driven from them."""
     out = pathlib.Path(args.out)
-    if out.exists() and any(out.iterdir()):
-        print(f"highway_env_peers: --out '{out}' already exists and is not empty; choose a new directory",
+    seeds = episode_seeds(args.seed, args.episodes)
+    report = {"env": args.env, "seed": args.seed, "episode_seeds": seeds, "train_env": TRAIN_ENV,
+              "train_steps": args.train_steps, "peers": {}}
+    record = out / "peers.json"
+    if record.exists():
+        earlier = json.loads(record.read_text())
+        if {k: earlier.get(k) for k in report if k != "peers"} != {k: v for k, v in report.items() if k != "peers"}:
+            print(f"highway_env_peers: --out '{out}' holds a run with other settings (--env, --episodes, --seed, "
+                  f"--train-steps); choose a new directory", file=sys.stderr)
+            return 2
+        report["peers"] = earlier["peers"]
+    elif out.exists() and any(d.name not in LEARNERS for d in out.iterdir()):  # not a run stopped in its first peer
+        print(f"highway_env_peers: --out '{out}' already exists and is not a peers run; choose a new directory",
               file=sys.stderr)
         return 2
     import torch
 
-    torch.manual_seed(args.seed)
     torch.set_num_threads(1)
-    seeds = episode_seeds(args.seed, args.episodes)
-    report = {"env": args.env, "seed": args.seed, "episode_seeds": seeds, "train_env": TRAIN_ENV,
-              "train_steps": args.train_steps, "peers": {}}
     for peer in args.peers:
+        if peer in report["peers"]:
+            continue
+        torch.manual_seed(args.seed)
         started = time.perf_counter()
-        model = None
-        if peer != "idm":
-            model = (train_dqn if peer == "dqn" else train_ppo)(args.seed, args.train_steps)
-            save_weights(model, out / peer / "weights.pt")
-        trained_s = time.perf_counter() - started
+        model, fresh = (None, False) if peer == "idm" else trained(peer, args.seed, args.train_steps,
+                                                                   out / peer / "weights.pt")
+        trained_s = time.perf_counter() - started if fresh else None
+        torch.manual_seed(args.seed)  # PPO samples its actions: the same draws whether trained here or loaded
         rows = drive(args.env, peer, model, seeds)
         report["peers"][peer] = {**summary(rows), "train_wall_s": trained_s,
                                  "wall_s": time.perf_counter() - started, "per_episode": rows}
         s = report["peers"][peer]
         print(f"{peer}: {s['collisions']} of {s['episodes']} crashed, speed {s['mean_speed_mps']['mean']:.2f} m/s, "
               f"return {s['return']['mean']:.2f}, length {s['episode_s']['mean']:.1f} s", flush=True)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "peers.json").write_text(json.dumps(report, indent=2))
-    (out / "peers.md").write_text(table(report, []))
+        out.mkdir(parents=True, exist_ok=True)
+        partial = record.with_suffix(".json.tmp")
+        partial.write_text(json.dumps(report, indent=2))
+        partial.replace(record)
+        (out / "peers.md").write_text(table(report, []))
     return 0
 
 

@@ -63,6 +63,25 @@ def test_peers__table_pairs_our_runs_on_the_same_episodes_only(script, peers_run
     assert "drove other episodes" in capsys.readouterr().err
 
 
-def test_peers__refuses_a_used_out(script, peers_run, capsys):
+def test_peers__refuses_a_used_out(script, peers_run, tmp_path, capsys):
+    before = (peers_run / "peers.json").read_text()
     assert script.main(["--env", "highway-fast-v0", "--episodes", "1", "--out", str(peers_run)]) == 2
-    assert "already exists" in capsys.readouterr().err
+    assert "other settings" in capsys.readouterr().err and (peers_run / "peers.json").read_text() == before
+    (tmp_path / "notes.txt").write_text("mine")
+    assert script.main(["--env", "highway-fast-v0", "--episodes", "1", "--out", str(tmp_path)]) == 2
+    assert "not a peers run" in capsys.readouterr().err
+
+
+def test_peers__the_same_command_continues_a_stopped_run(script, peers_run, tmp_path):
+    """A run stopped after the DQN's training (its weights written, no record) drives it from those weights and
+    keeps what had finished; the numbers are those of the run that was not stopped."""
+    out = tmp_path / "stopped"
+    (out / "dqn").mkdir(parents=True)
+    (out / "dqn" / "weights.pt").write_bytes((peers_run / "dqn" / "weights.pt").read_bytes())
+    args = ["--env", "highway-fast-v0", "--episodes", "2", "--seed", "3", "--train-steps", "64", "--out", str(out)]
+    assert script.main([*args, "--peers", "dqn"]) == 0
+    assert script.main([*args, "--peers", "dqn", "idm"]) == 0
+    first, resumed = (json.loads((d / "peers.json").read_text())["peers"] for d in (peers_run, out))
+    assert resumed["dqn"]["train_wall_s"] is None and set(resumed) == {"dqn", "idm"}
+    for name in first:
+        assert first[name]["per_episode"] == resumed[name]["per_episode"]
