@@ -211,3 +211,19 @@ def test_tiny_folder__bad_settings_are_one_line(tmp_path):
     (folder / "simulation_config.json").write_text(json.dumps({"dt": 0.1, "presimulation_steps": -1}))
     with pytest.raises(ConfigError, match=r"'presimulation_steps' = -1; allowed: an integer in \[0, 100000\]"):
         load_interactive(folder)
+
+
+def test_tiny_folder__settings_left_out_take_the_benchmark_interfaces_defaults(tmp_path):
+    """Some published folders give only the traffic settings (no dt, no step counts): those take sumocr's
+    defaults, as the benchmark's own simulation does; a value given but out of range is still refused."""
+    _needs_backends()
+    from tendency.scenarios.interactive import SUMOCR_DEFAULTS, load_interactive
+
+    folder = _tiny_folder(tmp_path)
+    (folder / "simulation_config.json").write_text(json.dumps({"veh_per_second": 5, "with_sumo_gui": True}))
+    sc = load_interactive(folder)
+    assert (sc.dt, sc.presimulation_steps, sc.simulation_steps) == (0.1, 30, 1000)
+    assert SUMOCR_DEFAULTS["ego_veh_length"] == 4.3 and SUMOCR_DEFAULTS["ego_veh_width"] == 1.6
+    (folder / "simulation_config.json").write_text(json.dumps({"dt": None}))
+    with pytest.raises(ConfigError, match=r"'dt' = None; allowed: a number"):
+        load_interactive(folder)

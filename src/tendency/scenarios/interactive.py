@@ -129,8 +129,14 @@ def load_interactive(path: str | pathlib.Path) -> InteractiveScenario:
     return _load(str(path), stamp)
 
 
+# What a ``simulation_config.json`` leaves out takes the value of the benchmark's SUMO interface (sumocr's
+# ``DefaultConfig``), as the benchmark's own simulation does: some published folders omit dt and the step counts.
+SUMOCR_DEFAULTS = {"dt": 0.1, "presimulation_steps": 30, "simulation_steps": 1000, "ego_veh_length": 4.3,
+                   "ego_veh_width": 1.6}
+
+
 def _setting(settings: dict, key: str, where: str, *, kind: type, low: float, high: float) -> Any:
-    value = settings.get(key)
+    value = settings.get(key, SUMOCR_DEFAULTS[key])
     ok = isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value) \
         and low <= value <= high and (kind is float or float(value).is_integer())
     if not ok:
