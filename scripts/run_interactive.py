@@ -22,15 +22,16 @@ import numpy as np
 
 from tendency.errors import ConfigError
 from tendency.sweep import evaluate_each, parse_shard
-from tendency.scenarios.interactive import check_scenario_dir
+from tendency.scenarios.interactive import load_interactive
 
 
 def scenario_folders(data: pathlib.Path, include: str) -> tuple[list[pathlib.Path], dict[str, str]]:
-    """The runnable folders of ``data`` matching ``include`` (sorted), and the others with why not."""
+    """The runnable folders of ``data`` matching ``include`` (sorted), and the others with why not: a folder the
+    reader refuses (files missing, no planning problem, ...) is listed, not driven, and the rest still run."""
     runnable, skipped = [], {}
     for folder in sorted(p for p in data.iterdir() if p.is_dir() and fnmatch.fnmatch(p.name, include)):
         try:
-            check_scenario_dir(folder)
+            load_interactive(folder)
         except ConfigError as exc:
             skipped[folder.name] = str(exc)
             continue

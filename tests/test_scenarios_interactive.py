@@ -97,12 +97,16 @@ def test_run_interactive__goal_reached_success_and_not_run_folders(tmp_path, cap
     data.mkdir()
     (data / SHORT.name).symlink_to(SHORT.resolve())
     (data / "USA_US101-0_0_I-1-1").mkdir()  # incomplete: no .cr.xml
+    unread = data / "USA_US101-0_1_I-1-1"  # complete, but the reader refuses it (here: not CommonRoad XML)
+    unread.mkdir()
+    for name in (f"{unread.name}.cr.xml", f"{unread.name}.sumo.cfg", "simulation_config.json"):
+        (unread / name).write_text("{}" if name.endswith(".json") else "<commonRoad/>")
     script = load_script("scripts/run_interactive.py")
     assert script.main(["--data", str(data), "--agent", "mpc", "--out", str(tmp_path / "out")]) == 0
     summary = json.loads((tmp_path / "out" / "summary.json").read_text())
     assert (summary["scenarios"], summary["episodes"], summary["collisions"]) == (1, 1, 0)
     assert summary["success_rate"] == 1.0 and summary["time_to_goal_s"] == pytest.approx(2.7)
-    assert list(summary["not_run"]) == ["USA_US101-0_0_I-1-1"]
+    assert list(summary["not_run"]) == ["USA_US101-0_0_I-1-1", unread.name]
     metrics = json.loads((tmp_path / "out" / SHORT.name / "metrics.json").read_text())
     assert metrics["success_rate"] == 1.0 and metrics["per_episode"][0]["end_reason"] == "goal_reached"
     assert {"collision_rate", "at_fault_collisions", "completion_rate"} <= set(metrics)
