@@ -283,3 +283,11 @@ def test_shipped_models__load_and_give_finite_actions():
             assert np.all(np.isfinite(decision.plant_input)), name
         else:
             assert np.isfinite(decision.tendency) and -1 <= decision.tendency <= 1, name
+
+
+@pytest.mark.parametrize("scenario", ["commonroad", "commonroad-interactive", "highway-env:highway-v0"])
+def test_shipped_model__recorded_and_foreign_roads_borrow_the_paper_traffic_model(shipped, scenario):
+    """Where no model is trained for a scenario (recorded US-101 roads, SUMO's interactive traffic on them,
+    highway-env's own env) the tendency drives with the paper traffic's model, not a constant tendency."""
+    assert models.shipped_model(TENDENCY, scenario, "default") == shipped / models.SHIPPED[(TENDENCY, SCENARIO, "paper")]
+    assert models.shipped_model(END_TO_END, scenario, "default") is None

@@ -38,6 +38,8 @@ SHIPPED: dict[tuple[str, str, str], str] = {
 # tendency.agents.lane_window; docs/scenarios.md)
 BORROWED: dict[tuple[str, str, str], tuple[str, str]] = {
     (TENDENCY, "commonroad", "default"): ("dense-highway", "paper"),
+    # CommonRoad's interactive benchmark: the same recorded US-101 roads, SUMO's traffic
+    (TENDENCY, "commonroad-interactive", "default"): ("dense-highway", "paper"),
     # highway-env's own environments (3 or 4 lanes of 4 m, 20-30 m/s traffic), through a lane window on 4 lanes
     (TENDENCY, "highway-env:highway-v0", "default"): ("dense-highway", "paper"),
     (TENDENCY, "highway-env:highway-fast-v0", "default"): ("dense-highway", "paper"),
