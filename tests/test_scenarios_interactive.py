@@ -231,3 +231,18 @@ def test_tiny_folder__settings_left_out_take_the_benchmark_interfaces_defaults(t
     (folder / "simulation_config.json").write_text(json.dumps({"dt": None}))
     with pytest.raises(ConfigError, match=r"'dt' = None; allowed: a number"):
         load_interactive(folder)
+
+
+@needs_data
+def test_goal_speed__a_goal_spot_is_arrived_at_the_middle_of_its_speed_interval():
+    """A rectangle about a recorded driver's pose with a speed interval about its speed: the arrival speed is that
+    speed (the interval's middle), not the average speed that reaches the spot, which sat at the interval's low
+    end (USA_US101-15_3: 11.6 m/s needed on average, interval 12.5-18.5 m/s, arrival 12.1 m/s: missed)."""
+    from tendency.scenarios.interactive import GOAL_SPOT_MAX_M, goal_speed, load_interactive
+
+    sc = load_interactive(DATA / "USA_US101-15_3_I-1-1")
+    assert sc.goal_s[1] - sc.goal_s[0] <= GOAL_SPOT_MAX_M
+    assert goal_speed(sc) == pytest.approx(0.5 * (sc.goal_speed[0] + sc.goal_speed[1]))
+    lanelet_goal = load_interactive(DATA / "USA_US101-11_2_I-1-1")  # a goal lanelet: the whole road's length
+    assert lanelet_goal.goal_s[1] - lanelet_goal.goal_s[0] > GOAL_SPOT_MAX_M
+    assert goal_speed(lanelet_goal) > 0.5 * (lanelet_goal.goal_speed[0] + lanelet_goal.goal_speed[1])

@@ -53,6 +53,7 @@ MAX_STEPS = 100_000  # presimulation or simulation steps of a scenario (a benchm
 _S_MARGIN_M = 500.0  # [m] the observation's s bounds beyond the road
 GOAL_SPEED_MARGIN = 0.1  # [-] the desired speed keeps this share of the goal's speed interval from its ends
 MIN_DESIRED_SPEED = 1.0  # [m/s] the planner needs a desired speed > 0
+GOAL_SPOT_MAX_M = 20.0  # [m] a goal position at most this long along the road is a spot to arrive at in time
 GOAL_D_SHIFT_MAX_M = 1.75  # [m] the MPC aims at a goal's lateral centre up to this far from its lane's centre
 
 
@@ -234,7 +235,12 @@ def _goal_extent(goal, frame: FrenetFrame, offset: float, name: str):
 
 
 def goal_speed(sc: InteractiveScenario) -> float:
-    """The ego's desired speed [m/s] (module doc)."""
+    """The ego's desired speed [m/s] (module doc): the arrival speed at the goal. A goal *spot* (a short
+    position, the benchmark's rectangle about a recorded driver's pose, with a speed interval about that driver's
+    speed) is arrived at the middle of its speed interval, the recorded speed, so that a second early or late at the
+    spot still finds the speed inside the interval."""
+    if sc.goal_s is not None and sc.goal_speed is not None and sc.goal_s[1] - sc.goal_s[0] <= GOAL_SPOT_MAX_M:
+        return max(0.5 * (sc.goal_speed[0] + sc.goal_speed[1]), MIN_DESIRED_SPEED)
     v0 = float(sc.start[3])
     if sc.goal_s is not None:
         t_mid = (0.5 * (sc.goal_steps[0] + sc.goal_steps[1]) - sc.start_step) * sc.dt
