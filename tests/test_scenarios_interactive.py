@@ -246,3 +246,23 @@ def test_goal_speed__a_goal_spot_is_arrived_at_the_middle_of_its_speed_interval(
     lanelet_goal = load_interactive(DATA / "USA_US101-11_2_I-1-1")  # a goal lanelet: the whole road's length
     assert lanelet_goal.goal_s[1] - lanelet_goal.goal_s[0] > GOAL_SPOT_MAX_M
     assert goal_speed(lanelet_goal) > 0.5 * (lanelet_goal.goal_speed[0] + lanelet_goal.goal_speed[1])
+
+
+@needs_data
+def test_goal_reference__a_goal_of_time_only_keeps_the_road_until_its_time():
+    """USA_US101-5_2: survive 10 s on a 119 m road from s = 43.6 m at 8.4 m/s, which would leave the road at
+    about 9 s: the desired speed and the terminal target are those that make the road last."""
+    from types import SimpleNamespace
+
+    from tendency.scenarios.interactive import GoalReference, goal_speed, load_interactive
+
+    folder = DATA / "USA_US101-5_2_I-1-1"
+    sc = load_interactive(folder)
+    assert sc.goal_s is None and sc.start[3] * sc.duration_s > sc.lane_map.route_length - sc.start[0]
+    room = sc.lane_map.route_length - sc.ego_length - sc.start[0]
+    assert goal_speed(sc) == pytest.approx(room / sc.duration_s)
+    ref = GoalReference(str(folder))
+    scene = SimpleNamespace(ego=np.array(sc.start), time=0.0)
+    assert ref(scene, 3.0) == pytest.approx(sc.start[0] + 3.0 * room / sc.duration_s)
+    late = SimpleNamespace(ego=np.array([ref.s_end - 1.0, 0.0, 0.0, 8.0]), time=sc.duration_s - 1.0)
+    assert ref(late, 3.0) == pytest.approx(ref.s_end - 1.0 + 3.0)  # 1 m left for the last second: 1 m/s

@@ -253,6 +253,11 @@ def goal_speed(sc: InteractiveScenario) -> float:
         low, high = sc.goal_speed
         pad = GOAL_SPEED_MARGIN * (high - low)
         v0 = float(np.clip(v0, low + pad, high - pad))
+    if sc.goal_s is None:  # survive until the goal's time: on the road, whose end may come sooner at this speed
+        left_s = (sc.end_step - sc.start_step) * sc.dt
+        room = float(sc.lane_map.route_length) - float(sc.start[0]) - sc.ego_length
+        if left_s > 0 and room > 0:
+            v0 = min(v0, room / left_s)
     return max(v0, MIN_DESIRED_SPEED)
 
 
@@ -261,7 +266,8 @@ class GoalReference:
     the goal's target ``s`` (:func:`goal_speed`'s) at the middle of its time interval, arriving at the desired
     speed (inside the goal's speed interval), then on at that speed; the plan's end is
     that reference ``horizon_s`` ahead. Without a position, or once past the goal's time: as far as the desired
-    speed allows. ``d`` is the goal position's lateral centre where it lies within
+    speed (or the ego's own, if faster) allows; for a goal of time only no further than lets the road last until
+    the goal's time (a short recorded road can end before it at the initial speed). ``d`` is the goal position's lateral centre where it lies within
     ``GOAL_D_SHIFT_MAX_M`` of its lane's centre (a goal rectangle off the lane centre), else None (the lane
     centre)."""
 
@@ -275,18 +281,24 @@ class GoalReference:
                 self.d = float(sc.goal_d)
         self.t_goal = (0.5 * (sc.goal_steps[0] + sc.goal_steps[1]) - sc.start_step) * sc.dt
         self.s_goal = None
+        # a goal of time only: on the road until its end; where the road ends first, no faster than makes it last
+        self.s_end = float(sc.lane_map.route_length) - sc.ego_length if sc.goal_s is None else None
+        self.t_end = sc.duration_s
         if sc.goal_s is not None and self.t_goal > 0:
             self.s_goal = float(sc.start[0]) + (self.speed if sc.goal_speed is None else
                                                  _average_speed(sc)) * self.t_goal
 
     def __repr__(self) -> str:  # a stable recipe key (evaluation workers build each recipe once)
-        return f"GoalReference(s={self.s_goal}, d={self.d}, t={self.t_goal}, v={self.speed})"
+        return f"GoalReference(s={self.s_goal}, d={self.d}, t={self.t_goal}, v={self.speed}, end={self.s_end})"
 
     def __call__(self, scene, horizon_s: float) -> float:
         s, v, now = float(scene.ego[0]), max(float(scene.ego[3]), 0.0), float(scene.time)
         left = self.t_goal - now
         if self.s_goal is None or left <= 0:
-            return s + max(v, self.speed) * horizon_s
+            speed = max(v, self.speed)
+            if self.s_end is not None and self.t_end > now:
+                speed = min(speed, max(self.s_end - s, 0.0) / (self.t_end - now))
+            return s + speed * horizon_s
         tau = min(horizon_s, left)
         # cubic Hermite: s(0) = s, s'(0) = v, s(left) = s_goal, s'(left) = speed
         x = tau / left
