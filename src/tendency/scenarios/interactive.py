@@ -284,7 +284,8 @@ class GoalReference:
         # a goal of time only: on the road until its end; where the road ends first, no faster than makes it last
         self.s_end = float(sc.lane_map.route_length) - sc.ego_length if sc.goal_s is None else None
         self.t_end = sc.duration_s
-        if sc.goal_s is not None and self.t_goal > 0:
+        self.speed_bound = sc.goal_speed is not None  # the goal wants its speed: keep to it, do not keep one's own
+        if sc.goal_s is not None and sc.goal_s[1] - sc.goal_s[0] <= GOAL_SPOT_MAX_M and self.t_goal > 0:
             self.s_goal = float(sc.start[0]) + (self.speed if sc.goal_speed is None else
                                                  _average_speed(sc)) * self.t_goal
 
@@ -295,7 +296,7 @@ class GoalReference:
         s, v, now = float(scene.ego[0]), max(float(scene.ego[3]), 0.0), float(scene.time)
         left = self.t_goal - now
         if self.s_goal is None or left <= 0:
-            speed = max(v, self.speed)
+            speed = self.speed if self.speed_bound and now < self.t_end else max(v, self.speed)
             if self.s_end is not None and self.t_end > now:
                 speed = min(speed, max(self.s_end - s, 0.0) / (self.t_end - now))
             return s + speed * horizon_s
