@@ -136,10 +136,11 @@ def test_goal_reference__ends_the_plan_at_the_goal_on_time():
     folder = DATA / "USA_US101-10_1_I-1-1"  # a 2.2 m rectangle to be crossed at t = 7.0-8.0 s
     sc, reference = load_interactive(folder), GoalReference(str(folder))
     low, high = sc.goal_s
-    assert low <= reference.s_goal <= high and reference.t_goal == pytest.approx(7.5)
+    # arrival where a steady change of speed gets there, inside the interval by a quarter of it
+    assert low <= reference.s_goal <= high and 7.25 <= reference.t_goal <= 7.75
     assert reference.d == pytest.approx(sc.goal_d)  # the goal's lateral centre, not its lane's
     start = SimpleNamespace(ego=sc.start, time=0.0)
-    assert reference(start, 3.0) < reference(start, 7.5) == pytest.approx(reference.s_goal)
+    assert reference(start, 3.0) < reference(start, reference.t_goal) == pytest.approx(reference.s_goal)
     late = SimpleNamespace(ego=np.array([reference.s_goal, 0.0, 0.0, 5.0]), time=8.0)
     assert reference(late, 3.0) > reference.s_goal  # past the goal's time: on as far as the speed allows
 
@@ -266,3 +267,14 @@ def test_goal_reference__a_goal_of_time_only_keeps_the_road_until_its_time():
     assert ref(scene, 3.0) == pytest.approx(sc.start[0] + 3.0 * room / sc.duration_s)
     late = SimpleNamespace(ego=np.array([ref.s_end - 1.0, 0.0, 0.0, 8.0]), time=sc.duration_s - 1.0)
     assert ref(late, 3.0) == pytest.approx(ref.s_end - 1.0 + 3.0)  # 1 m left for the last second: 1 m/s
+
+
+@needs_data
+def test_arrival_time__a_long_goal_interval_is_no_call_for_speed():
+    """USA_US101-22_4: a spot 213 m ahead, to be reached anywhere in 0-16.6 s. The interval's middle (8.3 s) asked
+    for 26 m/s; the arrival is when the initial speed gets there, inside the interval by 1 s."""
+    from tendency.scenarios.interactive import arrival_time, goal_speed, load_interactive
+
+    sc = load_interactive(DATA / "USA_US101-22_4_I-1-1")
+    t = arrival_time(sc)
+    assert t == pytest.approx(sc.duration_s - 1.0) and goal_speed(sc) < 1.1 * sc.start[3]

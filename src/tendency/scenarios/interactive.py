@@ -234,6 +234,23 @@ def _goal_extent(goal, frame: FrenetFrame, offset: float, name: str):
     return goal_s, ds, (int(t_lo), int(t_hi)), goal_speed
 
 
+def arrival_time(sc: InteractiveScenario) -> float:
+    """[s] after the start, when the ego means to be at the goal: when a steady change from the initial speed to
+    the arrival speed gets it to the goal position's middle, kept inside the goal's time interval by a margin
+    (a quarter of the interval, at most 1 s). A long interval is then no call for speed (USA_US101-22_4: a spot
+    213 m ahead, anywhere in 0-16.6 s; its middle, 8.3 s, asked for 26 m/s behind traffic at 16 m/s). Without a
+    position: the interval's middle."""
+    t_lo, t_hi = ((float(k) - sc.start_step) * sc.dt for k in sc.goal_steps)
+    if sc.goal_s is None or not math.isfinite(t_hi):
+        return 0.5 * (t_lo + t_hi) if math.isfinite(t_hi) else t_lo
+    margin = min(0.25 * (t_hi - t_lo), 1.0)
+    v0 = float(sc.start[3])
+    arrival = 0.5 * (sc.goal_speed[0] + sc.goal_speed[1]) if sc.goal_speed is not None else v0
+    free = max(0.5 * (v0 + arrival), MIN_DESIRED_SPEED)
+    distance = 0.5 * (sc.goal_s[0] + sc.goal_s[1]) - float(sc.start[0])
+    return float(np.clip(distance / free, t_lo + margin, t_hi - margin))
+
+
 def goal_speed(sc: InteractiveScenario) -> float:
     """The ego's desired speed [m/s] (module doc): the arrival speed at the goal. A goal *spot* (a short
     position, the benchmark's rectangle about a recorded driver's pose, with a speed interval about that driver's
@@ -243,7 +260,7 @@ def goal_speed(sc: InteractiveScenario) -> float:
         return max(0.5 * (sc.goal_speed[0] + sc.goal_speed[1]), MIN_DESIRED_SPEED)
     v0 = float(sc.start[3])
     if sc.goal_s is not None:
-        t_mid = (0.5 * (sc.goal_steps[0] + sc.goal_steps[1]) - sc.start_step) * sc.dt
+        t_mid = arrival_time(sc)
         low, high = sc.goal_s
         margin = min(0.25 * (high - low), 1.0)
         if t_mid > 0:
@@ -263,7 +280,7 @@ def goal_speed(sc: InteractiveScenario) -> float:
 
 class GoalReference:
     """The MPC's terminal ``s`` toward a goal with a position: a cubic from the ego's current ``s`` and speed to
-    the goal's target ``s`` (:func:`goal_speed`'s) at the middle of its time interval, arriving at the desired
+    the goal's target ``s`` (:func:`goal_speed`'s) at :func:`arrival_time`, arriving at the desired
     speed (inside the goal's speed interval), then on at that speed; the plan's end is
     that reference ``horizon_s`` ahead. Without a position, or once past the goal's time: as far as the desired
     speed (or the ego's own, if faster) allows; for a goal of time only no further than lets the road last until
@@ -279,7 +296,7 @@ class GoalReference:
             centre = float(sc.lane_map.centres[int(sc.lane_map.lane_of(sc.goal_d))])
             if abs(sc.goal_d - centre) <= GOAL_D_SHIFT_MAX_M:
                 self.d = float(sc.goal_d)
-        self.t_goal = (0.5 * (sc.goal_steps[0] + sc.goal_steps[1]) - sc.start_step) * sc.dt
+        self.t_goal = arrival_time(sc)
         self.s_goal = None
         # a goal of time only: on the road until its end; where the road ends first, no faster than makes it last
         self.s_end = float(sc.lane_map.route_length) - sc.ego_length if sc.goal_s is None else None
@@ -309,9 +326,9 @@ class GoalReference:
 
 
 def _average_speed(sc: InteractiveScenario) -> float:
-    """[m/s] the average speed that brings the ego to the goal's target ``s`` at the middle of its time interval
+    """[m/s] the average speed that brings the ego to the goal's target ``s`` at :func:`arrival_time`
     (its speed on arrival is :func:`goal_speed`'s, inside the speed interval)."""
-    t_mid = (0.5 * (sc.goal_steps[0] + sc.goal_steps[1]) - sc.start_step) * sc.dt
+    t_mid = arrival_time(sc)
     free = 0.5 * (float(sc.start[3]) + goal_speed(sc))  # a steady change from the initial to the arrival speed
     low, high = sc.goal_s
     margin = min(0.25 * (high - low), 1.0)
