@@ -698,3 +698,19 @@ def test_clearance_profile__pruned_pairs_give_every_pair_s_minimum_bit_for_bit(p
     nan_plan = plans[0].copy()
     nan_plan[5, 1] = np.nan  # a NaN state counts as touching (as every pair's exact test has it), never as clear
     assert checks.clearance_profile(step, nan_plan, cfg)[4] == 0.0
+
+
+def test_emergency_plan__brakes_when_closer_behind_the_leader_than_the_stopping_rule_allows(planner):
+    """The ego 2 m behind a leader that is (still) faster, a car in the next lane 20 m behind: holding the speed
+    keeps more clearance to the traffic predicted at constant speed than braking does (the car behind closes in),
+    and no candidate meets anything in the horizon, but that prediction leaves out the leader's braking: the
+    emergency plan brakes (a SUMO leader braking at 5 m/s^2 met an ego that had held 14-18 m/s 1-5 m behind it)."""
+    from tendency.planning.emergency import leader_too_close
+
+    scene = make_scene([0, 3.5, 0, 14.0], [[6.8, 3.5, 0.0, 16.0], [-20.0, 5.6, 0.0, 16.0]])
+    impact = planner.select(scene)
+    lt = planner.lane_targets(scene, impact)
+    step = planner.step_data(scene, Objective(lt.target, tendency_lane_weights(0.0, 3)), impact)
+    assert leader_too_close(planner.config, step)
+    result = _emergency_for(planner, scene)
+    assert result.status.startswith("emergency (brake") and result.controls[0, 0] < 14.0

@@ -9,7 +9,9 @@ from the neighbouring lane while the ego sits off-centre toward the other edge).
 of this step is at hand, each candidate is rolled out against it, and another one replaces braking to the
 lane centre only if it meets the predicted traffic at least ``EMERGENCY_SWITCH_STEPS`` steps later (a
 predicted contact is pessimistic: traffic brakes too, and the next step plans again), or, when none meets it,
-keeps ``EMERGENCY_SWITCH_GAIN_M`` more exact box clearance; among those, the latest contact and then the most
+keeps ``EMERGENCY_SWITCH_GAIN_M`` more exact box clearance (a candidate that does not brake, not while the ego is
+closer behind its leader than the stopping rule allows: that clearance is measured against traffic at constant
+speed, blind to the leader braking); among those, the latest contact and then the most
 clearance wins, the lane-centre variants first on a tie.
 """
 from __future__ import annotations
@@ -40,9 +42,14 @@ def emergency_plan(cfg: PlannerConfig, scene: Scene, step: StepData | None, spee
     if clearances is not None:
         contact = [first_contact(c) for c in clearances]
         lowest = [float(np.min(c)) for c in clearances]
+        # Closer behind the leader than the stopping rule allows, more clearance to the traffic predicted at
+        # constant speed is no reason not to brake: that prediction leaves out the leader's braking, the one
+        # threat the rule is about (holding 18 m/s 1-5 m behind a leader, the ego met it when it braked)
+        close = leader_too_close(cfg, step)
         better = [k for k in range(1, len(candidates))
                   if contact[k] >= contact[0] + EMERGENCY_SWITCH_STEPS
-                  or (contact[k] == contact[0] == len(clearances[0]) and lowest[k] > lowest[0] + EMERGENCY_SWITCH_GAIN_M)]
+                  or ((candidates[k][1] < 0 or not close) and contact[k] == contact[0] == len(clearances[0])
+                      and lowest[k] > lowest[0] + EMERGENCY_SWITCH_GAIN_M)]
         if better:
             choice = max(better, key=lambda k: (contact[k], lowest[k]))
     controls, states = rollouts[choice]
@@ -112,6 +119,15 @@ def emergency_clearances(cfg: PlannerConfig, scene: Scene, rollouts, step: StepD
         return clear if np.all(np.isfinite(clear)) else None
     except Exception:  # noqa: BLE001 - choosing a candidate must never stop the emergency plan
         return None
+
+
+def leader_too_close(cfg: PlannerConfig, step: StepData) -> bool:
+    """Whether even braking at the NLP's rate limit breaks the stopping rule behind the (predicted) leader
+    (:func:`~tendency.planning.checks.stopping_reachable`); False where that cannot be told."""
+    try:
+        return not checks.stopping_reachable(step, cfg)
+    except Exception:  # noqa: BLE001 - choosing a candidate must never stop the emergency plan
+        return False
 
 
 def first_contact(clearance: np.ndarray, touching: float = 0.05) -> int:
