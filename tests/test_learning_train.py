@@ -137,6 +137,12 @@ def test_cli_evaluate__online_keeps_training(smoke, tmp_path):
     assert main([*_eval_args(smoke[0] / "seed_0", out), "--online"]) == 0
     m = json.loads((out / "metrics.json").read_text())
     assert m["checkpoint"]["online"] and m["checkpoint"]["online_updates"] == 9  # 10 steps, first has no predecessor
+    # deployed, it drives with the network's mean tendency (as frozen) and learns at a tenth of training's rate
+    assert m["checkpoint"]["online_actions"] == "mean" and m["checkpoint"]["online_learning_rate"] == 1e-4
+    frozen = tmp_path / "frozen"
+    assert main(_eval_args(smoke[0] / "seed_0", frozen)) == 0
+    online_eps, frozen_eps = (np.load(d / "episodes" / "episode_000.npz")["tendency"] for d in (out, frozen))
+    assert online_eps[0] == frozen_eps[0]  # before its first update the online network is the frozen one
 
 
 @pytest.mark.parametrize("case,needle", [

@@ -203,6 +203,10 @@ class LearnedTendency:
         return self.decide(self.observe(scene, impact))
 
 
+ONLINE_LEARNING_RATE = 1e-4  # [-] Adam's rate for the online updates (actor, critics, temperature)
+ONLINE_ACTIONS = ("mean", "sample")
+
+
 class OnlineTendencyLearner(LearnedTendency):
     """Tendency source that keeps training the SAC model from the transitions it drives.
 
@@ -211,13 +215,28 @@ class OnlineTendencyLearner(LearnedTendency):
     the scene clock going back. Gradient steps start once the replay buffer holds ``max(learning_starts,
     batch_size)`` transitions: at once from a training checkpoint's buffer, after that many steps from a
     policy export's empty one.
+
+    Deployed, not in training: it drives with the network's mean tendency (``actions="mean"``, what the frozen
+    network drives with) and learns at ``learning_rate`` (:data:`ONLINE_LEARNING_RATE`, a tenth of training's).
+    Training's settings — sampled tendencies, 1e-3 — fine-tune a network on the first few hundred transitions of
+    traffic it has not seen: on SUMO traffic its last 10 episodes were 1.2 m/s slower than the frozen network's,
+    with losses of 3-4.5 m/s in single episodes (docs/learning.md, "Self-evolution").
+    ``actions="sample"`` and another ``learning_rate`` restore training's way.
     """
 
     def __init__(self, model, features: FeatureConfig, reward: RewardConfig, *, vehicle_length: float,
-                 v_max: float) -> None:
+                 v_max: float, learning_rate: float | None = ONLINE_LEARNING_RATE, actions: str = "mean") -> None:
         from stable_baselines3.common.logger import Logger
+        from stable_baselines3.common.utils import ConstantSchedule
 
+        if actions not in ONLINE_ACTIONS:
+            raise ValueError(f"actions {actions!r}; allowed: {', '.join(ONLINE_ACTIONS)}")
         super().__init__(model, features, vehicle_length=vehicle_length, v_max=v_max)
+        if learning_rate is not None:  # SB3 sets every optimiser's rate from the schedule before each update
+            model.learning_rate = learning_rate
+            model.lr_schedule = ConstantSchedule(learning_rate)
+        self.learning_rate = float(model.lr_schedule(1.0))
+        self.deterministic = actions == "mean"
         self.reward = reward
         self._prev: tuple[np.ndarray, float, float, int, float] | None = None  # obs, output, tendency, target, time
         self.updates = 0
@@ -248,7 +267,7 @@ class OnlineTendencyLearner(LearnedTendency):
                     and model.replay_buffer.size() >= self.first_update_at):
                 model.train(gradient_steps=model.gradient_steps, batch_size=model.batch_size)
                 self.updates += model.gradient_steps
-        action, _ = model.predict(obs, deterministic=False)
+        action, _ = model.predict(obs, deterministic=self.deterministic)
         output = float(np.clip(np.asarray(action).reshape(-1)[0], -1.0, 1.0))  # what the buffer stores
         eps = network_tendency(obs, output, self.features)  # what the planner drives
         target = open_lane(scene, impact, self.reward, planner_config=self.planner.config,
@@ -281,7 +300,8 @@ class LearnedSource:
         learner = self.learner
         if learner is not None:
             rec.update(online_initial_buffer=learner.initial_buffer, online_transitions=learner.transitions,
-                       online_updates=learner.updates)
+                       online_updates=learner.updates, online_learning_rate=learner.learning_rate,
+                       online_actions="mean" if learner.deterministic else "sample")
         return rec
 
 
