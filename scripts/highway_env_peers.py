@@ -146,12 +146,13 @@ def run(args) -> int:
     continues a stopped run: finished peers are kept, a peer whose weights were written is driven from them."""
     out = pathlib.Path(args.out)
     seeds = episode_seeds(args.seed, args.episodes)
-    report = {"env": args.env, "seed": args.seed, "episode_seeds": seeds, "train_env": TRAIN_ENV,
-              "train_steps": args.train_steps, "peers": {}}
+    settings = {"env": args.env, "seed": args.seed, "episode_seeds": seeds, "train_env": TRAIN_ENV,
+                "train_steps": args.train_steps}
+    report = {**settings, "peers": {}}
     record = out / "peers.json"
     if record.exists():
         earlier = json.loads(record.read_text())
-        if {k: earlier.get(k) for k in report if k != "peers"} != {k: v for k, v in report.items() if k != "peers"}:
+        if {k: earlier.get(k) for k in settings} != settings:
             print(f"highway_env_peers: --out '{out}' holds a run with other settings (--env, --episodes, --seed, "
                   f"--train-steps); choose a new directory", file=sys.stderr)
             return 2

@@ -236,7 +236,7 @@ class OnlineTendencyLearner(LearnedTendency):
             model.learning_rate = learning_rate
             model.lr_schedule = ConstantSchedule(learning_rate)
         self.learning_rate = float(model.lr_schedule(1.0))
-        self.deterministic = actions == "mean"
+        self.actions = actions
         self.reward = reward
         self._prev: tuple[np.ndarray, float, float, int, float] | None = None  # obs, output, tendency, target, time
         self.updates = 0
@@ -267,7 +267,7 @@ class OnlineTendencyLearner(LearnedTendency):
                     and model.replay_buffer.size() >= self.first_update_at):
                 model.train(gradient_steps=model.gradient_steps, batch_size=model.batch_size)
                 self.updates += model.gradient_steps
-        action, _ = model.predict(obs, deterministic=self.deterministic)
+        action, _ = model.predict(obs, deterministic=self.actions == "mean")
         output = float(np.clip(np.asarray(action).reshape(-1)[0], -1.0, 1.0))  # what the buffer stores
         eps = network_tendency(obs, output, self.features)  # what the planner drives
         target = open_lane(scene, impact, self.reward, planner_config=self.planner.config,
@@ -301,7 +301,7 @@ class LearnedSource:
         if learner is not None:
             rec.update(online_initial_buffer=learner.initial_buffer, online_transitions=learner.transitions,
                        online_updates=learner.updates, online_learning_rate=learner.learning_rate,
-                       online_actions="mean" if learner.deterministic else "sample")
+                       online_actions=learner.actions)
         return rec
 
 

@@ -90,6 +90,22 @@ class InteractiveScenario:
         return int(self.goal_steps[1]) if math.isfinite(self.goal_steps[1]) else self.simulation_steps
 
     @property
+    def goal_is_spot(self) -> bool:
+        """A goal position at most ``GOAL_SPOT_MAX_M`` long along the road (the benchmark's rectangle about a
+        recorded driver's pose), to be arrived at in time; a goal lanelet is the length of the road."""
+        return self.goal_s is not None and self.goal_s[1] - self.goal_s[0] <= GOAL_SPOT_MAX_M
+
+    @property
+    def recorded_speed(self) -> float | None:
+        """[m/s] the middle of the goal's speed interval (the speed of the driver the goal was cut from)."""
+        return None if self.goal_speed is None else 0.5 * (self.goal_speed[0] + self.goal_speed[1])
+
+    @property
+    def road_end_s(self) -> float:
+        """[m] the furthest ``s`` of the ego's centre with its whole box still on the road."""
+        return float(self.lane_map.route_length) - self.ego_length
+
+    @property
     def duration_s(self) -> float:
         return round((self.end_step - self.start_step) * self.dt, 9)
 
@@ -245,7 +261,7 @@ def arrival_time(sc: InteractiveScenario) -> float:
         return 0.5 * (t_lo + t_hi) if math.isfinite(t_hi) else t_lo
     margin = min(0.25 * (t_hi - t_lo), 1.0)
     v0 = float(sc.start[3])
-    arrival = 0.5 * (sc.goal_speed[0] + sc.goal_speed[1]) if sc.goal_speed is not None else v0
+    arrival = sc.recorded_speed if sc.goal_speed is not None else v0
     free = max(0.5 * (v0 + arrival), MIN_DESIRED_SPEED)
     distance = 0.5 * (sc.goal_s[0] + sc.goal_s[1]) - float(sc.start[0])
     return float(np.clip(distance / free, t_lo + margin, t_hi - margin))
@@ -256,23 +272,23 @@ def goal_speed(sc: InteractiveScenario) -> float:
     position, the benchmark's rectangle about a recorded driver's pose, with a speed interval about that driver's
     speed) is arrived at the middle of its speed interval, the recorded speed, so that a second early or late at the
     spot still finds the speed inside the interval."""
-    if sc.goal_s is not None and sc.goal_speed is not None and sc.goal_s[1] - sc.goal_s[0] <= GOAL_SPOT_MAX_M:
-        return max(0.5 * (sc.goal_speed[0] + sc.goal_speed[1]), MIN_DESIRED_SPEED)
+    if sc.goal_is_spot and sc.goal_speed is not None:
+        return max(sc.recorded_speed, MIN_DESIRED_SPEED)
     v0 = float(sc.start[3])
     if sc.goal_s is not None:
-        t_mid = arrival_time(sc)
+        t_arrive = arrival_time(sc)
         low, high = sc.goal_s
         margin = min(0.25 * (high - low), 1.0)
-        if t_mid > 0:
-            target = float(np.clip(sc.start[0] + v0 * t_mid, low + margin, high - margin))
-            v0 = (target - float(sc.start[0])) / t_mid
+        if t_arrive > 0:
+            target = float(np.clip(sc.start[0] + v0 * t_arrive, low + margin, high - margin))
+            v0 = (target - float(sc.start[0])) / t_arrive
     if sc.goal_speed is not None:
         low, high = sc.goal_speed
         pad = GOAL_SPEED_MARGIN * (high - low)
         v0 = float(np.clip(v0, low + pad, high - pad))
     if sc.goal_s is None:  # survive until the goal's time: on the road, whose end may come sooner at this speed
         left_s = (sc.end_step - sc.start_step) * sc.dt
-        room = float(sc.lane_map.route_length) - float(sc.start[0]) - sc.ego_length
+        room = sc.road_end_s - float(sc.start[0])
         if left_s > 0 and room > 0:
             v0 = min(v0, room / left_s)
     return max(v0, MIN_DESIRED_SPEED)
@@ -284,9 +300,9 @@ class GoalReference:
     speed (inside the goal's speed interval), then on at that speed; the plan's end is
     that reference ``horizon_s`` ahead. Without a position, or once past the goal's time: as far as the desired
     speed (or the ego's own, if faster) allows; for a goal of time only no further than lets the road last until
-    the goal's time (a short recorded road can end before it at the initial speed). ``d`` is the goal position's lateral centre where it lies within
-    ``GOAL_D_SHIFT_MAX_M`` of its lane's centre (a goal rectangle off the lane centre), else None (the lane
-    centre)."""
+    the goal's time (a short recorded road can end before it at the initial speed). ``d`` is the goal position's
+    lateral centre where it lies within ``GOAL_D_SHIFT_MAX_M`` of its lane's centre (a goal rectangle off the lane
+    centre), else None (the lane centre)."""
 
     def __init__(self, folder: str) -> None:
         sc = load_interactive(folder)
@@ -299,10 +315,10 @@ class GoalReference:
         self.t_goal = arrival_time(sc)
         self.s_goal = None
         # a goal of time only: on the road until its end; where the road ends first, no faster than makes it last
-        self.s_end = float(sc.lane_map.route_length) - sc.ego_length if sc.goal_s is None else None
+        self.s_end = sc.road_end_s if sc.goal_s is None else None
         self.t_end = sc.duration_s
         self.speed_bound = sc.goal_speed is not None  # the goal wants its speed: keep to it, do not keep one's own
-        if sc.goal_s is not None and sc.goal_s[1] - sc.goal_s[0] <= GOAL_SPOT_MAX_M and self.t_goal > 0:
+        if sc.goal_is_spot and self.t_goal > 0:
             self.s_goal = float(sc.start[0]) + (self.speed if sc.goal_speed is None else
                                                  _average_speed(sc)) * self.t_goal
 
@@ -328,12 +344,12 @@ class GoalReference:
 def _average_speed(sc: InteractiveScenario) -> float:
     """[m/s] the average speed that brings the ego to the goal's target ``s`` at :func:`arrival_time`
     (its speed on arrival is :func:`goal_speed`'s, inside the speed interval)."""
-    t_mid = arrival_time(sc)
+    t_arrive = arrival_time(sc)
     free = 0.5 * (float(sc.start[3]) + goal_speed(sc))  # a steady change from the initial to the arrival speed
     low, high = sc.goal_s
     margin = min(0.25 * (high - low), 1.0)
-    target = float(np.clip(sc.start[0] + free * t_mid, low + margin, high - margin))
-    return max((target - float(sc.start[0])) / t_mid, 0.0)
+    target = float(np.clip(sc.start[0] + free * t_arrive, low + margin, high - margin))
+    return max((target - float(sc.start[0])) / t_arrive, 0.0)
 
 
 def goal_lane(folder: str) -> int | str:
