@@ -70,3 +70,56 @@ def test_tendency_agent__an_explicit_tendency_overrides_the_source_for_that_step
     assert agent.act(scene, 3.0).tendency == 1.0 and agent.act(scene, float("nan")).tendency == 0.0
     assert not calls and agent.tendency_source is source
     assert agent.act(scene).tendency == -1.0 and len(calls) == 1  # next step: the source again
+
+
+def test_route__the_lane_band_narrows_to_the_goal_lane_as_the_deadline_nears():
+    from tendency.agents.route import Route
+
+    route = Route(goal_lane=1, deadline_s=12.0, lane_change_s=5.0)
+    assert route.lane_band(0.0, 6) == (0, 3)  # 12 s left: two lane changes to spare either way
+    assert route.lane_band(2.5, 6) == (0, 2)  # 9.5 s: one
+    assert route.lane_band(7.5, 6) == (1, 1)  # under 5 s: the goal lane only
+    assert route.lane_band(30.0, 6) == (1, 1)  # past the deadline: still the goal lane
+    assert Route(goal_lane=None).lane_band(0.0, 4) == (0, 3)  # a goal without a lane: every lane
+    assert Route(goal_lane=5, deadline_s=0.0).lane_band(0.0, 3) == (2, 2)  # a goal lane past the road's last
+
+
+def test_tendency_agent__a_route_overrides_a_tendency_that_would_lose_the_goal_lane():
+    from tendency.agents.route import Route
+
+    cfg = PlannerConfig(weights=CostWeights(lane_commitment=0.3, lane_commitment_hold_s=2.0))
+    free = TendencyAgent(1.0, cfg)
+    routed = TendencyAgent(1.0, cfg, route=Route(goal_lane=0, deadline_s=7.0, lane_change_s=5.0))
+    lanes_free, lanes_routed = [], []
+    for k in range(4):  # tendency +1 (the left lane, 2) at t = 0, 1, 2, 3 s; ego in the middle lane
+        scene = make_scene([10.0 * k, 3.5, 0, 10], time=float(k))
+        lanes_free.append(int(np.argmax(free.lane_weights(1.0, scene))))
+        lanes_routed.append(int(np.argmax(routed.lane_weights(1.0, scene))))
+    assert lanes_free == [2, 2, 2, 2]
+    # 7 s to the deadline: one lane change to spare (lanes 0-1) until 2 s, then the goal lane only, at once
+    # (the commitment's hold does not delay the route)
+    assert lanes_routed == [1, 1, 1, 0]
+    continuous = TendencyAgent(1.0, PlannerConfig(weights=CostWeights(lane_commitment=0.0)),
+                               route=Route(goal_lane=0, deadline_s=0.0))
+    w = continuous.lane_weights(1.0, make_scene([0, 3.5, 0, 10]))
+    assert w[0] == 1.0 and w.sum() == 1.0  # continuous weights all outside the band: the band's nearest lane
+
+
+def test_route__sets_the_lane_targets_on_its_schedule_and_moves_the_goal_lane_sideways():
+    from tendency.agents.route import Route
+
+    class Schedule:
+        d = 0.4
+
+        def __call__(self, scene, horizon_s):
+            return float(scene.ego[0]) + 5.0 * horizon_s
+
+    cfg = PlannerConfig()
+    scene = make_scene([0, 3.5, 0, 10], [[20.0, 3.5, 0, 8.0]])
+    plain = TendencyAgent(0.0, cfg)
+    rollout = plain.planner.lane_targets(scene, plain.planner.select(scene))
+    targets = lane_goals(scene, rollout, cfg)
+    capped = Route(goal_lane=0, terminal_s=Schedule()).apply_targets(scene, targets, 3.0)
+    np.testing.assert_allclose(capped[:, 0], 15.0)  # the schedule's s in every lane, as the MPC baseline's
+    assert capped[0, 1] == 0.4 and np.array_equal(capped[1:, 1], targets[1:, 1])
+    assert np.array_equal(Route(goal_lane=0).apply_targets(scene, targets, 3.0), targets)  # no schedule: unchanged

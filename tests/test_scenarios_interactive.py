@@ -145,10 +145,12 @@ def test_goal_reference__ends_the_plan_at_the_goal_on_time():
     assert reference(late, 3.0) > reference.s_goal  # past the goal's time: on as far as the speed allows
 
 
-def _tiny_folder(root: pathlib.Path) -> pathlib.Path:
+def _tiny_folder(root: pathlib.Path, *, goal_at: tuple[float, float] = (40.0, 3.5), steps: tuple[int, int] = (15, 25),
+                 speeds: tuple[float, float] = (5.0, 15.0), simulation_steps: int = 40) -> pathlib.Path:
     """A folder of the interactive format written here: a straight 3-lane road (CommonRoad lanelets and the same
     road as a SUMO net built by netconvert), two SUMO cars, an ego starting in lane 1 at 10 m/s and a goal
-    rectangle 20 m ahead of it in its lane at t = 1.5-2.5 s."""
+    rectangle (4 m x 2 m) at ``goal_at`` (road x, y; lane 1's centre is y = 3.5), by default 20 m ahead of the ego
+    in its lane, in the time steps ``steps`` and the speed interval ``speeds``."""
     import subprocess
 
     from commonroad_files import Road, scenario_xml
@@ -159,15 +161,15 @@ def _tiny_folder(root: pathlib.Path) -> pathlib.Path:
     folder = root / name
     folder.mkdir()
     road = Road(widths=(3.5, 3.5, 3.5), angle=0.5)
-    start, goal = road.world(20.0, 3.5), road.world(40.0, 3.5)
+    start, goal = road.world(20.0, 3.5), road.world(*goal_at)
     problem = (f'<planningProblem id="1"><initialState><position><point><x>{start[0]:.6f}</x><y>{start[1]:.6f}</y>'
                f'</point></position><orientation><exact>{road.angle}</exact></orientation><time><exact>0</exact>'
                '</time><velocity><exact>10.0</exact></velocity><yawRate><exact>0.0</exact></yawRate><slipAngle>'
                '<exact>0.0</exact></slipAngle></initialState><goalState><position><rectangle><length>4.0</length>'
                f'<width>2.0</width><orientation>{road.angle}</orientation><center><x>{goal[0]:.6f}</x>'
-               f'<y>{goal[1]:.6f}</y></center></rectangle></position><time><intervalStart>15</intervalStart>'
-               '<intervalEnd>25</intervalEnd></time><velocity><intervalStart>5.0</intervalStart><intervalEnd>15.0'
-               '</intervalEnd></velocity></goalState></planningProblem>')
+               f'<y>{goal[1]:.6f}</y></center></rectangle></position><time><intervalStart>{steps[0]}</intervalStart>'
+               f'<intervalEnd>{steps[1]}</intervalEnd></time><velocity><intervalStart>{speeds[0]}</intervalStart>'
+               f'<intervalEnd>{speeds[1]}</intervalEnd></velocity></goalState></planningProblem>')
     xml = scenario_xml(road, []).replace("</commonRoad>", problem + "</commonRoad>")
     (folder / f"{name}.cr.xml").write_text(xml)
     a, b = road.world(0.0, 3.5), road.world(road.length, 3.5)  # the edge's centre line: lane 1's centre
@@ -186,7 +188,8 @@ def _tiny_folder(root: pathlib.Path) -> pathlib.Path:
         f'<configuration><input><net-file value="{name}.net.xml"/><route-files value="{name}.vehicles.rou.xml"/>'
         '</input><time><begin value="0"/><step-length value="0.1"/></time></configuration>')
     (folder / "simulation_config.json").write_text(json.dumps(
-        {"dt": 0.1, "presimulation_steps": 0, "simulation_steps": 40, "ego_veh_length": 4.3, "ego_veh_width": 1.6}))
+        {"dt": 0.1, "presimulation_steps": 0, "simulation_steps": simulation_steps, "ego_veh_length": 4.3,
+         "ego_veh_width": 1.6}))
     return folder
 
 
@@ -278,3 +281,44 @@ def test_arrival_time__a_long_goal_interval_is_no_call_for_speed():
     sc = load_interactive(DATA / "USA_US101-22_4_I-1-1")
     t = arrival_time(sc)
     assert t == pytest.approx(sc.duration_s - 1.0) and goal_speed(sc) < 1.1 * sc.start[3]
+
+
+def _episode(tmp_path, folder, *agent) -> dict:
+    out = tmp_path / f"run-{'-'.join(agent).replace('--', '')}"
+    assert main(["evaluate", *agent, "--scenario", "commonroad-interactive", "--scenario-dir", str(folder),
+                 "--seed", "0", "--out", str(out)]) == 0
+    return json.loads((out / "metrics.json").read_text())["per_episode"][0]
+
+
+def test_tiny_folder__a_tendency_away_from_the_goal_lane_is_overridden_by_the_route(tmp_path):
+    """The goal 40 m ahead in the left lane at t = 3.5-4.5 s: the tendency -1 (the right lane) would never get there;
+    the route (the goal lane by its deadline, 4 s: no time for another lane) takes the ego into the left lane."""
+    _needs_backends()
+    folder = _tiny_folder(tmp_path, goal_at=(60.0, 7.0), steps=(35, 45), simulation_steps=60)
+    from tendency.evaluation.agents import goal_route
+    from tendency.scenarios.config import ScenarioConfig
+
+    route = goal_route(ScenarioConfig(simulator="interactive", scenario_dir=str(folder)))
+    assert route.goal_lane == 2 and 3.5 <= route.deadline_s <= 4.5 and route.lane_band(0.0, 3) == (2, 2)
+    episode = _episode(tmp_path, folder, "--agent", "tendency", "--tendency", "-1")
+    assert episode["success"] and episode["lane_changes"] >= 1 and not episode["collided"]
+
+
+def test_tiny_folder__a_stop_goal_is_reached_at_standstill(tmp_path):
+    """A goal rectangle 30 m ahead with a speed interval of 0-0.1 m/s (the benchmark's ACC scenes), anywhere in
+    0.5-9 s: the reference arrives there at standstill and stays; the MPC and the greedy rule stop inside it."""
+    _needs_backends()
+    from types import SimpleNamespace
+
+    from tendency.scenarios.interactive import GoalReference, load_interactive
+
+    folder = _tiny_folder(tmp_path, goal_at=(50.0, 3.5), steps=(5, 90), speeds=(0.0, 0.1), simulation_steps=100)
+    sc, reference = load_interactive(folder), GoalReference(str(folder))
+    assert sc.goal_is_stop and reference.arrival_speed == 0.0
+    assert reference.s_goal == pytest.approx(0.5 * (sc.goal_s[0] + sc.goal_s[1]))  # the middle, not the near end
+    assert reference.t_goal <= 9.0 - 1.0  # standstill well before the goal's time ends
+    there = SimpleNamespace(ego=np.array([reference.s_goal - 0.5, 0.0, 0.0, 0.3]), time=reference.t_goal + 0.5)
+    assert reference(there, 3.0) == reference.s_goal  # after the arrival: stand still at the goal
+    for agent in (["--agent", "mpc"], ["--agent", "tendency", "--tendency", "greedy"]):
+        episode = _episode(tmp_path, folder, *agent)
+        assert episode["success"], agent

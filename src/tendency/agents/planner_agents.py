@@ -6,6 +6,7 @@ import math
 import numpy as np
 
 from tendency.agents.base import Decision, TendencySource
+from tendency.agents.route import Route
 from tendency.perception.scene import S, SPEED, Scene
 from tendency.perception.selection import ImpactSet
 from tendency.planning.config import PlannerConfig
@@ -53,18 +54,20 @@ class TendencyAgent:
     With ``weights.lane_commitment > 0`` the tendency's lane coordinate moves a *committed* lane with
     hysteresis, a new commitment is held for ``weights.lane_commitment_hold_s``, and the terminal weights are
     those of that lane (see :func:`committed_lane`); with 0 they are the paper's continuous Gaussian weights
-    of the tendency itself.
+    of the tendency itself. A :class:`~tendency.agents.route.Route` (a goal lane by a deadline) keeps the
+    committed lane, or the weights, inside its lane band and caps the lane targets at its schedule.
     """
 
     name = "tendency"
 
     def __init__(self, tendency: TendencySource | str = 0.0, config: PlannerConfig | None = None,
-                 planner: TendencyPlanner | None = None, n_lanes: int = 3):
+                 planner: TendencyPlanner | None = None, n_lanes: int = 3, route: Route | None = None):
         """:param tendency: a constant in [-1, 1], ``"greedy"`` (:class:`GreedyTendency`) or a callable
             ``(scene, impact, lane_targets) -> float`` evaluated each step
         :param config: the planner's settings (default ``PlannerConfig()``)
         :param planner: a planner to share instead of building one from ``config``
         :param n_lanes: the road's lane count
+        :param route: a goal lane to be in by a deadline (a planning problem's goal region), or None
         """
         if isinstance(tendency, str):
             if tendency != "greedy":
@@ -74,6 +77,7 @@ class TendencyAgent:
             tendency = GreedyTendency()
         self.planner = planner or TendencyPlanner(config, n_lanes)
         self.tendency_source = tendency
+        self.route = route
         # A source that reads the interaction model (the greedy rule; the online learner's reward) declares
         # ``planner = None`` and gets this agent's planner, so it sees the same IDM settings as the targets.
         if getattr(tendency, "planner", False) is None:
@@ -98,8 +102,12 @@ class TendencyAgent:
     def lane_weights(self, tendency: float, scene: Scene) -> np.ndarray:
         """Terminal weights per lane for ``tendency`` (committed lane with hysteresis, or continuous)."""
         w_cfg, m = self.planner.config.weights, scene.lane_map.n_lanes
+        band = None if self.route is None else self.route.lane_band(float(scene.time), m)
         if w_cfg.lane_commitment <= 0:
-            return tendency_lane_weights(tendency, m, w_cfg.tendency_sigma)
+            weights = tendency_lane_weights(tendency, m, w_cfg.tendency_sigma)
+            if band is not None:
+                weights = _inside_band(weights, band)
+            return weights
         current = scene.ego_lane if self._committed is None else self._committed
         if scene.time - self._committed_at >= w_cfg.lane_commitment_hold_s - 1e-9:
             self._committed = committed_lane(tendency, m, current, w_cfg.lane_commitment)
@@ -107,6 +115,10 @@ class TendencyAgent:
                 self._committed_at = float(scene.time)
         else:
             self._committed = current
+        if band is not None and not band[0] <= self._committed <= band[1]:
+            # the route's deadline overrides the tendency (and the hold): the goal lane must stay reachable
+            self._committed = int(np.clip(self._committed, *band))
+            self._committed_at = float(scene.time)
         return tendency_lane_weights(lane_tendency(self._committed, m), m, w_cfg.tendency_sigma)
 
     def tendency_for(self, scene: Scene, impact, lane_targets) -> float:
@@ -131,8 +143,24 @@ class TendencyAgent:
         else:
             tendency = usable_tendency(tendency)
         weights = self.lane_weights(tendency, scene)
-        plan = planner.plan(scene, Objective(lane_goals(scene, lane_targets, cfg), weights), impact, lane_targets)
+        targets = lane_goals(scene, lane_targets, cfg)
+        if self.route is not None:
+            targets = self.route.apply_targets(scene, targets, cfg.horizon * cfg.dt)
+        plan = planner.plan(scene, Objective(targets, weights), impact, lane_targets)
         return Decision(plan.control, plan, tendency)
+
+
+def _inside_band(weights: np.ndarray, band: tuple[int, int]) -> np.ndarray:
+    """``weights`` with the lanes outside ``band`` (lowest, highest) set to 0 and the rest renormalised; all on
+    the band's nearest lane to the weights' mean where none is left inside."""
+    lo, hi = band
+    inside = np.zeros_like(weights)
+    inside[lo:hi + 1] = weights[lo:hi + 1]
+    total = float(inside.sum())
+    if total > 1e-12:
+        return inside / total
+    inside[int(np.clip(round(float(np.dot(np.arange(weights.size), weights))), lo, hi))] = 1.0
+    return inside
 
 
 MPC_LANES = ("middle", "start")  # MpcAgent's lane: the road's middle lane, or the lane the ego starts in

@@ -27,7 +27,8 @@ from tendency.agents import GreedyTendency, MpcAgent, TendencyAgent
 from tendency.learning.policy import learned_end_to_end, learned_tendency, resolve_checkpoint
 from tendency.models import resolve_shipped
 from tendency.resolve import resolve_configs
-from tendency.scenarios.interactive import GoalReference, goal_lane
+from tendency.agents.route import Route
+from tendency.scenarios.interactive import GoalReference, goal_deadline, goal_lane
 
 if TYPE_CHECKING:  # the planner stack is imported on use: the CLI imports this module to parse --agent
     from tendency.agents.base import Agent, TendencySource
@@ -97,14 +98,14 @@ class EvaluationAgent:
 
 def make_agent(name: str, planner_config: PlannerConfig, n_lanes: int,
                tendency: TendencySource | str | None = None, *, mpc_lane: str | int = "middle",
-               mpc_terminal_s=None) -> Agent:
+               mpc_terminal_s=None, route: Route | None = None) -> Agent:
     """A planner agent: ``mpc`` (on the road's middle lane, or ``mpc_lane="start"``: the lane it starts in), or
-    ``tendency`` with a constant, ``"greedy"`` or a callable tendency source."""
+    ``tendency`` with a constant, ``"greedy"`` or a callable tendency source, on ``route`` if given."""
     if name == MPC:
         return MpcAgent(planner_config, n_lanes=n_lanes, lane=mpc_lane, terminal_s=mpc_terminal_s)
     if name == TENDENCY:
         source = GreedyTendency() if tendency == "greedy" else (DEFAULT_TENDENCY if tendency is None else tendency)
-        return TendencyAgent(source, planner_config, n_lanes=n_lanes)
+        return TendencyAgent(source, planner_config, n_lanes=n_lanes, route=route)
     raise ConfigError(f"unknown planner agent '{name}'; allowed: {MPC}, {TENDENCY}")
 
 
@@ -129,8 +130,9 @@ def evaluation_agent(flags: AgentFlags, *, scenario: str, variant: str = "defaul
     if flags.agent == REACTIVE_PLANNER:
         return EvaluationAgent(reactive_planner_agent(scenario_config, planner_config), scenario_config,
                                planner_config, tendency=None, notes=loader.notes)
+    route = goal_route(scenario_config)
     if learned is not None:
-        agent = make_agent(TENDENCY, planner_config, scenario_config.n_lanes, learned.source)
+        agent = make_agent(TENDENCY, planner_config, scenario_config.n_lanes, learned.source, route=route)
         label = "learned (online)" if flags.online else "learned"
         return EvaluationAgent(agent, scenario_config, planner_config, tendency=label, learned=learned,
                                notes=loader.notes, trained_on=loader.trained_on)
@@ -141,9 +143,19 @@ def evaluation_agent(flags: AgentFlags, *, scenario: str, variant: str = "defaul
         mpc_lane = goal_lane(scenario_config.scenario_dir)
         terminal_s = GoalReference(scenario_config.scenario_dir)
     agent = make_agent(flags.agent, planner_config, scenario_config.n_lanes, flags.tendency, mpc_lane=mpc_lane,
-                       mpc_terminal_s=terminal_s)
+                       mpc_terminal_s=terminal_s, route=route)
     label = flags.tendency if flags.tendency is not None else (DEFAULT_TENDENCY if flags.agent == TENDENCY else None)
     return EvaluationAgent(agent, scenario_config, planner_config, tendency=label, notes=loader.notes)
+
+
+def goal_route(scenario_config) -> Route | None:
+    """On an interactive benchmark scenario, the route to its goal that a tendency-steered agent drives on: the goal's
+    lane by its deadline (any lane for a goal without a position), on :class:`GoalReference`'s schedule; elsewhere
+    None."""
+    if scenario_config.simulator != "interactive":
+        return None
+    lane, deadline = goal_deadline(scenario_config.scenario_dir) or (None, 0.0)
+    return Route(goal_lane=lane, deadline_s=deadline, terminal_s=GoalReference(scenario_config.scenario_dir))
 
 
 def reactive_planner_agent(scenario_config, planner_config: PlannerConfig) -> Agent:

@@ -54,6 +54,7 @@ _S_MARGIN_M = 500.0  # [m] the observation's s bounds beyond the road
 GOAL_SPEED_MARGIN = 0.1  # [-] the desired speed keeps this share of the goal's speed interval from its ends
 MIN_DESIRED_SPEED = 1.0  # [m/s] the planner needs a desired speed > 0
 GOAL_SPOT_MAX_M = 20.0  # [m] a goal position at most this long along the road is a spot to arrive at in time
+STOP_SETTLE_S = 5.0  # [s] a stop goal's reference reaches standstill this long before the goal's time ends (at most)
 GOAL_D_SHIFT_MAX_M = 1.75  # [m] the MPC aims at a goal's lateral centre up to this far from its lane's centre
 
 
@@ -94,6 +95,12 @@ class InteractiveScenario:
         """A goal position at most ``GOAL_SPOT_MAX_M`` long along the road (the benchmark's rectangle about a
         recorded driver's pose), to be arrived at in time; a goal lanelet is the length of the road."""
         return self.goal_s is not None and self.goal_s[1] - self.goal_s[0] <= GOAL_SPOT_MAX_M
+
+    @property
+    def goal_is_stop(self) -> bool:
+        """A goal spot whose speed interval lies below ``MIN_DESIRED_SPEED``: stop inside it (the benchmark's ACC
+        scenes, a standstill behind a stopped leader)."""
+        return self.goal_is_spot and self.goal_speed is not None and self.goal_speed[1] < MIN_DESIRED_SPEED
 
     @property
     def recorded_speed(self) -> float | None:
@@ -253,13 +260,14 @@ def _goal_extent(goal, frame: FrenetFrame, offset: float, name: str):
 def arrival_time(sc: InteractiveScenario) -> float:
     """[s] after the start, when the ego means to be at the goal: when a steady change from the initial speed to
     the arrival speed gets it to the goal position's middle, kept inside the goal's time interval by a margin
-    (a quarter of the interval, at most 1 s). A long interval is then no call for speed (USA_US101-22_4: a spot
+    (a quarter of the interval, at most 1 s; for a stop goal at most ``STOP_SETTLE_S``, the time a receding-horizon
+    approach takes to settle at standstill). A long interval is then no call for speed (USA_US101-22_4: a spot
     213 m ahead, anywhere in 0-16.6 s; its middle, 8.3 s, asked for 26 m/s behind traffic at 16 m/s). Without a
     position: the interval's middle."""
     t_lo, t_hi = ((float(k) - sc.start_step) * sc.dt for k in sc.goal_steps)
     if sc.goal_s is None or not math.isfinite(t_hi):
         return 0.5 * (t_lo + t_hi) if math.isfinite(t_hi) else t_lo
-    margin = min(0.25 * (t_hi - t_lo), 1.0)
+    margin = min(0.25 * (t_hi - t_lo), STOP_SETTLE_S if sc.goal_is_stop else 1.0)
     v0 = float(sc.start[3])
     arrival = sc.recorded_speed if sc.goal_speed is not None else v0
     free = max(0.5 * (v0 + arrival), MIN_DESIRED_SPEED)
@@ -297,7 +305,8 @@ def goal_speed(sc: InteractiveScenario) -> float:
 class GoalReference:
     """The MPC's terminal ``s`` toward a goal with a position: a cubic from the ego's current ``s`` and speed to
     the goal's target ``s`` (:func:`goal_speed`'s) at :func:`arrival_time`, arriving at the desired
-    speed (inside the goal's speed interval), then on at that speed; the plan's end is
+    speed (inside the goal's speed interval; a stop goal at standstill, and there it stays), then on at that speed;
+    the plan's end is
     that reference ``horizon_s`` ahead. Without a position, or once past the goal's time: as far as the desired
     speed (or the ego's own, if faster) allows; for a goal of time only no further than lets the road last until
     the goal's time (a short recorded road can end before it at the initial speed). ``d`` is the goal position's
@@ -318,37 +327,46 @@ class GoalReference:
         self.s_end = sc.road_end_s if sc.goal_s is None else None
         self.t_end = sc.duration_s
         self.speed_bound = sc.goal_speed is not None  # the goal wants its speed: keep to it, do not keep one's own
+        # a stop goal is arrived at standstill and the reference stays there (the desired speed keeps its floor)
+        self.stop = sc.goal_is_stop
+        self.arrival_speed = 0.0 if self.stop else self.speed
         if sc.goal_is_spot and self.t_goal > 0:
             self.s_goal = float(sc.start[0]) + (self.speed if sc.goal_speed is None else
                                                  _average_speed(sc)) * self.t_goal
 
     def __repr__(self) -> str:  # a stable recipe key (evaluation workers build each recipe once)
-        return f"GoalReference(s={self.s_goal}, d={self.d}, t={self.t_goal}, v={self.speed}, end={self.s_end})"
+        return (f"GoalReference(s={self.s_goal}, d={self.d}, t={self.t_goal}, v={self.speed}, end={self.s_end}, "
+                f"stop={self.stop})")
 
     def __call__(self, scene, horizon_s: float) -> float:
         s, v, now = float(scene.ego[0]), max(float(scene.ego[3]), 0.0), float(scene.time)
         left = self.t_goal - now
+        if self.stop and self.s_goal is not None and left <= 0:
+            return max(self.s_goal, s)  # at (or past) the stop: stand still there
         if self.s_goal is None or left <= 0:
             speed = self.speed if self.speed_bound and now < self.t_end else max(v, self.speed)
             if self.s_end is not None and self.t_end > now:
                 speed = min(speed, max(self.s_end - s, 0.0) / (self.t_end - now))
             return s + speed * horizon_s
         tau = min(horizon_s, left)
-        # cubic Hermite: s(0) = s, s'(0) = v, s(left) = s_goal, s'(left) = speed
+        # cubic Hermite: s(0) = s, s'(0) = v, s(left) = s_goal, s'(left) = the arrival speed
         x = tau / left
         h00, h10, h01, h11 = 2 * x**3 - 3 * x**2 + 1, x**3 - 2 * x**2 + x, -2 * x**3 + 3 * x**2, x**3 - x**2
-        ref = h00 * s + h10 * left * v + h01 * self.s_goal + h11 * left * self.speed
-        return max(ref, s) + self.speed * max(horizon_s - left, 0.0)
+        ref = h00 * s + h10 * left * v + h01 * self.s_goal + h11 * left * self.arrival_speed
+        return max(ref, s) + self.arrival_speed * max(horizon_s - left, 0.0)
 
 
 def _average_speed(sc: InteractiveScenario) -> float:
     """[m/s] the average speed that brings the ego to the goal's target ``s`` at :func:`arrival_time`
     (its speed on arrival is :func:`goal_speed`'s, inside the speed interval)."""
     t_arrive = arrival_time(sc)
-    free = 0.5 * (float(sc.start[3]) + goal_speed(sc))  # a steady change from the initial to the arrival speed
+    arrival = 0.0 if sc.goal_is_stop else goal_speed(sc)
+    free = 0.5 * (float(sc.start[3]) + arrival)  # a steady change from the initial to the arrival speed
     low, high = sc.goal_s
     margin = min(0.25 * (high - low), 1.0)
     target = float(np.clip(sc.start[0] + free * t_arrive, low + margin, high - margin))
+    if sc.goal_is_stop:  # stand still in the middle: the last metres to a standstill lag the reference
+        target = 0.5 * (low + high)
     return max((target - float(sc.start[0])) / t_arrive, 0.0)
 
 
@@ -357,6 +375,17 @@ def goal_lane(folder: str) -> int | str:
     position."""
     sc = load_interactive(folder)
     return "start" if sc.goal_d is None else int(sc.lane_map.lane_of(sc.goal_d))
+
+
+def goal_deadline(folder: str) -> tuple[int, float] | None:
+    """The goal position's lane and the time [s after the start] to be in it by: when the ego means to be at a goal
+    spot (:func:`arrival_time`), or the start of a goal lanelet's time interval. None for a goal without a position
+    (no lane to reach). A tendency-steered agent drives on this route (:class:`tendency.agents.route.Route`)."""
+    sc = load_interactive(folder)
+    if sc.goal_d is None:
+        return None
+    deadline = arrival_time(sc) if sc.goal_is_spot else (float(sc.goal_steps[0]) - sc.start_step) * sc.dt
+    return int(sc.lane_map.lane_of(sc.goal_d)), max(float(deadline), 0.0)
 
 
 def interactive_config(config: ScenarioConfig) -> ScenarioConfig:
