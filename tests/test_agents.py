@@ -119,7 +119,25 @@ def test_route__sets_the_lane_targets_on_its_schedule_and_moves_the_goal_lane_si
     plain = TendencyAgent(0.0, cfg)
     rollout = plain.planner.lane_targets(scene, plain.planner.select(scene))
     targets = lane_goals(scene, rollout, cfg)
-    capped = Route(goal_lane=0, terminal_s=Schedule()).apply_targets(scene, targets, 3.0)
+    capped = Route(goal_lane=0, deadline_s=10.0, terminal_s=Schedule()).apply_targets(scene, targets, 3.0, gap_m=5.0,
+                                                                                       ego_length=5.0)
     np.testing.assert_allclose(capped[:, 0], 15.0)  # the schedule's s in every lane, as the MPC baseline's
     assert capped[0, 1] == 0.4 and np.array_equal(capped[1:, 1], targets[1:, 1])
-    assert np.array_equal(Route(goal_lane=0).apply_targets(scene, targets, 3.0), targets)  # no schedule: unchanged
+    assert np.array_equal(Route(goal_lane=1, deadline_s=10.0).apply_targets(scene, targets, 3.0, gap_m=5.0,
+                                                                           ego_length=5.0), targets)  # no schedule
+
+
+def test_behind_lane_traffic__slots_in_behind_the_car_beside_or_just_ahead_in_the_goal_lane():
+    from tendency.agents.route import Route, behind_lane_traffic
+
+    # ego in lane 1 at s = 0, 10 m/s; in lane 0 a car 3 m ahead (alongside) at 12 m/s and one 8 m behind at 15 m/s
+    scene = make_scene([0, 3.5, 0, 10], [[3.0, 0.0, 0, 12.0], [-8.0, 0.0, 0, 15.0], [30.0, 3.5, 0, 10.0]])
+    cap = behind_lane_traffic(scene, 0, 3.0, gap_m=5.0, ego_length=4.5)
+    assert cap == 3.0 + 12.0 * 3.0 - 5.0 - 4.5  # behind the car alongside, not the one already behind the ego
+    assert behind_lane_traffic(scene, 1, 3.0, gap_m=5.0, ego_length=4.5) is None  # the ego's own lane: its rows hold
+    assert behind_lane_traffic(scene, 2, 3.0, gap_m=5.0, ego_length=4.5) is None  # nobody there
+    # a route caps its targets there only while the goal lane is mandatory
+    targets = np.array([[60.0, 0.0, 0.0], [60.0, 3.5, 0.0], [60.0, 7.0, 0.0]])
+    later = Route(goal_lane=0, deadline_s=10.0).apply_targets(scene, targets, 3.0, gap_m=5.0, ego_length=4.5)
+    now = Route(goal_lane=0, deadline_s=4.0).apply_targets(scene, targets, 3.0, gap_m=5.0, ego_length=4.5)
+    assert np.array_equal(later, targets) and np.allclose(now[:, 0], cap)

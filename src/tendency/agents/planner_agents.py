@@ -6,7 +6,7 @@ import math
 import numpy as np
 
 from tendency.agents.base import Decision, TendencySource
-from tendency.agents.route import Route
+from tendency.agents.route import Route, behind_lane_traffic
 from tendency.perception.scene import S, SPEED, Scene
 from tendency.perception.selection import ImpactSet
 from tendency.planning.config import PlannerConfig
@@ -145,7 +145,8 @@ class TendencyAgent:
         weights = self.lane_weights(tendency, scene)
         targets = lane_goals(scene, lane_targets, cfg)
         if self.route is not None:
-            targets = self.route.apply_targets(scene, targets, cfg.horizon * cfg.dt)
+            targets = self.route.apply_targets(scene, targets, cfg.horizon * cfg.dt, gap_m=cfg.safety_distance,
+                                               ego_length=cfg.geometry.length)
         plan = planner.plan(scene, Objective(targets, weights), impact, lane_targets)
         return Decision(plan.control, plan, tendency)
 
@@ -210,6 +211,10 @@ class MpcAgent:
         targets[:, 0] = scene.ego[S] + free_road_progress(scene.ego[SPEED], cfg)
         if self.terminal_s is not None:
             targets[:, 0] = self.terminal_s(scene, cfg.horizon * cfg.dt)
+        if isinstance(self.lane, int):  # a goal lane not yet reached: slot in behind its traffic (agents/route.py)
+            cap = behind_lane_traffic(scene, target_lane, cfg.horizon * cfg.dt, cfg.safety_distance, cfg.geometry.length)
+            if cap is not None:
+                targets[:, 0] = np.minimum(targets[:, 0], cap)
         targets[:, 1] = scene.lane_map.centres
         if getattr(self.terminal_s, "d", None) is not None:
             targets[target_lane, 1] = self.terminal_s.d
