@@ -5,6 +5,7 @@ heading [rad] relative to the road direction, positive to the left (counter-cloc
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -76,6 +77,10 @@ class LaneMap:
 
     def lane_of(self, d: float | np.ndarray) -> np.ndarray | int:
         """Lane id containing lateral position ``d``, clipped to the road's lanes."""
+        if self.lane_widths is None and isinstance(d, float) and math.isfinite(d):  # float64 too
+            # one position (every planner step asks for the ego's and its follower's): numpy's floor and clip
+            # of a scalar cost more than the arithmetic, and Python floats give the same values
+            return min(max(math.floor((float(d) - self.right_edge) / self.lane_width), 0), self.n_lanes - 1)
         if self.lane_widths is None:
             j = np.floor((np.asarray(d) - self.right_edge) / self.lane_width).astype(int)
         else:  # the lane whose [right, left) boundaries hold d

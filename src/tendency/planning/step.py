@@ -66,6 +66,7 @@ class StepData:
         s0 = scene.ego[S]
         lanes = scene.lane_map
         ego_lane = scene.ego_lane
+        centres, widths = lanes.centres, lanes.widths
         t = cfg.dt * np.arange(1, L.N + 1)
         geo = cfg.geometry
         sizes = scene.traffic_sizes(geo.length, geo.width)
@@ -89,22 +90,30 @@ class StepData:
                 seen.add(idx)
                 slot_size[len(slots)] = sizes[idx]
                 slots.append(states[j])
-        def predict(st: np.ndarray) -> np.ndarray:
-            """(N_p, 3) a vehicle's predicted [s relative, d, heading] at steps 1..N_p."""
-            out = np.empty((L.N, 3))
-            d, heading = predict_lateral(st, t, lanes, cfg.lateral_prediction,
-                                         time_constant_s=cfg.lane_change_time_constant_s)
-            out[:, 0] = st[S] - s0 + st[SPEED] * np.cos(st[HEADING]) * t
-            out[:, 1] = np.clip(d, lanes.right_edge, lanes.left_edge)
-            out[:, 2] = heading
+
+        def predict(rows: np.ndarray) -> np.ndarray:
+            """(k, N_p, 3) vehicles ``rows`` (k, 4) predicted [s relative, d, heading] at steps 1..N_p (all at
+            once: the elementwise arithmetic of one vehicle's prediction, a numpy call per horizon instead of
+            several per vehicle)."""
+            out = np.empty((rows.shape[0], L.N, 3))
+            speed, heading = rows[:, SPEED], rows[:, HEADING]
+            out[:, :, 0] = (rows[:, S] - s0)[:, None] + (speed * np.cos(heading))[:, None] * t
+            if cfg.lateral_prediction == "constant-velocity":  # predict_lateral's, for every row at once
+                d = rows[:, D, None] + (speed * np.sin(heading))[:, None] * t
+                out[:, :, 2] = heading[:, None]
+            else:
+                d = np.empty((rows.shape[0], L.N))
+                for q, st in enumerate(rows):
+                    d[q], out[q, :, 2] = predict_lateral(st, t, lanes, cfg.lateral_prediction,
+                                                         time_constant_s=cfg.lane_change_time_constant_s)
+            out[:, :, 1] = np.clip(d, lanes.right_edge, lanes.left_edge)
             return out
 
         obst = np.empty((L.K, L.N, 3))
-        for q, st in enumerate(slots):
-            if st is None:
-                obst[q] = (-FAR_AWAY, scene.ego[D], 0.0)
-            else:
-                obst[q] = predict(st)
+        obst[:] = (-FAR_AWAY, scene.ego[D], 0.0)  # unused slots parked behind
+        filled = [q for q, st in enumerate(slots) if st is not None]
+        if filled:
+            obst[filled] = predict(np.array([slots[q] for q in filled]))
         # The following rows and checks measure centre to centre with a gap for two default-length cars: a
         # leader of another length enters them at the centre a default car with the same rear bumper would have.
         rear_shift = 0.5 * (sizes[:, 0] - geo.length)
@@ -124,12 +133,12 @@ class StepData:
             if idx < 0 or idx == lead:
                 continue
             st = impact.front_states[j]
-            toward = np.sign(lanes.centres[ego_lane] - st[D]) * st[SPEED] * np.sin(st[HEADING])
+            toward = np.sign(centres[ego_lane] - st[D]) * st[SPEED] * np.sin(st[HEADING])
             if cfg.cut_in_lateral_speed is None or toward < cfg.cut_in_lateral_speed:
                 continue
-            path = predict(st)
+            path = predict(st[None])[0]
             half_width = box_half_extent(path[:, 2], sizes[idx, 0], sizes[idx, 1])
-            enters = np.abs(path[:, 1] - lanes.centres[ego_lane]) < 0.5 * lanes.widths[ego_lane] + half_width
+            enters = np.abs(path[:, 1] - centres[ego_lane]) < 0.5 * widths[ego_lane] + half_width
             if not enters.any():
                 continue
             cut_in_stop = hard_stop(path[:, 0] - rear_shift[idx], st[SPEED], cfg)
@@ -148,20 +157,19 @@ class StepData:
                 leader_s[j] = fs[S] - rear_shift[leader_index[j]] - s0 + fs[SPEED] * np.cos(fs[HEADING]) * t
         # every lane's followers (boxes overlapping the lane, as in the selection), predicted at constant speed
         traffic = scene.traffic
-        behind = (traffic[:, S] <= s0) & (traffic[:, S] >= s0 - cfg.behind_range)
-        in_lane = lane_membership(scene, geo.width)
-        along = np.maximum(traffic[:, SPEED] * np.cos(traffic[:, HEADING]), 0.0)
-        follower_v = tuple(along[in_lane[:, j] & behind] for j in range(lanes.n_lanes))
-        follower_front = tuple(
-            (traffic[rows, S] + 0.5 * sizes[rows, 0] - s0)[:, None] + along[rows, None] * t
-            for rows in (np.flatnonzero(in_lane[:, j] & behind) for j in range(lanes.n_lanes)))
+        behind = np.flatnonzero((traffic[:, S] <= s0) & (traffic[:, S] >= s0 - cfg.behind_range))
+        in_lane = lane_membership(scene, geo.width)[behind]
+        along = np.maximum(traffic[behind, SPEED] * np.cos(traffic[behind, HEADING]), 0.0)
+        front = (traffic[behind, S] + 0.5 * sizes[behind, 0] - s0)[:, None] + along[:, None] * t
+        follower_v = tuple(along[in_lane[:, j]] for j in range(lanes.n_lanes))
+        follower_front = tuple(front[in_lane[:, j]] for j in range(lanes.n_lanes))
         step = cls(s0=s0, x0=x0, u_prev=u_prev, obstacles=obst, obstacle_size=slot_size,
                    circles=obstacle_circles(slot_size, cfg), lead_s=lead_s, lead_stop=lead_stop,
                    objective=objective,
                    targets=np.empty((0, 3)), edges=(lanes.right_edge, lanes.left_edge),
-                   lane_d=lanes.centres[ego_lane], ego_lane=ego_lane, lane_centres=lanes.centres,
-                   lane_width=lanes.lane_width, lane_widths=np.asarray(lanes.widths, dtype=float), leader_index=leader_index, leader_v=leader_v, leader_s=leader_s,
-                   own_follower=None if own_state is None else predict(own_state), own_follower_size=own_size,
+                   lane_d=centres[ego_lane], ego_lane=ego_lane, lane_centres=centres,
+                   lane_width=lanes.lane_width, lane_widths=np.asarray(widths, dtype=float), leader_index=leader_index, leader_v=leader_v, leader_s=leader_s,
+                   own_follower=None if own_state is None else predict(own_state[None])[0], own_follower_size=own_size,
                    follower_v=follower_v, follower_front=follower_front,
                    target_lane=ego_lane, p=np.empty(0))
         return step.with_objective(objective, cfg)
@@ -171,29 +179,29 @@ class StepData:
         targets = objective.targets.copy()
         targets[:, 0] -= self.s0
         target = int(np.argmax(objective.weights))
-        step = dataclasses.replace(self, objective=objective, targets=targets, target_lane=target)
-        target_stop, target_lead_s, target_lead_stop = step.entered_limits(cfg)
+        target_stop, target_lead_s, target_lead_stop = self.entered_limits(cfg, target)
         p = np.concatenate([self.x0, self.u_prev, self.obstacles.ravel(), self.circles.ravel(),
                             self.lead_s, self.lead_stop, targets.ravel(), objective.weights,
                             list(self.edges), [self.lane_d], [target_stop], target_lead_s, target_lead_stop])
-        return dataclasses.replace(step, p=p)
+        return dataclasses.replace(self, objective=objective, targets=targets, target_lane=target, p=p)
 
-    def entered_leaders(self) -> list[int]:
-        """The lanes whose leaders the lane change toward ``target_lane`` must stay behind: every lane after
-        the ego's up to the target, with a leader. A change across two lanes passes through the one between,
-        and its leader (the car beside the ego, perhaps, about to brake) is the nearest car ahead there."""
-        lane, ego = self.target_lane, self.ego_lane
+    def entered_leaders(self, target: int | None = None) -> list[int]:
+        """The lanes whose leaders the lane change toward ``target_lane`` (or ``target``) must stay behind: every
+        lane after the ego's up to the target, with a leader. A change across two lanes passes through the one
+        between, and its leader (the car beside the ego, perhaps, about to brake) is the nearest car ahead there."""
+        lane, ego = self.target_lane if target is None else target, self.ego_lane
         if lane == ego:
             return []
         step = 1 if lane > ego else -1
         return [j for j in range(ego + step, lane + step, step) if int(self.leader_index[j]) >= 0]
 
-    def entered_limits(self, cfg: PlannerConfig) -> tuple[float, np.ndarray, np.ndarray]:
-        """The NLP's lane-change parameters for :meth:`entered_leaders`, the nearest of them at every step:
-        the stopping limit at the horizon's end (:meth:`stop_limit`), (N_p,) the leaders' predicted s, and
-        (N_p,) their hard-stop points (``s + v^2 / (2 lead_brake_decel)``); parked far ahead without one."""
+    def entered_limits(self, cfg: PlannerConfig, target: int | None = None) -> tuple[float, np.ndarray, np.ndarray]:
+        """The NLP's lane-change parameters for :meth:`entered_leaders` (toward ``target``, default
+        ``target_lane``), the nearest of them at every step: the stopping limit at the horizon's end
+        (:meth:`stop_limit`), (N_p,) the leaders' predicted s, and (N_p,) their hard-stop points
+        (``s + v^2 / (2 lead_brake_decel)``); parked far ahead without one."""
         far = np.full(self.lead_s.shape, NO_LEADER)
-        lanes = self.entered_leaders()
+        lanes = self.entered_leaders(target)
         if not lanes:
             return NO_LEADER, far, far.copy()
         lead_s = np.min([self.leader_s[j] for j in lanes], axis=0)
@@ -253,17 +261,20 @@ def obstacle_circles(sizes: np.ndarray, cfg: PlannerConfig) -> np.ndarray:
     sizes = np.asarray(sizes, dtype=float).reshape(-1, 2)
     length, width = sizes[:, 0], sizes[:, 1]
     r_ego = geo.circle_radius
+    r_min = 2.0 * r_ego + cfg.collision_margin
+    default = (length == geo.length) & (width == geo.width)
+    # the ego's own size takes the shared constants bit for bit (hypot and sqrt round differently)
+    shared = (geo.circle_offset, r_min / (2.0 * r_ego + cfg.collision_margin_along), 1.0)
+    if default.all():  # every slot a car of the ego's size (most steps): no ellipse to fit
+        return np.tile(shared, (sizes.shape[0], 1))
     quarter, half_width = length / 4.0, width / 2.0
     b = np.hypot(half_width, np.minimum(quarter, geo.length / 4.0))
     a = quarter / np.sqrt(1.0 - (half_width / b) ** 2)
-    r_min = 2.0 * r_ego + cfg.collision_margin
     r_lat = r_ego + b + cfg.collision_margin
     along = r_lat / (r_ego + a + cfg.collision_margin_along)
-    default = (length == geo.length) & (width == geo.width)
-    # the ego's own size takes the shared constants bit for bit (hypot and sqrt round differently)
-    along[default] = r_min / (2.0 * r_ego + cfg.collision_margin_along)
-    scale = np.where(default, 1.0, (r_min / r_lat) ** 2)
-    offset = np.where(default, geo.circle_offset, quarter)
+    along[default] = shared[1]
+    scale = np.where(default, shared[2], (r_min / r_lat) ** 2)
+    offset = np.where(default, shared[0], quarter)
     return np.stack([offset, along, scale], axis=1)
 
 
