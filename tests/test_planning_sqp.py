@@ -50,8 +50,7 @@ def test_sqp__condensed_jacobians_equal_casadis_single_shooting_jacobians(sqp_pl
     solver = sqp_planner._nominal.solver
     z_sym = ca.SX.sym("z", sqp_planner.layout.nx)
     p_sym = ca.SX.sym("p", sqp_planner.layout.np)
-    X = solver._rollout.fn(z_sym, p_sym)
-    r, g = solver._merit.fn(X, z_sym, p_sym)
+    r, g = solver._merit.fn(z_sym, p_sym)
     direct = ca.Function("direct", [z_sym, p_sym], [ca.jacobian(r, z_sym), ca.jacobian(g, z_sym)])
     rng = np.random.default_rng(3)
     sqp_planner.reset()

@@ -48,15 +48,13 @@ MAX_ELASTIC_QPS = 3  # elastic QPs per solve; one more needed: the rung fails (e
 class GaussNewtonSqp:
     """Callable like an IPOPT ``nlpsol``; see the module docstring."""
 
-    def __init__(self, rollout: ca.Function, rollout_sensitivity: ca.Function, evaluate: ca.Function,
-                 merit: ca.Function, *, max_iter: int, max_time_ms: float | None = None, clock: str = "wall",
-                 soft: SoftRows | None = None):
-        self._n = rollout.nnz_in(0)  # inputs; a relaxed problem's x0 / lbx / ubx also carry its slack after them
+    def __init__(self, linearise: ca.Function, merit: ca.Function, *, max_iter: int,
+                 max_time_ms: float | None = None, clock: str = "wall", soft: SoftRows | None = None):
+        self._n = merit.nnz_in(0)  # inputs; a relaxed problem's x0 / lbx / ubx also carry its slack after them
         self.soft = soft  # the relaxed problem's L1-penalised rows (None: every row is hard)
-        self._rollout = Buffered(rollout)  # (z, p) -> X
-        self._rollout_sensitivity = Buffered(rollout_sensitivity)  # (z, p) -> (X, dX/dz)
-        self._evaluate = Buffered(evaluate)  # (X, z, p) -> (r, dr/dX, dr/dz, g, dg/dX, dg/dz), sparse Jacobians
-        self._merit = Buffered(merit)  # (X, z, p) -> (r, g)
+        # (z, p) -> (dX/dz dense, r, dr/dX, dr/dz, g, dg/dX, dg/dz), the other Jacobians sparse
+        self._linearise = Buffered(linearise)
+        self._merit = Buffered(merit)  # (z, p) -> (r, g)
         self.max_iter = max_iter
         self.max_time_ms = max_time_ms
         self._clock = time.process_time if clock == "cpu" else time.perf_counter
@@ -67,7 +65,7 @@ class GaussNewtonSqp:
 
     def merit(self, z: np.ndarray, p: np.ndarray) -> tuple[float, np.ndarray]:
         """``(cost, rows)`` at ``z`` (ranks hot starts without a CasADi call through DM)."""
-        r, g = self._merit_eval(np.asarray(z, dtype=float).ravel()[: self._n], np.asarray(p, dtype=float))
+        r, g = self._merit(np.asarray(z, dtype=float).ravel()[: self._n], np.asarray(p, dtype=float))
         return float(r @ r), g
 
     def __call__(self, *, x0, p, lbx, ubx, lbg, ubg, lam_g0=None, lam_x0=None) -> dict:
@@ -126,7 +124,7 @@ class GaussNewtonSqp:
             alpha, accepted = 1.0, False
             while alpha >= MIN_STEP:
                 z_try = z + alpha * dz
-                r_t, g_t = self._merit_eval(z_try, p)
+                r_t, g_t = self._merit(z_try, p)
                 phi = float(r_t @ r_t) + penalty(g_t) + mu * violation(g_t, lbh, ubh)
                 if np.isfinite(phi) and phi <= phi0 + ARMIJO * alpha * min(slope, 0.0):
                     accepted = True
@@ -167,19 +165,16 @@ class GaussNewtonSqp:
     # ------------------------------------------------------------------ pieces
     def _eval(self, z, p):
         """Residuals, rows and their Jacobians at ``z``, condensed: d/dz = d/dX dX/dz + partial d/dz."""
-        X, S = self._rollout_sensitivity(z, p)
-        S = S.dense()
-        r, rX, rz, g, gX, gz = self._evaluate(X, z, p)
+        S, r, rX, rz, g, gX, gz = self._linearise(z, p)
+        S = np.ascontiguousarray(S)  # the roll-out's sensitivity dX/dz, row-major like the chained products
         return r, rX.chain(S, rz), g, gX.chain(S, gz)
 
-    def _merit_eval(self, z, p):
-        (X,) = self._rollout(z, p)
-        return self._merit(X, z, p)
 
 class Buffered:
     """A CasADi function evaluated in place on numpy arrays (``Function.buffer``): no DM conversions, which
-    cost more than the evaluation itself at this size. Vector outputs come back as copies; matrix outputs
-    (sparse Jacobians) as :class:`Sparse` views of the function's output buffer, valid until the next call."""
+    cost more than the evaluation itself at this size. Vector outputs come back as copies; matrix outputs as
+    views of the function's output buffer, valid until the next call: a dense one as a column-major ndarray,
+    a sparse one (a Jacobian) as a :class:`Sparse`."""
 
     def __init__(self, fn: ca.Function):
         self.fn = fn
@@ -193,6 +188,8 @@ class Buffered:
                 if not sp.is_dense():
                     raise ValueError(f"{fn.name()}: vector output {i} must be dense")
                 self._out.append(None)
+            elif sp.is_dense():
+                self._out.append(r.reshape(sp.size2(), sp.size1()).T)  # CasADi stores column by column
             else:
                 self._out.append(Sparse(sp, r))
         for i, a in enumerate(self._args):
@@ -217,7 +214,6 @@ class Sparse:
         self.matrix = scipy.sparse.csc_matrix((data, np.asarray(sp.row()), np.asarray(sp.colind())),
                                               shape=self.shape, copy=False)
         self.data = data
-        self._dense = np.zeros(self.shape)
         assert self.matrix.data is data or np.shares_memory(self.matrix.data, data)
 
     def chain(self, sensitivity: np.ndarray, partial: Sparse) -> np.ndarray:
@@ -226,24 +222,23 @@ class Sparse:
         out[partial.rows, partial.cols] += partial.data
         return out
 
-    def dense(self) -> np.ndarray:
-        """The matrix as a dense array: a buffer of this object's, valid until the next call (the entries
-        outside the sparsity stay zero, so only the nonzeros are written)."""
-        self._dense[self.rows, self.cols] = self.data
-        return self._dense
-
 
 def sqp_functions(z: ca.SX, p: ca.SX, X: ca.SX, X_of_z: ca.SX, residuals: ca.SX, g: ca.SX, name: str
-                  ) -> tuple[ca.Function, ...]:
-    """The SQP's CasADi functions, in :class:`GaussNewtonSqp`'s order. ``X``: the free state symbols the residuals
-    and rows are written in, ``X_of_z``: the states as the roll-out of the inputs (both column-stacked).
+                  ) -> tuple[ca.Function, ca.Function]:
+    """The SQP's CasADi functions, in :class:`GaussNewtonSqp`'s order: the linearisation ``(z, p) -> (dX/dz,
+    r, dr/dX, dr/dz, g, dg/dX, dg/dz)`` and the merit's ``(z, p) -> (r, g)``. ``X``: the free state symbols the
+    residuals and rows are written in, ``X_of_z``: the states as the roll-out of the inputs (both column-stacked).
 
-    Built with common-subexpression elimination (``cse``): it merges only nodes that apply the same operation to
-    the same operands, so every output keeps its value bit for bit, and the virtual machine runs 5-10 % fewer
-    instructions (the Jacobians repeat many of the rows' sines, cosines and differences)."""
+    The Jacobians are taken with respect to the free states (the condensing chains them with the roll-out's
+    sensitivity, :meth:`GaussNewtonSqp._eval`); then the roll-out is substituted for the states, so each
+    function is one call per evaluation. Substituting and common-subexpression elimination (``cse``) only
+    reconnect and merge nodes that apply the same operation to the same operands, so every output has the value
+    the separate roll-out and evaluation functions gave, bit for bit, while the virtual machine runs 5-10 %
+    fewer instructions (the Jacobians repeat many of the rows' sines, cosines and differences)."""
     opts = {"cse": True}
-    return (ca.Function(f"{name}_rollout", [z, p], [X_of_z], opts),
-            ca.Function(f"{name}_rollout_sens", [z, p], [X_of_z, ca.jacobian(X_of_z, z)], opts),
-            ca.Function(f"{name}_eval", [X, z, p], [residuals, ca.jacobian(residuals, X), ca.jacobian(residuals, z),
-                                                   g, ca.jacobian(g, X), ca.jacobian(g, z)], opts),
-            ca.Function(f"{name}_merit", [X, z, p], [residuals, g], opts))
+    linearisation = [residuals, ca.jacobian(residuals, X), ca.jacobian(residuals, z),
+                     g, ca.jacobian(g, X), ca.jacobian(g, z)]
+    linearisation = ca.substitute(linearisation, [X], [X_of_z])
+    merit = ca.substitute([residuals, g], [X], [X_of_z])
+    return (ca.Function(f"{name}_linearise", [z, p], [ca.densify(ca.jacobian(X_of_z, z)), *linearisation], opts),
+            ca.Function(f"{name}_merit", [z, p], merit, opts))
