@@ -211,9 +211,22 @@ def elastic_qp(H, grad, A, lo, hi, dlo, dhi):
     return None, None, 0.0, False
 
 
+# [relative] bound on how far a matrix-vector product's row sums of |A| (<= 30 terms here) may round away from
+# numpy's row-wise reduction of the same rows (a few times n * machine epsilon: generous)
+ROW_SUM_ROUNDING = 1e-13
+
+
 def screened_rows(A: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Rows whose linearised bound a step of at most ``SCREEN_STEP`` in every input can reach."""
-    reach = SCREEN_STEP * np.abs(A).sum(axis=1)
+    abs_a = np.abs(A)
+    # |A|'s row sums by a matrix-vector product: numpy's row-wise reduction of a ~900 x 30 array costs several
+    # times more (a call of its inner loop per row). The two round differently in the last bits, so the rows
+    # whose screening those bits could decide are summed again the reduction's way: every row is screened
+    # exactly as by ``SCREEN_STEP * np.abs(A).sum(axis=1)``
+    reach = SCREEN_STEP * (abs_a @ np.ones(A.shape[1]))
+    close = np.flatnonzero(np.minimum(np.abs(lo + reach), np.abs(hi - reach)) <= ROW_SUM_ROUNDING * reach)
+    if close.size:
+        reach[close] = SCREEN_STEP * abs_a[close].sum(axis=1)
     return np.flatnonzero((lo > -reach) | (hi < reach))
 
 
