@@ -1,6 +1,8 @@
 """Initial guesses of the NLP: the shifted previous plan and the interaction model's roll-out."""
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from tendency.planning.config import PlannerConfig
@@ -44,27 +46,42 @@ def hot_starts(cfg: PlannerConfig, L: Layout, step: StepData, lane_rollout: Lane
         v_plan = np.full(L.N, v0)
     # limit to what the increment constraint admits, so the guess is close to feasible
     dv = cfg.accel_rate * cfg.dt
-    v_lim = np.empty(L.N)
+    limited = []
     prev = float(v0)
-    for k, v in enumerate(v_plan.tolist()):
+    for v in v_plan.tolist():
         prev = min(max(v, prev - dv), prev + dv)  # np.clip's value, without a ufunc call per step
-        v_lim[k] = max(prev, 0.0)
+        limited.append(max(prev, 0.0))
+    v_lim = np.array(limited)
     # steer toward the lane centre with a smooth lateral profile, then roll the model to stay consistent;
     # a second profile moves only in the horizon's second half (first pass or drop behind, then merge)
     d_target = objective.targets[lane, 1]
     s_path = np.concatenate([[0.0], np.cumsum(v_lim * cfg.dt)])
     ds_path = np.maximum(gradient(s_path), 1e-3)
-    progress = np.linspace(0.0, 1.0, L.N + 1)
-    for start in (0.0, 0.5) if abs(d_target - d0) > 0.5 else (0.0,):
-        frac = np.clip((progress - start) / (1.0 - start), 0.0, 1.0)
-        smooth = frac**3 * (10 - 15 * frac + 6 * frac**2)  # quintic 0 -> 1
+    step_length = np.maximum(v_lim * cfg.dt, 1e-3)
+    for smooth in lateral_profiles(L.N)[: 2 if abs(d_target - d0) > 0.5 else 1]:
         d_path = d0 + (d_target - d0) * smooth
         heading = np.arctan2(gradient(d_path), ds_path)
         heading[0] = x0[2]
-        steer = np.arctan(cfg.geometry.wheelbase * np.diff(heading) / np.maximum(v_lim * cfg.dt, 1e-3))
-        steer = np.clip(steer, -cfg.max_steer, cfg.max_steer)
-        guesses.append(pack(np.stack([v_lim, steer], axis=1)))
+        steer = np.arctan(cfg.geometry.wheelbase * np.diff(heading) / step_length)
+        controls = np.empty((L.N, 2))
+        controls[:, 0] = v_lim
+        controls[:, 1] = np.clip(steer, -cfg.max_steer, cfg.max_steer)
+        guesses.append(pack(controls))
     return guesses
+
+
+@functools.lru_cache(maxsize=8)
+def lateral_profiles(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(n + 1,) the lateral move's shape over a horizon of ``n`` steps, 0 -> 1 (a quintic): starting at once,
+    and starting half-way through. They depend on the horizon only, so they are computed once (read-only)."""
+    progress = np.linspace(0.0, 1.0, n + 1)
+    profiles = []
+    for start in (0.0, 0.5):
+        frac = np.clip((progress - start) / (1.0 - start), 0.0, 1.0)
+        smooth = frac**3 * (10 - 15 * frac + 6 * frac**2)  # quintic 0 -> 1
+        smooth.flags.writeable = False
+        profiles.append(smooth)
+    return tuple(profiles)
 
 
 def gradient(f: np.ndarray) -> np.ndarray:
