@@ -53,9 +53,13 @@ def _point_segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) ->
     """Distances from points (..., P, 1, 2) to segments a->b (..., 1, S, 2); result (..., P, S)."""
     ab = b - a
     ap = points - a
-    t = np.clip(np.sum(ap * ab, axis=-1) / np.maximum(np.sum(ab * ab, axis=-1), 1e-12), 0.0, 1.0)
-    closest = a + t[..., None] * ab
-    return np.linalg.norm(points - closest, axis=-1)
+    # the two coordinates' products summed by hand: the values of np.sum / np.linalg.norm over the last axis,
+    # whose reductions over an axis of two cost a call of numpy's inner loop per point and segment
+    dot = ap[..., 0] * ab[..., 0] + ap[..., 1] * ab[..., 1]
+    length2 = ab[..., 0] * ab[..., 0] + ab[..., 1] * ab[..., 1]
+    t = np.clip(dot / np.maximum(length2, 1e-12), 0.0, 1.0)
+    gap = points - (a + t[..., None] * ab)
+    return np.sqrt(gap[..., 0] * gap[..., 0] + gap[..., 1] * gap[..., 1])
 
 
 def polygon_distance(p: np.ndarray, q: np.ndarray) -> float:
@@ -177,12 +181,23 @@ def paired_box_distance(a: np.ndarray, b: np.ndarray, a_size: np.ndarray, b_size
                            np.stack([-np.sin(b[:, 2]), np.cos(b[:, 2])], axis=1)[:, None]], axis=1)  # (n, 4, 2)
     proj_a = np.einsum("nci,nxi->ncx", pa, axes)  # (n, corners, axes)
     proj_b = np.einsum("nci,nxi->ncx", pb, axes)
-    separated = ((proj_a.max(axis=1) < proj_b.min(axis=1)) | (proj_b.max(axis=1) < proj_a.min(axis=1))).any(axis=1)
+    separated = ((_corner_max(proj_a) < _corner_min(proj_b)) | (_corner_max(proj_b) < _corner_min(proj_a))).any(axis=1)
     a_next, b_next = np.roll(pa, -1, axis=1), np.roll(pb, -1, axis=1)
     d_ab = _point_segment_distance(pa[:, :, None, :], pb[:, None, :, :], b_next[:, None, :, :])  # (n, 4, 4)
     d_ba = _point_segment_distance(pb[:, :, None, :], pa[:, None, :, :], a_next[:, None, :, :])
     dist = np.minimum(d_ab.min(axis=(1, 2)), d_ba.min(axis=(1, 2)))
     return np.where(separated, dist, 0.0)
+
+
+def _corner_max(proj: np.ndarray) -> np.ndarray:
+    """``proj.max(axis=1)`` of (n, 4, k) projections of four corners, as three elementwise maxima (the same
+    values: a maximum does not round; numpy's reduction over a middle axis of four costs several times more)."""
+    return np.maximum(np.maximum(proj[:, 0], proj[:, 1]), np.maximum(proj[:, 2], proj[:, 3]))
+
+
+def _corner_min(proj: np.ndarray) -> np.ndarray:
+    """``proj.min(axis=1)`` of (n, 4, k) projections of four corners (see :func:`_corner_max`)."""
+    return np.minimum(np.minimum(proj[:, 0], proj[:, 1]), np.minimum(proj[:, 2], proj[:, 3]))
 
 
 def corners_outside_band(corners: np.ndarray, low: float, high: float) -> bool:
