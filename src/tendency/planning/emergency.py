@@ -36,7 +36,7 @@ def emergency_plan(cfg: PlannerConfig, scene: Scene, step: StepData | None, spee
     ``speed_command``: the speed the planner commanded last step (see :func:`start_speed`)."""
     v0 = start_speed(scene, speed_command)
     candidates = emergency_candidates(cfg)
-    rollouts = [emergency_rollout(cfg, scene, accel, v0, lateral) for _, accel, lateral in candidates]
+    rollouts = emergency_rollouts(cfg, scene, [(accel, lateral) for _, accel, lateral in candidates], v0)
     choice = 0
     clearances = emergency_clearances(cfg, scene, rollouts, step)
     if clearances is not None:
@@ -84,27 +84,43 @@ def emergency_rollout(cfg: PlannerConfig, scene: Scene, accel: float, v0: float,
     lateral loop asks for at most 0.08 rad toward the centre and the heading loop closes in about 0.5 s,
     with the steering allowed to move at ``emergency_steer_rate``.
     """
+    return emergency_rollouts(cfg, scene, [(accel, lateral)], v0)[0]
+
+
+def emergency_rollouts(cfg: PlannerConfig, scene: Scene, laws: list[tuple[float, str]], v0: float
+                       ) -> list[tuple[np.ndarray, np.ndarray]]:
+    """:func:`emergency_rollout` of every ``(accel, lateral)`` in ``laws`` at once: the candidates advance
+    step by step side by side, so each step's arctan and tan are one numpy call for all of them (numpy's
+    values for an array are its values for each scalar)."""
     n, dt, wheelbase = cfg.horizon, cfg.dt, cfg.geometry.wheelbase
     ego = np.nan_to_num(np.asarray(scene.ego, dtype=float))
-    lane_d = float(scene.lane_map.centres[scene.ego_lane] if lateral == "centre" else ego[D])
-    pose = (float(ego[S]), float(ego[D]), float(ego[HEADING]))
-    v = v0
-    steer = float(np.nan_to_num(scene.ego_control[1]))
+    centre = float(scene.lane_map.centres[scene.ego_lane])
+    lane_d = [centre if lateral == "centre" else float(ego[D]) for _, lateral in laws]
+    accels = [accel for accel, _ in laws]
+    start = (float(ego[S]), float(ego[D]), float(ego[HEADING]))
+    k = len(laws)
+    poses, speeds = [start] * k, [v0] * k
+    steers = [float(np.nan_to_num(scene.ego_control[1]))] * k
     dsteer = cfg.emergency_steer_rate * dt
-    controls, states = [], [pose]
+    controls, states = [[] for _ in range(k)], [[start] for _ in range(k)]
     # Python floats (numpy's per-scalar calls cost more than the arithmetic); min/max are np.clip's values,
     # while arctan and tan come from numpy (libm's differ in the last bit)
     for _ in range(n):
-        _, d, heading = pose
-        v = min(max(v + accel * dt, 0.0), cfg.max_speed)
-        desired_heading = min(max(-0.25 * (d - lane_d), -0.08), 0.08)
-        yaw_rate = 2.0 * (desired_heading - heading)  # [rad/s]
-        wanted = min(max(float(np.arctan(wheelbase * yaw_rate / max(v, 1.0))), -cfg.max_steer), cfg.max_steer)
-        steer = min(max(wanted, steer - dsteer), steer + dsteer)
-        controls.append((v, steer))
-        pose = bicycle_step(pose, v, float(np.tan(steer)), dt, wheelbase)
-        states.append(pose)
-    return np.array(controls), np.array(states)
+        turn = []
+        for c in range(k):
+            _, d, heading = poses[c]
+            v = speeds[c] = min(max(speeds[c] + accels[c] * dt, 0.0), cfg.max_speed)
+            desired_heading = min(max(-0.25 * (d - lane_d[c]), -0.08), 0.08)
+            yaw_rate = 2.0 * (desired_heading - heading)  # [rad/s]
+            turn.append(wheelbase * yaw_rate / max(v, 1.0))
+        for c, wanted in enumerate(np.arctan(turn).tolist()):
+            wanted = min(max(wanted, -cfg.max_steer), cfg.max_steer)
+            steers[c] = min(max(wanted, steers[c] - dsteer), steers[c] + dsteer)
+            controls[c].append((speeds[c], steers[c]))
+        for c, tan_steer in enumerate(np.tan(steers).tolist()):
+            poses[c] = bicycle_step(poses[c], speeds[c], tan_steer, dt, wheelbase)
+            states[c].append(poses[c])
+    return [(np.array(u), np.array(x)) for u, x in zip(controls, states)]
 
 
 def emergency_clearances(cfg: PlannerConfig, scene: Scene, rollouts, step: StepData | None) -> np.ndarray | None:
