@@ -4,6 +4,8 @@ express: exact boxes, the lanes it enters, the followers there?). Each is a func
 """
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 from tendency.collision import paired_box_distance
@@ -18,16 +20,26 @@ ENTER_BRAKE_FRACTION = 0.5
 
 def braking(step: StepData, cfg: PlannerConfig, decel: float) -> tuple[np.ndarray, np.ndarray]:
     """The ego braking at ``decel`` [m/s^2] from now on: (N_p,) its s at steps 1..N_p (relative, along its
-    heading) and (N_p,) its speed at those steps."""
-    v, s = float(step.u_prev[0]), 0.0
-    along = float(np.cos(float(step.x0[2])))
+    heading) and (N_p,) its speed at those steps (read-only)."""
+    return _braking(float(step.u_prev[0]), float(step.x0[2]), float(decel), cfg.horizon, float(cfg.dt))
+
+
+@functools.lru_cache(maxsize=16)
+def _braking(v0: float, heading: float, decel: float, horizon: int, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`braking` of the ego at speed ``v0`` and ``heading``. Kept for the last few starts: one step asks
+    for the same braking up to four times (the following and stopping pre-checks, the relaxed rung's and the
+    emergency plan's stopping gap)."""
+    v, s = v0, 0.0
+    along = float(np.cos(heading))
     path, speeds = [], []
-    for _ in range(cfg.horizon):
-        v = max(v - decel * cfg.dt, 0.0)
-        s += v * cfg.dt * along
+    for _ in range(horizon):
+        v = max(v - decel * dt, 0.0)
+        s += v * dt * along
         path.append(s)
         speeds.append(v)
-    return np.array(path), np.array(speeds)
+    path, speeds = np.array(path), np.array(speeds)
+    path.flags.writeable = speeds.flags.writeable = False  # shared by every caller with the same start
+    return path, speeds
 
 
 def following_reachable(step: StepData, cfg: PlannerConfig) -> bool:
