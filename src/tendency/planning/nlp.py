@@ -76,6 +76,7 @@ class SolveAttempt:
     follow_slack: float = 0.0  # [m] summed slack of the following (and stopping) rows (relaxed problem)
     lane_conflict: int | None = None  # rejected: ends in this lane unable to stop behind its leader
     states: np.ndarray | None = None  # (N_p + 1, 3) the plan's states, relative s (set by the planner's checks)
+    controls: np.ndarray | None = None  # (N_p, 2) the plan's inputs, the last one held (set with ``states``)
 
     def rejected(self, reason: str, lane_conflict: int | None = None) -> SolveAttempt:
         """This attempt turned down after the solve (by a check of the solution)."""

@@ -205,7 +205,7 @@ class TendencyPlanner:
                     if deferred is not None:
                         attempt = replace(attempt, status=f"{attempt.status} (lane change to {deferred} "
                                                           f"deferred: cannot keep the distance behind its leader)")
-                    return self._result(step, attempt, problem.layout, rung, t0, iterations, failures)
+                    return self._result(step, attempt, rung, t0, iterations, failures)
                 failures.append(f"{rung.name.lower()}:{attempt.status}")
                 # the SQP found the linearised hard rows inconsistent (even its elastic QPs left them violated):
                 # the retry's other hot start linearises the same inconsistent rows, so the relaxed rung answers
@@ -231,7 +231,8 @@ class TendencyPlanner:
         if not attempt.ok:
             return attempt
         states, controls = L.unpack(attempt.z, step.x0)
-        speeds = L.held(controls)[:, 0]
+        controls = L.held(controls)
+        speeds = controls[:, 0]
         if cfg.relaxed_min_stop_gap is not None and attempt.follow_slack > 1e-4:
             # following distance given up: accept only if the ego can still stop behind the leader at every step
             gap = checks.stop_gap(step, states, speeds, cfg)
@@ -254,7 +255,7 @@ class TendencyPlanner:
             if clearance < cfg.relaxed_min_clearance:
                 return attempt.rejected(f"leaves its lane across its follower's path ({clearance:.2f} m)",
                                         step.ego_lane)
-        return replace(attempt, states=states)
+        return replace(attempt, states=states, controls=controls)
 
     def _unreachable_stop_gap(self, step: StepData) -> float | None:
         """The stopping gap [m] braking at the rate limit keeps (:func:`~tendency.planning.checks.braking_stop_gap`) when it is
@@ -279,9 +280,9 @@ class TendencyPlanner:
         self._prev_lam_g = lam_g
         self._prev_lam_x = lam_x
 
-    def _result(self, step: StepData, attempt: SolveAttempt, L: Layout, rung: Rung, t0: float, iterations: int,
+    def _result(self, step: StepData, attempt: SolveAttempt, rung: Rung, t0: float, iterations: int,
                 failures: list[str]) -> PlanResult:
-        held = L.held(L.inputs(attempt.z))
+        held = attempt.controls  # the plan's inputs, the last one held (set by _attempt's checks)
         states = attempt.states.copy()
         states[:, 0] += step.s0
         objective = step.objective

@@ -150,11 +150,12 @@ class StepData:
         leader_index = np.asarray(impact.front_index, dtype=int).copy()
         leader_v = np.full(lanes.n_lanes, np.nan)
         leader_s = np.full((lanes.n_lanes, L.N), np.nan)
-        for j in range(lanes.n_lanes):
-            if int(leader_index[j]) >= 0:
-                fs = impact.front_states[j]
-                leader_v[j] = fs[SPEED]
-                leader_s[j] = fs[S] - rear_shift[leader_index[j]] - s0 + fs[SPEED] * np.cos(fs[HEADING]) * t
+        led = np.flatnonzero(leader_index >= 0)
+        if led.size:  # the same arithmetic as lead_s above, every lane at once
+            fs = np.asarray(impact.front_states)[led]
+            leader_v[led] = fs[:, SPEED]
+            leader_s[led] = ((fs[:, S] - rear_shift[leader_index[led]] - s0)[:, None]
+                             + (fs[:, SPEED] * np.cos(fs[:, HEADING]))[:, None] * t)
         # every lane's followers (boxes overlapping the lane, as in the selection), predicted at constant speed
         traffic = scene.traffic
         behind = np.flatnonzero((traffic[:, S] <= s0) & (traffic[:, S] >= s0 - cfg.behind_range))
