@@ -244,13 +244,15 @@ def outside(rows: np.ndarray, held: np.ndarray, m: int) -> np.ndarray:
     return rows[~mask[rows]]
 
 
+# (the array methods: np.sum / np.max's values without their argument dispatch, which costs as much as the
+# reduction of ~900 rows, a few times per SQP iteration)
 def violation(g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> float:
     """Summed constraint violation (L1, row units)."""
-    return float(np.sum(np.maximum(lbg - g, 0.0)) + np.sum(np.maximum(g - ubg, 0.0)))
+    return float(np.maximum(lbg - g, 0.0).sum() + np.maximum(g - ubg, 0.0).sum())
 
 
 def violation_max(g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> float:
-    return float(max(np.max(lbg - g, initial=0.0), np.max(g - ubg, initial=0.0)))
+    return float(max((lbg - g).max(initial=0.0), (g - ubg).max(initial=0.0)))
 
 
 def screened_qp(H, grad, A, lo, hi, dlo, dhi, active: ActiveSet | None = None):

@@ -92,7 +92,7 @@ class GaussNewtonSqp:
                 it -= 1
                 break
             H = 2.0 * (Jr.T @ Jr)
-            H[np.diag_indices(n)] += GN_REGULARISATION
+            H.flat[:: n + 1] += GN_REGULARISATION  # the diagonal
             grad = 2.0 * (Jr.T @ r)
             penalty_qp = 0.0  # the soft rows' linearised penalty after the step (relaxed problem)
             if soft is None:
