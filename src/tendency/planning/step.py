@@ -71,10 +71,11 @@ class StepData:
         geo = cfg.geometry
         sizes = scene.traffic_sizes(geo.length, geo.width)
         slots, slot_size = [], np.tile([geo.length, geo.width], (L.K, 1))
+        slot_vehicles: list[int] = []  # the traffic index of each filled slot, in slot order
         seen: set[int] = set()
         own_state, own_size = None, np.array([geo.length, geo.width])
-        for kind, index, states in (("front", impact.front_index, impact.front_states),
-                                    ("rear", impact.rear_index, impact.rear_states)):
+        for kind, index, states in (("front", np.asarray(impact.front_index).tolist(), impact.front_states),
+                                    ("rear", np.asarray(impact.rear_index).tolist(), impact.rear_states)):
             for j in range(L.m):
                 idx = int(index[j])
                 # The follower in the ego's own lane is left to brake for us (IDM does): constraining against its
@@ -88,7 +89,7 @@ class StepData:
                     slots.append(None)
                     continue
                 seen.add(idx)
-                slot_size[len(slots)] = sizes[idx]
+                slot_vehicles.append(idx)
                 slots.append(states[j])
 
         def predict(rows: np.ndarray) -> np.ndarray:
@@ -114,6 +115,7 @@ class StepData:
         filled = [q for q, st in enumerate(slots) if st is not None]
         if filled:
             obst[filled] = predict(np.array([slots[q] for q in filled]))
+            slot_size[filled] = sizes[slot_vehicles]
         # The following rows and checks measure centre to centre with a gap for two default-length cars: a
         # leader of another length enters them at the centre a default car with the same rear bumper would have.
         rear_shift = 0.5 * (sizes[:, 0] - geo.length)
@@ -160,8 +162,9 @@ class StepData:
         traffic = scene.traffic
         behind = np.flatnonzero((traffic[:, S] <= s0) & (traffic[:, S] >= s0 - cfg.behind_range))
         in_lane = lane_membership(scene, geo.width)[behind]
-        along = np.maximum(traffic[behind, SPEED] * np.cos(traffic[behind, HEADING]), 0.0)
-        front = (traffic[behind, S] + 0.5 * sizes[behind, 0] - s0)[:, None] + along[:, None] * t
+        followers = traffic[behind]
+        along = np.maximum(followers[:, SPEED] * np.cos(followers[:, HEADING]), 0.0)
+        front = (followers[:, S] + 0.5 * sizes[behind, 0] - s0)[:, None] + along[:, None] * t
         follower_v = tuple(along[in_lane[:, j]] for j in range(lanes.n_lanes))
         follower_front = tuple(front[in_lane[:, j]] for j in range(lanes.n_lanes))
         step = cls(s0=s0, x0=x0, u_prev=u_prev, obstacles=obst, obstacle_size=slot_size,
