@@ -211,9 +211,22 @@ def elastic_qp(H, grad, A, lo, hi, dlo, dhi):
     return None, None, 0.0, False
 
 
+# [relative] bound on how far a matrix-vector product's row sums of |A| (<= 30 terms here) may round away from
+# numpy's row-wise reduction of the same rows (a few times n * machine epsilon: generous)
+ROW_SUM_ROUNDING = 1e-13
+
+
 def screened_rows(A: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:
     """Rows whose linearised bound a step of at most ``SCREEN_STEP`` in every input can reach."""
-    reach = SCREEN_STEP * np.abs(A).sum(axis=1)
+    abs_a = np.abs(A)
+    # |A|'s row sums by a matrix-vector product: numpy's row-wise reduction of a ~900 x 30 array costs several
+    # times more (a call of its inner loop per row). The two round differently in the last bits, so the rows
+    # whose screening those bits could decide are summed again the reduction's way: every row is screened
+    # exactly as by ``SCREEN_STEP * np.abs(A).sum(axis=1)``
+    reach = SCREEN_STEP * (abs_a @ np.ones(A.shape[1]))
+    close = np.flatnonzero(np.minimum(np.abs(lo + reach), np.abs(hi - reach)) <= ROW_SUM_ROUNDING * reach)
+    if close.size:
+        reach[close] = SCREEN_STEP * abs_a[close].sum(axis=1)
     return np.flatnonzero((lo > -reach) | (hi < reach))
 
 
@@ -231,13 +244,15 @@ def outside(rows: np.ndarray, held: np.ndarray, m: int) -> np.ndarray:
     return rows[~mask[rows]]
 
 
+# (the array methods: np.sum / np.max's values without their argument dispatch, which costs as much as the
+# reduction of ~900 rows, a few times per SQP iteration)
 def violation(g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> float:
     """Summed constraint violation (L1, row units)."""
-    return float(np.sum(np.maximum(lbg - g, 0.0)) + np.sum(np.maximum(g - ubg, 0.0)))
+    return float(np.maximum(lbg - g, 0.0).sum() + np.maximum(g - ubg, 0.0).sum())
 
 
 def violation_max(g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> float:
-    return float(max(np.max(lbg - g, initial=0.0), np.max(g - ubg, initial=0.0)))
+    return float(max((lbg - g).max(initial=0.0), (g - ubg).max(initial=0.0)))
 
 
 def screened_qp(H, grad, A, lo, hi, dlo, dhi, active: ActiveSet | None = None):
