@@ -6,7 +6,7 @@ import math
 import numpy as np
 
 from tendency.agents.base import Decision, TendencySource
-from tendency.agents.route import Route, behind_lane_traffic
+from tendency.agents.route import Route
 from tendency.perception.scene import S, SPEED, Scene
 from tendency.perception.selection import ImpactSet
 from tendency.planning.config import PlannerConfig
@@ -189,7 +189,11 @@ class MpcAgent:
         # terminal_s(scene, horizon_s) -> [m]: where the plan should end along the road (a goal region's
         # reference motion); None: as far as the desired speed allows. Its optional attribute ``d`` [m] moves the
         # target lane's terminal target off the lane centre (a goal region that is not centred on its lane).
-        self.terminal_s = terminal_s
+        # Applied as a route whose goal lane (a given lane) is mandatory from the start: the same schedule, slot
+        # behind the goal lane's traffic and lateral offset as a tendency agent's in its route's last band.
+        goal_lane = lane if isinstance(lane, int) else None
+        self.route = (Route(goal_lane=goal_lane, terminal_s=terminal_s)
+                      if terminal_s is not None or goal_lane is not None else None)
         self._start_lane: int | None = None
 
     def reset(self) -> None:
@@ -209,15 +213,10 @@ class MpcAgent:
             target_lane = (m - 1) // 2 if self.lane == "middle" else self._start_lane
         targets = np.zeros((m, 3))
         targets[:, 0] = scene.ego[S] + free_road_progress(scene.ego[SPEED], cfg)
-        if self.terminal_s is not None:
-            targets[:, 0] = self.terminal_s(scene, cfg.horizon * cfg.dt)
-        if isinstance(self.lane, int):  # a goal lane not yet reached: slot in behind its traffic (agents/route.py)
-            cap = behind_lane_traffic(scene, target_lane, cfg.horizon * cfg.dt, cfg.safety_distance, cfg.geometry.length)
-            if cap is not None:
-                targets[:, 0] = np.minimum(targets[:, 0], cap)
         targets[:, 1] = scene.lane_map.centres
-        if getattr(self.terminal_s, "d", None) is not None:
-            targets[target_lane, 1] = self.terminal_s.d
+        if self.route is not None:
+            targets = self.route.apply_targets(scene, targets, cfg.horizon * cfg.dt, gap_m=cfg.safety_distance,
+                                               ego_length=cfg.geometry.length)
         weights = np.zeros(m)
         weights[target_lane] = 1.0
         plan = planner.plan(scene, Objective(targets, weights), impact, None)

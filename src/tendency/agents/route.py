@@ -76,7 +76,10 @@ class Route:
 
     def mandatory(self, time_s: float, n_lanes: int) -> bool:
         """The goal lane is the only one left (the deadline is less than a lane change away)."""
-        return self.goal_lane is not None and self.lane_band(time_s, n_lanes)[0] == self.lane_band(time_s, n_lanes)[1]
+        if self.goal_lane is None:
+            return False
+        lowest, highest = self.lane_band(time_s, n_lanes)
+        return lowest == highest
 
     def apply_targets(self, scene, targets: np.ndarray, horizon_s: float, *, gap_m: float,
                       ego_length: float) -> np.ndarray:

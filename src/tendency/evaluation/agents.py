@@ -139,9 +139,7 @@ def evaluation_agent(flags: AgentFlags, *, scenario: str, variant: str = "defaul
     # on a replay the baseline keeps the lane of the driver it replaces (docs/scenarios.md, "Replay")
     mpc_lane, terminal_s = ("start" if scenario_config.simulator == "replay" else "middle"), None
     if scenario_config.simulator == "interactive":  # toward the goal region (docs/scenarios.md)
-
-        mpc_lane = goal_lane(scenario_config.scenario_dir)
-        terminal_s = GoalReference(scenario_config.scenario_dir)
+        mpc_lane, terminal_s = goal_lane(scenario_config.scenario_dir), route.terminal_s
     agent = make_agent(flags.agent, planner_config, scenario_config.n_lanes, flags.tendency, mpc_lane=mpc_lane,
                        mpc_terminal_s=terminal_s, route=route)
     label = flags.tendency if flags.tendency is not None else (DEFAULT_TENDENCY if flags.agent == TENDENCY else None)

@@ -381,11 +381,12 @@ def goal_deadline(folder: str) -> tuple[int, float] | None:
     """The goal position's lane and the time [s after the start] to be in it by: when the ego means to be at a goal
     spot (:func:`arrival_time`), or the start of a goal lanelet's time interval. None for a goal without a position
     (no lane to reach). A tendency-steered agent drives on this route (:class:`tendency.agents.route.Route`)."""
-    sc = load_interactive(folder)
-    if sc.goal_d is None:
+    lane = goal_lane(folder)
+    if lane == "start":
         return None
+    sc = load_interactive(folder)
     deadline = arrival_time(sc) if sc.goal_is_spot else (float(sc.goal_steps[0]) - sc.start_step) * sc.dt
-    return int(sc.lane_map.lane_of(sc.goal_d)), max(float(deadline), 0.0)
+    return lane, max(float(deadline), 0.0)
 
 
 def interactive_config(config: ScenarioConfig) -> ScenarioConfig:
