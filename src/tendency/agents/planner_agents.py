@@ -55,7 +55,7 @@ class TendencyAgent:
     hysteresis, a new commitment is held for ``weights.lane_commitment_hold_s``, and the terminal weights are
     those of that lane (see :func:`committed_lane`); with 0 they are the paper's continuous Gaussian weights
     of the tendency itself. A :class:`~tendency.agents.route.Route` (a goal lane by a deadline) keeps the
-    committed lane, or the weights, inside its lane band and caps the lane targets at its schedule.
+    committed lane, or the weights, inside its lane band and sets the lane targets on its schedule.
     """
 
     name = "tendency"
