@@ -15,6 +15,9 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet torch==2.13.0
 	$(BIN)/python -m pip install --quiet -e ".[test]"
+	# CommonRoad's curvilinear frame (curved roads): without its dependencies, whose commonroad-io pins the
+	# protobuf 3.20 that TensorBoard and Ray refuse; its compiled coordinate system needs numpy only
+	$(BIN)/python -m pip install --quiet --no-deps "commonroad-clcs==2025.2.0"
 	touch $(STAMP)
 
 # The paper's Section VI in miniature: every agent (shipped learned tendency, MPC, SAC end-to-end, greedy rule,

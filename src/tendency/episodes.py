@@ -78,6 +78,9 @@ class EpisodeLog:
     # traffic with a handed-over vehicle in them; None elsewhere
     handovers: dict[str, np.ndarray] | None = None
     traffic_crashes: int = 0
+    # a road with a lane that ends, the ego starting in it (an on-ramp, a lane drop): whether it left that lane
+    # before its end; None elsewhere
+    merged: bool | None = None
 
     @property
     def steps(self) -> int:
@@ -119,6 +122,8 @@ class EpisodeLog:
             self.goal_reached = bool(info["goal_reached"])
             self.time_to_goal_s = info.get("time_to_goal_s")
         self.traffic_crashes = int(info.get("traffic_crashes", 0))
+        if "merged" in info:
+            self.merged = bool(info["merged"])
 
     def pair_with_human(self, reference: dict[str, np.ndarray], dt: float) -> None:
         """Keep the replaced human's recorded drive (``DrivingEnv.human_reference``) over this episode's steps."""
@@ -161,6 +166,9 @@ class EpisodeLog:
             **human,
             **self._highway_env_summary(),
             **self._goal_summary(),
+            **({"merged": bool(self.merged),
+                "merge_success": bool(self.merged and not self.collided and not self.off_road)}
+               if self.merged is not None else {}),
             **({"handovers": int(self.handovers["vehicle_id"].size),
                 "first_handover_s": (float(self.handovers["time_s"][0]) if self.handovers["time_s"].size else None),
                 "traffic_crashes": int(self.traffic_crashes)} if self.handovers is not None else {}),
@@ -192,7 +200,8 @@ class EpisodeLog:
         tolerance_m``, ``lane_changes`` the number of lane crossings.
         """
         if not self.ego:
-            return {"lane_keeping": float("nan"), "lane_keeping_steps": 0, "lane_changes": 0}
+            return {"lane_keeping": float("nan"), "lane_keeping_steps": 0, "lane_changes": 0,
+                    "lateral_error_m": float("nan")}
         d = np.array([e[1] for e in self.ego])
         lane = np.array(self.lane)
         centres = (np.asarray(self.lane_centres) if self.lane_centres is not None
@@ -206,7 +215,9 @@ class EpisodeLog:
             changing[max(k - half, 0): k + half + 1] = True
         keeping = off[~changing] <= tolerance_m
         return {"lane_keeping": float(np.mean(keeping)) if keeping.size else 1.0,
-                "lane_keeping_steps": int(keeping.size), "lane_changes": int(len(crossings))}
+                "lane_keeping_steps": int(keeping.size), "lane_changes": int(len(crossings)),
+                # mean distance from the lane centre outside lane changes (how well a curve is followed)
+                "lateral_error_m": float(np.mean(off[~changing])) if keeping.size else 0.0}
 
     def save(self, directory: pathlib.Path, index: int) -> None:
         """``episode_XXX.npz`` with every array, and ``episode_XXX.csv`` with the ego's per-step record.
@@ -226,6 +237,7 @@ class EpisodeLog:
             **({"lane_centres": np.array(self.lane_centres)} if self.lane_centres is not None else {}),
             **({"human_distance_m": self.human_distance_m} if self.human_distance_m is not None else {}),
             **({"goal_reached": self.goal_reached} if self.goal_reached is not None else {}),
+            **({"merged": self.merged} if self.merged is not None else {}),
             **({"time_to_goal_s": self.time_to_goal_s} if self.time_to_goal_s is not None else {}),
             time=np.array(self.time), ego=np.array(self.ego),
             control=np.array(self.control), tendency=np.array(self.tendency), lane=np.array(self.lane),
@@ -301,6 +313,8 @@ class EpisodeLog:
             log.highway_env_seconds = float(a["highway_env_seconds"])
         if "goal_reached" in a:
             log.goal_reached = bool(a["goal_reached"])
+        if "merged" in a:
+            log.merged = bool(a["merged"])
         if "time_to_goal_s" in a:
             log.time_to_goal_s = float(a["time_to_goal_s"])
         if "handover_vehicle_id" in a:

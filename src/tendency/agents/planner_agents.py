@@ -103,6 +103,7 @@ class TendencyAgent:
         """Terminal weights per lane for ``tendency`` (committed lane with hysteresis, or continuous)."""
         w_cfg, m = self.planner.config.weights, scene.lane_map.n_lanes
         band = None if self.route is None else self.route.lane_band(float(scene.time), m)
+        band = with_open_lanes(band, scene)
         if w_cfg.lane_commitment <= 0:
             weights = tendency_lane_weights(tendency, m, w_cfg.tendency_sigma)
             if band is not None:
@@ -149,6 +150,27 @@ class TendencyAgent:
                                                ego_length=cfg.geometry.length)
         plan = planner.plan(scene, Objective(targets, weights), impact, lane_targets)
         return Decision(plan.control, plan, tendency)
+
+
+LANE_END_LOOKAHEAD_S = 10.0  # [s] a lane that ends within this much driving (at the ego's speed) ...
+LANE_END_LOOKAHEAD_M = 150.0  # [m] ... or this far ahead is no longer a lane to choose
+
+
+def with_open_lanes(band: tuple[int, int] | None, scene: Scene) -> tuple[int, int] | None:
+    """``band`` (lowest, highest lane; None: any) narrowed to the lanes that are there for the next
+    ``max(LANE_END_LOOKAHEAD_M, LANE_END_LOOKAHEAD_S * speed)`` metres: a lane that ends ahead is not a lane
+    to choose, whatever the tendency says, and the ego in it is led out of it. Where the two bands do not meet,
+    the open lanes win (the road ends; a route's goal lane must then be reached from them)."""
+    lanes = scene.lane_map
+    if not lanes.has_extents:
+        return band
+    s = float(scene.ego[S])
+    lookahead = max(LANE_END_LOOKAHEAD_M, LANE_END_LOOKAHEAD_S * max(float(scene.ego[SPEED]), 0.0))
+    lo, hi = lanes.open_band(s, s + lookahead)
+    if band is None:
+        return lo, hi
+    lo2, hi2 = max(lo, band[0]), min(hi, band[1])
+    return (lo2, hi2) if lo2 <= hi2 else (lo, hi)
 
 
 def _inside_band(weights: np.ndarray, band: tuple[int, int]) -> np.ndarray:
@@ -211,6 +233,9 @@ class MpcAgent:
             target_lane = min(self.lane, m - 1)
         else:
             target_lane = (m - 1) // 2 if self.lane == "middle" else self._start_lane
+        open_lanes = with_open_lanes(None, scene)
+        if open_lanes is not None:  # never a lane that ends ahead (an on-ramp, a lane drop)
+            target_lane = int(np.clip(target_lane, *open_lanes))
         targets = np.zeros((m, 3))
         targets[:, 0] = scene.ego[S] + free_road_progress(scene.ego[SPEED], cfg)
         targets[:, 1] = scene.lane_map.centres

@@ -39,6 +39,7 @@ def aggregate(logs: list[EpisodeLog]) -> dict:
         "time_in_lane": [float(np.mean(lanes == j)) for j in range(n_lanes)] if lanes.size else [],
         # fraction of the steps outside lane changes within 1 m of a lane centre (EpisodeLog.lane_discipline)
         "lane_keeping": _weighted(summaries, "lane_keeping", "lane_keeping_steps"),
+        "lateral_error_m": _weighted(summaries, "lateral_error_m", "lane_keeping_steps"),
         "lane_changes": int(sum(s["lane_changes"] for s in summaries)),
         "mean_tendency": float(np.nanmean(tend)) if tend.size and np.isfinite(tend).any() else None,
         # share of all steps answered by each rung of the failure ladder (nominal, retry, relaxed, emergency):
@@ -59,6 +60,7 @@ def aggregate(logs: list[EpisodeLog]) -> dict:
         **_paired_with_humans(summaries),
         **_highway_env_totals(summaries),
         **_goal_metrics(summaries),
+        **_merge_metrics(summaries),
         **_reactive(summaries),
         "per_episode": summaries,
     }
@@ -132,6 +134,16 @@ def _weighted(summaries: list[dict], key: str, weight: str) -> float:
     pairs = [(s[key], s[weight]) for s in summaries if np.isfinite(s.get(key, np.nan))]
     total = sum(n for _, n in pairs)
     return float(sum(v * n for v, n in pairs) / total) if total else float("nan")
+
+
+def _merge_metrics(summaries: list[dict]) -> dict:
+    """Where the ego starts in a lane that ends (an on-ramp, a lane drop): ``merge_success_rate``, the share of
+    those episodes in which it left that lane before its end, without a collision and on the road."""
+    merging = [s for s in summaries if "merge_success" in s]
+    if not merging:
+        return {}
+    return {"merge_episodes": len(merging),
+            "merge_success_rate": float(np.mean([s["merge_success"] for s in merging]))}
 
 
 def _goal_metrics(summaries: list[dict]) -> dict:

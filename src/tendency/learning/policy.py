@@ -305,6 +305,10 @@ class LearnedSource:
         return rec
 
 
+# the scenarios of roads that curve, merge or drop a lane (tendency.scenarios.registry)
+ROAD_SCENARIOS = ("curved-highway", "on-ramp", "lane-drop")
+
+
 def learned_tendency(resolved: ResolvedCheckpoint, scenario_config, *, online: bool = False,
                      seed: int = 0) -> LearnedSource:
     """Load ``resolved`` for ``scenario_config``; refuse other agents, scenarios and feature sets.
@@ -321,7 +325,9 @@ def learned_tendency(resolved: ResolvedCheckpoint, scenario_config, *, online: b
     # recorded traffic, highway-env's own environments and the interactive benchmark are driven by a network
     # trained on generated traffic
     transfer = scenario_config.simulator in ("replay", "highway-env", "interactive")
-    if transfer and online:
+    # a road that curves, merges or drops a lane, driven by a network trained on the straight road's traffic
+    borrowed = resolved.meta.get("scenario") != scenario_config.name and scenario_config.name in ROAD_SCENARIOS
+    if (transfer or borrowed) and online:
         if scenario_config.simulator == "replay":
             raise ConfigError("--online: not on a replay (recorded traffic does not react; nothing to learn from)")
         raise ConfigError(f"--online: not on {scenario_config.name} (the network drives it frozen, trained on "
@@ -333,7 +339,8 @@ def learned_tendency(resolved: ResolvedCheckpoint, scenario_config, *, online: b
                           f"scenario has {scenario_config.n_lanes}; it drives there with \"no lane\" entries in its "
                           f"window, states it was never trained on, and is not trained further on them (drop "
                           f"--online, or use a road of {trained_lanes} or more lanes)")
-    model, features = load_model(resolved, scenario=resolved.meta.get("scenario") if transfer else scenario_config.name,
+    model, features = load_model(resolved, scenario=resolved.meta.get("scenario") if transfer or borrowed
+                                 else scenario_config.name,
                                  n_lanes=trained_lanes, with_replay_buffer=online)
     geometry = dict(vehicle_length=scenario_config.vehicle.length, v_max=scenario_config.v_max)
     trained = trained_planner_settings(resolved.meta)

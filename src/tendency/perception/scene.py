@@ -17,12 +17,18 @@ STATE_DIM = 4
 
 @dataclass(frozen=True)
 class LaneMap:
-    """The lane map ``H_D`` of a straight multi-lane road.
+    """The lane map ``H_D`` of a multi-lane road, in the road's curvilinear frame.
 
     Lane 0 is the rightmost lane; lane ``n_lanes - 1`` the leftmost. With uniform lanes (``lane_widths`` None)
     lane ``j``'s centre line is at ``d = right_edge + (j + 0.5) * lane_width``. A recorded road has lanes of
     their own widths: ``lane_widths`` (right to left) then places the boundaries, and ``lane_width`` is their
     mean, for the consumers that take one width (:meth:`uniform_width`).
+
+    A curved road (``curvature``: ``(s, kappa)`` breakpoints of its reference line, lane 0's centre line, linearly
+    interpolated and constant beyond the first and last; kappa > 0 turns left) keeps these lanes: ``s`` and ``d``
+    are then curvilinear coordinates along that line (:mod:`tendency.curvilinear`). A lane that begins or ends
+    (an on-ramp's acceleration lane, a lane drop) has its ``extents``: per lane ``(s_begin, s_end)``, infinite
+    where it does not.
     """
 
     n_lanes: int = 3
@@ -30,10 +36,79 @@ class LaneMap:
     right_edge: float = -1.75  # d of the road's right edge [m]
     route_length: float = 2000.0  # s at which the route ends [m]
     lane_widths: tuple[float, ...] | None = None  # [m] each lane's own width, lane 0 first; None = uniform
+    curvature: tuple[tuple[float, float], ...] | None = None  # (s [m], kappa [1/m]) breakpoints; None = straight
+    extents: tuple[tuple[float, float], ...] | None = None  # per lane (s_begin, s_end) [m]; None = every lane whole
 
     def __post_init__(self) -> None:
         if self.lane_widths is not None and len(self.lane_widths) != self.n_lanes:
             raise ValueError(f"lane_widths has {len(self.lane_widths)} entries for {self.n_lanes} lanes")
+        if self.extents is not None and len(self.extents) != self.n_lanes:
+            raise ValueError(f"extents has {len(self.extents)} entries for {self.n_lanes} lanes")
+
+    # --- curvature and lane topology -------------------------------------------------------------------
+    @property
+    def curved(self) -> bool:
+        """Whether the road has curvature anywhere."""
+        return self.curvature is not None and any(k != 0.0 for _, k in self.curvature)
+
+    def curvature_at(self, s: float | np.ndarray) -> float | np.ndarray:
+        """Curvature [1/m] of the reference line at ``s`` (0 on a straight road)."""
+        if self.curvature is None:
+            return 0.0 if np.ndim(s) == 0 else np.zeros(np.shape(s))
+        knots = np.asarray(self.curvature, dtype=float)
+        value = np.interp(s, knots[:, 0], knots[:, 1])
+        return float(value) if np.ndim(value) == 0 else value
+
+    @property
+    def has_extents(self) -> bool:
+        """Whether some lane begins or ends."""
+        return self.extents is not None and any(np.isfinite(b) or np.isfinite(e) for b, e in self.extents)
+
+    def lane_extent(self, lane: int) -> tuple[float, float]:
+        """``(s_begin, s_end)`` [m] of ``lane`` (infinite where it does not begin or end)."""
+        if self.extents is None:
+            return (-math.inf, math.inf)
+        return self.extents[lane]
+
+    def lane_exists(self, lane: int | np.ndarray, s: float | np.ndarray) -> bool | np.ndarray:
+        """Whether ``lane`` is there at ``s`` (vectorised over both)."""
+        if self.extents is None:
+            return True if np.ndim(s) == 0 and np.ndim(lane) == 0 else np.ones(np.broadcast(lane, s).shape, bool)
+        ext = np.asarray(self.extents, dtype=float)[np.asarray(lane)]
+        inside = (np.asarray(s) >= ext[..., 0]) & (np.asarray(s) <= ext[..., 1])
+        return bool(inside) if inside.ndim == 0 else inside
+
+    def open_band(self, s_from: float, s_to: float) -> tuple[int, int]:
+        """The lanes (lowest, highest) that are there all the way from ``s_from`` to ``s_to``: lanes that begin
+        or end are outer lanes, so the rest is one band. The ego's own lane may be outside it (a lane that ends
+        ahead): the band says where to go."""
+        lo, hi = 0, self.n_lanes - 1
+        if self.extents is None:
+            return lo, hi
+        whole = [b <= s_from and e >= s_to for b, e in self.extents]
+        while lo < hi and not whole[lo]:
+            lo += 1
+        while hi > lo and not whole[hi]:
+            hi -= 1
+        return lo, hi
+
+    def drivable_edges(self, s_from: float, s_to: float, d_low: float, d_high: float,
+                       margin: float = 0.0) -> tuple[float, float]:
+        """Right and left road edge [m] for a vehicle spanning ``d_low .. d_high`` that drives from ``s_from`` to
+        ``s_to``: an outer lane that is not there all the way is left out, unless the vehicle is in it (then it
+        is the lane's end ahead, not its edge, that stops the vehicle) or within ``margin`` of it."""
+        right, left = self.right_edge, self.left_edge
+        if self.extents is None:
+            return right, left
+        bounds = self.boundaries
+        lo, hi = self.open_band(s_from, s_to)
+        for j in range(lo):  # right of the band, outermost first: left out while the vehicle is clear of it
+            if d_low >= bounds[j + 1] + margin - 1e-9:
+                right = float(bounds[j + 1])
+        for j in range(self.n_lanes - 1, hi, -1):
+            if d_high <= bounds[j] - margin + 1e-9:
+                left = float(bounds[j])
+        return right, left
 
     @classmethod
     def from_widths(cls, widths: tuple[float, ...] | list[float], right_edge: float, route_length: float) -> LaneMap:

@@ -62,6 +62,17 @@ __all__ = ["EMERGENCY_SWITCH_GAIN_M", "EMERGENCY_SWITCH_STEPS", "FAR_AWAY", "Lay
 LANE_TOLERANCE_M = 0.1
 
 
+def curvature_feed_forward(delta_f: float, kappa: float, wheelbase: float) -> float:
+    """The front-wheel angle [rad] that turns ``kappa`` [1/m] more than ``delta_f`` does: the kinematic bicycle's
+    curvature is ``tan(delta_f) / wheelbase``, so the road's curvature adds ``wheelbase * kappa`` to the tangent.
+
+    In the road's curvilinear frame a bicycle at heading ``h`` relative to the road, ``d`` from its reference line,
+    turns relative to it at ``v tan(delta_f) / L - kappa v cos(h) / (1 - kappa d)``; with the feed-forward that is
+    the straight road's ``v tan(delta_rel) / L`` up to ``kappa v (1 - cos(h) / (1 - kappa d))``, a second-order
+    term (at a 250 m radius, 7 m off the line: under 0.002 rad/s at 15 m/s)."""
+    return float(np.arctan(np.tan(delta_f) + wheelbase * kappa))
+
+
 def interaction_progress(config: PlannerConfig, scene: Scene, impact: ImpactSet, lookahead_s: float) -> np.ndarray:
     """(m,) distance [m] the interaction model (this planner's IDM, desired speed and braking limit) lets the
     ego cover in ``lookahead_s`` behind each lane's leader."""
@@ -142,7 +153,25 @@ class TendencyPlanner:
 
     def plan(self, scene: Scene, objective: Objective, impact: ImpactSet,
              lane_rollout: LaneTargets | None = None) -> PlanResult:
-        """One control step. Never raises for numerical trouble: the ladder ends in an emergency plan."""
+        """One control step. Never raises for numerical trouble: the ladder ends in an emergency plan.
+
+        On a curved road (``scene.lane_map.curved``) the plan is made in the road's curvilinear frame, where the
+        road is straight: the steering it plans is relative to the road's, and the command adds the road's
+        curvature as a feed-forward (:func:`curvature_feed_forward`)."""
+        if not scene.lane_map.curved:
+            return self._plan(scene, objective, impact, lane_rollout)
+        wheelbase = self.config.geometry.wheelbase
+        kappa = float(scene.lane_map.curvature_at(float(scene.ego[0])))
+        applied = np.array(scene.ego_control, dtype=float)
+        applied[1] = curvature_feed_forward(applied[1], -kappa, wheelbase)  # the road's share taken out
+        result = self._plan(replace(scene, ego_control=applied), objective, impact, lane_rollout)
+        control = result.control.copy()
+        control[1] = curvature_feed_forward(control[1], kappa, wheelbase)
+        return replace(result, control=control)
+
+    def _plan(self, scene: Scene, objective: Objective, impact: ImpactSet,
+              lane_rollout: LaneTargets | None = None) -> PlanResult:
+        """:meth:`plan` in road coordinates (a straight road's, or a curved road's curvilinear frame)."""
         cfg, L = self.config, self.layout
         t0 = time.perf_counter()
         clock = time.process_time if cfg.step_budget_clock == "cpu" else time.perf_counter

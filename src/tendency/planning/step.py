@@ -6,6 +6,8 @@ the terminal stopping check against the leaders of other lanes, and the emergenc
 """
 from __future__ import annotations
 
+import math
+
 import dataclasses
 from dataclasses import dataclass
 
@@ -170,7 +172,7 @@ class StepData:
         step = cls(s0=s0, x0=x0, u_prev=u_prev, obstacles=obst, obstacle_size=slot_size,
                    circles=obstacle_circles(slot_size, cfg), lead_s=lead_s, lead_stop=lead_stop,
                    objective=objective,
-                   targets=np.empty((0, 3)), edges=(lanes.right_edge, lanes.left_edge),
+                   targets=np.empty((0, 3)), edges=road_edges(scene, cfg),
                    lane_d=centres[ego_lane], ego_lane=ego_lane, lane_centres=centres,
                    lane_width=lanes.lane_width, lane_widths=np.asarray(widths, dtype=float), leader_index=leader_index, leader_v=leader_v, leader_s=leader_s,
                    own_follower=None if own_state is None else predict(own_state[None])[0], own_follower_size=own_size,
@@ -246,6 +248,19 @@ def box_half_extent(heading, length: float, width: float) -> np.ndarray:
 def lateral_half_extent(heading, geo) -> np.ndarray:
     """[m] half the sideways extent of the ego's box at ``heading`` [rad] (scalar or array) relative to the road."""
     return box_half_extent(heading, geo.length, geo.width)
+
+
+def road_edges(scene: Scene, cfg: PlannerConfig) -> tuple[float, float]:
+    """Right and left road edge [m] of this step's plan: the road's, less an outer lane that ends (or has not
+    begun) within the horizon's reach when the ego is clear of it (``LaneMap.drivable_edges``)."""
+    lanes = scene.lane_map
+    if not lanes.has_extents:
+        return (lanes.right_edge, lanes.left_edge)
+    geo, heading = cfg.geometry, float(scene.ego[HEADING])
+    half = 0.5 * geo.length * abs(math.sin(heading)) + 0.5 * geo.width * math.cos(heading)
+    s0, d0 = float(scene.ego[S]), float(scene.ego[D])
+    reach = cfg.max_speed * cfg.horizon * cfg.dt + geo.length
+    return lanes.drivable_edges(s0 - geo.length, s0 + reach, d0 - half, d0 + half, margin=cfg.road_margin)
 
 
 def obstacle_circles(sizes: np.ndarray, cfg: PlannerConfig) -> np.ndarray:

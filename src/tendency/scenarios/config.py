@@ -54,6 +54,14 @@ class ScenarioConfig:
     # [m] each lane's own width, lane 0 first (a recorded road); None: every lane is lane_width wide. When set,
     # lane_width is their mean.
     lane_widths: tuple[float, ...] | None = None
+    # curvature of the road's reference line (lane 0's centre line): (s [m], kappa [1/m]) breakpoints, linearly
+    # interpolated (a clothoid between two of them), constant beyond the first and last; kappa > 0 turns left.
+    # Empty: a straight road. s and d are curvilinear coordinates along that line (tendency.curvilinear).
+    road_curvature: tuple[tuple[float, float], ...] = ()
+    # lanes that begin or end (an on-ramp's acceleration lane, a lane drop): (lane, s [m]); only an outer lane
+    # (0 or n_lanes - 1) may. A lane that ends is closed by a barrier across it at its end.
+    lane_starts: tuple[tuple[int, float], ...] = ()
+    lane_ends: tuple[tuple[int, float], ...] = ()
 
     # --- ego ---------------------------------------------------------------------------------------
     ego_start_lane: int = 1  # [-] 1 = middle of three
@@ -148,6 +156,10 @@ def coerce_fields(values: dict[str, Any]) -> dict[str, Any]:
         elif key in ("traffic_speed_range", "recycle_slot_m", "lane_widths", "truck_length_range",
                      "truck_speed_range") and value is not None:
             value = tuple(float(v) for v in value)
+        elif key == "road_curvature" and value is not None:
+            value = tuple((float(s), float(k)) for s, k in value)
+        elif key in ("lane_starts", "lane_ends") and value is not None:
+            value = tuple((int(j), float(s)) for j, s in value)
         elif key == "obstacle_rows" and value is not None:
             value = tuple((float(s), tuple(int(j) for j in lanes)) for s, lanes in value)
         out[key] = value
@@ -209,11 +221,49 @@ def _validate(c: ScenarioConfig) -> None:
                    f"must be narrower than the narrowest lane ({narrowest:g} m)")
     if not c.truck_width < c.lane_width:
         raise bad("truck_width", f"must be narrower than a lane ({c.lane_width:g} m)")
+    _validate_road(c, bad)
     for s, lanes in c.obstacle_rows:
         if not all(isinstance(j, int) and 0 <= j < c.n_lanes for j in lanes) or not lanes:
             raise bad("obstacle_rows", f"each row's lanes must be lane ids in 0..{c.n_lanes - 1}")
         if not math.isfinite(s):
             raise bad("obstacle_rows", "each row's s must be finite")
+
+
+MAX_CURVATURE = 1.0 / 50.0  # [1/m] the sharpest bend a road may have (a 50 m radius)
+
+
+def _validate_road(c: ScenarioConfig, bad) -> None:
+    """Curvature breakpoints and lane topology."""
+    knots = c.road_curvature
+    if knots:
+        s = [k[0] for k in knots]
+        if any(b <= a for a, b in zip(s, s[1:])):
+            raise bad("road_curvature", "the breakpoints' s must increase")
+        if any(not abs(k) <= MAX_CURVATURE for _, k in knots):
+            raise bad("road_curvature", f"each curvature must be within +-{MAX_CURVATURE:g} 1/m (a 50 m radius)")
+        if c.simulator != "highway":
+            raise bad("road_curvature", "curved roads run on the highway simulator (simulator: highway)")
+    outer = {0, c.n_lanes - 1}
+    for name in ("lane_starts", "lane_ends"):
+        rows = getattr(c, name)
+        lanes = [j for j, _ in rows]
+        if any(j not in outer for j in lanes) or len(set(lanes)) != len(lanes):
+            raise bad(name, f"each entry is (lane, s) for a different outer lane: 0 or {c.n_lanes - 1}")
+        if rows and c.simulator != "highway":
+            raise bad(name, "lanes that begin or end run on the highway simulator (simulator: highway)")
+        if rows and c.n_lanes < 2:
+            raise bad(name, "a road of one lane cannot lose it")
+        if rows and c.recycle:
+            raise bad("recycle", "must be false on a road whose lanes begin or end (recycled traffic could land "
+                                 "where a lane is not)")
+    starts, ends = dict(c.lane_starts), dict(c.lane_ends)
+    for j in set(starts) & set(ends):
+        if not starts[j] < ends[j]:
+            raise bad("lane_ends", f"lane {j} must end after it begins (s = {starts[j]:g} m)")
+    if not starts.get(c.ego_start_lane, -math.inf) <= 0.0 < ends.get(c.ego_start_lane, math.inf):
+        raise bad("ego_start_lane", "the ego must start (at s = 0) in a lane that is there")
+    if set(ends) == set(range(c.n_lanes)):
+        raise bad("lane_ends", "at least one lane must go on")
 
 
 # Bounds of every numeric setting (tendency.validation); the rules between fields are in _validate.

@@ -91,6 +91,12 @@ class DrivingEnv(gym.Env):
         # ``simulator``: an adapter built by the caller (e.g. around a user's own highway-env env)
         self._sim: Simulator = simulator if simulator is not None else make_simulator(config)
         self.lane_map: LaneMap = self._sim.lane_map
+        # a curved road's world frame: the boxes are rectangles there, so the contact checks are exact there
+        self._frame = None
+        if self.lane_map.curved:
+            from tendency.curvilinear import CurvilinearFrame
+
+            self._frame = CurvilinearFrame(self.lane_map, self._sim.x_start, self._sim.x_end)
         self.action_space = spaces.Box(low=np.array([0.0, -config.max_steer], dtype=np.float32),
                                        high=np.array([config.v_max, config.max_steer], dtype=np.float32),
                                        dtype=np.float32)
@@ -107,6 +113,8 @@ class DrivingEnv(gym.Env):
         self._collided_ever = False
         self._lane, self._lane_since = -1, 0.0  # the ego's lane and the scene time it entered it
         self._in_contact: set[int] = set()  # traffic ids the ego's box overlapped in the previous scene
+        self._merge_lane: int | None = None  # the lane that ends which the ego started in, until it left it
+        self._merged: bool | None = None  # whether it left that lane before its end (None: it started in none)
 
     # --- gymnasium API -----------------------------------------------------------------------------
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -120,6 +128,9 @@ class DrivingEnv(gym.Env):
         # ego starts where the recorded driver was; a recorded follower close behind is not one it cut in on).
         self._lane, self._lane_since = self._scene.ego_lane, float(self._scene.time) - REAR_END_LANE_HOLD_S
         self._in_contact = set()
+        start_lane = self._scene.ego_lane
+        ends = math.isfinite(self.lane_map.lane_extent(start_lane)[1])
+        self._merge_lane, self._merged = (start_lane, False) if ends else (None, None)
         collided, min_gap = self._contact(self._scene)
         info = self._info(collided=collided, off_road=self._off_road(self._scene), route_end=False,
                           standstill=False, completed=False, min_gap=min_gap)
@@ -169,6 +180,8 @@ class DrivingEnv(gym.Env):
         if scene.ego_lane != self._lane:
             self._lane, self._lane_since = scene.ego_lane, float(scene.time)
         off_road = self._off_road(scene)
+        if self._merged is False and scene.ego_lane != self._merge_lane and not off_road:
+            self._merged = True  # in a lane that goes on before the one it left ended (off_road: past its end)
         route_end = bool(scene.ego[0] >= c.route_length)
         # Time since the ego came to a stop (None while moving).
         if scene.ego[SPEED] < c.standstill_speed:
@@ -190,6 +203,8 @@ class DrivingEnv(gym.Env):
             info["goal_reached"] = goal
             info["time_to_goal_s"] = float(goal_time) if goal else None
         info["at_fault_nuplan_collision"] = bool(at_fault_nuplan)
+        if self._merged is not None:
+            info["merged"] = bool(self._merged)
         reward = float(scene.ego[SPEED] / c.v_max)
         return self._observe(scene), reward, terminated, truncated, info
 
@@ -245,12 +260,20 @@ class DrivingEnv(gym.Env):
                      lane_map=self.lane_map, traffic_ids=self._sim.traffic_ids.copy(),
                      ego_control=np.asarray(control, dtype=float).copy(), traffic_size=self._sim.traffic_sizes())
 
+    def _boxes(self, scene: Scene) -> tuple[np.ndarray, np.ndarray]:
+        """The ego's box ``[x, y, heading]`` and the traffic's (n, 3) where the contact checks run: road coordinates
+        on a straight road, the world on a curved one (:mod:`tendency.curvilinear`)."""
+        if self._frame is None:
+            return scene.ego[:3], scene.traffic[:, :3]
+        world = self._frame.boxes_to_world(np.vstack([scene.ego[None, :3], scene.traffic[:, :3]]))
+        return world[0], world[1:]
+
     def _contact(self, scene: Scene) -> tuple[bool, float]:
         """(ego overlaps any traffic box, exact bumper-to-bumper distance to the nearest box [m])."""
         geo = self.config.vehicle
         if scene.traffic.shape[0] == 0:
             return False, float("inf")
-        ego_box, boxes = scene.ego[:3], scene.traffic[:, :3]
+        ego_box, boxes = self._boxes(scene)
         sizes = scene.traffic_sizes(geo.length, geo.width)
         collided = bool(boxes_overlap(ego_box, boxes, geo.length, geo.width, sizes[:, 0], sizes[:, 1]).any())
         gap = 0.0 if collided else min_box_distance(ego_box, boxes, geo.length, geo.width, sizes[:, 0], sizes[:, 1])
@@ -271,7 +294,7 @@ class DrivingEnv(gym.Env):
         if scene.traffic.shape[0] == 0:
             return False
         sizes = scene.traffic_sizes(geo.length, geo.width)
-        hit = boxes_overlap(scene.ego[:3], scene.traffic[:, :3], geo.length, geo.width, sizes[:, 0], sizes[:, 1])
+        hit = boxes_overlap(*self._boxes(scene), geo.length, geo.width, sizes[:, 0], sizes[:, 1])
         others = scene.traffic[hit]
         if others.shape[0] == 0:
             return False
@@ -327,13 +350,16 @@ class DrivingEnv(gym.Env):
         if scene.traffic.shape[0] == 0:
             return np.zeros(0, dtype=bool)
         sizes = scene.traffic_sizes(geo.length, geo.width)
-        return boxes_overlap(scene.ego[:3], scene.traffic[:, :3], geo.length, geo.width, sizes[:, 0], sizes[:, 1])
+        return boxes_overlap(*self._boxes(scene), geo.length, geo.width, sizes[:, 0], sizes[:, 1])
 
     def _off_road(self, scene: Scene) -> bool:
         geo, lanes = self.config.vehicle, self.lane_map
         corners = box_corners(scene.ego[:2], scene.ego[HEADING], geo.length, geo.width)
         d = corners[:, 1]
-        return bool(d.min() < lanes.right_edge or d.max() > lanes.left_edge)
+        if d.min() < lanes.right_edge or d.max() > lanes.left_edge:
+            return True
+        # a corner in a lane before it begins or past its end
+        return bool(lanes.has_extents and not np.all(lanes.lane_exists(lanes.lane_of(d), corners[:, 0])))
 
     def _road_blocked_ahead(self, scene: Scene) -> bool:
         """Whether stationary obstacles close every lane within ``standstill_block_range_m`` ahead."""

@@ -97,6 +97,24 @@ def fill_interval(rng: np.random.Generator, config: ScenarioConfig, low: float, 
     return placed
 
 
+def _partial_lane_intervals(lane: int, in_lane: list[FixedVehicle], low: float, high: float) -> list[tuple]:
+    """The free stretches of a lane that begins or ends, ``low .. high`` of it inside the spawn window;
+    ``in_lane``: its fixed vehicles (the barrier at its end among them), front first."""
+    intervals: list[tuple] = []
+    upper, leader = high, None
+    for f in in_lane:
+        if f.s >= upper:  # at or beyond the lane's end (its barrier): the leader of what is behind
+            leader = f if leader is None or f.s < leader.s else leader
+            continue
+        if f.s <= low:
+            break
+        intervals.append((lane, f.s, upper, leader, f))
+        upper, leader = f.s, f
+    if upper > low:
+        intervals.append((lane, low, upper, leader, None))
+    return intervals
+
+
 def spawn_traffic(rng: np.random.Generator, config: ScenarioConfig, fixed: list[FixedVehicle]) -> list[Spawned]:
     """Random traffic in ``[-traffic_behind_m, traffic_ahead_m]`` around fixed vehicles.
 
@@ -112,8 +130,13 @@ def spawn_traffic(rng: np.random.Generator, config: ScenarioConfig, fixed: list[
     length = geo.length
     window_low, window_high = -config.traffic_behind_m, config.traffic_ahead_m
     intervals: list[tuple[int, float, float, FixedVehicle | None, FixedVehicle | None]] = []
+    starts, ends = dict(config.lane_starts), dict(config.lane_ends)
     for lane in range(config.n_lanes):
         in_lane = sorted((f for f in fixed if f.lane == lane), key=lambda f: -f.s)
+        if lane in starts or lane in ends:
+            intervals += _partial_lane_intervals(lane, in_lane, max(window_low, starts.get(lane, -np.inf) + length),
+                                                 min(window_high, ends.get(lane, np.inf)))
+            continue
         upper, leader = window_high, None
         for f in in_lane:
             intervals.append((lane, f.s, upper, leader, f))

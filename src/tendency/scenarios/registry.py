@@ -79,6 +79,30 @@ _BLOCKED_ROWS = ((60.0, (1,)), (120.0, (0, 1, 2)))
 _PAPER_TRAFFIC = dict(recycle=False, n_traffic=PAPER_N_TRAFFIC)
 _STATIC = dict(route_length=250.0, n_traffic=0, recycle=False, obstacle_jitter_m=2.0)
 
+
+
+def s_bends(radius_m: float, start_m: float = 100.0, arc_m: float = 250.0, transition_m: float = 60.0,
+            end_m: float = 2500.0) -> tuple[tuple[float, float], ...]:
+    """Curvature breakpoints of a road that runs straight for ``start_m``, then bends left and right in turn:
+    arcs of ``radius_m`` and ``arc_m`` joined by clothoids (curvature linear in s) of ``transition_m`` into
+    and out of each (``2 transition_m`` from one bend into the other), straight again from ``end_m``."""
+    kappa = 1.0 / radius_m
+    knots, s, sign = [(0.0, 0.0), (start_m, 0.0)], start_m + transition_m, 1.0
+    while s + arc_m < end_m:
+        knots += [(s, sign * kappa), (s + arc_m, sign * kappa)]
+        s, sign = s + arc_m + 2.0 * transition_m, -sign
+    knots.append((knots[-1][0] + transition_m, 0.0))
+    return tuple(knots)
+
+
+CURVE_RADII_M = {"r250": 250.0, "r500": 500.0, "r1000": 1000.0}  # curved-highway's variants, sharpest first
+RAMP_END_M = 220.0  # [m] where on-ramp's acceleration lane ends (it joins the main road at -60 m)
+DROP_END_M = 300.0  # [m] where lane-drop's right lane ends
+# The paper's traffic density on a road of another lane count: its 16 vehicles per 3 lanes.
+_PAPER_PER_LANE = PAPER_N_TRAFFIC / 3.0
+_ON_RAMP = dict(n_lanes=4, recycle=False, n_traffic=round(4 * _PAPER_PER_LANE),
+                lane_starts=((0, -60.0),), lane_ends=((0, RAMP_END_M),))
+
 SCENARIOS: dict[str, ScenarioSpec] = {
     spec.name: spec
     for spec in (
@@ -106,6 +130,34 @@ SCENARIOS: dict[str, ScenarioSpec] = {
             env_id="tendency/CutIn-v0",
             settings={"default": {"n_traffic": 8, "cut_in_time_s": 5.6}},
             simulators=("highway", "sumo"),
+        ),
+        ScenarioSpec(
+            name="curved-highway",
+            description="dense-highway's paper traffic on a road that bends left and right in turn (arcs of "
+                        "250 m radius, r500 / r1000: 500 / 1000 m, joined by clothoids; straight: none).",
+            variants=(*CURVE_RADII_M, "straight"),
+            env_id="tendency/CurvedHighway-v0",
+            settings={**{name: {**_PAPER_TRAFFIC, "road_curvature": s_bends(radius)}
+                         for name, radius in CURVE_RADII_M.items()},
+                      "straight": dict(_PAPER_TRAFFIC)},
+        ),
+        ScenarioSpec(
+            name="on-ramp",
+            description="A 3-lane road with an acceleration lane on its right (joins at -60 m, ends at 220 m), "
+                        "the paper's traffic density. merge: the ego starts on the acceleration lane and must "
+                        "merge before it ends; main-road: the ego drives the main road, traffic merges in.",
+            variants=("merge", "main-road"),
+            env_id="tendency/OnRamp-v0",
+            settings={"merge": {**_ON_RAMP, "ego_start_lane": 0},
+                      "main-road": {**_ON_RAMP, "ego_start_lane": 1}},
+        ),
+        ScenarioSpec(
+            name="lane-drop",
+            description="A 3-lane road whose right lane ends at 300 m, the paper's traffic: the ego starts in "
+                        "that lane and must leave it; traffic in it zips into the next.",
+            variants=("default",),
+            env_id="tendency/LaneDrop-v0",
+            settings={"default": {**_PAPER_TRAFFIC, "ego_start_lane": 0, "lane_ends": ((0, DROP_END_M),)}},
         ),
         ScenarioSpec(
             name="commonroad",

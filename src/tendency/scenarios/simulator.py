@@ -18,6 +18,8 @@ The backends are imported on use, so that a missing optional extra only matters 
 """
 from __future__ import annotations
 
+import dataclasses
+import math
 from typing import Any, Protocol
 
 import numpy as np
@@ -77,9 +79,22 @@ class Simulator(Protocol):
 
 def uniform_lane_map(config: ScenarioConfig) -> LaneMap:
     """The road of ``config``: ``n_lanes`` lanes of ``lane_width`` (or of ``lane_widths``), lane 0's centre at
-    ``d = 0``."""
+    ``d = 0``, with its curvature and the lanes that begin or end."""
+    extras = road_topology(config)
     if config.lane_widths is not None:
-        return LaneMap.from_widths(config.lane_widths, right_edge=-config.lane_widths[0] / 2.0,
-                                   route_length=config.route_length)
+        lanes = LaneMap.from_widths(config.lane_widths, right_edge=-config.lane_widths[0] / 2.0,
+                                    route_length=config.route_length)
+        return dataclasses.replace(lanes, **extras) if extras else lanes
     return LaneMap(n_lanes=config.n_lanes, lane_width=config.lane_width, right_edge=-config.lane_width / 2.0,
-                   route_length=config.route_length)
+                   route_length=config.route_length, **extras)
+
+
+def road_topology(config: ScenarioConfig) -> dict[str, Any]:
+    """The lane map's ``curvature`` and ``extents`` fields of ``config`` (empty for a straight road of whole lanes)."""
+    extras: dict[str, Any] = {}
+    if config.road_curvature:
+        extras["curvature"] = tuple(config.road_curvature)
+    if config.lane_starts or config.lane_ends:
+        starts, ends = dict(config.lane_starts), dict(config.lane_ends)
+        extras["extents"] = tuple((starts.get(j, -math.inf), ends.get(j, math.inf)) for j in range(config.n_lanes))
+    return extras

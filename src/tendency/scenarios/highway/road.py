@@ -54,6 +54,9 @@ class StraightRoad(Road):
 
     def __init__(self, network: StraightRoadNetwork, np_random: np.random.Generator) -> None:
         super().__init__(network=network, np_random=np_random, record_history=False)
+        # s -> curvature [1/m] of a curved road (the vehicles' steps follow it, vehicles.follow_curvature);
+        # None: straight
+        self.curvature_at = None
         self._frozen: list[tuple[RoadObject, float, float]] | None = None
 
     def _snapshot(self) -> list[tuple[RoadObject, float, float]]:

@@ -13,6 +13,10 @@ from tendency.scenarios.placement import CUT_IN_FREE_GAP, FixedVehicle, free_slo
 from tendency.scenarios.simulator import uniform_lane_map
 
 
+BARRIER_LENGTH_M = 1.0  # [m] the barrier closing a lane where it ends (ScenarioConfig.lane_ends)
+BARRIER_CLEARANCE_M = 0.1  # [m] it spans its lane but this much either side
+
+
 class HighwaySimulator:
     """A highway-env world for one :class:`ScenarioConfig`, seen in Frenet coordinates.
 
@@ -45,6 +49,8 @@ class HighwaySimulator:
         road_rng = np.random.default_rng(int(rng.integers(2**63 - 1)))
         network = StraightRoadNetwork(c.n_lanes, c.lane_width, self.x_start, self.x_end)
         self.road = road = StraightRoad(network, road_rng)
+        if self.lane_map.curved:  # the road's own coordinates are curvilinear: steps follow its curvature
+            road.curvature_at = self.lane_map.curvature_at
         length, width = c.vehicle.length, c.vehicle.width
         self.ego = EgoVehicle(road, self._xy(0.0, c.ego_start_lane), c.ego_initial_speed,
                               c.ego_desired_speed, length, width)
@@ -60,6 +66,7 @@ class HighwaySimulator:
             fixed.append(FixedVehicle(c.ego_start_lane, lead_s, c.lead_speed, free_gap))
         if c.n_traffic:  # random traffic is placed around the stationary obstacles too
             fixed += [FixedVehicle(lane, s_row, 0.0, 0.0) for s_row, lanes in c.obstacle_rows for lane in lanes]
+            fixed += [FixedVehicle(lane, s_end, 0.0, 0.0) for lane, s_end in c.lane_ends]
         road.vehicles.append(self.ego)
         traffic: list[RoadObject] = []
         uid = 0
@@ -87,6 +94,10 @@ class HighwaySimulator:
             for lane in lanes:
                 obstacles.append(StaticObstacle(road, self._xy(s_row + shift, lane), uid, length, width))
                 uid += 1
+        for lane, s_end in c.lane_ends:  # a barrier across the lane where it ends
+            obstacles.append(StaticObstacle(road, self._xy(s_end + 0.5 * BARRIER_LENGTH_M, lane), uid,
+                                            BARRIER_LENGTH_M, c.lane_width - 2.0 * BARRIER_CLEARANCE_M))
+            uid += 1
         road.objects.extend(obstacles)
         self.traffic = traffic + obstacles
         self.traffic_ids = np.array([o.uid for o in self.traffic], dtype=int)

@@ -19,6 +19,28 @@ def _sized(obj: RoadObject, length: float, width: float) -> None:
     obj.LENGTH, obj.WIDTH = length, width
 
 
+def follow_curvature(vehicle: RoadObject, x_before: float, y_before: float, *, turn: bool) -> None:
+    """Put the road's curvature into the step ``vehicle`` just took in road coordinates (``x = s``, ``y = -d``).
+
+    The highway-env step moved the vehicle as on a straight road; on a curve of curvature kappa at distance ``d``
+    from the reference line a world distance ``ds (1 - kappa d)`` is covered per ``ds`` of road, so ``ds`` is
+    the straight step over ``1 - kappa d``. ``turn``: the road also turns under the vehicle (the heading relative
+    to the road falls by ``kappa ds``): the ego, whose planner steers into the bend; traffic is modelled as
+    following its lane exactly, its lateral controller holding the lane's heading.
+    """
+    curvature_at = getattr(vehicle.road, "curvature_at", None)
+    if curvature_at is None:
+        return
+    kappa = curvature_at(x_before)
+    if kappa == 0.0:
+        return
+    ds = (float(vehicle.position[0]) - x_before) / (1.0 + kappa * y_before)  # 1 - kappa d with d = -y
+    vehicle.position[0] = x_before + ds
+    if turn:
+        vehicle.heading += kappa * ds  # our heading is highway-env's negated
+    vehicle.on_state_update()
+
+
 def _clear_alongside(vehicle: RoadObject, neighbours) -> bool:
     """Whether none of ``neighbours`` (a side lane's nearest front and rear, None where absent) is alongside
     ``vehicle`` (:func:`tendency.scenarios.cut_in.lane_clear_alongside`, each vehicle's own length)."""
@@ -67,7 +89,9 @@ class TrafficVehicle(IDMVehicle):
         # back into whatever is behind it. There is no reverse gear on a highway: braking ends at a standstill.
         self.clip_actions()
         self.action["acceleration"] = max(self.action["acceleration"], -max(self.speed, 0.0) / dt)
+        x, y = float(self.position[0]), float(self.position[1])
         super().step(dt)
+        follow_curvature(self, x, y, turn=False)
 
     def respawn(self, x: float, y: float, lane: int, speed: float) -> None:
         """Move to a new place and start afresh there (recycling), keeping the id."""
@@ -253,9 +277,15 @@ class EgoVehicle(Vehicle):
         self.collidable = False
         self.target_speed = desired_speed
 
+    def step(self, dt: float) -> None:
+        x, y = float(self.position[0]), float(self.position[1])
+        super().step(dt)
+        follow_curvature(self, x, y, turn=True)
+
 
 class StaticObstacle(Obstacle):
-    """A stationary, vehicle-sized obstacle (never moves; traffic and the ego must avoid it)."""
+    """A stationary obstacle (never moves; traffic and the ego must avoid it): a vehicle-sized one, or the barrier
+    across a lane where it ends."""
 
     def __init__(self, road: Road, position: np.ndarray, uid: int, length: float, width: float) -> None:
         _sized(self, length, width)
