@@ -62,6 +62,8 @@ class CurvilinearFrame:
         self._clcs = pycrccosy.CurvilinearCoordinateSystem(self.xy, PROJECTION_DOMAIN_M, 0.1, 1e-4)
         # the library measures s from its polyline's first point; the polyline's s is the chords' sum
         self._offset = self.s_start - float(self._clcs.convert_to_curvilinear_coords(*self.xy[0])[0])
+        self._length = float(self._clcs.length()) - 1e-6
+        self._lateral = PROJECTION_DOMAIN_M - 1.0  # [m] inside the domain, whatever the library's rounding
 
     def theta_at(self, s: float | np.ndarray) -> float | np.ndarray:
         """Tangent angle [rad] of the reference line at ``s``."""
@@ -73,6 +75,11 @@ class CurvilinearFrame:
         pts = np.column_stack([np.atleast_1d(s) - self._offset, np.atleast_1d(d)]).astype(float)
         if pts.shape[0] == 0:
             return np.zeros((0, 2))
+        # the library aborts the process (a C++ exception in a parallel loop) for a point outside its projection
+        # domain: nothing on the road is, so such a point is held at the domain's border (it is far from anything
+        # a contact check could involve)
+        pts[:, 0] = np.clip(pts[:, 0], 0.0, self._length)
+        pts[:, 1] = np.clip(pts[:, 1], -self._lateral, self._lateral)
         return np.asarray(self._clcs.convert_list_of_points_to_cartesian_coords(pts, 1), dtype=float).reshape(-1, 2)
 
     def to_road(self, xy: np.ndarray) -> np.ndarray:
@@ -80,6 +87,10 @@ class CurvilinearFrame:
         pts = np.asarray(xy, dtype=float).reshape(-1, 2)
         if pts.shape[0] == 0:
             return np.zeros((0, 2))
+        inside = np.array([self._clcs.cartesian_point_inside_projection_domain(float(x), float(y)) for x, y in pts])
+        if not inside.all():
+            raise ValueError(f"{int((~inside).sum())} point(s) outside the road's projection domain "
+                             f"({PROJECTION_DOMAIN_M:g} m either side of its reference line)")
         out = np.asarray(self._clcs.convert_list_of_points_to_curvilinear_coords(pts, 1), dtype=float).reshape(-1, 2)
         out[:, 0] += self._offset
         return out

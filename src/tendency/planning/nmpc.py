@@ -160,13 +160,18 @@ class TendencyPlanner:
         curvature as a feed-forward (:func:`curvature_feed_forward`)."""
         if not scene.lane_map.curved:
             return self._plan(scene, objective, impact, lane_rollout)
-        wheelbase = self.config.geometry.wheelbase
+        geo = self.config.geometry
         kappa = float(scene.lane_map.curvature_at(float(scene.ego[0])))
         applied = np.array(scene.ego_control, dtype=float)
-        applied[1] = curvature_feed_forward(applied[1], -kappa, wheelbase)  # the road's share taken out
-        result = self._plan(replace(scene, ego_control=applied), objective, impact, lane_rollout)
+        applied[1] = curvature_feed_forward(applied[1], -kappa, geo.wheelbase)  # the road's share taken out
+        # The box's centre, which the scene reports, runs around a bend at a slip angle to the heading,
+        # asin(kappa l / 2) in the steady turn; the planner's bicycle moves along its heading, so it is shown
+        # the direction the centre moves in (else it holds the heading on the road's and drifts outward)
+        ego = np.array(scene.ego, dtype=float)
+        ego[2] += float(np.arcsin(np.clip(0.5 * kappa * geo.length, -1.0, 1.0)))
+        result = self._plan(replace(scene, ego=ego, ego_control=applied), objective, impact, lane_rollout)
         control = result.control.copy()
-        control[1] = curvature_feed_forward(control[1], kappa, wheelbase)
+        control[1] = curvature_feed_forward(control[1], kappa, geo.wheelbase)
         return replace(result, control=control)
 
     def _plan(self, scene: Scene, objective: Objective, impact: ImpactSet,

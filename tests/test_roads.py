@@ -1,0 +1,164 @@
+"""Roads beyond the straight one: the curvilinear frame, curvature in the plant and the planner, lanes that begin
+and end (tendency.curvilinear, LaneMap.curvature / extents, scenarios curved-highway, on-ramp, lane-drop)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from highway_env.vehicle.kinematics import Vehicle
+
+from tendency.agents import GreedyTendency, MpcAgent, TendencyAgent
+from tendency.curvilinear import CurvilinearFrame, reference_line
+from tendency.errors import ConfigError
+from tendency.evaluation.rollout import run_episode
+from tendency.perception.scene import LaneMap
+from tendency.planning.nmpc import curvature_feed_forward
+from tendency.scenarios import make_scenario
+from tendency.scenarios.config import ScenarioConfig
+from tendency.scenarios.env import DrivingEnv
+from tendency.scenarios.registry import DROP_END_M, RAMP_END_M, s_bends
+
+R250 = s_bends(250.0)
+
+
+def test_curvilinear_frame__round_trip_is_within_a_centimetre_on_a_250_m_bend():
+    frame = CurvilinearFrame(LaneMap(curvature=R250), -200.0, 2600.0)
+    rng = np.random.default_rng(0)
+    road = np.column_stack([rng.uniform(-100.0, 2500.0, 500), rng.uniform(-1.75, 8.75, 500)])
+    back = frame.to_road(frame.to_world(road[:, 0], road[:, 1]))
+    assert np.abs(back - road).max() < 0.01
+
+
+def test_reference_line__is_an_arc_of_the_curvature_it_is_given():
+    radius = 250.0
+    s, xy, theta = reference_line(LaneMap(curvature=((0.0, 1.0 / radius),)), 0.0, 400.0)
+    centre = np.array([0.0, radius])  # a left turn from the origin along +x
+    assert np.abs(np.linalg.norm(xy - centre, axis=1) - radius).max() < 1e-3
+    assert theta[-1] == pytest.approx(400.0 / radius)
+    assert xy[0] == pytest.approx([0.0, 0.0])
+
+
+def test_lane_map__open_band_and_drivable_edges_leave_out_a_lane_that_ends_ahead():
+    lanes = LaneMap(n_lanes=3, extents=((-math.inf, 300.0), (-math.inf, math.inf), (-math.inf, math.inf)))
+    assert lanes.open_band(0.0, 100.0) == (0, 2)
+    assert lanes.open_band(250.0, 350.0) == (1, 2)
+    # in the lane that ends: its end (the barrier) stops the ego, not an edge
+    assert lanes.drivable_edges(250.0, 350.0, -1.0, 1.0) == (lanes.right_edge, lanes.left_edge)
+    # clear of it: the road's edge is the next lane's boundary
+    assert lanes.drivable_edges(250.0, 350.0, 2.6, 4.4, margin=0.1) == (1.75, lanes.left_edge)
+    assert lanes.lane_exists(0, 299.0) and not lanes.lane_exists(0, 301.0)
+
+
+def test_curvature_feed_forward__steers_the_road_s_curvature_for_a_straight_relative_plan():
+    kappa, wheelbase = 1.0 / 250.0, 2.7
+    assert math.tan(curvature_feed_forward(0.0, kappa, wheelbase)) == pytest.approx(wheelbase * kappa)
+    assert curvature_feed_forward(curvature_feed_forward(0.03, kappa, wheelbase), -kappa, wheelbase) == pytest.approx(0.03)
+
+
+def test_plant__on_a_curve_drives_as_the_same_plant_driven_in_the_world():
+    """The ego's steps in road coordinates (vehicles.follow_curvature) against highway-env's own plant driven in
+    the world frame with the same inputs: both Euler, so they agree to the discretisation (first order)."""
+    env = DrivingEnv(ScenarioConfig(road_curvature=((50.0, 0.0), (100.0, 1.0 / 250.0)), n_traffic=0,
+                                    ego_initial_speed=12.0, duration_s=30.0, sim_frequency=50))
+    env.reset(seed=0)
+    frame, sim = env.unwrapped._frame, env.unwrapped.simulator
+    start = frame.boxes_to_world(env.scene.ego[None, :3])[0]
+    world = Vehicle(None, start[:2].copy(), heading=start[2], speed=float(env.scene.ego[3]))
+    world.LENGTH = env.config.vehicle.length
+    for k in range(150):
+        env.step(np.array([12.0 + 2.0 * np.sin(k / 20), 0.006 * np.sin(k / 15)]))
+        applied = sim.ego.action  # highway-env's frame: y = -d, so the steering is negated
+        world.act({"acceleration": applied["acceleration"], "steering": -applied["steering"]})
+        for _ in range(env.config.substeps):
+            world.step(1.0 / env.config.sim_frequency)
+    ego = frame.boxes_to_world(env.scene.ego[None, :3])[0]
+    assert env.scene.ego[0] > 150.0 and abs(env.scene.ego[1]) > 5.0  # through the bend, far off the line
+    assert np.linalg.norm(ego[:2] - world.position) < 0.2
+    assert abs(ego[2] - world.heading) < 0.002
+
+
+def _drive(scenario: str, variant: str, agent, seed: int = 0, **overrides):
+    env = make_scenario(scenario, variant, **overrides)
+    agent = agent(env.config.n_lanes)
+    log = run_episode(env, agent, seed)
+    env.close()
+    return log
+
+
+def test_planner__keeps_its_lane_on_a_250_m_bend():
+    log = _drive("curved-highway", "r250", lambda m: MpcAgent(n_lanes=m), n_traffic=0, duration_s=40.0)
+    summary = log.summary()
+    assert not log.collided and not log.off_road
+    assert summary["lane_changes"] == 0 and summary["lane_keeping"] == 1.0
+    assert summary["lateral_error_m"] < 0.05
+    assert summary["distance_m"] > 400.0  # through the first left and right bends
+
+
+def test_curved_highway__straight_variant_is_dense_highway_s_paper_traffic():
+    straight = make_scenario("curved-highway", "straight")
+    paper = make_scenario("dense-highway", "paper")
+    straight.reset(seed=3)
+    paper.reset(seed=3)
+    assert np.array_equal(straight.scene.traffic, paper.scene.traffic)
+
+
+def test_on_ramp__traffic_is_spawned_only_where_the_acceleration_lane_is():
+    env = make_scenario("on-ramp", "main-road")
+    for seed in range(5):
+        env.reset(seed=seed)
+        scene = env.scene
+        ramp = scene.traffic[(scene.lane_map.lane_of(scene.traffic[:, 1]) == 0) & ~env.traffic_static]
+        assert np.all(ramp[:, 0] <= RAMP_END_M) and np.all(ramp[:, 0] >= -60.0)
+
+
+def test_on_ramp__the_ego_merges_before_the_acceleration_lane_ends():
+    log = _drive("on-ramp", "merge", lambda m: MpcAgent(n_lanes=m), duration_s=40.0)
+    assert log.merged and not log.collided and not log.off_road
+    left = next(k for k, lane in enumerate(log.lane) if lane != 0)
+    assert log.ego[left][0] < RAMP_END_M
+
+
+def test_lane_drop__greedy_tendency_leaves_the_lane_before_it_ends():
+    log = _drive("lane-drop", "default", lambda m: TendencyAgent(GreedyTendency(), n_lanes=m), duration_s=50.0)
+    assert log.merged and not log.collided and not log.off_road
+    left = next(k for k, lane in enumerate(log.lane) if lane != 0)
+    assert log.ego[left][0] < DROP_END_M
+    assert log.summary()["merge_success"]
+
+
+def test_off_road__past_a_lane_s_end_is_off_the_road():
+    env = make_scenario("lane-drop", "default", n_traffic=0)
+    env.reset(seed=0)
+    inside = env.scene
+    beyond = type(inside)(time=0.0, ego=np.array([DROP_END_M + 5.0, 0.0, 0.0, 10.0]), traffic=inside.traffic[:0],
+                          lane_map=inside.lane_map)
+    assert not env.unwrapped._off_road(inside)
+    assert env.unwrapped._off_road(beyond)
+
+
+@pytest.mark.parametrize("settings, field", [
+    (dict(lane_ends=((1, 100.0),)), "scenario.lane_ends"),
+    (dict(road_curvature=((0.0, 0.05),)), "scenario.road_curvature"),
+    (dict(road_curvature=((10.0, 0.0), (5.0, 0.001))), "scenario.road_curvature"),
+    (dict(lane_ends=((0, 100.0),), recycle=True), "scenario.recycle"),
+    (dict(lane_ends=((0, -5.0),), ego_start_lane=0, recycle=False), "scenario.ego_start_lane"),
+])
+def test_config__rejects_a_road_it_cannot_drive(settings, field):
+    with pytest.raises(ConfigError, match=field.replace(".", r"\.")):
+        ScenarioConfig(**settings)
+
+
+def test_curved_contact__is_judged_in_the_world_frame():
+    env = make_scenario("curved-highway", "r250", n_traffic=0)
+    env.reset(seed=0)
+    base = env.unwrapped
+    scene = env.scene
+    s = 300.0  # inside the first left bend
+    ego = np.array([s, 3.5, 0.0, 10.0])
+    beside = np.array([[s, 0.0, 0.0, 10.0]])  # the next lane, alongside: apart in the world as on the road
+    scene = type(scene)(time=0.0, ego=ego, traffic=beside, lane_map=scene.lane_map)
+    ego_w, boxes_w = base._boxes(scene)
+    assert ego_w[2] == pytest.approx(boxes_w[0, 2])  # both along the road's tangent
+    assert np.linalg.norm(ego_w[:2] - boxes_w[0, :2]) == pytest.approx(3.5, abs=1e-3)
+    assert not base._contact(scene)[0]
