@@ -31,8 +31,9 @@ from tendency.scenarios.config import ScenarioConfig
 from tendency.validation import Bound, registered, table
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
-# checked by their own rules: an obstacle row's s and lanes (ScenarioConfig), "auto" or a number (SacSettings)
-STRUCTURED = {"obstacle_rows", "ent_coef"}
+# checked by their own rules: an obstacle row's s and lanes, a road's curvature breakpoints and the lanes that begin
+# or end (ScenarioConfig), "auto" or a number (SacSettings)
+STRUCTURED = {"obstacle_rows", "road_curvature", "lane_starts", "lane_ends", "ent_coef"}
 CONFIG_CLASSES = (PlannerConfig, CostWeights, VehicleGeometry, IdmParams, ScenarioConfig, FeatureConfig,
                   RewardConfig, SacSettings, TrainingSettings, E2EConfig, PIDGains)
 EVALUATE = ["evaluate", "--agent", "mpc", "--scenario", "dense-highway", "--episodes", "1", "--seed", "0"]

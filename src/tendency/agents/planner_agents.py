@@ -152,8 +152,11 @@ class TendencyAgent:
         return Decision(plan.control, plan, tendency)
 
 
-LANE_END_LOOKAHEAD_S = 10.0  # [s] a lane that ends within this much driving (at the ego's speed) ...
-LANE_END_LOOKAHEAD_M = 150.0  # [m] ... or this far ahead is no longer a lane to choose
+# A lane that ends within this much driving (at the ego's speed) or this far ahead is no longer a lane to choose:
+# an acceleration lane is left as soon as a gap allows (overtaking on it is what it is not for), and a dropping
+# lane well before its end, where the traffic in it still moves and gaps can still be matched.
+LANE_END_LOOKAHEAD_S = 20.0  # [s]
+LANE_END_LOOKAHEAD_M = 300.0  # [m]
 
 
 def with_open_lanes(band: tuple[int, int] | None, scene: Scene) -> tuple[int, int] | None:

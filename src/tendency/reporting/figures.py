@@ -5,6 +5,8 @@
 - ``controls``: speed, front-wheel angle and tendency against time.
 - ``distance``: bumper-to-bumper distance to the nearest vehicle against time.
 - ``spatio_temporal``: s against t for the ego and every traffic vehicle, one panel per lane.
+- ``road`` (a road that curves, or whose lanes begin or end): the world as it is, its lanes drawn where they are,
+  the ego's path and boxes, the traffic at a few instants (:func:`road`).
 """
 from __future__ import annotations
 
@@ -128,6 +130,73 @@ def spatio_temporal(ep: dict, axes=None, *, n_lanes: int = 3, lane_width: float 
 FIGURES = ("trajectory", "distance", "controls", "spatio_temporal")  # each episode's figures, in drawing order
 
 
+def road_lane_map(run_dir: pathlib.Path):
+    """The lane map of the run's road where it is not a straight road of whole lanes (its ``config.yaml``'s
+    scenario), else None."""
+    import yaml
+
+    from tendency.scenarios.config import ScenarioConfig
+    from tendency.scenarios.simulator import uniform_lane_map
+
+    path = run_dir / "config.yaml"
+    if not path.is_file():
+        return None
+    try:
+        settings = (yaml.safe_load(path.read_text()) or {}).get("scenario_config") or {}
+        if not (settings.get("road_curvature") or settings.get("lane_starts") or settings.get("lane_ends")):
+            return None
+        return uniform_lane_map(ScenarioConfig.from_dict(settings))
+    except (yaml.YAMLError, ConfigError, TypeError, ValueError):
+        return None
+
+
+def road(ep: dict, lane_map, ax=None, *, box_every: int = 20, length: float = 5.0, width: float = 2.0):
+    """The episode in the world frame: the lane boundaries of ``lane_map`` (curved through its curvilinear frame,
+    :mod:`tendency.curvilinear`; a lane drawn only where it is), the ego's path with its boxes every ``box_every``
+    steps coloured by time, the traffic's boxes at the same instants."""
+    from tendency.curvilinear import CurvilinearFrame
+
+    ego, time = ep["ego"], ep["time"]
+    ax = ax or plt.subplots(figsize=(10, 6))[1]
+    lo, hi = float(ego[:, 0].min()) - 20.0, float(ego[:, 0].max()) + 40.0
+    frame = CurvilinearFrame(lane_map, lo - 50.0, hi + 50.0, step=1.0) if lane_map.curved else None
+
+    def world(s, d):
+        s, d = np.atleast_1d(np.asarray(s, dtype=float)), np.broadcast_to(d, np.shape(np.atleast_1d(s))).astype(float)
+        return frame.to_world(s, d) if frame is not None else np.column_stack([s, d])
+
+    def box(state, l_, w_):
+        centre = world(state[0], state[1])[0]
+        heading = state[2] + (frame.theta_at(float(state[0])) if frame is not None else 0.0)
+        return box_corners(centre, heading, l_, w_)
+
+    s = np.linspace(lo, hi, 400)
+    bounds = lane_map.boundaries
+    for j, d in enumerate(bounds):
+        # a boundary is drawn where a lane on either side of it is there
+        there = np.zeros_like(s, dtype=bool)
+        for lane in (j - 1, j):
+            if 0 <= lane < lane_map.n_lanes:
+                there |= np.asarray(lane_map.lane_exists(np.full(s.shape, lane), s))
+        xy = world(s, d)
+        xy[~there] = np.nan
+        ax.plot(xy[:, 0], xy[:, 1], "-" if j in (0, len(bounds) - 1) else "--", color="0.5", lw=0.8)
+    cmap = plt.get_cmap("viridis")
+    colour_at = lambda k: cmap(k / max(len(time) - 1, 1))  # noqa: E731
+    for k in np.arange(0, len(time), box_every):
+        ax.add_patch(Polygon(box(ego[k], length, width), closed=True, fc=colour_at(k), ec="k", lw=0.3, alpha=0.8))
+        traffic = ep["traffic"][k] if "traffic" in ep and len(ep["traffic"]) else np.zeros((0, 4))
+        for row in traffic[np.isfinite(traffic[:, 0]) & (traffic[:, 0] > lo) & (traffic[:, 0] < hi)]:
+            ax.add_patch(Polygon(box(row, length, width), closed=True, fc="none", ec=colour_at(k), lw=0.4,
+                                 alpha=0.5))
+    path = world(ego[:, 0], ego[:, 1])
+    ax.plot(path[:, 0], path[:, 1], color="tab:orange", lw=1.0)
+    ax.set_aspect("equal" if frame is not None else "auto")  # a straight road is long and narrow
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    return ax
+
+
 def chosen_logs(run_dir: pathlib.Path, episodes: list[int] | None = None) -> list[pathlib.Path]:
     """The episode logs of ``run_dir`` to draw (all, or those of the indices ``episodes``); one-line errors."""
     logs = sorted((run_dir / "episodes").glob("episode_*.npz"))
@@ -141,17 +210,27 @@ def chosen_logs(run_dir: pathlib.Path, episodes: list[int] | None = None) -> lis
 
 def figure_paths(run_dir: pathlib.Path, out_dir: pathlib.Path, episodes: list[int] | None = None) -> list[pathlib.Path]:
     """The files :func:`draw_run` would write (to check them before drawing)."""
-    return [out_dir / f"{path.stem}_{name}.png" for path in chosen_logs(run_dir, episodes) for name in FIGURES]
+    names = FIGURES + (("road",) if road_lane_map(run_dir) is not None else ())
+    return [out_dir / f"{path.stem}_{name}.png" for path in chosen_logs(run_dir, episodes) for name in names]
 
 
 def draw_run(run_dir: pathlib.Path, out_dir: pathlib.Path, episodes: list[int] | None = None) -> list[pathlib.Path]:
     """Write the four figures for each chosen episode of ``run_dir`` into ``out_dir``; return the files."""
     chosen = chosen_logs(run_dir, episodes)
     out_dir.mkdir(parents=True, exist_ok=True)
+    lane_map = road_lane_map(run_dir)
     written = []
     for path in chosen:
         ep = load_episode(path)
         stem = path.stem
+        if lane_map is not None:
+            fig, ax = plt.subplots(figsize=(10, 6))
+            road(ep, lane_map, ax)
+            ax.set_title(f"{run_dir.name} {stem}: road")
+            fig.tight_layout()
+            written.append(out_dir / f"{stem}_road.png")
+            fig.savefig(written[-1], dpi=120)
+            plt.close(fig)
         for name, draw, size in (("trajectory", trajectory, (12, 3)), ("distance", distance, (8, 2.5))):
             fig, ax = plt.subplots(figsize=size)
             draw(ep, ax)

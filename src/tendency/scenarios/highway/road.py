@@ -57,6 +57,7 @@ class StraightRoad(Road):
         # s -> curvature [1/m] of a curved road (the vehicles' steps follow it, vehicles.follow_curvature);
         # None: straight
         self.curvature_at = None
+        self.lane_ends: dict[int, float] = {}  # lane -> s [m] where it ends (the traffic in it merges out)
         self._frozen: list[tuple[RoadObject, float, float]] | None = None
 
     def _snapshot(self) -> list[tuple[RoadObject, float, float]]:

@@ -51,6 +51,7 @@ class HighwaySimulator:
         self.road = road = StraightRoad(network, road_rng)
         if self.lane_map.curved:  # the road's own coordinates are curvilinear: steps follow its curvature
             road.curvature_at = self.lane_map.curvature_at
+        road.lane_ends = dict(c.lane_ends)
         length, width = c.vehicle.length, c.vehicle.width
         self.ego = EgoVehicle(road, self._xy(0.0, c.ego_start_lane), c.ego_initial_speed,
                               c.ego_desired_speed, length, width)

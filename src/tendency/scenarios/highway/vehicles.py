@@ -19,6 +19,9 @@ def _sized(obj: RoadObject, length: float, width: float) -> None:
     obj.LENGTH, obj.WIDTH = length, width
 
 
+LANE_END_MERGE_M = 300.0  # [m] traffic in a lane that ends takes any safe gap out of it from this far before its end
+
+
 def follow_curvature(vehicle: RoadObject, x_before: float, y_before: float, *, turn: bool) -> None:
     """Put the road's curvature into the step ``vehicle`` just took in road coordinates (``x = s``, ``y = -d``).
 
@@ -81,7 +84,23 @@ class TrafficVehicle(IDMVehicle):
         preceding, following = self.road.neighbour_vehicles(self, lane_index)
         if not _clear_alongside(self, (preceding, following)):
             return False
+        if self._leaving_lane_that_ends(lane_index):
+            # out of a lane that ends ahead: any change that is safe for the new follower and for itself, as
+            # highway-env's MOBIL does for a vehicle whose route needs the lane (no acceleration advantage asked)
+            limit = -self.LANE_CHANGE_MAX_BRAKING_IMPOSED
+            return (self.acceleration(ego_vehicle=following, front_vehicle=self) >= limit
+                    and self.acceleration(ego_vehicle=self, front_vehicle=preceding) >= limit)
         return super().mobil(lane_index)
+
+    def _leaving_lane_that_ends(self, lane_index: LaneIndex) -> bool:
+        """Whether ``lane_index`` leads out of this vehicle's lane, which ends within ``LANE_END_MERGE_M`` ahead,
+        into one that does not end."""
+        ends = getattr(self.road, "lane_ends", None)
+        if not ends:
+            return False
+        end = ends.get(self.lane_index[2])
+        return (end is not None and 0.0 <= end - float(self.position[0]) <= LANE_END_MERGE_M
+                and lane_index[2] not in ends)
 
     def step(self, dt: float) -> None:
         # highway-env lets a vehicle brake through a standstill into reverse (its minimum speed is -40 m/s): a car
