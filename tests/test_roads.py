@@ -162,3 +162,15 @@ def test_curved_contact__is_judged_in_the_world_frame():
     assert ego_w[2] == pytest.approx(boxes_w[0, 2])  # both along the road's tangent
     assert np.linalg.norm(ego_w[:2] - boxes_w[0, :2]) == pytest.approx(3.5, abs=1e-3)
     assert not base._contact(scene)[0]
+
+
+def test_planner__slows_for_a_bend_to_the_lateral_acceleration_it_allows():
+    from tendency.planning.nmpc import CURVE_LATERAL_ACCEL
+
+    env = make_scenario("curved-highway", "r250", n_traffic=0, duration_s=40.0, road_curvature=s_bends(60.0))
+    log = run_episode(env, MpcAgent(n_lanes=3), 0)
+    ego = np.array(log.ego)
+    lateral_accel = ego[:, 3] ** 2 * np.abs(env.unwrapped.lane_map.curvature_at(ego[:, 0]))
+    assert not log.collided and not log.off_road
+    assert lateral_accel.max() <= 1.1 * CURVE_LATERAL_ACCEL
+    assert ego[:, 3].max() > 14.0  # full speed on the straight before the bend

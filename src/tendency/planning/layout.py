@@ -39,6 +39,10 @@ class Layout:
             start += size
         self.np = start
 
+    def speed_indices(self) -> np.ndarray:
+        """(N_c,) where the speed inputs sit in the decision vector."""
+        return (0 if self.single else 3 * (self.N + 1)) + np.arange(self.Nc) * 2
+
     def inputs(self, z: np.ndarray) -> np.ndarray:
         """Inputs (N_c, 2) of decision vector ``z``, without the states' roll-out."""
         if self.single:

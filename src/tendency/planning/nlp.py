@@ -290,12 +290,18 @@ def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int,
 
 
 def solve(problem: Problem, L: Layout, z0: np.ndarray, p: np.ndarray,
-          duals: tuple[np.ndarray, np.ndarray] | None = None) -> SolveAttempt:
+          duals: tuple[np.ndarray, np.ndarray] | None = None, speed_cap: np.ndarray | None = None) -> SolveAttempt:
     """Solve ``problem`` from ``z0`` (without slack) with parameters ``p``; ``duals``: ``(lam_g, lam_x)`` to
-    warm-start the multipliers with."""
+    warm-start the multipliers with; ``speed_cap``: (N_c,) upper bounds of the speed inputs [m/s] below the
+    problem's own (a bend ahead)."""
     n_slack = problem.n_slack
     x0 = np.concatenate([z0, np.zeros(n_slack)]) if n_slack else z0
-    kwargs = dict(x0=x0, p=p, lbx=problem.lbx, ubx=problem.ubx, lbg=problem.lbg, ubg=problem.ubg)
+    ubx = problem.ubx
+    if speed_cap is not None:
+        ubx = ubx.copy()
+        idx = L.speed_indices()
+        ubx[idx] = np.minimum(ubx[idx], speed_cap)
+    kwargs = dict(x0=x0, p=p, lbx=problem.lbx, ubx=ubx, lbg=problem.lbg, ubg=problem.ubg)
     if duals is not None:
         kwargs["lam_g0"], kwargs["lam_x0"] = duals
     sol = problem.solver(**kwargs)

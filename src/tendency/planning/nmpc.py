@@ -73,6 +73,31 @@ def curvature_feed_forward(delta_f: float, kappa: float, wheelbase: float) -> fl
     return float(np.arctan(np.tan(delta_f) + wheelbase * kappa))
 
 
+CURVE_LATERAL_ACCEL = 2.0  # [m/s^2] the lateral acceleration a bend may ask of the ego (a comfortable highway value)
+CURVE_PREVIEW_STEP_M = 5.0  # [m] spacing of the curvature samples ahead
+
+
+def curve_speed_cap(scene: Scene, cfg: PlannerConfig) -> np.ndarray | None:
+    """(N_c,) speed limits [m/s] of the plan's inputs for the bends ahead, or None where they do not bind.
+
+    At ``s`` ahead a bend of curvature kappa allows ``sqrt(CURVE_LATERAL_ACCEL / |kappa|)``; from here that is
+    reachable braking at the rate limit, so the limit now is the smallest ``sqrt(v_bend^2 + 2 a (s - s0))`` over
+    the road ahead. Input ``k`` is never asked below what the rate limit lets it reach from today's speed, so the
+    bound never makes a plan infeasible by itself."""
+    lanes = scene.lane_map
+    s0, v0 = float(scene.ego[0]), max(float(scene.ego[3]), 0.0)
+    a = cfg.accel_rate
+    reach = max(cfg.max_speed, v0) ** 2 / (2.0 * a) + max(cfg.max_speed, v0) * cfg.horizon * cfg.dt
+    ahead = np.arange(0.0, reach + CURVE_PREVIEW_STEP_M, CURVE_PREVIEW_STEP_M)
+    kappa = np.abs(np.asarray(lanes.curvature_at(s0 + ahead), dtype=float))
+    bend = np.sqrt(CURVE_LATERAL_ACCEL / np.maximum(kappa, 1e-9))
+    allowed = float(np.min(np.sqrt(bend**2 + 2.0 * a * ahead)))
+    if allowed >= cfg.max_speed:
+        return None
+    k = np.arange(cfg.control_horizon)
+    return np.maximum(allowed, v0 - (k + 1) * a * cfg.dt)
+
+
 def interaction_progress(config: PlannerConfig, scene: Scene, impact: ImpactSet, lookahead_s: float) -> np.ndarray:
     """(m,) distance [m] the interaction model (this planner's IDM, desired speed and braking limit) lets the
     ego cover in ``lookahead_s`` behind each lane's leader."""
@@ -97,6 +122,7 @@ class TendencyPlanner:
                                       max_time_ms=shares[Rung.RELAXED])
         self.latency = LatencyCompensator(cfg.dt, cfg.geometry.wheelbase) if cfg.latency_compensation else None
         self.tracks = TrackMemory(cfg.track_hold_s, (cfg.geometry.length, cfg.geometry.width))
+        self._speed_cap: np.ndarray | None = None  # this step's bend speed limits of the inputs (curve_speed_cap)
         self.reset()
 
     def _budget_shares_ms(self) -> dict[Rung, float | None]:
@@ -169,7 +195,11 @@ class TendencyPlanner:
         # the direction the centre moves in (else it holds the heading on the road's and drifts outward)
         ego = np.array(scene.ego, dtype=float)
         ego[2] += float(np.arcsin(np.clip(0.5 * kappa * geo.length, -1.0, 1.0)))
-        result = self._plan(replace(scene, ego=ego, ego_control=applied), objective, impact, lane_rollout)
+        self._speed_cap = curve_speed_cap(scene, self.config)
+        try:
+            result = self._plan(replace(scene, ego=ego, ego_control=applied), objective, impact, lane_rollout)
+        finally:
+            self._speed_cap = None
         control = result.control.copy()
         control[1] = curvature_feed_forward(control[1], kappa, geo.wheelbase)
         return replace(result, control=control)
@@ -261,7 +291,7 @@ class TendencyPlanner:
         duals = None
         if use_duals and cfg.hot_start and self._prev_lam_g is not None and not problem.relaxed:
             duals = (self._prev_lam_g, self._prev_lam_x)
-        attempt = solve(problem, L, z0, step.p, duals)
+        attempt = solve(problem, L, z0, step.p, duals, speed_cap=self._speed_cap)
         if not attempt.ok:
             return attempt
         states, controls = L.unpack(attempt.z, step.x0)
