@@ -20,6 +20,7 @@ nav:
   - Learning: learning.md
   - Reward: reward.md
   - Scenarios: scenarios.md
+  - Curves, on-ramps, lane drops: roads.md
   - Stress and falsification: stress.md
   - SAC end-to-end baseline: e2e.md
   - Peer planners: peers.md
