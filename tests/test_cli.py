@@ -55,8 +55,10 @@ def test_evaluate__same_seed_same_numbers(tmp_path):
 
 
 @pytest.mark.parametrize("args,needle", [
-    (["--agent", "mpc", "--scenario", "nowhere"], "allowed: commonroad, commonroad-interactive, cut-in, dense-highway, "
-                                                   "highway-env:highway-fast-v0, highway-env:highway-v0, static-obstacles"),
+    (["--agent", "mpc", "--scenario", "nowhere"], "allowed: commonroad, commonroad-interactive, curved-highway, "
+                                                   "cut-in, dense-highway, highway-env:highway-fast-v0, "
+                                                   "highway-env:highway-v0, highway-env:merge-v0, lane-drop, "
+                                                   "on-ramp, static-obstacles"),
     (["--agent", "nobody", "--scenario", "dense-highway"], "choose from"),
     (["--agent", "mpc", "--scenario", "static-obstacles", "--variant", "x"], "allowed: default, blocked"),
     (["--agent", "tendency", "--tendency", "2", "--scenario", "dense-highway"], "[-1, 1]"),

@@ -175,8 +175,10 @@ def test_cli_evaluate__bad_checkpoint_is_one_line_exit_2(smoke, tmp_path, capsys
 
 @pytest.mark.parametrize("args,text,needle", [
     (["--scenario", "dense-highway"], None, "--out: required"),
-    (["--scenario", "nowhere"], None, "allowed: commonroad, commonroad-interactive, cut-in, dense-highway, "
-                                     "highway-env:highway-fast-v0, highway-env:highway-v0, static-obstacles"),
+    (["--scenario", "nowhere"], None, "allowed: commonroad, commonroad-interactive, curved-highway, "
+                                     "cut-in, dense-highway, highway-env:highway-fast-v0, "
+                                     "highway-env:highway-v0, highway-env:merge-v0, lane-drop, "
+                                     "on-ramp, static-obstacles"),
     (["--scenario", "dense-highway", "--steps", "0"], None, "--steps"),
     (["--scenario", "dense-highway", "--seeds", "1", "1"], None, "repeated seed"),
     (["--scenario", "dense-highway"], "sac:\n  gama: 0.9\n", "'sac.gama'"),

@@ -16,8 +16,8 @@ GENERATED = {name: spec for name, spec in SCENARIOS.items()
 
 def test_registry__names_variants_and_ids():
     assert sorted(SCENARIOS) == ["commonroad", "commonroad-interactive", "curved-highway", "cut-in", "dense-highway",
-                                 "highway-env:highway-fast-v0", "highway-env:highway-v0", "lane-drop", "on-ramp",
-                                 "static-obstacles"]
+                                 "highway-env:highway-fast-v0", "highway-env:highway-v0", "highway-env:merge-v0",
+                                 "lane-drop", "on-ramp", "static-obstacles"]
     assert SCENARIOS["static-obstacles"].variants == ("default", "blocked")
     assert SCENARIOS["dense-highway"].variants == ("paper", "congested")
     for name, spec in SCENARIOS.items():
@@ -37,7 +37,7 @@ def test_gymnasium_make__passes_variant_and_settings():
 def test_make_scenario__unknown_name_or_variant_is_a_one_line_config_error():
     with pytest.raises(ConfigError, match=r"^unknown scenario 'x'; allowed: commonroad, commonroad-interactive, curved-highway, "
                                         r"cut-in, dense-highway, highway-env:highway-fast-v0, highway-env:highway-v0, "
-                                        r"lane-drop, on-ramp, static-obstacles$"):
+                                        r"highway-env:merge-v0, lane-drop, on-ramp, static-obstacles$"):
         make_scenario("x")
     with pytest.raises(ConfigError, match=r"variant 'nope'.*allowed: default, blocked"):
         make_scenario("static-obstacles", "nope")

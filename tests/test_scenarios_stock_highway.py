@@ -133,7 +133,8 @@ def test_cli_lists_and_evaluates_it(tmp_path, capsys):
 
 def test_unknown_env_id_is_refused_in_one_line(tmp_path, capsys):
     out = tmp_path / "run"
-    assert main(["evaluate", "--agent", "mpc", "--scenario", "highway-env:merge-v0", "--episodes", "1", "--seed", "0",
+    assert main(["evaluate", "--agent", "mpc", "--scenario", "highway-env:roundabout-v0", "--episodes", "1",
+                 "--seed", "0",
                  "--out", str(out)]) == 2
     err = capsys.readouterr().err.strip()
     assert len(err.splitlines()) == 1 and "--scenario" in err and FAST in err

@@ -639,8 +639,8 @@ def drive(env, agent: Any = "mpc", *, episodes: int = 1, seed: int | None = None
     ``policy_frequency`` 10, a matching ``simulation_frequency``); its own values are put back afterwards (they
     apply from its next ``reset``). The env is not closed.
 
-    :param env: a highway-env env (``AbstractEnv`` with ``.road`` and ``.vehicle``; ``highway-v0`` or
-        ``highway-fast-v0``, possibly wrapped)
+    :param env: a highway-env env (``AbstractEnv`` with ``.road`` and ``.vehicle``; ``highway-v0``,
+        ``highway-fast-v0`` or ``merge-v0`` made with its stock actions, possibly wrapped)
     :param agent: ``"mpc"``, ``"tendency"`` (the shipped network through a lane window) or an agent object
     :param episodes: how many episodes
     :param seed: each episode's seed derives from it (the env's ``reset(seed=...)``); None: a random one,
@@ -658,7 +658,7 @@ def drive(env, agent: Any = "mpc", *, episodes: int = 1, seed: int | None = None
                           f"{type(base).__name__}")
     env_id = getattr(getattr(base, "spec", None), "id", None) or getattr(getattr(env, "spec", None), "id", None)
     if env_id not in STOCK_ENV_IDS:
-        raise ConfigError(f"env: '{env_id}' is not a straight-road highway-env environment; allowed: "
+        raise ConfigError(f"env: '{env_id}' is not a highway-env environment whose road the adapter reads; allowed: "
                           f"{', '.join(STOCK_ENV_IDS)}")
     episodes = _count(episodes, "episodes")
     seed = int(np.random.SeedSequence().entropy % 2**32) if seed is None else _seed(seed)

@@ -43,6 +43,8 @@ BORROWED: dict[tuple[str, str, str], tuple[str, str]] = {
     # highway-env's own environments (3 or 4 lanes of 4 m, 20-30 m/s traffic), through a lane window on 4 lanes
     (TENDENCY, "highway-env:highway-v0", "default"): ("dense-highway", "paper"),
     (TENDENCY, "highway-env:highway-fast-v0", "default"): ("dense-highway", "paper"),
+    # merge-v0: its 2 main lanes and the merge lane beside them, 3 lanes as the network was trained on
+    (TENDENCY, "highway-env:merge-v0", "default"): ("dense-highway", "paper"),
     # roads that curve, merge or drop a lane, with the paper's traffic (through a lane window on the on-ramp's 4)
     **{(TENDENCY, name, variant): ("dense-highway", "paper")
        for name, variants in (("curved-highway", ("r250", "r500", "r1000", "straight")),

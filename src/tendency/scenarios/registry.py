@@ -169,13 +169,17 @@ SCENARIOS: dict[str, ScenarioSpec] = {
         ),
         *(ScenarioSpec(
             name=f"highway-env:{env_id}",
-            description=f"highway-env's own {env_id}, unmodified (its traffic, duration, reward, termination and "
-                        f"seeding); the ego drives it through continuous actions at 10 Hz.",
+            description=f"highway-env's own {env_id}, unmodified ({what}); the ego drives it through continuous "
+                        f"actions at 10 Hz.",
             variants=("default",),
             env_id=f"tendency/HighwayEnv{label}-v0",
             settings={"default": {"simulator": "highway-env"}},
             simulators=("highway-env",),
-        ) for env_id, label in (("highway-v0", "Highway"), ("highway-fast-v0", "HighwayFast"))),
+        ) for env_id, label, what in (
+            ("highway-v0", "Highway", "its traffic, duration, reward, termination and seeding"),
+            ("highway-fast-v0", "HighwayFast", "its traffic, duration, reward, termination and seeding"),
+            ("merge-v0", "Merge", "its 2-lane road with an on-ramp that joins as a lane ending 80 m on, its traffic, "
+                                  "reward, termination past the ramp and seeding"))),
         ScenarioSpec(
             name="commonroad-interactive",
             description="A scenario of CommonRoad's interactive benchmark (--scenario-dir): SUMO drives the other "
