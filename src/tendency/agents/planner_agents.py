@@ -6,7 +6,7 @@ import math
 import numpy as np
 
 from tendency.agents.base import Decision, TendencySource
-from tendency.agents.route import Route
+from tendency.agents.route import Route, behind_lane_traffic
 from tendency.perception.scene import S, SPEED, Scene
 from tendency.perception.selection import ImpactSet
 from tendency.planning.config import PlannerConfig
@@ -148,6 +148,7 @@ class TendencyAgent:
         if self.route is not None:
             targets = self.route.apply_targets(scene, targets, cfg.horizon * cfg.dt, gap_m=cfg.safety_distance,
                                                ego_length=cfg.geometry.length)
+        targets = out_of_a_lane_that_ends(scene, targets, cfg)
         plan = planner.plan(scene, Objective(targets, weights), impact, lane_targets)
         return Decision(plan.control, plan, tendency)
 
@@ -174,6 +175,36 @@ def with_open_lanes(band: tuple[int, int] | None, scene: Scene) -> tuple[int, in
         return lo, hi
     lo2, hi2 = max(lo, band[0]), min(hi, band[1])
     return (lo2, hi2) if lo2 <= hi2 else (lo, hi)
+
+
+ENTRY_GAP_MARGIN_M = 1.0  # [m] kept beyond the gap the planner needs to enter a lane behind a car
+
+
+def entry_gap(speed: float, cfg: PlannerConfig) -> float:
+    """[m] bumper gap behind a car at ``speed`` that the planner lets the ego enter its lane at the same speed:
+    the following distance, plus what its every-step stopping rows add (the ego's emergency stop must end the
+    following distance behind the car's hard brake: ``v^2 / (2 a_emergency) - v^2 / (2 a_lead)``), plus a margin."""
+    v2 = max(speed, 0.0) ** 2
+    stopping = max(v2 / (2.0 * cfg.emergency_decel) - v2 / (2.0 * cfg.lead_brake_decel), 0.0)
+    return cfg.safety_distance + (stopping if cfg.stopping_rows == "every-step" else 0.0) + ENTRY_GAP_MARGIN_M
+
+
+def out_of_a_lane_that_ends(scene: Scene, targets: np.ndarray, cfg: PlannerConfig) -> np.ndarray:
+    """``targets`` (m, 3), where the ego is in a lane that ends ahead (outside :func:`with_open_lanes`' band), no
+    further along the road than one following distance behind the car beside or just ahead in the nearest open
+    lane (:func:`~tendency.agents.route.behind_lane_traffic`): the ego drops back into the gap behind it instead
+    of riding alongside, waiting for a gap that a car at its own speed never opens. Unchanged elsewhere."""
+    band = with_open_lanes(None, scene)
+    if band is None or band[0] <= scene.ego_lane <= band[1]:
+        return targets
+    lane = int(np.clip(scene.ego_lane, *band))
+    cap = behind_lane_traffic(scene, lane, cfg.horizon * cfg.dt, entry_gap(float(scene.ego[SPEED]), cfg),
+                              cfg.geometry.length)
+    if cap is None:
+        return targets
+    targets = np.array(targets, dtype=float)
+    targets[:, 0] = np.minimum(targets[:, 0], cap)
+    return targets
 
 
 def _inside_band(weights: np.ndarray, band: tuple[int, int]) -> np.ndarray:
@@ -245,6 +276,7 @@ class MpcAgent:
         if self.route is not None:
             targets = self.route.apply_targets(scene, targets, cfg.horizon * cfg.dt, gap_m=cfg.safety_distance,
                                                ego_length=cfg.geometry.length)
+        targets = out_of_a_lane_that_ends(scene, targets, cfg)
         weights = np.zeros(m)
         weights[target_lane] = 1.0
         plan = planner.plan(scene, Objective(targets, weights), impact, None)

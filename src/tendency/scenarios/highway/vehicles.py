@@ -20,6 +20,7 @@ def _sized(obj: RoadObject, length: float, width: float) -> None:
 
 
 LANE_END_MERGE_M = 300.0  # [m] traffic in a lane that ends takes any safe gap out of it from this far before its end
+LANE_CHANGE_ROOM_S, LANE_CHANGE_ROOM_M = 3.0, 20.0  # ... up to where a change still fits: 3 s at its speed, >= 20 m
 
 
 def follow_curvature(vehicle: RoadObject, x_before: float, y_before: float, *, turn: bool) -> None:
@@ -84,7 +85,10 @@ class TrafficVehicle(IDMVehicle):
         preceding, following = self.road.neighbour_vehicles(self, lane_index)
         if not _clear_alongside(self, (preceding, following)):
             return False
-        if self._leaving_lane_that_ends(lane_index):
+        leaving = self._leaving_lane_that_ends(lane_index)
+        if leaving == "too late":
+            return False
+        if leaving == "merge":
             # out of a lane that ends ahead: any change that is safe for the new follower and for itself, as
             # highway-env's MOBIL does for a vehicle whose route needs the lane (no acceleration advantage asked)
             limit = -self.LANE_CHANGE_MAX_BRAKING_IMPOSED
@@ -92,15 +96,21 @@ class TrafficVehicle(IDMVehicle):
                     and self.acceleration(ego_vehicle=self, front_vehicle=preceding) >= limit)
         return super().mobil(lane_index)
 
-    def _leaving_lane_that_ends(self, lane_index: LaneIndex) -> bool:
-        """Whether ``lane_index`` leads out of this vehicle's lane, which ends within ``LANE_END_MERGE_M`` ahead,
-        into one that does not end."""
+    def _leaving_lane_that_ends(self, lane_index: LaneIndex) -> str | None:
+        """For a change from this vehicle's lane, if it ends ahead, into ``lane_index``, if it does not:
+        ``"merge"`` within ``LANE_END_MERGE_M`` of the end and while the change still fits before it
+        (``LANE_CHANGE_ROOM_S`` at its speed, at least ``LANE_CHANGE_ROOM_M``); ``"too late"`` closer than that:
+        a change begun there could stop half-way, across both lanes, behind the lane's end; None otherwise."""
         ends = getattr(self.road, "lane_ends", None)
         if not ends:
-            return False
+            return None
         end = ends.get(self.lane_index[2])
-        return (end is not None and 0.0 <= end - float(self.position[0]) <= LANE_END_MERGE_M
-                and lane_index[2] not in ends)
+        if end is None or lane_index[2] in ends:
+            return None
+        left = end - float(self.position[0])
+        if left < 0.0 or left > LANE_END_MERGE_M:
+            return None
+        return "merge" if left >= max(LANE_CHANGE_ROOM_M, LANE_CHANGE_ROOM_S * float(self.speed)) else "too late"
 
     def step(self, dt: float) -> None:
         # highway-env lets a vehicle brake through a standstill into reverse (its minimum speed is -40 m/s): a car
