@@ -205,7 +205,9 @@ def test_shipped_models__are_of_the_unpickled_format():
             names = sorted(zf.namelist())
         assert names == ["meta.json", "model.json", "weights.pt"], name
         resolved = resolve_checkpoint(path)
-        assert resolved.meta["format"] == ckpt.POLICY_FORMAT and resolved.meta["converted_from"]["version"] == 1
+        assert resolved.meta["format"] == ckpt.POLICY_FORMAT
+        # the first models were exported in the pickled format and converted; later ones are exported as they are
+        assert resolved.meta.get("converted_from") is None or resolved.meta["converted_from"]["version"] == 1
         with zipfile.ZipFile(path) as zf:
             state = torch.load(io.BytesIO(zf.read("weights.pt")), weights_only=True)
         assert set(state) >= {"policy", "actor_optimizer", "critic_optimizer"}

@@ -32,6 +32,7 @@ SHIPPED: dict[tuple[str, str, str], str] = {
     (TENDENCY, "dense-highway", "paper"): "tendency-dense-highway-paper",
     (TENDENCY, "dense-highway", "congested"): "tendency-dense-highway-congested",
     (END_TO_END, "dense-highway", "paper"): "sac-e2e-dense-highway-paper",
+    (TENDENCY, "curved-highway", "r250"): "tendency-curved-highway-r250",
 }
 # (agent, scenario, variant) -> the (scenario, variant) whose shipped model drives it where none is trained for
 # it: recorded traffic is driven by the policy of the paper's traffic (through a 3-lane window on wider roads,
@@ -47,7 +48,7 @@ BORROWED: dict[tuple[str, str, str], tuple[str, str]] = {
     (TENDENCY, "highway-env:merge-v0", "default"): ("dense-highway", "paper"),
     # roads that curve, merge or drop a lane, with the paper's traffic (through a lane window on the on-ramp's 4)
     **{(TENDENCY, name, variant): ("dense-highway", "paper")
-       for name, variants in (("curved-highway", ("r250", "r500", "r1000", "straight")),
+       for name, variants in (("curved-highway", ("r500", "r1000", "straight")),
                               ("on-ramp", ("merge", "main-road")), ("lane-drop", ("default",)))
        for variant in variants},
 }
