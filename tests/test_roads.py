@@ -174,3 +174,17 @@ def test_planner__slows_for_a_bend_to_the_lateral_acceleration_it_allows():
     assert not log.collided and not log.off_road
     assert lateral_accel.max() <= 1.1 * CURVE_LATERAL_ACCEL
     assert ego[:, 3].max() > 14.0  # full speed on the straight before the bend
+
+
+def test_emergency__a_candidate_that_would_leave_the_road_never_replaces_braking_to_the_lane_centre():
+    from types import SimpleNamespace
+
+    from tendency.planning.config import PlannerConfig
+    from tendency.planning.emergency import leaves_road
+
+    cfg = PlannerConfig()
+    step = SimpleNamespace(edges=(2.0, 10.0))  # a lane that has not begun on the right: its edge is at 2 m
+    inside = np.array([[0.0, 4.0, 0.0], [5.0, 3.6, -0.05], [10.0, 3.5, 0.0]])
+    drifting = np.array([[0.0, 3.4, -0.05], [5.0, 3.1, -0.03], [10.0, 3.05, 0.0]])  # box 5 cm from the edge
+    assert not leaves_road(cfg, inside, step)
+    assert leaves_road(cfg, drifting, step)  # within the NLP's road margin

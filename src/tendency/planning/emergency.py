@@ -46,10 +46,14 @@ def emergency_plan(cfg: PlannerConfig, scene: Scene, step: StepData | None, spee
         # constant speed is no reason not to brake: that prediction leaves out the leader's braking, the one
         # threat the rule is about (holding 18 m/s 1-5 m behind a leader, the ego met it when it braked)
         close = leader_too_close(cfg, step)
+        # a candidate that would take the ego's box over a road edge the lane-centre braking keeps inside never
+        # replaces it (a "keep offset" law holds a drift toward the edge while it straightens up)
+        off = [leaves_road(cfg, states, step) for _, states in rollouts]
         better = [k for k in range(1, len(candidates))
-                  if contact[k] >= contact[0] + EMERGENCY_SWITCH_STEPS
-                  or ((candidates[k][1] < 0 or not close) and contact[k] == contact[0] == len(clearances[0])
-                      and lowest[k] > lowest[0] + EMERGENCY_SWITCH_GAIN_M)]
+                  if (not off[k] or off[0])
+                  and (contact[k] >= contact[0] + EMERGENCY_SWITCH_STEPS
+                       or ((candidates[k][1] < 0 or not close) and contact[k] == contact[0] == len(clearances[0])
+                           and lowest[k] > lowest[0] + EMERGENCY_SWITCH_GAIN_M))]
         if better:
             choice = max(better, key=lambda k: (contact[k], lowest[k]))
     controls, states = rollouts[choice]
@@ -135,6 +139,16 @@ def emergency_clearances(cfg: PlannerConfig, scene: Scene, rollouts, step: StepD
         return clear if np.all(np.isfinite(clear)) else None
     except Exception:  # noqa: BLE001 - choosing a candidate must never stop the emergency plan
         return None
+
+
+def leaves_road(cfg: PlannerConfig, states: np.ndarray, step: StepData) -> bool:
+    """Whether the ego's box (heading included) comes closer than the NLP's ``road_margin`` to this step's road
+    edges (``step.edges``) anywhere along ``states`` (rows ``[s, d, heading]``)."""
+    states = np.asarray(states, dtype=float)
+    half = checks.lateral_half_extent(states[:, 2], cfg.geometry)
+    right, left = step.edges
+    return bool(np.any(states[:, 1] - half < right + cfg.road_margin)
+                or np.any(states[:, 1] + half > left - cfg.road_margin))
 
 
 def leader_too_close(cfg: PlannerConfig, step: StepData) -> bool:
