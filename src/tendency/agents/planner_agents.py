@@ -146,8 +146,7 @@ class TendencyAgent:
         weights = self.lane_weights(tendency, scene)
         targets = lane_goals(scene, lane_targets, cfg)
         if self.route is not None:
-            targets = self.route.apply_targets(scene, targets, cfg.horizon * cfg.dt,
-                                               gap_m=entry_gap(float(scene.ego[SPEED]), cfg),
+            targets = self.route.apply_targets(scene, targets, cfg.horizon * cfg.dt, gap_m=cfg.safety_distance,
                                                ego_length=cfg.geometry.length)
         targets = out_of_a_lane_that_ends(scene, targets, cfg)
         plan = planner.plan(scene, Objective(targets, weights), impact, lane_targets)
@@ -275,8 +274,7 @@ class MpcAgent:
         targets[:, 0] = scene.ego[S] + free_road_progress(scene.ego[SPEED], cfg)
         targets[:, 1] = scene.lane_map.centres
         if self.route is not None:
-            targets = self.route.apply_targets(scene, targets, cfg.horizon * cfg.dt,
-                                               gap_m=entry_gap(float(scene.ego[SPEED]), cfg),
+            targets = self.route.apply_targets(scene, targets, cfg.horizon * cfg.dt, gap_m=cfg.safety_distance,
                                                ego_length=cfg.geometry.length)
         targets = out_of_a_lane_that_ends(scene, targets, cfg)
         weights = np.zeros(m)
