@@ -180,11 +180,11 @@ def test_emergency__a_candidate_that_would_leave_the_road_never_replaces_braking
     from types import SimpleNamespace
 
     from tendency.planning.config import PlannerConfig
-    from tendency.planning.emergency import leaves_road
+    from tendency.planning.emergency import road_excursion
 
     cfg = PlannerConfig()
     step = SimpleNamespace(edges=(2.0, 10.0))  # a lane that has not begun on the right: its edge is at 2 m
     inside = np.array([[0.0, 4.0, 0.0], [5.0, 3.6, -0.05], [10.0, 3.5, 0.0]])
     drifting = np.array([[0.0, 3.4, -0.05], [5.0, 3.1, -0.03], [10.0, 3.05, 0.0]])  # box 5 cm from the edge
-    assert not leaves_road(cfg, inside, step)
-    assert leaves_road(cfg, drifting, step)  # within the NLP's road margin
+    assert road_excursion(cfg, inside, step) <= 0.0
+    assert road_excursion(cfg, drifting, step) == pytest.approx(0.075, abs=0.005)  # its second pose, heading included

@@ -46,11 +46,12 @@ def emergency_plan(cfg: PlannerConfig, scene: Scene, step: StepData | None, spee
         # constant speed is no reason not to brake: that prediction leaves out the leader's braking, the one
         # threat the rule is about (holding 18 m/s 1-5 m behind a leader, the ego met it when it braked)
         close = leader_too_close(cfg, step)
-        # a candidate that would take the ego's box over a road edge the lane-centre braking keeps inside never
-        # replaces it (a "keep offset" law holds a drift toward the edge while it straightens up)
-        off = [leaves_road(cfg, states, step) for _, states in rollouts]
+        # a candidate that would take the ego's box further toward a road edge than the lane-centre braking does
+        # (or at all, where that one keeps the road margin) never replaces it: a "keep offset" law holds a drift
+        # toward the edge while it straightens up
+        out = [road_excursion(cfg, states, step) for _, states in rollouts]
         better = [k for k in range(1, len(candidates))
-                  if (not off[k] or off[0])
+                  if out[k] <= max(out[0], 0.0)
                   and (contact[k] >= contact[0] + EMERGENCY_SWITCH_STEPS
                        or ((candidates[k][1] < 0 or not close) and contact[k] == contact[0] == len(clearances[0])
                            and lowest[k] > lowest[0] + EMERGENCY_SWITCH_GAIN_M))]
@@ -141,14 +142,14 @@ def emergency_clearances(cfg: PlannerConfig, scene: Scene, rollouts, step: StepD
         return None
 
 
-def leaves_road(cfg: PlannerConfig, states: np.ndarray, step: StepData) -> bool:
-    """Whether the ego's box (heading included) comes closer than the NLP's ``road_margin`` to this step's road
-    edges (``step.edges``) anywhere along ``states`` (rows ``[s, d, heading]``)."""
+def road_excursion(cfg: PlannerConfig, states: np.ndarray, step: StepData) -> float:
+    """[m] how far the ego's box (heading included) comes inside the NLP's ``road_margin`` of this step's road
+    edges (``step.edges``), at worst along ``states`` (rows ``[s, d, heading]``); <= 0: it keeps the margin."""
     states = np.asarray(states, dtype=float)
     half = checks.lateral_half_extent(states[:, 2], cfg.geometry)
     right, left = step.edges
-    return bool(np.any(states[:, 1] - half < right + cfg.road_margin)
-                or np.any(states[:, 1] + half > left - cfg.road_margin))
+    return float(max(np.max(right + cfg.road_margin - (states[:, 1] - half)),
+                     np.max(states[:, 1] + half - (left - cfg.road_margin))))
 
 
 def leader_too_close(cfg: PlannerConfig, step: StepData) -> bool:
