@@ -57,7 +57,7 @@ def test_merge_order__checkpoint_planner_then_planner_section():
 
 
 @pytest.mark.parametrize("kwargs,needle", [
-    (dict(scenario="nowhere"), "--scenario: unknown scenario 'nowhere'; allowed: commonroad, commonroad-interactive, cut-in, dense-highway"),
+    (dict(scenario="nowhere"), "--scenario: unknown scenario 'nowhere'; allowed: commonroad, commonroad-interactive, curved-highway, cut-in, dense-highway"),
     (dict(scenario="static-obstacles", variant="x"), "--variant: unknown variant 'x' of static-obstacles"),
     (dict(scenario="cut-in", duration_s=0.0), "--duration: must be > 0"),
     (dict(scenario="cut-in", sections={"rewards": {}}), "config: unknown section 'rewards'; allowed: planner, scenario"),
