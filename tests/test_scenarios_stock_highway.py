@@ -3,7 +3,6 @@ from __future__ import annotations
 
 import json
 
-import gymnasium
 import numpy as np
 import pytest
 import yaml
@@ -16,7 +15,7 @@ from tendency.evaluation.metrics import aggregate
 from tendency.evaluation.rollout import run_episode
 from tendency.resolve import resolve_configs
 from tendency.scenarios import make_scenario
-from tendency.scenarios.stock_highway import STOCK_ENV_IDS, changed_config, stock_defaults
+from tendency.scenarios.stock_highway import STOCK_ENV_IDS, changed_config, make_stock, stock_defaults
 from tendency.scenarios.stock_highway_env import StockHighwayEnv
 
 FAST = "highway-env:highway-fast-v0"
@@ -43,14 +42,20 @@ def test_the_config_is_read_from_the_env_and_only_action_and_frequencies_change(
     env.close()
 
 
-def test_check_env_passes():
-    env = make_scenario(FAST, duration_s=2.0)
+# (scenario, the stock env's id, traffic rows beyond its vehicles: merge-v0's obstacle closing the merge lane)
+STOCK_SCENES = [(FAST, "highway-fast-v0", 0), ("highway-env:merge-v0", "merge-v0", 1)]
+
+
+@pytest.mark.parametrize("scenario", [s for s, _, _ in STOCK_SCENES])
+def test_check_env_passes(scenario):
+    env = make_scenario(scenario, duration_s=2.0)
     check_env(env, skip_render_check=True)
     env.close()
 
 
-def test_same_seed_same_episode_and_the_envs_own_seeding():
-    env = make_scenario(FAST, duration_s=3.0)
+@pytest.mark.parametrize("scenario, env_id, static_rows", STOCK_SCENES)
+def test_same_seed_same_episode_and_the_envs_own_seeding(scenario, env_id, static_rows):
+    env = make_scenario(scenario, duration_s=3.0)
 
     def drive(seed):
         env.reset(seed=seed)
@@ -69,14 +74,15 @@ def test_same_seed_same_episode_and_the_envs_own_seeding():
     assert a.shape != c.shape or not np.array_equal(a, c)
     assert len(ra) == 30 and info["completed"] in (True, False)
     # seed 5 is highway-env's own reset(seed=5): the same traffic as the stock env's, in our frame
-    stock = gymnasium.make("highway-fast-v0")
+    stock = make_stock(env_id)
     stock.reset(seed=5)
     base = stock.unwrapped
     x0 = base.vehicle.position[0]
     others = [v for v in base.road.vehicles if v is not base.vehicle]
     expected = np.array([[v.position[0] - x0, 8.0 - v.position[1], v.speed] for v in others])
     env.reset(seed=5)
-    assert np.allclose(env.scene.traffic[:, [0, 1, 3]], expected)
+    assert env.scene.traffic.shape[0] == len(others) + static_rows
+    assert np.allclose(env.scene.traffic[:len(others), [0, 1, 3]], expected)
     stock.close()
     env.close()
 

@@ -1,5 +1,6 @@
 """highway-env's own merge-v0 (``--scenario highway-env:merge-v0``): its road read into the lane map (the merge
-lane's extents), its reward's meta-action, an MPC episode, gymnasium's checker and seeding."""
+lane's extents), its reward's meta-action, an MPC episode (gymnasium's checker and seeding: with highway-v0's, in
+tests/test_scenarios_stock_highway.py)."""
 from __future__ import annotations
 
 import json
@@ -8,7 +9,6 @@ import math
 import numpy as np
 import pytest
 import yaml
-from gymnasium.utils.env_checker import check_env
 
 from tendency.cli import main
 from tendency.errors import ConfigError
@@ -98,42 +98,6 @@ def test_an_mpc_episode_merges_without_collision_or_leaving_the_road():
     # the ramp's vehicle drove past the road's right edge and joined the main road
     traffic = np.asarray(log.traffic)
     assert traffic[0, :, 1].min() < env.lane_map.right_edge and traffic[-1, :, 1].min() >= -1.0
-    env.close()
-
-
-def test_check_env_passes():
-    env = make_scenario(MERGE, duration_s=2.0)
-    check_env(env, skip_render_check=True)
-    env.close()
-
-
-def test_same_seed_same_episode_and_the_envs_own_seeding():
-    env = make_scenario(MERGE, duration_s=3.0)
-
-    def drive(seed):
-        env.reset(seed=seed)
-        states, rewards = [env.scene.traffic.copy()], []
-        while True:
-            _, r, terminated, truncated, _ = env.step(_hold(env))
-            states.append(np.vstack([env.scene.ego, env.scene.traffic]))
-            rewards.append(r)
-            if terminated or truncated:
-                return np.concatenate([s.ravel() for s in states]), np.array(rewards)
-
-    a, ra = drive(5)
-    b, rb = drive(5)
-    c, _ = drive(6)
-    assert np.array_equal(a, b) and np.array_equal(ra, rb)
-    assert a.shape != c.shape or not np.array_equal(a, c)
-    stock = make_stock("merge-v0")  # seed 5 is merge-v0's own reset(seed=5), in our frame
-    stock.reset(seed=5)
-    base = stock.unwrapped
-    x0 = base.vehicle.position[0]
-    others = [v for v in base.road.vehicles if v is not base.vehicle]
-    expected = np.array([[v.position[0] - x0, 8.0 - v.position[1], v.speed] for v in others])
-    env.reset(seed=5)
-    assert np.allclose(env.scene.traffic[:len(others), [0, 1, 3]], expected)
-    stock.close()
     env.close()
 
 
