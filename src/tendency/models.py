@@ -26,6 +26,7 @@ from tendency.names import END_TO_END, TENDENCY
 from tendency.learning.policy import ResolvedCheckpoint, check_policy_loads, resolve_checkpoint
 from tendency.learning.harness.summary import SUMMARY
 from tendency.outdir import check_out_dir
+from tendency.scenarios.registry import ROAD_SCENARIOS, SCENARIOS
 
 # (agent, scenario, variant) -> directory under models/: the policy `tendency evaluate` uses by default
 SHIPPED: dict[tuple[str, str, str], str] = {
@@ -48,9 +49,7 @@ BORROWED: dict[tuple[str, str, str], tuple[str, str]] = {
     (TENDENCY, "highway-env:merge-v0", "default"): ("dense-highway", "paper"),
     # roads that curve, merge or drop a lane, with the paper's traffic (through a lane window on the on-ramp's 4)
     **{(TENDENCY, name, variant): ("dense-highway", "paper")
-       for name, variants in (("curved-highway", ("r500", "r1000", "straight")),
-                              ("on-ramp", ("merge", "main-road")), ("lane-drop", ("default",)))
-       for variant in variants},
+       for name in ROAD_SCENARIOS for variant in SCENARIOS[name].variants if (TENDENCY, name, variant) not in SHIPPED},
 }
 MODELS = "models"  # the directory at the repository root
 

@@ -36,6 +36,7 @@ from tendency.names import END_TO_END, TENDENCY
 from tendency.learning.reward import reward_terms
 from tendency.learning.harness.summary import SUMMARY
 from tendency.perception.scene import SPEED, Scene
+from tendency.scenarios.registry import ROAD_SCENARIOS
 from tendency.planning.config import SAFETY_ENVELOPE
 from tendency.agents.lane_window import LaneWindowTendency
 from tendency.e2e import E2EAgent, observation_names, sb3_policy
@@ -303,10 +304,6 @@ class LearnedSource:
                        online_updates=learner.updates, online_learning_rate=learner.learning_rate,
                        online_actions=learner.actions)
         return rec
-
-
-# the scenarios of roads that curve, merge or drop a lane (tendency.scenarios.registry)
-ROAD_SCENARIOS = ("curved-highway", "on-ramp", "lane-drop")
 
 
 def learned_tendency(resolved: ResolvedCheckpoint, scenario_config, *, online: bool = False,

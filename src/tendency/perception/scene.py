@@ -5,6 +5,7 @@ heading [rad] relative to the road direction, positive to the left (counter-cloc
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
@@ -55,9 +56,15 @@ class LaneMap:
         """Curvature [1/m] of the reference line at ``s`` (0 on a straight road)."""
         if self.curvature is None:
             return 0.0 if np.ndim(s) == 0 else np.zeros(np.shape(s))
-        knots = np.asarray(self.curvature, dtype=float)
-        value = np.interp(s, knots[:, 0], knots[:, 1])
+        knots_s, knots_kappa = self._curvature_knots
+        value = np.interp(s, knots_s, knots_kappa)
         return float(value) if np.ndim(value) == 0 else value
+
+    @functools.cached_property
+    def _curvature_knots(self) -> tuple[np.ndarray, np.ndarray]:
+        # built once: every vehicle's every simulation step on a curved road asks for the curvature under it
+        knots = np.asarray(self.curvature, dtype=float)
+        return knots[:, 0].copy(), knots[:, 1].copy()
 
     @property
     def has_extents(self) -> bool:

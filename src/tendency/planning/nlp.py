@@ -238,7 +238,7 @@ def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int,
     if not L.single:
         heading_idx = np.arange(N + 1) * 3 + 2
         lbx[heading_idx], ubx[heading_idx] = -cfg.max_heading, cfg.max_heading
-    v_idx = (0 if L.single else 3 * (N + 1)) + np.arange(Nc) * 2
+    v_idx = L.speed_indices()
     lbx[v_idx], ubx[v_idx] = 0.0, cfg.max_speed
     lbx[v_idx + 1], ubx[v_idx + 1] = -cfg.max_steer, cfg.max_steer
 

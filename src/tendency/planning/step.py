@@ -6,8 +6,6 @@ the terminal stopping check against the leaders of other lanes, and the emergenc
 """
 from __future__ import annotations
 
-import math
-
 import dataclasses
 from dataclasses import dataclass
 
@@ -256,8 +254,8 @@ def road_edges(scene: Scene, cfg: PlannerConfig) -> tuple[float, float]:
     lanes = scene.lane_map
     if not lanes.has_extents:
         return (lanes.right_edge, lanes.left_edge)
-    geo, heading = cfg.geometry, float(scene.ego[HEADING])
-    half = 0.5 * geo.length * abs(math.sin(heading)) + 0.5 * geo.width * math.cos(heading)
+    geo = cfg.geometry
+    half = float(lateral_half_extent(float(scene.ego[HEADING]), geo))
     s0, d0 = float(scene.ego[S]), float(scene.ego[D])
     reach = cfg.max_speed * cfg.horizon * cfg.dt + geo.length
     return lanes.drivable_edges(s0 - geo.length, s0 + reach, d0 - half, d0 + half, margin=cfg.road_margin)

@@ -97,6 +97,7 @@ class DrivingEnv(gym.Env):
             from tendency.curvilinear import CurvilinearFrame
 
             self._frame = CurvilinearFrame(self.lane_map, self._sim.x_start, self._sim.x_end)
+        self._world_boxes: tuple[Scene, np.ndarray, np.ndarray] | None = None  # the last scene's, in that frame
         self.action_space = spaces.Box(low=np.array([0.0, -config.max_steer], dtype=np.float32),
                                        high=np.array([config.v_max, config.max_steer], dtype=np.float32),
                                        dtype=np.float32)
@@ -265,7 +266,11 @@ class DrivingEnv(gym.Env):
         on a straight road, the world on a curved one (:mod:`tendency.curvilinear`)."""
         if self._frame is None:
             return scene.ego[:3], scene.traffic[:, :3]
+        cached = self._world_boxes
+        if cached is not None and cached[0] is scene:  # the contact and touching checks of one step share them
+            return cached[1], cached[2]
         world = self._frame.boxes_to_world(np.vstack([scene.ego[None, :3], scene.traffic[:, :3]]))
+        self._world_boxes = (scene, world[0], world[1:])
         return world[0], world[1:]
 
     def _contact(self, scene: Scene) -> tuple[bool, float]:

@@ -192,6 +192,10 @@ SCENARIOS: dict[str, ScenarioSpec] = {
 }
 
 
+# the scenarios of roads that curve, merge or drop a lane (docs/roads.md)
+ROAD_SCENARIOS = ("curved-highway", "on-ramp", "lane-drop")
+
+
 def scenario_spec(name: str) -> ScenarioSpec:
     """The spec of a named scenario; unknown names raise ``ConfigError``."""
     try:
