@@ -112,6 +112,15 @@ class PlannerConfig:
     max_iter: int = 50  # nominal: a hot-started solve takes ~2-5
     max_iter_retry: int = 25  # retry from the other hot start
     max_iter_relaxed: int = 40  # relaxed problem
+    # The most solver iterations one step may spend over all its NLP rungs (docs/design.md, "Bounded worst case"):
+    # an iteration costs about the same every time, so this bounds the step's time and the runs stay reproducible
+    # bit for bit (no clock is read). The nominal rung may use all but ``step_iterations_reserve`` of them, each
+    # later rung what is left, a rung with none left is skipped (the emergency plan answers), and an SQP stopped by
+    # its cap at a point that meets every hard row returns that point (its plan then goes through every check of
+    # a solution). IPOPT's caps are fixed when it is built: with it the budget only skips rungs. None: each
+    # rung's own cap alone
+    step_iterations: int | None = 16
+    step_iterations_reserve: int = 6  # [iterations] of the step's, kept for the rungs after the nominal one
     tol: float = 1e-4
     # Worst-case time budget of one step [ms] (docs/design.md, "Bounded worst case"). None: iteration caps only,
     # so runs are reproducible bit for bit; set, each NLP rung's solver stops at its share of the budget
@@ -151,6 +160,9 @@ class PlannerConfig:
                               f">= 0, got {self.collision_margin_along}")
         if self.stopping_rows not in STOPPING_ROWS:
             raise ConfigError(f"planner.stopping_rows: '{self.stopping_rows}'; allowed: {', '.join(STOPPING_ROWS)}")
+        if self.step_iterations is not None and self.step_iterations_reserve >= self.step_iterations:
+            raise ConfigError(f"planner.step_iterations_reserve: must be below step_iterations={self.step_iterations}, "
+                              f"got {self.step_iterations_reserve}")
         if self.step_budget_clock not in BUDGET_CLOCKS:
             raise ConfigError(f"planner.step_budget_clock: '{self.step_budget_clock}'; allowed: {', '.join(BUDGET_CLOCKS)}")
 
@@ -198,6 +210,8 @@ register(PlannerConfig, {
     "max_iter": count(1, 10_000),
     "max_iter_retry": count(1, 10_000),
     "max_iter_relaxed": count(1, 10_000),
+    "step_iterations": count(1, 10_000, optional=True, null_means="each rung's own cap alone"),
+    "step_iterations_reserve": count(0, 10_000),
     "tol": positive(),
     "step_budget_ms": positive("ms", optional=True, null_means="no budget"),
     "lane_change_time_constant_s": positive("s"),

@@ -38,9 +38,9 @@ from tendency.planning.config import PlannerConfig
 from tendency.planning.layout import Layout
 from tendency.planning.model import bicycle_step_casadi
 from tendency.planning.qp import SoftRows
-from tendency.planning.sqp import GaussNewtonSqp, sqp_functions
+from tendency.planning.sqp import SQP_SUCCESS, GaussNewtonSqp, sqp_functions
 
-SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level")
+SUCCESS = SQP_SUCCESS  # IPOPT's two statuses of a solution, and the SQP's feasible point at its iteration cap
 
 
 @dataclass(frozen=True)
@@ -290,10 +290,12 @@ def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int,
 
 
 def solve(problem: Problem, L: Layout, z0: np.ndarray, p: np.ndarray,
-          duals: tuple[np.ndarray, np.ndarray] | None = None, speed_cap: np.ndarray | None = None) -> SolveAttempt:
+          duals: tuple[np.ndarray, np.ndarray] | None = None, speed_cap: np.ndarray | None = None,
+          max_iter: int | None = None) -> SolveAttempt:
     """Solve ``problem`` from ``z0`` (without slack) with parameters ``p``; ``duals``: ``(lam_g, lam_x)`` to
     warm-start the multipliers with; ``speed_cap``: (N_c,) upper bounds of the speed inputs [m/s] below the
-    problem's own (a bend ahead)."""
+    problem's own (a bend ahead); ``max_iter``: this solve's iteration cap below the rung's own (what is left of the
+    step's ``planner.step_iterations``; the SQP only: IPOPT's cap is fixed when it is built)."""
     n_slack = problem.n_slack
     x0 = np.concatenate([z0, np.zeros(n_slack)]) if n_slack else z0
     ubx = problem.ubx
@@ -304,6 +306,8 @@ def solve(problem: Problem, L: Layout, z0: np.ndarray, p: np.ndarray,
     kwargs = dict(x0=x0, p=p, lbx=problem.lbx, ubx=ubx, lbg=problem.lbg, ubg=problem.ubg)
     if duals is not None:
         kwargs["lam_g0"], kwargs["lam_x0"] = duals
+    if max_iter is not None and problem.kind == "sqp":
+        kwargs["max_iter"] = max_iter
     sol = problem.solver(**kwargs)
     stats = problem.solver.stats()
     status = str(stats.get("return_status", "unknown"))

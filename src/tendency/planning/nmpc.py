@@ -30,6 +30,10 @@ Failure ladder (every rung is reported in :class:`PlanResult`):
                 than any NLP plan may, answers). Not run when even braking at the rate limit cannot keep that
                 gap (:func:`~tendency.planning.checks.braking_stop_gap`): its plan would be turned down after the solve
     3 emergency brake in lane toward the lane centre (no optimisation, cannot fail)
+
+The NLP rungs of one step share ``planner.step_iterations`` solver iterations (the nominal rung leaves
+``step_iterations_reserve`` of them to the later rungs; a rung with none left is skipped), so a step's time is
+bounded by a count, not a clock.
 """
 from __future__ import annotations
 
@@ -258,9 +262,15 @@ class TendencyPlanner:
                         failures.append(f"{rung.name.lower()}:skipped, time budget ({spent:.1f} of "
                                         f"{cfg.step_budget_ms:g} ms spent)")
                         break
+                cap = self._iteration_cap(rung, iterations)
+                if cap is not None and cap < 1:
+                    # the step's iterations are spent: the emergency plan answers now rather than late
+                    failures.append(f"{rung.name.lower()}:skipped, iteration budget ({iterations} of "
+                                    f"{cfg.step_iterations} spent)")
+                    break
                 if keep_guesses is not None:  # an earlier solution ended where it could not stop: keep the lane
                     z0 = keep_guesses[0] if rung != Rung.RETRY or len(keep_guesses) < 2 else keep_guesses[1]
-                attempt = self._attempt(problem, z0, step, use_duals)
+                attempt = self._attempt(problem, z0, step, use_duals, cap)
                 iterations += attempt.iterations
                 if attempt.ok:
                     hard = not problem.relaxed  # only a hard solution's duals fit the next nominal solve
@@ -285,13 +295,23 @@ class TendencyPlanner:
                                failures, step)
 
     # ------------------------------------------------------------------ helpers
-    def _attempt(self, problem: Problem, z0: np.ndarray, step: StepData, use_duals: bool) -> SolveAttempt:
-        """One rung's solve, and the checks of its solution that the NLP does not contain."""
+    def _iteration_cap(self, rung: Rung, spent: int) -> int | None:
+        """The iterations ``rung`` may use after ``spent`` this step (``planner.step_iterations``; the nominal rung
+        leaves ``step_iterations_reserve`` to the rungs after it); None without a budget."""
+        cfg = self.config
+        if cfg.step_iterations is None:
+            return None
+        return cfg.step_iterations - spent - (cfg.step_iterations_reserve if rung == Rung.NOMINAL else 0)
+
+    def _attempt(self, problem: Problem, z0: np.ndarray, step: StepData, use_duals: bool,
+                 max_iter: int | None = None) -> SolveAttempt:
+        """One rung's solve (at most ``max_iter`` iterations, if given), and the checks of its solution that the
+        NLP does not contain."""
         cfg, L = self.config, problem.layout
         duals = None
         if use_duals and cfg.hot_start and self._prev_lam_g is not None and not problem.relaxed:
             duals = (self._prev_lam_g, self._prev_lam_x)
-        attempt = solve(problem, L, z0, step.p, duals, speed_cap=self._speed_cap)
+        attempt = solve(problem, L, z0, step.p, duals, speed_cap=self._speed_cap, max_iter=max_iter)
         if not attempt.ok:
             return attempt
         states, controls = L.unpack(attempt.z, step.x0)

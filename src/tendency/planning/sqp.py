@@ -20,7 +20,9 @@ The solver mimics the call of a CasADi ``nlpsol`` (``solver(x0=, p=, lbx=, ubx=,
 ``x, f, g, lam_g, lam_x``, and ``stats()`` with ``return_status`` and ``iter_count``), so the failure ladder
 treats it like IPOPT. Statuses: ``Solve_Succeeded``; ``Solved_To_Acceptable_Level`` (feasible, and the QPs
 promise almost no decrease several iterations in a row); ``Infeasible_QP`` (the linearised constraints have no
-solution: the next rung answers); ``Maximum_Iterations_Exceeded``; ``Line_Search_Failed``;
+solution: the next rung answers); ``Feasible_At_Iteration_Cap`` (the iteration cap reached at a point that meets
+every hard row: that point is the answer, as a real-time iteration's would be); ``Maximum_Iterations_Exceeded``
+(reached anywhere else); ``Line_Search_Failed``;
 ``Maximum_WallTime_Exceeded`` / ``Maximum_CpuTime_Exceeded`` (its share of ``planner.step_budget_ms``).
 Deterministic: no clock is read unless a time budget is set.
 """
@@ -43,6 +45,7 @@ ACCEPTABLE_TOL = 1e-4  # acceptable: feasible and the QP step predicts less than
 ACCEPTABLE_ITER = 5  # ... this many iterations in a row (IPOPT's acceptable_tol / acceptable_iter, the same roles)
 ACCEPTABLE_FEAS_TOL = 5e-4  # ... no row violated by more than this (row units; a solution must stay below 1e-3)
 MAX_ELASTIC_QPS = 3  # elastic QPs per solve; one more needed: the rung fails (each is a larger QP)
+SQP_SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Feasible_At_Iteration_Cap")
 
 
 class GaussNewtonSqp:
@@ -68,8 +71,10 @@ class GaussNewtonSqp:
         r, g = self._merit(np.asarray(z, dtype=float).ravel()[: self._n], np.asarray(p, dtype=float))
         return float(r @ r), g
 
-    def __call__(self, *, x0, p, lbx, ubx, lbg, ubg, lam_g0=None, lam_x0=None) -> dict:
+    def __call__(self, *, x0, p, lbx, ubx, lbg, ubg, lam_g0=None, lam_x0=None, max_iter: int | None = None) -> dict:
+        """``max_iter``: this solve's iteration cap, if below the solver's own (what is left of a step's budget)."""
         n, soft = self._n, self.soft
+        max_iter = self.max_iter if max_iter is None else min(int(max_iter), self.max_iter)
         z = np.array(x0, dtype=float).ravel()[:n]
         p = np.asarray(p, dtype=float).ravel()
         lbx, ubx = np.asarray(lbx, dtype=float)[:n], np.asarray(ubx, dtype=float)[:n]
@@ -86,7 +91,7 @@ class GaussNewtonSqp:
         acceptable = 0  # acceptable iterations in a row
         active = ActiveSet(n, lbg.size, 0 if soft is None else soft.weights.size)
         r, Jr, g, Jg = self._eval(z, p)
-        for it in range(1, self.max_iter + 1):
+        for it in range(1, max_iter + 1):
             if self.max_time_ms is not None and (self._clock() - t0) * 1e3 > self.max_time_ms:
                 status = "Maximum_CpuTime_Exceeded" if self._clock is time.process_time else "Maximum_WallTime_Exceeded"
                 it -= 1
@@ -149,10 +154,11 @@ class GaussNewtonSqp:
             if acceptable >= ACCEPTABLE_ITER:
                 status = "Solved_To_Acceptable_Level"
                 break
-            if it < self.max_iter:  # derivatives only where another iteration follows
+            if it < max_iter:  # derivatives only where another iteration follows
                 r, Jr, g, Jg = self._eval(z, p)
-        self._stats = {"return_status": status, "iter_count": it,
-                       "success": status in ("Solve_Succeeded", "Solved_To_Acceptable_Level")}
+        if status == "Maximum_Iterations_Exceeded" and violation_max(g, lbh, ubh) <= FEAS_TOL:
+            status = "Feasible_At_Iteration_Cap"
+        self._stats = {"return_status": status, "iter_count": it, "success": status in SQP_SUCCESS}
         # multipliers in CasADi's sign convention (positive at an upper bound): daqp's are the same
         if soft is None:
             return {"x": z, "f": float(r @ r), "g": g, "lam_g": lam[n:], "lam_x": lam[:n]}
