@@ -482,8 +482,10 @@ def test_relaxed_rung__a_plan_that_gives_up_the_following_distance_must_keep_a_s
     from tendency.planning.hot_start import hot_starts
     attempt = planner._attempt(planner._relaxed, hot_starts(cfg, L, step, None, None)[0], step, False)
     assert not attempt.ok and "stopping gap" in attempt.status and "below the minimum" in attempt.status
-    # the check is what turned it down: without it the relaxed plan is accepted
-    loose = type(planner)(dataclasses.replace(cfg, relaxed_min_stop_gap=None))
+    # the check is what turned it down: without it the relaxed plan is accepted (given the work it takes: its
+    # first QP starts cold and takes more daqp iterations than the default step budget allows, where the
+    # emergency plan answers instead)
+    loose = type(planner)(dataclasses.replace(cfg, relaxed_min_stop_gap=None, step_iterations=None))
     accepted = loose.plan(scene, step.objective, impact)
     assert accepted.rung == Rung.RELAXED
     held = accepted.states.copy()

@@ -307,3 +307,93 @@ def test_sqp_ladder__skips_the_retry_after_the_nominal_qp_is_infeasible():
         assert result.failures[0] == f"nominal:{status}"
         assert retry.calls == (1 if retried else 0)
         assert result.rung == (Rung.RETRY if retried else Rung.RELAXED) and np.all(np.isfinite(result.control))
+
+
+def test_sqp__stopped_by_its_cap_at_a_point_meeting_every_row_returns_that_point(sqp_planner):
+    """A solve capped below its own cap (what is left of a step's budget) stops there; where its point meets every
+    hard row it is the answer (``Feasible_At_Iteration_Cap``, a success), elsewhere it is a failure."""
+    from tendency.planning.hot_start import hot_starts
+    from tendency.planning.sqp import SQP_SUCCESS
+
+    planner, L = sqp_planner, sqp_planner.layout
+    planner.reset()
+    scene = golden_scene()
+    impact = planner.select(scene)
+    lt = planner.lane_targets(scene, impact)
+    step = planner.step_data(scene, Objective(lt.target, tendency_lane_weights(0.7, 3)), impact)
+    z0 = hot_starts(planner.config, L, step, lt, None)[0]
+    full = solve(planner._nominal, L, z0, step.p)
+    assert full.ok and full.iterations > 1
+    capped = solve(planner._nominal, L, z0, step.p, max_work=1.5)
+    assert capped.iterations == 1 and capped.status == "Feasible_At_Iteration_Cap" and capped.ok
+    assert "Feasible_At_Iteration_Cap" in SQP_SUCCESS
+    # the point of the worst-case scene's first iteration breaks rows: a cap there is no answer
+    from tendency.perception.scene import LaneMap, Scene
+
+    traffic = np.array([[6.5, 3.5, 0, 0.0], [0.0, 0.0, 0, 12.0], [0.0, 7.0, 0, 12.0]])
+    worst = Scene(time=0.0, ego=np.array([0.0, 3.5, 0.0, 12.0]), traffic=traffic, lane_map=LaneMap(),
+                  traffic_ids=np.arange(3), ego_control=np.array([12.0, 0.0]))
+    impact = planner.select(worst)
+    lt = planner.lane_targets(worst, impact)
+    step = planner.step_data(worst, Objective(lt.target, tendency_lane_weights(0.0, 3)), impact)
+    attempt = solve(planner._nominal, L, np.tile([12.0, 0.0], L.Nc), step.p, max_work=1)
+    assert not attempt.ok and attempt.status != "Feasible_At_Iteration_Cap"
+
+
+@pytest.mark.parametrize("budget, reserve", [(16, 6), (4, 2)])
+def test_planner__the_rungs_of_a_step_share_its_iteration_budget(budget, reserve):
+    """planner.step_iterations bounds the iterations of all NLP rungs of a step together (the step's time, by a
+    count): over closed-loop steps of a lane change past a slower car, and on the worst-case scene with the
+    terminal rows, where every rung is solved until the budget is spent and the emergency plan answers, saying so."""
+    from tendency.perception.scene import LaneMap, Scene
+
+    cfg = PlannerConfig(step_iterations=budget, step_iterations_reserve=reserve)
+    planner = TendencyPlanner(cfg)
+    planner.reset()
+    for k in range(8):
+        scene = make_scene([100.0 + 1.0 * k, 3.5, 0.0, 10.0], [[125.0 + 0.8 * k, 3.5, 0, 8.0], [80.0, 0.0, 0, 12.0]])
+        result, _ = plan_for(planner, scene, 0.8)
+        assert result.iterations <= budget and np.all(np.isfinite(result.control))
+    unchecked = TendencyPlanner(dataclasses.replace(cfg, stopping_rows="terminal", lead_brake_decel=6.0,
+                                                    relaxed_min_stop_gap=None))
+    traffic = np.array([[6.5, 3.5, 0, 0.0], [0.0, 0.0, 0, 12.0], [0.0, 7.0, 0, 12.0]])
+    worst = Scene(time=0.0, ego=np.array([0.0, 3.5, 0.0, 12.0]), traffic=traffic, lane_map=LaneMap(),
+                  traffic_ids=np.arange(3), ego_control=np.array([12.0, 0.0]))
+    unchecked.reset()
+    result, _ = plan_for(unchecked, worst, 0.0)
+    assert result.rung == Rung.EMERGENCY and result.control[0] < 12.0
+    assert result.iterations <= budget
+    unbounded = TendencyPlanner(dataclasses.replace(unchecked.config, step_iterations=None))
+    unbounded.reset()
+    spent = plan_for(unbounded, worst, 0.0)[0].iterations
+    if spent > budget:  # the budget is what bounded it: the rung it ran out in, or the one after, says so
+        assert any("iteration budget" in f or "At_Iteration_Cap" in f for f in result.failures), result.failures
+
+
+def test_planner_config__iteration_budget_leaves_the_nominal_rung_some():
+    assert PlannerConfig().step_iterations == 16 and PlannerConfig(step_iterations=None).step_iterations is None
+    with pytest.raises(ConfigError, match=r"planner.step_iterations_reserve: must be below step_iterations=4, got 4"):
+        PlannerConfig(step_iterations=4, step_iterations_reserve=4)
+
+
+def test_sqp__a_solve_does_no_more_work_than_it_is_given(sqp_planner):
+    """``max_work`` (what is left of a step's budget, in nominal iterations) bounds a solve: an iteration and each
+    of its QPs count by their cost, the QPs' daqp iterations included. From a guess through the car ahead (the
+    linearised rows contradict each other, and the cold elastic QP takes most of the work) every budget bounds
+    the work done, and a budget as large as the free solve's work gives the free solve's answer."""
+    from tendency.planning.qp import DAQP_ITERATIONS_PER_WORK
+
+    scene = golden_scene()
+    impact = sqp_planner.select(scene)
+    lt = sqp_planner.lane_targets(scene, impact)
+    step = sqp_planner.step_data(scene, Objective(lt.target, tendency_lane_weights(0.7, 3)), impact)
+    through = np.tile([13.0, 0.0], sqp_planner.layout.Nc)
+    free = solve(sqp_planner._nominal, sqp_planner.layout, through, step.p)
+    assert free.ok and free.work > free.iterations  # the elastic QP's daqp iterations
+    for budget in (0.5, 2.0, 4.0, free.work - 1.0):
+        bounded = solve(sqp_planner._nominal, sqp_planner.layout, through, step.p, max_work=budget)
+        # a QP may overrun the budget by one daqp iteration
+        assert bounded.work <= budget + 1.0 / DAQP_ITERATIONS_PER_WORK + 1e-9 and bounded.iterations <= budget
+        assert bounded.status != "Infeasible_QP"  # running out of budget is no verdict on the rows
+    same = solve(sqp_planner._nominal, sqp_planner.layout, through, step.p, max_work=free.work + 1.0)
+    assert same.status == free.status and np.array_equal(same.z, free.z)

@@ -112,13 +112,13 @@ class PlannerConfig:
     max_iter: int = 50  # nominal: a hot-started solve takes ~2-5
     max_iter_retry: int = 25  # retry from the other hot start
     max_iter_relaxed: int = 40  # relaxed problem
-    # The most solver iterations one step may spend over all its NLP rungs (docs/design.md, "Bounded worst case"):
-    # an iteration costs about the same every time, so this bounds the step's time and the runs stay reproducible
-    # bit for bit (no clock is read). The nominal rung may use all but ``step_iterations_reserve`` of them, each
-    # later rung what is left, a rung with none left is skipped (the emergency plan answers), and an SQP stopped by
-    # its cap at a point that meets every hard row returns that point (its plan then goes through every check of
-    # a solution). IPOPT's caps are fixed when it is built: with it the budget only skips rungs. None: each
-    # rung's own cap alone
+    # The most work one step's NLP rungs may do together, in nominal SQP iterations (docs/design.md, "Bounded worst
+    # case"): each SQP iteration and each QP it solves counts by its cost, the QP's daqp iterations included
+    # (sqp.ITERATION_WORK, qp.QpWork), so the step's time is bounded by a count and runs stay reproducible bit for
+    # bit (no clock is read). The nominal rung may use all but ``step_iterations_reserve``, each later rung what is
+    # left; an SQP rung with nothing left is handed its hot start with no iteration (IPOPT's rung is skipped), and
+    # an SQP stopped by the budget or a cap at a point that meets every hard row returns that point; either plan
+    # then goes through every check of a solution, or the emergency plan answers. None: each rung's own cap alone
     step_iterations: int | None = 16
     step_iterations_reserve: int = 6  # [iterations] of the step's, kept for the rungs after the nominal one
     tol: float = 1e-4

@@ -72,6 +72,7 @@ class SolveAttempt:
     cost: float
     lam_g: np.ndarray  # multipliers of the constraints ...
     lam_x: np.ndarray  # ... and of the bounds (warm start of the next solve)
+    work: float = 0.0  # of the step's iteration budget, in nominal iterations (the SQP's; IPOPT's: its iterations)
     circle_slack: float = 0.0  # [m^2] summed slack of the circle rows (relaxed problem)
     follow_slack: float = 0.0  # [m] summed slack of the following (and stopping) rows (relaxed problem)
     lane_conflict: int | None = None  # rejected: ends in this lane unable to stop behind its leader
@@ -291,11 +292,12 @@ def build_problem(cfg: PlannerConfig, L: Layout, relaxed: bool, max_iter: int,
 
 def solve(problem: Problem, L: Layout, z0: np.ndarray, p: np.ndarray,
           duals: tuple[np.ndarray, np.ndarray] | None = None, speed_cap: np.ndarray | None = None,
-          max_iter: int | None = None) -> SolveAttempt:
+          max_work: float | None = None) -> SolveAttempt:
     """Solve ``problem`` from ``z0`` (without slack) with parameters ``p``; ``duals``: ``(lam_g, lam_x)`` to
     warm-start the multipliers with; ``speed_cap``: (N_c,) upper bounds of the speed inputs [m/s] below the
-    problem's own (a bend ahead); ``max_iter``: this solve's iteration cap below the rung's own (what is left of the
-    step's ``planner.step_iterations``; the SQP only: IPOPT's cap is fixed when it is built)."""
+    problem's own (a bend ahead); ``max_work``: what is left of the step's ``planner.step_iterations``, in nominal
+    iterations (the SQP only, :data:`~tendency.planning.sqp.ITERATION_WORK`: IPOPT's cap is fixed when it is
+    built)."""
     n_slack = problem.n_slack
     x0 = np.concatenate([z0, np.zeros(n_slack)]) if n_slack else z0
     ubx = problem.ubx
@@ -306,12 +308,13 @@ def solve(problem: Problem, L: Layout, z0: np.ndarray, p: np.ndarray,
     kwargs = dict(x0=x0, p=p, lbx=problem.lbx, ubx=ubx, lbg=problem.lbg, ubg=problem.ubg)
     if duals is not None:
         kwargs["lam_g0"], kwargs["lam_x0"] = duals
-    if max_iter is not None and problem.kind == "sqp":
-        kwargs["max_iter"] = max_iter
+    if max_work is not None and problem.kind == "sqp":
+        kwargs["max_work"] = max_work
     sol = problem.solver(**kwargs)
     stats = problem.solver.stats()
     status = str(stats.get("return_status", "unknown"))
     iters = int(stats.get("iter_count", 0))
+    work = float(stats.get("work", iters))
     if status in ("Maximum_CpuTime_Exceeded", "Maximum_WallTime_Exceeded"):  # its share of planner.step_budget_ms
         status = f"time budget: {status}"
     z = np.asarray(sol["x"]).ravel()
@@ -324,7 +327,7 @@ def solve(problem: Problem, L: Layout, z0: np.ndarray, p: np.ndarray,
         follow = float(np.sum(z[L.nx: L.nx + L.N + 1]))
         collision = float(np.sum(z[L.nx + L.N + 1:]))
         status = f"{status} (follow slack {follow:.2f} m, circle slack {collision:.2f} m^2)"
-    return SolveAttempt(ok=bool(ok), z=z, status=status, iterations=iters, cost=cost,
+    return SolveAttempt(ok=bool(ok), z=z, status=status, iterations=iters, work=work, cost=cost,
                         lam_g=np.asarray(sol["lam_g"]).ravel(), lam_x=np.asarray(sol["lam_x"]).ravel(),
                         circle_slack=collision, follow_slack=follow)
 

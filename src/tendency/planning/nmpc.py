@@ -31,9 +31,11 @@ Failure ladder (every rung is reported in :class:`PlanResult`):
                 gap (:func:`~tendency.planning.checks.braking_stop_gap`): its plan would be turned down after the solve
     3 emergency brake in lane toward the lane centre (no optimisation, cannot fail)
 
-The NLP rungs of one step share ``planner.step_iterations`` solver iterations (the nominal rung leaves
-``step_iterations_reserve`` of them to the later rungs; a rung with none left is skipped), so a step's time is
-bounded by a count, not a clock.
+The NLP rungs of one step share a budget of ``planner.step_iterations`` solver iterations (the nominal rung leaves
+``step_iterations_reserve`` of them to the later rungs; the SQP counts its QPs' daqp iterations too,
+:class:`~tendency.planning.qp.QpWork`), so a step's time is bounded by a count, not a clock. An SQP rung with none left is still handed its hot start
+with no iteration: a point that meets every hard row and every check of a plan answers (IPOPT's rung is
+skipped); else the emergency plan does.
 """
 from __future__ import annotations
 
@@ -217,6 +219,7 @@ class TendencyPlanner:
         budget_t0 = clock()
         failures: list[str] = []
         iterations = 0
+        work_spent = 0.0  # of the step's iteration budget (planner.step_iterations), in nominal iterations
         step = None
         try:
             step = self.step_data(scene, objective, impact)
@@ -262,16 +265,21 @@ class TendencyPlanner:
                         failures.append(f"{rung.name.lower()}:skipped, time budget ({spent:.1f} of "
                                         f"{cfg.step_budget_ms:g} ms spent)")
                         break
-                cap = self._iteration_cap(rung, iterations)
+                cap = self._iteration_cap(rung, work_spent)
                 if cap is not None and cap < 1:
-                    # the step's iterations are spent: the emergency plan answers now rather than late
-                    failures.append(f"{rung.name.lower()}:skipped, iteration budget ({iterations} of "
-                                    f"{cfg.step_iterations} spent)")
-                    break
+                    if problem.kind != "sqp":
+                        # the step's iterations are spent: the emergency plan answers now rather than late
+                        failures.append(f"{rung.name.lower()}:skipped, iteration budget ({work_spent:.1f} of "
+                                        f"{cfg.step_iterations} spent)")
+                        break
+                    cap = 0  # the SQP without an iteration: its hot start, if it meets every hard row and every check
                 if keep_guesses is not None:  # an earlier solution ended where it could not stop: keep the lane
-                    z0 = keep_guesses[0] if rung != Rung.RETRY or len(keep_guesses) < 2 else keep_guesses[1]
+                    # from the best guess for the new objective (most often the shifted previous plan, itself a
+                    # plan in the ego's lane): the rejected solve's start was ranked for another objective
+                    z0 = keep_guesses[0]
                 attempt = self._attempt(problem, z0, step, use_duals, cap)
                 iterations += attempt.iterations
+                work_spent += attempt.work
                 if attempt.ok:
                     hard = not problem.relaxed  # only a hard solution's duals fit the next nominal solve
                     self._remember(attempt.z[: L.nx], attempt.lam_g if hard else None,
@@ -280,7 +288,9 @@ class TendencyPlanner:
                         attempt = replace(attempt, status=f"{attempt.status} (lane change to {deferred} "
                                                           f"deferred: cannot keep the distance behind its leader)")
                     return self._result(step, attempt, rung, t0, iterations, failures)
-                failures.append(f"{rung.name.lower()}:{attempt.status}")
+                budget = ("" if cap != 0 else
+                          f"iteration budget spent ({work_spent:.1f} of {cfg.step_iterations}), hot start: ")
+                failures.append(f"{rung.name.lower()}:{budget}{attempt.status}")
                 # the SQP found the linearised hard rows inconsistent (even its elastic QPs left them violated):
                 # the retry's other hot start linearises the same inconsistent rows, so the relaxed rung answers
                 # at once (docs/design.md)
@@ -295,23 +305,24 @@ class TendencyPlanner:
                                failures, step)
 
     # ------------------------------------------------------------------ helpers
-    def _iteration_cap(self, rung: Rung, spent: int) -> int | None:
-        """The iterations ``rung`` may use after ``spent`` this step (``planner.step_iterations``; the nominal rung
-        leaves ``step_iterations_reserve`` to the rungs after it); None without a budget."""
+    def _iteration_cap(self, rung: Rung, spent: float) -> float | None:
+        """The work ``rung`` may do once ``spent`` of the step's budget is gone (``planner.step_iterations``, in
+        nominal iterations: :data:`~tendency.planning.sqp.ITERATION_WORK`, :class:`~tendency.planning.qp.QpWork`; the
+        nominal rung leaves ``step_iterations_reserve`` to the rungs after it); None without a budget."""
         cfg = self.config
         if cfg.step_iterations is None:
             return None
         return cfg.step_iterations - spent - (cfg.step_iterations_reserve if rung == Rung.NOMINAL else 0)
 
     def _attempt(self, problem: Problem, z0: np.ndarray, step: StepData, use_duals: bool,
-                 max_iter: int | None = None) -> SolveAttempt:
-        """One rung's solve (at most ``max_iter`` iterations, if given), and the checks of its solution that the
-        NLP does not contain."""
+                 max_work: float | None = None) -> SolveAttempt:
+        """One rung's solve (at most ``max_work`` of the step's budget, if given), and the checks of its solution
+        that the NLP does not contain."""
         cfg, L = self.config, problem.layout
         duals = None
         if use_duals and cfg.hot_start and self._prev_lam_g is not None and not problem.relaxed:
             duals = (self._prev_lam_g, self._prev_lam_x)
-        attempt = solve(problem, L, z0, step.p, duals, speed_cap=self._speed_cap, max_iter=max_iter)
+        attempt = solve(problem, L, z0, step.p, duals, speed_cap=self._speed_cap, max_work=max_work)
         if not attempt.ok:
             return attempt
         states, controls = L.unpack(attempt.z, step.x0)

@@ -34,8 +34,8 @@ import casadi as ca
 import numpy as np
 import scipy.sparse
 
-from tendency.planning.qp import (ELASTIC_PENALTY, FEAS_TOL, GN_REGULARISATION, ActiveSet, SoftRows, elastic_qp,
-                                  screened_qp, violation, violation_max)
+from tendency.planning.qp import (ELASTIC_PENALTY, FEAS_TOL, GN_REGULARISATION, QP_WORK, ActiveSet, QpWork,
+                                  SoftRows, elastic_qp, screened_qp, violation, violation_max)
 
 ARMIJO = 1e-4
 MIN_STEP = 1.0 / 64
@@ -46,6 +46,10 @@ ACCEPTABLE_ITER = 5  # ... this many iterations in a row (IPOPT's acceptable_tol
 ACCEPTABLE_FEAS_TOL = 5e-4  # ... no row violated by more than this (row units; a solution must stay below 1e-3)
 MAX_ELASTIC_QPS = 3  # elastic QPs per solve; one more needed: the rung fails (each is a larger QP)
 SQP_SUCCESS = ("Solve_Succeeded", "Solved_To_Acceptable_Level", "Feasible_At_Iteration_Cap")
+# A solve's work in nominal iterations, what a step's budget counts (planner.step_iterations): ITERATION_WORK per
+# SQP iteration (its linearisation, Hessian and line search) plus its QPs' work (qp.QP_WORK per daqp call,
+# qp.DAQP_ITERATIONS_PER_WORK daqp iterations to one), from the same fit of a step's time
+ITERATION_WORK = 0.4
 
 
 class GaussNewtonSqp:
@@ -71,10 +75,22 @@ class GaussNewtonSqp:
         r, g = self._merit(np.asarray(z, dtype=float).ravel()[: self._n], np.asarray(p, dtype=float))
         return float(r @ r), g
 
-    def __call__(self, *, x0, p, lbx, ubx, lbg, ubg, lam_g0=None, lam_x0=None, max_iter: int | None = None) -> dict:
-        """``max_iter``: this solve's iteration cap, if below the solver's own (what is left of a step's budget)."""
+    def __call__(self, *, x0, p, lbx, ubx, lbg, ubg, lam_g0=None, lam_x0=None, max_work: int | None = None) -> dict:
+        """``max_work``: what is left of a step's budget, in nominal iterations (``ITERATION_WORK`` per iteration,
+        its QPs' :class:`~tendency.planning.qp.QpWork`): an iteration starts only with room for itself and a QP,
+        and its QPs stop where they would exceed the budget (a solve overruns it by at most one QP's daqp
+        iterations). ``stats()`` has the ``work`` done."""
         n, soft = self._n, self.soft
-        max_iter = self.max_iter if max_iter is None else min(int(max_iter), self.max_iter)
+        max_iter = self.max_iter
+        qp_work = QpWork()
+        work = 0.0  # the iterations' share (the QPs' is qp_work.done)
+
+        def room() -> float:
+            return float("inf") if max_work is None else max_work - work - qp_work.done
+
+        def allow_qps() -> None:
+            if max_work is not None:
+                qp_work.limit = max_work - work
         z = np.array(x0, dtype=float).ravel()[:n]
         p = np.asarray(p, dtype=float).ravel()
         lbx, ubx = np.asarray(lbx, dtype=float)[:n], np.asarray(ubx, dtype=float)[:n]
@@ -100,17 +116,28 @@ class GaussNewtonSqp:
             H.flat[:: n + 1] += GN_REGULARISATION  # the diagonal
             grad = 2.0 * (Jr.T @ r)
             penalty_qp = 0.0  # the soft rows' linearised penalty after the step (relaxed problem)
+            if room() < ITERATION_WORK + QP_WORK:
+                it -= 1
+                break  # no room for this iteration in the step's budget
+            work += ITERATION_WORK
+            allow_qps()
             if soft is None:
-                dz, lam_qp, ok = screened_qp(H, grad, Jg, lbg - g, ubg - g, lbx - z, ubx - z, active)
+                dz, lam_qp, ok = screened_qp(H, grad, Jg, lbg - g, ubg - g, lbx - z, ubx - z, active, qp_work)
             else:
-                dz, lam_qp, penalty_qp, ok = soft.qp(H, grad, Jg, lbg - g, ubg - g, lbx - z, ubx - z, active)
+                dz, lam_qp, penalty_qp, ok = soft.qp(H, grad, Jg, lbg - g, ubg - g, lbx - z, ubx - z, active,
+                                                     qp_work)
             elastic = 0.0  # the linearised violation the step leaves (elastic QP only)
-            if not ok and elastic_left > 0 and soft is None:
+            if not ok and elastic_left > 0 and soft is None and not qp_work.exhausted():
                 elastic_left -= 1
                 # the linearised rows contradict each other here (a guess through a car): the elastic QP takes
                 # the step that best reduces their violation, and the iterations go on from there
-                dz, lam_qp, elastic, ok = elastic_qp(H, grad, Jg, lbg - g, ubg - g, lbx - z, ubx - z)
+                dz, lam_qp, elastic, ok = elastic_qp(H, grad, Jg, lbg - g, ubg - g, lbx - z, ubx - z, qp_work)
                 mu = max(mu, ELASTIC_PENALTY)
+            if not ok and qp_work.exhausted():
+                # the budget ended inside this iteration's QPs: the point reached so far is the answer if it
+                # meets every hard row (below), as at any iteration cap
+                it -= 1
+                break
             if not ok:
                 status = "Infeasible_QP"
                 break
@@ -154,11 +181,14 @@ class GaussNewtonSqp:
             if acceptable >= ACCEPTABLE_ITER:
                 status = "Solved_To_Acceptable_Level"
                 break
+            if room() < ITERATION_WORK + QP_WORK:
+                break  # the step's budget has no room for another iteration
             if it < max_iter:  # derivatives only where another iteration follows
                 r, Jr, g, Jg = self._eval(z, p)
         if status == "Maximum_Iterations_Exceeded" and violation_max(g, lbh, ubh) <= FEAS_TOL:
             status = "Feasible_At_Iteration_Cap"
-        self._stats = {"return_status": status, "iter_count": it, "success": status in SQP_SUCCESS}
+        self._stats = {"return_status": status, "iter_count": it, "success": status in SQP_SUCCESS,
+                       "work": work + qp_work.done}
         # multipliers in CasADi's sign convention (positive at an upper bound): daqp's are the same
         if soft is None:
             return {"x": z, "f": float(r @ r), "g": g, "lam_g": lam[n:], "lam_x": lam[:n]}
