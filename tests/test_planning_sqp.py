@@ -397,3 +397,27 @@ def test_sqp__a_solve_does_no_more_work_than_it_is_given(sqp_planner):
         assert bounded.status != "Infeasible_QP"  # running out of budget is no verdict on the rows
     same = solve(sqp_planner._nominal, sqp_planner.layout, through, step.p, max_work=free.work + 1.0)
     assert same.status == free.status and np.array_equal(same.z, free.z)
+
+
+def test_follower_rows__the_nlp_keeps_the_follower_rule_instead_of_a_second_solve():
+    """A faster car 15 m behind in the lane the tendency points at: the follower check turns a plan into that lane
+    down. As a check only, the nominal plan enters the lane, is turned down, and the retry solves again in the
+    ego's lane; with the rule in the NLP's rows (planner.follower_rows, the default) the nominal plan stays out of
+    the lane by itself. A car the rule lets the ego pull in front of (10 m behind, barely faster) does not stop the
+    lane change either way."""
+    closing = make_scene([100.0, 3.5, 0.0, 10.0], [[85.0, 7.0, 0, 16.0]])
+    harmless = make_scene([100.0, 3.5, 0.0, 10.0], [[90.0, 7.0, 0, 12.0]])
+    check_only = TendencyPlanner(PlannerConfig(follower_rows=False))
+    check_only.reset()
+    result, _ = plan_for(check_only, closing, 1.0)
+    assert result.rung == Rung.RETRY and "too close ahead of its follower" in result.failures[0]
+    rows = TendencyPlanner(PlannerConfig())
+    assert rows.config.follower_rows
+    rows.reset()
+    result, _ = plan_for(rows, closing, 1.0)
+    assert result.rung == Rung.NOMINAL and not result.failures
+    assert result.states[:, 1].max() < 7.0 - 1.75 - 0.9  # the ego's box never reaches into lane 2
+    for planner in (check_only, rows):
+        planner.reset()
+        result, _ = plan_for(planner, harmless, 1.0)
+        assert result.rung == Rung.NOMINAL and result.states[-1, 1] > 6.5

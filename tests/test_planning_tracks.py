@@ -44,16 +44,21 @@ def test_track_memory__keeps_sizes_forgets_at_a_new_episode_and_is_off_at_zero()
     assert PlannerConfig().track_hold_s == 0.5  # on by default
 
 
-@pytest.mark.parametrize("hold, collides", [(0.0, True), (None, False)])
-def test_noisy_family__a_leader_lost_for_four_steps_is_still_a_leader(hold, collides):
+@pytest.mark.parametrize("planner, collides, min_gap", [
+    ((("track_hold_s", 0.0), ("step_iterations", None)), True, None),
+    ((("track_hold_s", 0.0),), False, (0.0, 0.8)),
+    ((), False, (1.2, float("inf"))),
+])
+def test_noisy_family__a_leader_lost_for_four_steps_is_still_a_leader(planner, collides, min_gap):
     """The 3 000-episode suite's one at-fault collision (seed 0, ``noisy`` #219, learned tendency): changing into
     the middle lane behind a car at 7 m/s, the ego lost that car for steps 75-78 (a dropout), committed to the
     lane it saw empty and sped up; when the car came back the bumper gap was 1.4 m at 4.8 m/s closing. Planning
-    on each step's scene alone (``track_hold_s: 0``) it still collides; with the default track memory it does
-    not."""
-    planner = () if hold is None else (("track_hold_s", hold),)
+    on each step's scene alone (``track_hold_s: 0``) without the step budget it still collides; with the budget
+    (whose unfinished plans are checked instead of solved on) it comes within half a metre; with the default
+    track memory it keeps more than a metre."""
     record = run_stress_episode(EpisodeTask(agent=AgentChoice("tendency", planner=planner), family="noisy",
                                             index=219, seed=0))
     assert record["collided"] == collides
     if not collides:
         assert record["end_reason"] == "time_limit" and not record["off_road"]
+        assert min_gap[0] <= record["min_distance_m"] < min_gap[1]

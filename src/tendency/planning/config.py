@@ -79,6 +79,9 @@ class PlannerConfig:
     # ego braking at this rate [m/s^2] (MOBIL's safe braking; checks.follower_conflict; None: no check) ...
     follower_brake_decel: float | None = 4.0
     follower_gap: float = 2.0  # [m] ... this far behind the ego's rear bumper
+    # ... and the NLP's ellipse of the car behind in each other lane is stretched along the road to that distance
+    # (step.follower_ellipses), so plans keep the rule instead of being turned down and solved again in the lane
+    follower_rows: bool = True
     # [m/s] a car of a neighbouring lane moving sideways toward the ego's lane faster than this, and predicted
     # (lateral_prediction) in it within the horizon, is a leader for the stopping rows from the step it enters
     # (RSS's cut-in: StepData.lead_stop); None: only the lane's own leader

@@ -167,8 +167,11 @@ class StepData:
         front = (followers[:, S] + 0.5 * sizes[behind, 0] - s0)[:, None] + along[:, None] * t
         follower_v = tuple(along[in_lane[:, j]] for j in range(lanes.n_lanes))
         follower_front = tuple(front[in_lane[:, j]] for j in range(lanes.n_lanes))
+        circles = obstacle_circles(slot_size, cfg)
+        if cfg.follower_rows and cfg.follower_brake_decel is not None:
+            follower_ellipses(circles, slots, slot_size, L.m, ego_lane, x0, float(u_prev[0]), lanes, cfg)
         step = cls(s0=s0, x0=x0, u_prev=u_prev, obstacles=obst, obstacle_size=slot_size,
-                   circles=obstacle_circles(slot_size, cfg), lead_s=lead_s, lead_stop=lead_stop,
+                   circles=circles, lead_s=lead_s, lead_stop=lead_stop,
                    objective=objective,
                    targets=np.empty((0, 3)), edges=road_edges(scene, cfg),
                    lane_d=centres[ego_lane], ego_lane=ego_lane, lane_centres=centres,
@@ -293,6 +296,43 @@ def obstacle_circles(sizes: np.ndarray, cfg: PlannerConfig) -> np.ndarray:
     scale = np.where(default, shared[2], (r_min / r_lat) ** 2)
     offset = np.where(default, shared[0], quarter)
     return np.stack([offset, along, scale], axis=1)
+
+
+def follower_ellipses(circles: np.ndarray, slots: list, slot_size: np.ndarray, m: int, ego_lane: int,
+                      x0: np.ndarray, v_ego: float, lanes, cfg: PlannerConfig) -> None:
+    """The follower rule (:func:`~tendency.planning.checks.follower_conflict`) as rows of the NLP, in place on
+    ``circles``: the car behind in each other lane (its rear slot, ``slots[m + j]``) gets its ellipse stretched
+    along the road so that the ego, wherever it would share that lane with it, keeps the distance the rule asks
+    of a car braking at ``follower_brake_decel`` behind an ego braking at the rate limit:
+    ``v_f^2 / (2 b_f) + follower_gap - v^2 / (2 a)`` bumper to bumper (the ego's speed now for ``v``), from the
+    first step its box overlaps the lane (further in, the ellipse asks for more; once the ego is in the lane the
+    car is its own follower, which the NLP leaves out). A lane apart the rows hold at any distance along the road,
+    so the plan stays out of the lane until it can enter it, rather than being turned down after the solve and
+    solved again in its lane.
+    A lane the ego's box overlaps now is left as it is (so is the check). The check stays, for the ego's planned
+    speeds and every car behind."""
+    geo = cfg.geometry
+    r_min = 2.0 * geo.circle_radius + cfg.collision_margin
+    half_now = float(lateral_half_extent(float(x0[2]), geo))
+    ego_stop = v_ego**2 / (2.0 * cfg.accel_rate)
+    for j in range(m):
+        q = m + j
+        st = slots[q] if q < len(slots) else None
+        if j == ego_lane or st is None:
+            continue
+        if abs(float(x0[1]) - float(lanes.centres[j])) < 0.5 * float(lanes.widths[j]) + half_now:
+            continue
+        v_f = max(float(st[SPEED]) * float(np.cos(st[HEADING])), 0.0)
+        bumper = v_f**2 / (2.0 * cfg.follower_brake_decel) + cfg.follower_gap - ego_stop
+        # centre to centre, then between the nearest circles (the ego's rear one, the follower's front one)
+        pair = bumper + 0.5 * (geo.length + float(slot_size[q, 0])) - geo.circle_offset - float(circles[q, 0])
+        offset, along, scale = circles[q]
+        # the rule holds from the first step the ego's box overlaps the lane, its centre this far beside the
+        # follower's: there the stretched row must ask for the whole distance
+        beside = 0.5 * float(lanes.widths[j]) + half_now
+        reach = r_min**2 / scale - beside**2
+        wanted = np.sqrt(reach) / pair if pair > 0.0 and reach > 0.0 else along
+        circles[q, 1] = min(along, wanted)
 
 
 def two_circle_clearance(ego: np.ndarray, other: np.ndarray, offset: float, radius: float) -> np.ndarray:
