@@ -20,6 +20,7 @@ today's configuration (IPOPT, no budget, no generated code) is timed beside it o
 or time before the emergency plan answers), timed ``--worst-repeats`` times for both configurations.
 
 ``--json FILE`` writes ``median_ms, p95_ms, p99_ms, max_ms`` (production configuration, every step),
+``max_over_median`` (the slowest step against the median, same run), ``step_iterations`` (the step's work budget),
 ``naive_median_ms``, ``speedup_median`` (naive / production, median over the reference steps), ``failures``
 (failed solver attempts, each answered by the next rung) and ``unhandled`` (steps whose control was not finite),
 plus the settings, the worst-case path (``worst_median_ms``, ``worst_max_ms``) and, with any option, today's
@@ -185,7 +186,8 @@ def main(argv: list[str] | None = None) -> int:
            "naive_median_ms": n["median_ms"], "speedup_median": speedup, "failures": prod.failures,
            "unhandled": prod.unhandled, "steps": f["n"], "fallbacks": prod.fallbacks, "codegen": args.codegen,
            "compiled": compiled, "solver": args.solver, "episodes": args.episodes, "seed": args.seed, "tendency": args.tendency,
-           "step_budget_ms": args.step_budget_ms}
+           "step_budget_ms": args.step_budget_ms, "max_over_median": f["max_ms"] / f["median_ms"],
+           "step_iterations": prod_cfg.step_iterations}
     if today is not None:
         t = stats(today.ms)
         ratio = t["median_ms"] / f["median_ms"]
@@ -198,6 +200,8 @@ def main(argv: list[str] | None = None) -> int:
     print(row("  production, on the reference steps", fp))
     print(row(naive.label, n, naive))
     print(f"speed-up (naive / production, same steps): median {speedup:.1f}x, p95 {n['p95_ms'] / fp['p95_ms']:.1f}x")
+    print(f"slowest step / median (same run): {f['max_ms'] / f['median_ms']:.1f}x; the step's work budget: "
+          f"{prod_cfg.step_iterations} nominal iterations (planner.step_iterations)")
     print(f"real-time budget 100 ms per step; non-finite controls reaching the vehicle: {prod.unhandled}")
     # the worst-case path: every NLP rung infeasible, the emergency plan answers. As configured, a pre-check (the
     # every-step stopping rows', or the stopping gap of a relaxed plan) sees that no plan can pass and skips the

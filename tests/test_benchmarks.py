@@ -6,7 +6,8 @@ import math
 
 from conftest import load_script
 
-FIELDS = ("median_ms", "p95_ms", "p99_ms", "max_ms", "naive_median_ms", "speedup_median", "failures", "unhandled")
+FIELDS = ("median_ms", "p95_ms", "p99_ms", "max_ms", "max_over_median", "naive_median_ms", "speedup_median", "failures",
+          "unhandled", "step_iterations")
 
 
 def run_latency(tmp_path, *args: str) -> dict:
