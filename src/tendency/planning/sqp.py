@@ -75,13 +75,12 @@ class GaussNewtonSqp:
         r, g = self._merit(np.asarray(z, dtype=float).ravel()[: self._n], np.asarray(p, dtype=float))
         return float(r @ r), g
 
-    def __call__(self, *, x0, p, lbx, ubx, lbg, ubg, lam_g0=None, lam_x0=None, max_work: int | None = None) -> dict:
+    def __call__(self, *, x0, p, lbx, ubx, lbg, ubg, lam_g0=None, lam_x0=None, max_work: float | None = None) -> dict:
         """``max_work``: what is left of a step's budget, in nominal iterations (``ITERATION_WORK`` per iteration,
         its QPs' :class:`~tendency.planning.qp.QpWork`): an iteration starts only with room for itself and a QP,
         and its QPs stop where they would exceed the budget (a solve overruns it by at most one QP's daqp
         iterations). ``stats()`` has the ``work`` done."""
         n, soft = self._n, self.soft
-        max_iter = self.max_iter
         qp_work = QpWork()
         work = 0.0  # the iterations' share (the QPs' is qp_work.done)
 
@@ -107,18 +106,18 @@ class GaussNewtonSqp:
         acceptable = 0  # acceptable iterations in a row
         active = ActiveSet(n, lbg.size, 0 if soft is None else soft.weights.size)
         r, Jr, g, Jg = self._eval(z, p)
-        for it in range(1, max_iter + 1):
+        for it in range(1, self.max_iter + 1):
             if self.max_time_ms is not None and (self._clock() - t0) * 1e3 > self.max_time_ms:
                 status = "Maximum_CpuTime_Exceeded" if self._clock is time.process_time else "Maximum_WallTime_Exceeded"
+                it -= 1
+                break
+            if room() < ITERATION_WORK + QP_WORK:  # no room for this iteration in the step's budget
                 it -= 1
                 break
             H = 2.0 * (Jr.T @ Jr)
             H.flat[:: n + 1] += GN_REGULARISATION  # the diagonal
             grad = 2.0 * (Jr.T @ r)
             penalty_qp = 0.0  # the soft rows' linearised penalty after the step (relaxed problem)
-            if room() < ITERATION_WORK + QP_WORK:
-                it -= 1
-                break  # no room for this iteration in the step's budget
             work += ITERATION_WORK
             allow_qps()
             if soft is None:
@@ -183,7 +182,7 @@ class GaussNewtonSqp:
                 break
             if room() < ITERATION_WORK + QP_WORK:
                 break  # the step's budget has no room for another iteration
-            if it < max_iter:  # derivatives only where another iteration follows
+            if it < self.max_iter:  # derivatives only where another iteration follows
                 r, Jr, g, Jg = self._eval(z, p)
         if status == "Maximum_Iterations_Exceeded" and violation_max(g, lbh, ubh) <= FEAS_TOL:
             status = "Feasible_At_Iteration_Cap"
