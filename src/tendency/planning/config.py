@@ -117,7 +117,7 @@ class PlannerConfig:
     max_iter_relaxed: int = 40  # relaxed problem
     # The most work one step's NLP rungs may do together, in nominal SQP iterations (docs/design.md, "Bounded worst
     # case"): each SQP iteration and each QP it solves counts by its cost, the QP's daqp iterations included
-    # (sqp.ITERATION_WORK, qp.QpWork), so the step's time is bounded by a count and runs stay reproducible bit for
+    # (sqp.ITERATION_WORK, qp.SolveWork), so the step's time is bounded by a count and runs stay reproducible bit for
     # bit (no clock is read). The nominal rung may use all but ``step_iterations_reserve``, each later rung what is
     # left; an SQP rung with nothing left is handed its hot start with no iteration (IPOPT's rung is skipped), and
     # an SQP stopped by the budget or a cap at a point that meets every hard row returns that point; either plan

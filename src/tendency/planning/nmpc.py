@@ -33,9 +33,9 @@ Failure ladder (every rung is reported in :class:`PlanResult`):
 
 The NLP rungs of one step share a budget of ``planner.step_iterations`` solver iterations (the nominal rung leaves
 ``step_iterations_reserve`` of them to the later rungs; the SQP counts its QPs' daqp iterations too,
-:class:`~tendency.planning.qp.QpWork`), so a step's time is bounded by a count, not a clock. An SQP rung with none left is still handed its hot start
-with no iteration: a point that meets every hard row and every check of a plan answers (IPOPT's rung is
-skipped); else the emergency plan does.
+:class:`~tendency.planning.qp.SolveWork`), so a step's time is bounded by a count, not a clock. An SQP rung with
+none left is still handed its hot start with no iteration: a point that meets every hard row and every check of a
+plan answers (IPOPT's rung is skipped); else the emergency plan does.
 """
 from __future__ import annotations
 
@@ -307,7 +307,7 @@ class TendencyPlanner:
     # ------------------------------------------------------------------ helpers
     def _iteration_cap(self, rung: Rung, spent: float) -> float | None:
         """The work ``rung`` may do once ``spent`` of the step's budget is gone (``planner.step_iterations``, in
-        nominal iterations: :data:`~tendency.planning.sqp.ITERATION_WORK`, :class:`~tendency.planning.qp.QpWork`; the
+        nominal iterations: :data:`~tendency.planning.sqp.ITERATION_WORK`, :class:`~tendency.planning.qp.SolveWork`; the
         nominal rung leaves ``step_iterations_reserve`` to the rungs after it); None without a budget."""
         cfg = self.config
         if cfg.step_iterations is None:

@@ -24,7 +24,7 @@ ELASTIC_PENALTY = 1e3  # [cost per row unit] of the elastic QP's row violations 
 # (138 of them in tests/test_planning_sqp.py's case)
 MAX_ELASTIC_ROWS = 160
 MAX_SOFT_ROUNDS = 10  # relaxed problem: QP re-solves with broken rows or more slack blocks (SoftRows.qp)
-# A QP's work in nominal SQP iterations (QpWork): fitted on the steps of the paper table's learned tendency, a
+# A QP's work in nominal SQP iterations (SolveWork): fitted on the steps of the paper table's learned tendency, a
 # step took 0.12 ms per SQP iteration, 0.17 ms per daqp call and 0.007 ms per daqp iteration, so a nominal
 # iteration (one warm-started QP of about 4 daqp iterations, 0.32 ms) is the unit. A cold QP takes far more: an
 # elastic QP on a guess through a car 137 daqp iterations on average and up to 350, a relaxed rung's first QP up
@@ -65,45 +65,56 @@ class ActiveSet:
         self.row[rows] = flags[n + k:]
 
 
-class QpWork:
-    """The work of a solve's QPs, in nominal SQP iterations (what a step's budget counts, ``planner.step_iterations``):
-    ``QP_WORK`` per daqp call and one per ``DAQP_ITERATIONS_PER_WORK`` of its iterations; and the most they may do
-    (``limit``; None: any). A QP that would exceed it stops there and counts as unsolved: the bound on a step's QP
-    work is a count, so runs stay reproducible."""
+class SolveWork:
+    """A solve's work in nominal SQP iterations, what a step's budget counts (``planner.step_iterations``): the SQP
+    adds each iteration's share (:data:`~tendency.planning.sqp.ITERATION_WORK`), every daqp call ``QP_WORK`` and one
+    per ``DAQP_ITERATIONS_PER_WORK`` of its iterations; and the most the solve may do (``limit``; None: any). A QP
+    that would exceed it stops there and counts as unsolved: the bound is a count, so runs stay reproducible. The
+    two shares are kept apart so that the budget's arithmetic (hence where it stops) does not depend on the order
+    in which they were added."""
 
     def __init__(self, limit: float | None = None):
-        self.done = 0.0
         self.limit = limit
+        self.iterations = 0.0  # the SQP iterations' share
+        self.qps = 0.0  # the QPs' share
+
+    def room(self) -> float:
+        return float("inf") if self.limit is None else self.limit - self.iterations - self.qps
+
+    def add_iteration(self, work: float) -> None:
+        self.iterations += work
+
+    def add_qp(self, iterations: int) -> None:
+        self.qps += QP_WORK + iterations / DAQP_ITERATIONS_PER_WORK
 
     def options(self) -> dict:
+        """daqp's settings for the next QP: at most the iterations the budget has room for."""
         if self.limit is None:
             return {}
-        return {"iter_limit": max(int((self.limit - self.done - QP_WORK) * DAQP_ITERATIONS_PER_WORK), 1)}
-
-    def add(self, iterations: int) -> None:
-        self.done += QP_WORK + iterations / DAQP_ITERATIONS_PER_WORK
+        return {"iter_limit": max(int((self.room() - QP_WORK) * DAQP_ITERATIONS_PER_WORK), 1)}
 
     def exhausted(self) -> bool:
         """No room for another QP."""
-        return self.limit is not None and self.done + QP_WORK > self.limit
+        return self.limit is not None and self.qps + QP_WORK > self.limit - self.iterations
 
 
-def solve_qp(H, f, A, bu, bl, sense: np.ndarray | None, work: QpWork | None = None):
+def solve_qp(H, f, A, bu, bl, sense: np.ndarray | None, work: SolveWork | None = None):
     """daqp from the working set ``sense`` (None: cold); a warm start that fails is repeated cold, so a stale
     working set can cost time but never the answer; ``work`` counts (and may limit) daqp's iterations. Returns
     daqp's ``(x, flag, info)``."""
     bu, bl = np.minimum(bu, DAQP_INF), np.maximum(bl, -DAQP_INF)
     cold = np.zeros(bu.size, dtype=np.int32)
-    options = {} if work is None else work.options()
-    x, _, flag, info = daqp.solve(H, f, A, bu, bl, cold if sense is None else sense.copy(), **options)
-    if work is not None:
-        work.add(int(info["iterations"]))
+
+    def run(start: np.ndarray):
+        x, _, flag, info = daqp.solve(H, f, A, bu, bl, start, **({} if work is None else work.options()))
+        if work is not None:
+            work.add_qp(int(info["iterations"]))
+        return x, flag, info
+
+    x, flag, info = run(cold if sense is None else sense.copy())
     if (sense is not None and np.any(sense) and (flag not in DAQP_OPTIMAL or not np.all(np.isfinite(x)))
             and not (work is not None and work.exhausted())):
-        options = {} if work is None else work.options()
-        x, _, flag, info = daqp.solve(H, f, A, bu, bl, cold, **options)
-        if work is not None:
-            work.add(int(info["iterations"]))
+        x, flag, info = run(cold)
     return x, flag, info
 
 
@@ -157,7 +168,7 @@ class SoftRows:
         out[self.rows] += self.sign_of_row[self.rows] * slack[self.block]
         return out
 
-    def qp(self, H, grad, A, lo, hi, dlo, dhi, active: ActiveSet | None = None, work: QpWork | None = None):
+    def qp(self, H, grad, A, lo, hi, dlo, dhi, active: ActiveSet | None = None, work: SolveWork | None = None):
         """The Sl1QP (class docstring) on screened rows. Only the blocks the linearisation point violates start
         with a slack variable (a third of the screened blocks in a typical relaxed solve, and daqp's work grows
         with the square of the variables); a block without one is held at zero slack, which is the Sl1QP's
@@ -213,7 +224,7 @@ class SoftRows:
         return None, None, 0.0, False
 
 
-def elastic_qp(H, grad, A, lo, hi, dlo, dhi, work: QpWork | None = None):
+def elastic_qp(H, grad, A, lo, hi, dlo, dhi, work: SolveWork | None = None):
     """The elastic QP: each row the linearisation point violates gets its own widening ``e_i >= 0`` (at most
     ``MAX_ELASTIC_ROWS`` of them, so the QP stays small), every other row stays hard;
     ``min 1/2 dz'H dz + grad'dz + ELASTIC_PENALTY sum(e)``, screened like :func:`screened_qp`.
@@ -293,7 +304,7 @@ def violation_max(g: np.ndarray, lbg: np.ndarray, ubg: np.ndarray) -> float:
     return float(max((lbg - g).max(initial=0.0), (g - ubg).max(initial=0.0)))
 
 
-def screened_qp(H, grad, A, lo, hi, dlo, dhi, active: ActiveSet | None = None, work: QpWork | None = None):
+def screened_qp(H, grad, A, lo, hi, dlo, dhi, active: ActiveSet | None = None, work: SolveWork | None = None):
     """Solve the QP on the screened rows (warm-started from ``active``, which is updated);
     ``(dz, multipliers (bounds, every row), solved)``."""
     n = grad.size

@@ -34,8 +34,8 @@ import casadi as ca
 import numpy as np
 import scipy.sparse
 
-from tendency.planning.qp import (ELASTIC_PENALTY, FEAS_TOL, GN_REGULARISATION, QP_WORK, ActiveSet, QpWork,
-                                  SoftRows, elastic_qp, screened_qp, violation, violation_max)
+from tendency.planning.qp import (ELASTIC_PENALTY, FEAS_TOL, GN_REGULARISATION, QP_WORK, ActiveSet, SoftRows,
+                                  SolveWork, elastic_qp, screened_qp, violation, violation_max)
 
 ARMIJO = 1e-4
 MIN_STEP = 1.0 / 64
@@ -76,20 +76,12 @@ class GaussNewtonSqp:
         return float(r @ r), g
 
     def __call__(self, *, x0, p, lbx, ubx, lbg, ubg, lam_g0=None, lam_x0=None, max_work: float | None = None) -> dict:
-        """``max_work``: what is left of a step's budget, in nominal iterations (``ITERATION_WORK`` per iteration,
-        its QPs' :class:`~tendency.planning.qp.QpWork`): an iteration starts only with room for itself and a QP,
-        and its QPs stop where they would exceed the budget (a solve overruns it by at most one QP's daqp
+        """``max_work``: what is left of a step's budget, in nominal iterations (``ITERATION_WORK`` per iteration
+        and its QPs' cost, :class:`~tendency.planning.qp.SolveWork`): an iteration starts only with room for itself
+        and a QP, and its QPs stop where they would exceed the budget (a solve overruns it by at most one QP's daqp
         iterations). ``stats()`` has the ``work`` done."""
         n, soft = self._n, self.soft
-        qp_work = QpWork()
-        work = 0.0  # the iterations' share (the QPs' is qp_work.done)
-
-        def room() -> float:
-            return float("inf") if max_work is None else max_work - work - qp_work.done
-
-        def allow_qps() -> None:
-            if max_work is not None:
-                qp_work.limit = max_work - work
+        work = SolveWork(max_work)
         z = np.array(x0, dtype=float).ravel()[:n]
         p = np.asarray(p, dtype=float).ravel()
         lbx, ubx = np.asarray(lbx, dtype=float)[:n], np.asarray(ubx, dtype=float)[:n]
@@ -111,28 +103,27 @@ class GaussNewtonSqp:
                 status = "Maximum_CpuTime_Exceeded" if self._clock is time.process_time else "Maximum_WallTime_Exceeded"
                 it -= 1
                 break
-            if room() < ITERATION_WORK + QP_WORK:  # no room for this iteration in the step's budget
+            if work.room() < ITERATION_WORK + QP_WORK:  # no room for this iteration in the step's budget
                 it -= 1
                 break
             H = 2.0 * (Jr.T @ Jr)
             H.flat[:: n + 1] += GN_REGULARISATION  # the diagonal
             grad = 2.0 * (Jr.T @ r)
             penalty_qp = 0.0  # the soft rows' linearised penalty after the step (relaxed problem)
-            work += ITERATION_WORK
-            allow_qps()
+            work.add_iteration(ITERATION_WORK)
             if soft is None:
-                dz, lam_qp, ok = screened_qp(H, grad, Jg, lbg - g, ubg - g, lbx - z, ubx - z, active, qp_work)
+                dz, lam_qp, ok = screened_qp(H, grad, Jg, lbg - g, ubg - g, lbx - z, ubx - z, active, work)
             else:
                 dz, lam_qp, penalty_qp, ok = soft.qp(H, grad, Jg, lbg - g, ubg - g, lbx - z, ubx - z, active,
-                                                     qp_work)
+                                                     work)
             elastic = 0.0  # the linearised violation the step leaves (elastic QP only)
-            if not ok and elastic_left > 0 and soft is None and not qp_work.exhausted():
+            if not ok and elastic_left > 0 and soft is None and not work.exhausted():
                 elastic_left -= 1
                 # the linearised rows contradict each other here (a guess through a car): the elastic QP takes
                 # the step that best reduces their violation, and the iterations go on from there
-                dz, lam_qp, elastic, ok = elastic_qp(H, grad, Jg, lbg - g, ubg - g, lbx - z, ubx - z, qp_work)
+                dz, lam_qp, elastic, ok = elastic_qp(H, grad, Jg, lbg - g, ubg - g, lbx - z, ubx - z, work)
                 mu = max(mu, ELASTIC_PENALTY)
-            if not ok and qp_work.exhausted():
+            if not ok and work.exhausted():
                 # the budget ended inside this iteration's QPs: the point reached so far is the answer if it
                 # meets every hard row (below), as at any iteration cap
                 it -= 1
@@ -180,14 +171,14 @@ class GaussNewtonSqp:
             if acceptable >= ACCEPTABLE_ITER:
                 status = "Solved_To_Acceptable_Level"
                 break
-            if room() < ITERATION_WORK + QP_WORK:
+            if work.room() < ITERATION_WORK + QP_WORK:
                 break  # the step's budget has no room for another iteration
             if it < self.max_iter:  # derivatives only where another iteration follows
                 r, Jr, g, Jg = self._eval(z, p)
         if status == "Maximum_Iterations_Exceeded" and violation_max(g, lbh, ubh) <= FEAS_TOL:
             status = "Feasible_At_Iteration_Cap"
         self._stats = {"return_status": status, "iter_count": it, "success": status in SQP_SUCCESS,
-                       "work": work + qp_work.done}
+                       "work": work.iterations + work.qps}
         # multipliers in CasADi's sign convention (positive at an upper bound): daqp's are the same
         if soft is None:
             return {"x": z, "f": float(r @ r), "g": g, "lam_g": lam[n:], "lam_x": lam[:n]}

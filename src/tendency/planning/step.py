@@ -308,28 +308,26 @@ def follower_ellipses(circles: np.ndarray, slots: list, slot_size: np.ndarray, m
     first step its box overlaps the lane (further in, the ellipse asks for more; once the ego is in the lane the
     car is its own follower, which the NLP leaves out). A lane apart the rows hold at any distance along the road,
     so the plan stays out of the lane until it can enter it, rather than being turned down after the solve and
-    solved again in its lane.
-    A lane the ego's box overlaps now is left as it is (so is the check). The check stays, for the ego's planned
-    speeds and every car behind."""
+    solved again in its lane. A lane the ego's box overlaps now is left as it is (so is the check). The check
+    stays, for the ego's planned speeds and every car behind."""
     geo = cfg.geometry
     r_min = 2.0 * geo.circle_radius + cfg.collision_margin
     half_now = float(lateral_half_extent(float(x0[2]), geo))
     ego_stop = v_ego**2 / (2.0 * cfg.accel_rate)
     for j in range(m):
-        q = m + j
-        st = slots[q] if q < len(slots) else None
-        if j == ego_lane or st is None:
-            continue
-        if abs(float(x0[1]) - float(lanes.centres[j])) < 0.5 * float(lanes.widths[j]) + half_now:
+        q = m + j  # the rear slots follow the m front ones
+        st = slots[q]
+        # the ego's centre this far beside the lane's: its box begins to overlap the lane
+        beside = 0.5 * float(lanes.widths[j]) + half_now
+        if j == ego_lane or st is None or abs(float(x0[1]) - float(lanes.centres[j])) < beside:
             continue
         v_f = max(float(st[SPEED]) * float(np.cos(st[HEADING])), 0.0)
         bumper = v_f**2 / (2.0 * cfg.follower_brake_decel) + cfg.follower_gap - ego_stop
         # centre to centre, then between the nearest circles (the ego's rear one, the follower's front one)
         pair = bumper + 0.5 * (geo.length + float(slot_size[q, 0])) - geo.circle_offset - float(circles[q, 0])
-        offset, along, scale = circles[q]
-        # the rule holds from the first step the ego's box overlaps the lane, its centre this far beside the
-        # follower's: there the stretched row must ask for the whole distance
-        beside = 0.5 * float(lanes.widths[j]) + half_now
+        _, along, scale = circles[q]
+        # the rule holds from the first step the ego's box overlaps the lane: there, its centre ``beside`` the
+        # follower's, the stretched row must ask for the whole distance
         reach = r_min**2 / scale - beside**2
         wanted = np.sqrt(reach) / pair if pair > 0.0 and reach > 0.0 else along
         circles[q, 1] = min(along, wanted)
