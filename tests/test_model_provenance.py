@@ -29,6 +29,7 @@ FULL_STATE = PAPER_STATE + ("V_0", "V_1", "V_2", "ego_speed", "P_0", "P_1", "P_2
 # every shipped config with a features: section, and the state it gives on the 3-lane road
 OUTCOME_STATE = FULL_STATE + tuple(f"{k}_{j}" for k in ("P16s", "R", "W", "F") for j in range(3))
 EXPECTED_CONFIG_FEATURES = {"paper_faithful_learner.yaml": PAPER_STATE, "outcome_learner.yaml": OUTCOME_STATE,
+                            "hindsight_learner.yaml": OUTCOME_STATE,
                             "residual_learner.yaml": OUTCOME_STATE + ("rule_tendency",)}
 EXPECTED_MODEL_FEATURES = {
     "tendency-dense-highway-paper": FULL_STATE,

@@ -226,6 +226,7 @@ def _drive(prepared: Prepared, arm: str, setup, extra: dict[str, Any], on_episod
 
     def episode_done(k, ep):
         if learner is not None:
+            learner.end_episode()  # the hindsight rule's waiting transitions belong to this episode
             progress["episodes_done"] = k + 1
             progress["updates"].append(learner.updates)
             progress["transitions"].append(learner.transitions)

@@ -20,7 +20,7 @@ from tendency.validation import Bound, check_fields, count, fail, finite, non_ne
 LEARNING_SECTIONS = ("features", "reward", "sac", "training", "e2e")
 OTHER_SECTIONS = SCENARIO_PLANNER_SECTIONS
 TRAINING_SECTIONS = LEARNING_SECTIONS + OTHER_SECTIONS  # what a training config file may hold
-OPEN_LANE_RULES = ("progress", "gap")
+OPEN_LANE_RULES = ("progress", "gap", "hindsight")
 
 
 @dataclass(frozen=True)
@@ -50,11 +50,14 @@ class RewardConfig:
     tendency_weight: float = 20.0  # rho_dt [-]
     tendency_scale: float = 0.025  # [-] r_dt = rho_dt * scale * (1/2 - lane error / (m - 1)); see docs/reward.md
     # which lane is "the more wide-open direction" r_dt points at (docs/reward.md):
-    open_lane_rule: str = "progress"  # "progress": the interaction model's look-ahead; "gap": the front gaps
+    open_lane_rule: str = "progress"  # "progress": the interaction model's look-ahead; "gap": the front gaps;
+    # "hindsight": the lane that turned out most open, judged on the episode's recorded traffic (hindsight.py)
     lookahead_s: float = 8.0  # [s] "progress": IDM roll-out length per lane
     progress_margin_m: float = 2.0  # [m] "progress": a neighbour must promise this much more than the ego's lane
     lane_change_margin_m: float = 10.0  # [m] "gap": another lane is "freer" only if its gap is this much larger
     enter_gap_m: float = 5.0  # [m] "gap": a lane whose front gap is below this cannot be entered (nor crossed)
+    hindsight_s: float = 10.0  # [s] "hindsight": how long each lane's ghost follows the recorded traffic
+    hindsight_min_s: float = 3.0  # [s] "hindsight": steps with less of the episode after them get no r_dt
 
 
 @dataclass(frozen=True)
@@ -124,6 +127,8 @@ def validate(cfg: LearningConfig) -> None:
     r, s = cfg.reward, cfg.sac
     _check(r.open_lane_rule in OPEN_LANE_RULES, "reward.open_lane_rule", r.open_lane_rule,
            f"allowed: {', '.join(OPEN_LANE_RULES)}")
+    _check(r.hindsight_min_s <= r.hindsight_s, "reward.hindsight_min_s", r.hindsight_min_s,
+           f"must not exceed reward.hindsight_s ({r.hindsight_s})")
     _check(_valid_ent_coef(s.ent_coef), "sac.ent_coef", s.ent_coef, "must be 'auto', 'auto_<init>' or a number > 0")
     _check(not cfg.features.residual or cfg.features.interaction_progress, "features.residual", True,
            "needs features.interaction_progress: true (the rule's tendency is read from the progress roll-out)")
@@ -153,6 +158,8 @@ register(RewardConfig, {
     "progress_margin_m": non_negative("m"),
     "lane_change_margin_m": non_negative("m"),
     "enter_gap_m": non_negative("m"),
+    "hindsight_s": Bound(gt=0, le=60, unit="s"),
+    "hindsight_min_s": Bound(ge=0, le=60, unit="s"),
 })
 register(SacSettings, {
     "learning_rate": Bound(gt=0, le=1),

@@ -28,7 +28,8 @@ from tendency.planning.nmpc import Rung, interaction_progress
 from tendency.learning.config import FeatureConfig, RewardConfig
 from tendency.learning.features import (feature_bounds, feature_names, front_gaps, network_tendency,
                                         scene_features)
-from tendency.learning.reward import preferred_lane, reward_terms
+from tendency.learning.hindsight import NO_LANE, TrafficRecord, open_lanes_in_hindsight
+from tendency.learning.reward import preferred_lane, reward_terms, tendency_reward
 from tendency.perception.scene import SPEED
 from tendency.prediction.lane_choice import most_open_lane
 from tendency.planning.weights import lane_tendency
@@ -41,8 +42,10 @@ def open_lane(scene, impact, reward: RewardConfig, *, planner_config, max_distan
               progress: np.ndarray | None = None) -> int:
     """The lane ``r_dt`` asks the tendency to point at in ``scene`` ("the more wide-open direction"), by the
     rule ``reward.open_lane_rule``: the interaction model's look-ahead progress (default) or the front gaps.
-    ``progress``: that look-ahead progress over ``reward.lookahead_s`` if already computed."""
-    if reward.open_lane_rule == "progress":
+    ``progress``: that look-ahead progress over ``reward.lookahead_s`` if already computed. The ``hindsight``
+    rule is only known once the episode has been driven (:mod:`tendency.learning.hindsight`): at the step
+    itself its reference is the interaction model's lane, which the logs compare the tendency with."""
+    if reward.open_lane_rule in ("progress", "hindsight"):
         if progress is None:
             progress = interaction_progress(planner_config, scene, impact, reward.lookahead_s)
         return most_open_lane(progress, scene.ego_lane, reward.progress_margin_m)
@@ -94,6 +97,9 @@ class TendencyEnv(TrainingEnv):
         self._command = 0.0
         self._observed: tuple[Any, Any] | None = None  # (scene, its potential-impact set) of the last _observe
         self._controls: list[np.ndarray] = []
+        self.hindsight = self.reward_config.open_lane_rule == "hindsight"
+        self._record: TrafficRecord | None = None  # the episode's traffic (hindsight rule)
+        self._tendencies: list[float] = []  # the tendency of every step of the episode (hindsight rule)
 
     # --- gymnasium API -----------------------------------------------------------------------------
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
@@ -118,6 +124,10 @@ class TendencyEnv(TrainingEnv):
         terms = reward_terms(speed=float(new.ego[SPEED]), v_max=self.v_max, ego=new.ego,
                              neighbours=new.traffic[impact.unique_indices], tendency=decision.tendency,
                              target_lane=target, n_lanes=self.n_lanes, config=self.reward_config)
+        if self.hindsight:  # r_dt is known at the episode's end (_hindsight_relabel)
+            terms = terms._replace(tendency=0.0)
+            self._tendencies.append(float(decision.tendency))
+            self._record.add(new, self.vehicle_length)
         reward = terms.total
         ep = self._account(scene, reward, env_info)
         ep.tendency_sum += decision.tendency
@@ -143,6 +153,8 @@ class TendencyEnv(TrainingEnv):
             "lane": int(new.ego_lane),
         }
         if terminated or truncated:
+            if self.hindsight:
+                info["reward_relabel"] = self._hindsight_relabel(ep)
             self._episode_end(info, env_info, truncated)
         return self._obs.copy(), float(reward), bool(terminated), bool(truncated), info
 
@@ -162,7 +174,8 @@ class TendencyEnv(TrainingEnv):
             "episode": None if ep is None else {
                 "seed": ep.seed, "controls": [c.tolist() for c in self._controls],
                 "totals": {k: v for k, v in vars(ep).items() if k not in ("seed", "started")},
-                "observation": self._obs.tolist(), "command": self._command},
+                "observation": self._obs.tolist(), "command": self._command,
+                "tendencies": list(self._tendencies)},
             "planner": {k: encode_plain(v) for k, v in vars(planner).items() if _plain_data(v)},
             "commitment": list(self.agent.commitment_state()),
         }).encode()
@@ -183,7 +196,12 @@ class TendencyEnv(TrainingEnv):
                 _, _, terminated, truncated, _ = self.driving_env.step(control)
                 if (terminated or truncated) and k + 1 < len(controls):
                     raise ValueError(f"the episode ended at step {k + 1} of {len(controls)}")
+                if self._record is not None:
+                    self._record.add(self.driving_env.unwrapped.scene, self.vehicle_length)
             self._controls = controls
+            self._tendencies = [float(x) for x in episode.get("tendencies", [])]
+            if self.hindsight and len(self._tendencies) != len(controls):
+                raise ValueError(f"{len(self._tendencies)} tendencies for {len(controls)} steps")
             planner = self.agent.planner
             for k, v in state["planner"].items():
                 if not hasattr(planner, k) or not _plain_data(getattr(planner, k)):
@@ -209,7 +227,26 @@ class TendencyEnv(TrainingEnv):
     def _on_reset(self) -> None:
         self.agent.reset()
         self._controls: list[np.ndarray] = []  # plant inputs since the reset (get_state)
+        self._tendencies = []
+        self._record = TrafficRecord() if self.hindsight else None
+        if self._record is not None:
+            self._record.add(self.driving_env.unwrapped.scene, self.vehicle_length)
         self._observe()
+
+    def _hindsight_relabel(self, ep: _Episode) -> np.ndarray:
+        """The ``r_dt`` of every step of the episode just ended, against its hindsight open lane (0 where the
+        episode ended too soon after the step to judge); added to the episode's totals. The training callback
+        adds them to the episode's transitions in the replay buffer, which held ``r_s + r_n`` until now."""
+        r = self.reward_config
+        targets = open_lanes_in_hindsight(self._record, r, self.agent.planner.config,
+                                          self.driving_env.unwrapped.lane_map)
+        relabel = np.asarray([0.0 if lane == NO_LANE else
+                              tendency_reward(eps, int(lane), self.n_lanes, r.tendency_weight, r.tendency_scale)
+                              for eps, lane in zip(self._tendencies, targets)], dtype=float)
+        total = float(relabel.sum())
+        ep.ret += total
+        ep.terms[2] += total
+        return relabel
 
     def _reset_info(self) -> dict[str, Any]:
         return {"target_lane": self._target_lane}

@@ -31,9 +31,10 @@ from tendency.errors import ConfigError
 from tendency.learning.harness import checkpoint as ckpt
 from tendency.learning.config import FeatureConfig, RewardConfig, learning_config_from
 from tendency.learning.env import open_lane
+from tendency.learning.hindsight import NO_LANE, TrafficRecord, open_lanes_in_hindsight
 from tendency.learning.features import feature_names, layout, network_tendency, scene_features
 from tendency.names import END_TO_END, TENDENCY
-from tendency.learning.reward import reward_terms
+from tendency.learning.reward import reward_terms, tendency_reward
 from tendency.learning.harness.summary import SUMMARY
 from tendency.perception.scene import SPEED, Scene
 from tendency.scenarios.registry import ROAD_SCENARIOS
@@ -223,6 +224,11 @@ class OnlineTendencyLearner(LearnedTendency):
     traffic it has not seen: on SUMO traffic its last 10 episodes were 1.2 m/s slower than the frozen network's,
     with losses of 3-4.5 m/s in single episodes (docs/learning.md, "Self-evolution").
     ``actions="sample"`` and another ``learning_rate`` restore training's way.
+
+    With the hindsight rule of ``r_dt`` (``reward.open_lane_rule: hindsight``) a transition waits until
+    ``reward.hindsight_s`` of the episode after it have been driven, is then judged on the traffic recorded
+    since (:mod:`tendency.learning.hindsight`) and stored; :meth:`end_episode` (or the next :meth:`reset`)
+    stores the episode's waiting ones with what followed them.
     """
 
     def __init__(self, model, features: FeatureConfig, reward: RewardConfig, *, vehicle_length: float,
@@ -245,11 +251,45 @@ class OnlineTendencyLearner(LearnedTendency):
         self.initial_buffer = model.replay_buffer.size()  # 0 from a policy export
         self.first_update_at = max(model.learning_starts, model.batch_size)  # [transitions in the buffer]
         self.planner = None  # set by TendencyAgent: the reward's most open lane uses its interaction model
+        self.hindsight = reward.open_lane_rule == "hindsight"
+        self._record: TrafficRecord | None = None  # this episode's scenes (hindsight rule)
+        self._waiting: list[tuple[np.ndarray, np.ndarray, float, float, float]] = []  # obs, next obs, output, eps, r
+        self._first_waiting = 0  # the step (snapshot index) of _waiting[0]
+        self._lane_map = None
         model.set_logger(Logger(folder=None, output_formats=[]))
 
     def reset(self) -> None:
         """New episode (``TendencyAgent.reset`` calls this): the last transition has no successor."""
+        self.end_episode()
         self._prev = None
+
+    def end_episode(self) -> None:
+        """Store the transitions still waiting for their hindsight judgement (hindsight rule; else nothing)."""
+        while self._waiting:
+            self._store_oldest_waiting()
+        self._record = None
+
+    def _store(self, obs: np.ndarray, next_obs: np.ndarray, output: float, reward: float) -> None:
+        model = self.model
+        model.replay_buffer.add(obs[None], next_obs[None], np.array([[output]], dtype=np.float32),
+                                np.array([reward]), np.array([False]), [{}])
+        model.num_timesteps += 1
+        self.transitions += 1
+        if (model.num_timesteps % model.train_freq.frequency == 0
+                and model.replay_buffer.size() >= self.first_update_at):
+            model.train(gradient_steps=model.gradient_steps, batch_size=model.batch_size)
+            self.updates += model.gradient_steps
+
+    def _store_oldest_waiting(self) -> None:
+        obs, next_obs, output, eps, reward = self._waiting.pop(0)
+        start = self._first_waiting
+        self._first_waiting += 1
+        lane = open_lanes_in_hindsight(self._record.window(start, len(self._record)), self.reward,
+                                       self.planner.config, self._lane_map, first_only=True)[0]
+        if lane != NO_LANE:
+            reward += tendency_reward(eps, int(lane), self._lane_map.n_lanes, self.reward.tendency_weight,
+                                      self.reward.tendency_scale)
+        self._store(obs, next_obs, output, reward)
 
     def __call__(self, scene: Scene, impact, lane_targets) -> float:
         model = self.model
@@ -260,14 +300,18 @@ class OnlineTendencyLearner(LearnedTendency):
             terms = reward_terms(speed=float(scene.ego[SPEED]), v_max=self.v_max, ego=scene.ego,
                                  neighbours=scene.traffic[impact.unique_indices], tendency=prev_eps,
                                  target_lane=prev_target, n_lanes=n_lanes, config=self.reward)
-            model.replay_buffer.add(prev_obs[None], obs[None], np.array([[prev_output]], dtype=np.float32),
-                                    np.array([terms.total]), np.array([False]), [{}])
-            model.num_timesteps += 1
-            self.transitions += 1
-            if (model.num_timesteps % model.train_freq.frequency == 0
-                    and model.replay_buffer.size() >= self.first_update_at):
-                model.train(gradient_steps=model.gradient_steps, batch_size=model.batch_size)
-                self.updates += model.gradient_steps
+            if self.hindsight:  # judged once hindsight_s of the episode has followed it
+                self._waiting.append((prev_obs, obs, prev_output, prev_eps, terms.total - terms.tendency))
+            else:
+                self._store(prev_obs, obs, prev_output, terms.total)
+        if self.hindsight:
+            if self._prev is None or scene.time <= self._prev[4]:  # a new episode
+                self.end_episode()
+                self._record, self._first_waiting, self._lane_map = TrafficRecord(), 0, scene.lane_map
+            self._record.add(scene, self.vehicle_length)
+            horizon = max(int(round(self.reward.hindsight_s / self.planner.config.dt)), 1)
+            while self._waiting and len(self._record) - 1 - self._first_waiting >= horizon:
+                self._store_oldest_waiting()
         action, _ = model.predict(obs, deterministic=self.actions == "mean")
         output = float(np.clip(np.asarray(action).reshape(-1)[0], -1.0, 1.0))  # what the buffer stores
         eps = network_tendency(obs, output, self.features)  # what the planner drives

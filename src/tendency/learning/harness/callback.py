@@ -22,6 +22,23 @@ from tendency.learning.harness.signals import Interrupted, stop_requested
 from tendency.learning.harness.summary import write_episodes_csv
 
 
+def relabel_last_transitions(buffer, corrections) -> None:
+    """Add ``corrections[k]`` to the reward of the ``k``-th of the buffer's last ``len(corrections)``
+    transitions (one env): rewards an env can only compute once its episode has ended (the hindsight rule of
+    ``r_dt``, ``tendency.learning.hindsight``), delivered in ``info["reward_relabel"]`` on the episode's last
+    step. A checkpoint is taken at rollout starts, after this, so it never holds an episode half relabelled."""
+    import numpy as np
+
+    corrections = np.asarray(corrections, dtype=np.float32).reshape(-1)
+    n = corrections.shape[0]
+    if n == 0:
+        return
+    if n > buffer.size():
+        raise RuntimeError(f"{n} reward corrections for a buffer of {buffer.size()} transitions")
+    rows = (buffer.pos - n + np.arange(n)) % buffer.buffer_size
+    buffer.rewards[rows, 0] += corrections
+
+
 class TrainingCallback(BaseCallback):
     """Log every ``log_every`` and checkpoint every ``checkpoint_every`` steps, at rollout starts (step
     boundaries, see ``seed_checkpoint``); on a stop request (or at ``stop_after``, tests) checkpoint and raise
@@ -35,6 +52,7 @@ class TrainingCallback(BaseCallback):
         self.progress, self.accounting, self.observation_names = progress, accounting, observation_names
         self.show_progress, self.position, self.stop_after = show_progress, position, stop_after
         self.bar: tqdm | None = None
+        self._relabel = None  # an ended episode's reward corrections, for its transitions once stored
         self._session_start = time.perf_counter()
         self._wall_at_start = progress.wall_time_s
         self._start_interval()
@@ -61,6 +79,8 @@ class TrainingCallback(BaseCallback):
         self.progress.note_gap(gap)
         self.interval_min_gap = min(self.interval_min_gap, gap)
         self.interval_steps += 1
+        if info.get("reward_relabel") is not None:
+            self._relabel = info["reward_relabel"]
         summary = info.get("episode_summary")
         if summary is not None:
             self.progress.add_episode(int(self.num_timesteps), summary)
@@ -81,6 +101,12 @@ class TrainingCallback(BaseCallback):
             if step > p.last_saved:
                 self.save()
             raise Interrupted(step)
+
+    def _on_rollout_end(self) -> None:
+        # SB3 stores a step's transition after _on_step: the episode's last one is in the buffer only now
+        if self._relabel is not None:
+            relabel_last_transitions(self.model.replay_buffer, self._relabel)
+            self._relabel = None
 
     def _on_training_end(self) -> None:
         self.close_bar()
