@@ -7,6 +7,7 @@ import dataclasses
 import json
 import pathlib
 import re
+import subprocess
 import zipfile
 
 import numpy as np
@@ -153,3 +154,30 @@ def test_provenance_check__catches_a_silent_default_change_but_not_the_safety_en
     changed = dataclasses.replace(PlannerConfig(), horizon=31, lead_brake_decel=7.0)
     diff = _actual_differences(model, changed)
     assert diff["horizon"] == (30, 31) and "lead_brake_decel" not in diff
+
+
+# --- where each model came from ---------------------------------------------------------------------
+# models whose training revision is not a commit of this repository (models/README.md, "Provenance"): each is
+# replaced by a model trained here, and its entry removed, when one is
+TRAINED_OUTSIDE_THIS_HISTORY = {"tendency-dense-highway-paper": "1569cf8", "tendency-dense-highway-congested": "1569cf8",
+                                "sac-e2e-dense-highway-paper": "ceb85c2+dirty"}
+
+
+def _git(*args: str) -> subprocess.CompletedProcess:
+    return subprocess.run(["git", "-C", str(ROOT), *args], capture_output=True, text=True, timeout=30)
+
+
+def test_shipped_models__were_trained_by_a_clean_tree_of_this_repositorys_history():
+    try:
+        shallow = _git("rev-parse", "--is-shallow-repository")
+    except (OSError, subprocess.SubprocessError):
+        pytest.skip("no git")
+    if shallow.returncode != 0 or shallow.stdout.strip() != "false":
+        pytest.skip("not a full git checkout: the training revisions cannot be looked up")
+    for model in _model_names():
+        revision = _meta(model)["versions"]["git"]
+        if model in TRAINED_OUTSIDE_THIS_HISTORY:
+            assert revision == TRAINED_OUTSIDE_THIS_HISTORY[model], model
+            continue
+        assert revision and not revision.endswith("+dirty"), (model, revision)
+        assert _git("cat-file", "-e", f"{revision}^{{commit}}").returncode == 0, (model, revision)
