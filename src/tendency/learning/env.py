@@ -28,8 +28,8 @@ from tendency.planning.nmpc import Rung, interaction_progress
 from tendency.learning.config import FeatureConfig, RewardConfig
 from tendency.learning.features import (feature_bounds, feature_names, front_gaps, network_tendency,
                                         scene_features)
-from tendency.learning.hindsight import NO_LANE, TrafficRecord, open_lanes_in_hindsight
-from tendency.learning.reward import preferred_lane, reward_terms, tendency_reward
+from tendency.learning.hindsight import TrafficRecord, hindsight_tendency_rewards
+from tendency.learning.reward import preferred_lane, reward_terms
 from tendency.perception.scene import SPEED
 from tendency.prediction.lane_choice import most_open_lane
 from tendency.planning.weights import lane_tendency
@@ -237,12 +237,8 @@ class TendencyEnv(TrainingEnv):
         """The ``r_dt`` of every step of the episode just ended, against its hindsight open lane (0 where the
         episode ended too soon after the step to judge); added to the episode's totals. The training callback
         adds them to the episode's transitions in the replay buffer, which held ``r_s + r_n`` until now."""
-        r = self.reward_config
-        targets = open_lanes_in_hindsight(self._record, r, self.agent.planner.config,
-                                          self.driving_env.unwrapped.lane_map)
-        relabel = np.asarray([0.0 if lane == NO_LANE else
-                              tendency_reward(eps, int(lane), self.n_lanes, r.tendency_weight, r.tendency_scale)
-                              for eps, lane in zip(self._tendencies, targets)], dtype=float)
+        relabel = hindsight_tendency_rewards(self._record, self._tendencies, self.reward_config,
+                                             self.agent.planner.config, self.driving_env.unwrapped.lane_map)
         total = float(relabel.sum())
         ep.ret += total
         ep.terms[2] += total

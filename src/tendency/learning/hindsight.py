@@ -25,6 +25,7 @@ import numpy as np
 
 from tendency.perception.scene import D, S, SPEED
 from tendency.prediction.idm import IdmParams, idm_acceleration
+from tendency.learning.reward import tendency_reward
 from tendency.prediction.lane_choice import most_open_lane
 
 NO_LANE = -1  # a step too close to the episode's end to judge: no r_dt for it
@@ -142,13 +143,24 @@ def hindsight_lanes(record: TrafficRecord, *, lane_centres: np.ndarray, lane_wid
                        for p, lane, n in zip(progress, ego_lane[:-1], steps)], dtype=int)
 
 
-def open_lanes_in_hindsight(record: TrafficRecord, reward, planner, lane_map, *, first_only: bool = False) -> np.ndarray:
-    """:func:`hindsight_lanes` with the settings of a ``RewardConfig`` (``hindsight_s``, ``hindsight_min_s``,
-    ``progress_margin_m``) and the interaction model of a ``PlannerConfig`` (IDM, desired speed, braking limit,
-    step), on the lanes of ``lane_map``."""
-    return hindsight_lanes(record, lane_centres=lane_map.centres, lane_width=lane_map.lane_width,
-                           horizon=max(int(round(reward.hindsight_s / planner.dt)), 1),
-                           min_steps=int(round(reward.hindsight_min_s / planner.dt)),
-                           margin=reward.progress_margin_m, dt=planner.dt, desired_speed=planner.desired_speed,
-                           params=planner.idm, vehicle_length=planner.geometry.length,
-                           max_decel=planner.accel_rate, first_only=first_only)
+def hindsight_steps(reward, dt: float) -> int:
+    """How many control steps of ``dt`` [s] a ghost follows the recorded traffic (``reward.hindsight_s``)."""
+    return max(int(round(reward.hindsight_s / dt)), 1)
+
+
+def hindsight_tendency_rewards(record: TrafficRecord, tendencies, reward, planner, lane_map, *,
+                               first_only: bool = False) -> np.ndarray:
+    """The ``r_dt`` of each decision step of ``record`` whose tendency is ``tendencies[t]``, against its hindsight
+    open lane (0 where too little of the episode followed the step to judge), with the settings of a
+    ``RewardConfig`` (``hindsight_s``, ``hindsight_min_s``, ``progress_margin_m``, the ``r_dt`` weights) and the
+    interaction model of a ``PlannerConfig`` (IDM, desired speed, braking limit, step), on the lanes of
+    ``lane_map``. ``first_only``: the first step's only."""
+    lanes = hindsight_lanes(record, lane_centres=lane_map.centres, lane_width=lane_map.lane_width,
+                            horizon=hindsight_steps(reward, planner.dt),
+                            min_steps=int(round(reward.hindsight_min_s / planner.dt)),
+                            margin=reward.progress_margin_m, dt=planner.dt, desired_speed=planner.desired_speed,
+                            params=planner.idm, vehicle_length=planner.geometry.length,
+                            max_decel=planner.accel_rate, first_only=first_only)
+    return np.asarray([0.0 if lane == NO_LANE else
+                       tendency_reward(eps, int(lane), lane_map.n_lanes, reward.tendency_weight, reward.tendency_scale)
+                       for eps, lane in zip(tendencies, lanes)], dtype=float)

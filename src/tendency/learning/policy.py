@@ -31,10 +31,10 @@ from tendency.errors import ConfigError
 from tendency.learning.harness import checkpoint as ckpt
 from tendency.learning.config import FeatureConfig, RewardConfig, learning_config_from
 from tendency.learning.env import open_lane
-from tendency.learning.hindsight import NO_LANE, TrafficRecord, open_lanes_in_hindsight
+from tendency.learning.hindsight import TrafficRecord, hindsight_steps, hindsight_tendency_rewards
 from tendency.learning.features import feature_names, layout, network_tendency, scene_features
 from tendency.names import END_TO_END, TENDENCY
-from tendency.learning.reward import reward_terms, tendency_reward
+from tendency.learning.reward import reward_terms
 from tendency.learning.harness.summary import SUMMARY
 from tendency.perception.scene import SPEED, Scene
 from tendency.scenarios.registry import ROAD_SCENARIOS
@@ -284,11 +284,8 @@ class OnlineTendencyLearner(LearnedTendency):
         obs, next_obs, output, eps, reward = self._waiting.pop(0)
         start = self._first_waiting
         self._first_waiting += 1
-        lane = open_lanes_in_hindsight(self._record.window(start, len(self._record)), self.reward,
-                                       self.planner.config, self._lane_map, first_only=True)[0]
-        if lane != NO_LANE:
-            reward += tendency_reward(eps, int(lane), self._lane_map.n_lanes, self.reward.tendency_weight,
-                                      self.reward.tendency_scale)
+        reward += hindsight_tendency_rewards(self._record.window(start, len(self._record)), [eps], self.reward,
+                                             self.planner.config, self._lane_map, first_only=True)[0]
         self._store(obs, next_obs, output, reward)
 
     def __call__(self, scene: Scene, impact, lane_targets) -> float:
@@ -301,7 +298,7 @@ class OnlineTendencyLearner(LearnedTendency):
                                  neighbours=scene.traffic[impact.unique_indices], tendency=prev_eps,
                                  target_lane=prev_target, n_lanes=n_lanes, config=self.reward)
             if self.hindsight:  # judged once hindsight_s of the episode has followed it
-                self._waiting.append((prev_obs, obs, prev_output, prev_eps, terms.total - terms.tendency))
+                self._waiting.append((prev_obs, obs, prev_output, prev_eps, terms.speed + terms.proximity))
             else:
                 self._store(prev_obs, obs, prev_output, terms.total)
         if self.hindsight:
@@ -309,14 +306,15 @@ class OnlineTendencyLearner(LearnedTendency):
                 self.end_episode()
                 self._record, self._first_waiting, self._lane_map = TrafficRecord(), 0, scene.lane_map
             self._record.add(scene, self.vehicle_length)
-            horizon = max(int(round(self.reward.hindsight_s / self.planner.config.dt)), 1)
+            horizon = hindsight_steps(self.reward, self.planner.config.dt)
             while self._waiting and len(self._record) - 1 - self._first_waiting >= horizon:
                 self._store_oldest_waiting()
         action, _ = model.predict(obs, deterministic=self.actions == "mean")
         output = float(np.clip(np.asarray(action).reshape(-1)[0], -1.0, 1.0))  # what the buffer stores
         eps = network_tendency(obs, output, self.features)  # what the planner drives
-        target = open_lane(scene, impact, self.reward, planner_config=self.planner.config,
-                           max_distance=self.features.max_distance_m)  # the lane r_dt of training points at
+        # the lane r_dt of training points at (the hindsight rule's is judged later: _store_oldest_waiting)
+        target = 0 if self.hindsight else open_lane(scene, impact, self.reward, planner_config=self.planner.config,
+                                                    max_distance=self.features.max_distance_m)
         self._prev = (obs, output, eps, target, float(scene.time))
         return eps
 
