@@ -7,6 +7,8 @@ drive the same episodes; the script prints each one's collisions and mean speed 
     python scripts/lookahead_headroom.py --scenario dense-highway --variant paper --episodes 30 --seed 0 \\
         [--every 2] [--horizon 12] [--hold 4] [--shard K/N] --out DIR
 
+``DIR/decisions/episode_K.npz`` holds every decision's scene and each option's progress
+(:meth:`~tendency.evaluation.lookahead.LookaheadStats.arrays`: a privileged teacher's labels);
 ``DIR/episodes.jsonl`` gets one line per episode and agent (resumable: episodes already there are skipped);
 ``DIR/summary.json`` the paired table over every episode in the file (run the shards into one DIR, then once more
 without ``--shard`` to write the summary; the episodes are not driven again).
@@ -73,6 +75,8 @@ def main(argv: list[str] | None = None) -> int:
                 st = agent.stats
                 row.update(decisions=st.decisions, overrides=st.overrides,
                            mean_gain_m=float(np.mean(st.gains_m)) if st.gains_m else 0.0)
+                (args.out / "decisions").mkdir(exist_ok=True)
+                np.savez_compressed(args.out / "decisions" / f"episode_{i:03d}.npz", **st.arrays())
             with log.open("a") as f:
                 f.write(json.dumps(row) + "\n")
             print(json.dumps(row), flush=True)

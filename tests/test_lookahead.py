@@ -55,6 +55,10 @@ def test_the_look_ahead_drives_without_a_collision_and_counts_its_decisions(buil
     log = run_episode(env, agent, episode_seeds(0, 2)[1]).summary()
     assert not log["collided"] and not log["off_road"]
     assert agent.stats.decisions == 4 and len(agent.stats.gains_m) == agent.stats.overrides
+    arrays = agent.stats.arrays()  # the decisions' scenes and every option's progress, for a learner to read
+    m = env.unwrapped.scene.lane_map.n_lanes
+    assert arrays["progress_m"].shape == (4, 1 + m) and arrays["ego"].shape == (4, 4)
+    assert arrays["traffic"].shape[0] == 4 and np.isfinite(arrays["traffic"][0, 0]).all()
 
 
 def test_bad_settings_are_refused(built):

@@ -41,6 +41,27 @@ class LookaheadStats:
     decisions: int = 0
     overrides: int = 0  # decisions where another lane beat the greedy rule by more than the margin
     gains_m: list[float] = field(default_factory=list)  # each override's predicted gain over the rule [m]
+    # per decision: the scene it was taken in and every option's progress (a teacher's labels for a learner
+    # that sees only the scene; :meth:`LookaheadStats.arrays`)
+    scenes: list[Scene] = field(default_factory=list)
+    progress_m: list[list[float]] = field(default_factory=list)  # [greedy, lane 0, lane 1, ...] per decision
+
+    def arrays(self) -> dict[str, np.ndarray]:
+        """The decisions as arrays (``np.savez``): ``time`` (k,), ``ego`` (k, 4), ``ego_control`` (k, 2),
+        ``traffic`` (k, n, 4) and ``traffic_size`` (k, n, 2) NaN-padded to the busiest scene, ``progress_m``
+        (k, 1 + lanes) each option's progress over the horizon (-inf: it collided or left the road)."""
+        k = len(self.scenes)
+        n = max((len(sc.traffic) for sc in self.scenes), default=0)
+        traffic, size = np.full((k, n, 4), np.nan), np.full((k, n, 2), np.nan)
+        for i, sc in enumerate(self.scenes):
+            traffic[i, : len(sc.traffic)] = sc.traffic
+            if sc.traffic_size is not None:
+                size[i, : len(sc.traffic)] = sc.traffic_size
+        return {"time": np.array([sc.time for sc in self.scenes], dtype=float),
+                "ego": np.array([sc.ego for sc in self.scenes], dtype=float).reshape(k, 4),
+                "ego_control": np.array([sc.ego_control for sc in self.scenes], dtype=float).reshape(k, 2),
+                "traffic": traffic, "traffic_size": size,
+                "progress_m": np.array(self.progress_m, dtype=float).reshape(k, -1)}
 
 
 class LookaheadAgent:
@@ -85,6 +106,8 @@ class LookaheadAgent:
         progress = [self._rollout(option) for option in options]
         best = int(np.argmax(progress))
         self.stats.decisions += 1
+        self.stats.scenes.append(scene)
+        self.stats.progress_m.append(progress)
         if np.isfinite(progress[best]) and best != 0 and progress[best] > progress[0] + self.margin_m:
             self.stats.overrides += 1
             self.stats.gains_m.append(float(progress[best] - (progress[0] if np.isfinite(progress[0]) else 0.0)))
