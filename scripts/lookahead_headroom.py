@@ -37,6 +37,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--variant", default="paper")
     ap.add_argument("--episodes", type=int, default=30)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--duration", type=float, default=None, help="[s] per episode (default: the scenario's)")
     ap.add_argument("--every", type=float, default=2.0, help="[s] between look-ahead decisions")
     ap.add_argument("--horizon", type=float, default=12.0, help="[s] each option is driven ahead")
     ap.add_argument("--hold", type=float, default=4.0, help="[s] an option's lane is held before the rule resumes")
@@ -58,7 +59,7 @@ def main(argv: list[str] | None = None) -> int:
     if log.exists():
         done = {(r["agent"], r["episode"]) for r in map(json.loads, log.read_text().splitlines())}
     recipe = AgentRecipe(flags=AgentFlags(agent="tendency", tendency="greedy"), scenario=args.scenario,
-                         variant=args.variant)
+                         variant=args.variant, duration_s=args.duration)
     greedy, env = recipe.build()
     lookahead = LookaheadAgent(recipe.build()[0], every_s=args.every, horizon_s=args.horizon, hold_s=args.hold,
                                margin_m=args.margin).bind(env)

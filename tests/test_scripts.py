@@ -66,3 +66,27 @@ def test_replay_windows__reactive_counts_handovers_and_nuplans_at_fault_rule(tmp
     resolved = yaml.safe_load((tmp_path / "out" / "DEU_R-1_1_T-1" / "config.yaml").read_text())
     assert resolved["scenario_config"]["reactive"] is True
     assert "handovers" in capsys.readouterr().out
+
+
+def test_lookahead_headroom_and_its_student__pair_every_episode_and_keep_the_teachers_decisions(tmp_path, capsys):
+    headroom = load_script("scripts/lookahead_headroom.py")
+    out = tmp_path / "teacher"
+    args = ["--episodes", "2", "--duration", "4", "--every", "2", "--horizon", "2", "--hold", "1", "--out", str(out)]
+    assert headroom.main(args) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["episodes"] == 2 and summary["collisions"] == {"greedy": 0, "lookahead": 0}
+    assert sorted(p.name for p in (out / "decisions").iterdir()) == ["episode_000.npz", "episode_001.npz"]
+    assert headroom.main(args) == 0  # resumed: nothing driven again
+    assert len((out / "episodes.jsonl").read_text().splitlines()) == 4
+    assert headroom.main([*args[:-2], "--shard", "2/2", "--out", str(out)]) == 2  # a shard out of range
+
+    student = load_script("scripts/lookahead_student.py")
+    model = tmp_path / "student"
+    assert student.main(["fit", "--decisions", str(out), "--out", str(model)]) == 0
+    meta = json.loads((model / "student.json").read_text())
+    assert meta["decisions"] == 4 and meta["episodes"] == 2
+    ev = tmp_path / "eval"
+    assert student.main(["evaluate", "--student", str(model), "--episodes", "1", "--duration", "4",
+                         "--out", str(ev)]) == 0
+    result = json.loads((ev / "summary.json").read_text())
+    assert result["episodes"] == 1 and result["collisions"] == {"greedy": 0, "student": 0}

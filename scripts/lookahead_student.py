@@ -1,0 +1,242 @@
+"""A student of the clairvoyant look-ahead: learn from the scene alone where another lane beats the greedy rule.
+
+The look-ahead (:mod:`tendency.evaluation.lookahead`, ``scripts/lookahead_headroom.py``) sees the simulator's
+future; its decisions files hold, per decision, the scene and how far every option got in the next 12 s. The
+student ("learning by cheating": a privileged teacher, a student that sees only what the car sees) is a small
+network from the scene's features (the tendency learner's, :func:`tendency.learning.features.scene_features`,
+with the longer forecasts, the gaps behind and the lane flows) to each lane's advantage over the rule [m]. It
+drives as the teacher does, without the copies: every ``every_s`` it holds the lane of the largest predicted
+advantage for ``hold_s`` if that advantage exceeds ``threshold_m``, else the rule drives.
+
+    python scripts/lookahead_student.py fit --decisions DIR [DIR ...] --out STUDENT_DIR
+    python scripts/lookahead_student.py evaluate --student STUDENT_DIR --scenario dense-highway --variant paper \\
+        --episodes 30 --seed 0 [--shard K/N] --out DIR
+
+``fit`` picks the threshold by 5-fold cross-validation over the teacher's episodes (the predicted-advantage
+threshold whose held-out decisions gained most) and writes ``student.npz`` (weights, no pickle) and
+``student.json``; ``evaluate`` writes ``episodes.jsonl`` (the rule and the student on the same episodes,
+resumable) and ``summary.json``.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import pathlib
+import sys
+import time
+
+import numpy as np
+
+from tendency.agents.planner_agents import TendencyAgent
+from tendency.episodes import episode_seeds
+from tendency.evaluation.agents import AgentFlags
+from tendency.evaluation.evolve import paired_difference
+from tendency.evaluation.lookahead import GREEDY
+from tendency.evaluation.rollout import run_episode
+from tendency.evaluation.runner import AgentRecipe
+from tendency.learning.config import FeatureConfig
+from tendency.learning.features import scene_features
+from tendency.perception.scene import Scene
+from tendency.perception.selection import select_potential_impact
+from tendency.planning.weights import lane_tendency
+
+FEATURES = FeatureConfig(progress_horizons_s=(16.0,), rear=True, lane_flow=True, residual=True)
+WORST_ADVANTAGE_M = -20.0  # an option that collided or left the road counts as this far behind the rule
+HIDDEN = 64
+TAUS = (1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0)  # [m] the thresholds cross-validation chooses from
+
+
+def features(scene: Scene, planner_config) -> np.ndarray:
+    geo = planner_config.geometry
+    impact = select_potential_impact(scene, vehicle_width=geo.width)
+    obs, _ = scene_features(planner_config, scene, impact, FEATURES, vehicle_length=geo.length,
+                            v_max=planner_config.max_speed)
+    return np.concatenate([obs, np.eye(scene.lane_map.n_lanes)[scene.ego_lane]]).astype(np.float32)
+
+
+def read_decisions(dirs: list[pathlib.Path], lane_map, planner_config) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(X, advantage per lane [m], episode id) of every decision in ``dirs``."""
+    X, A, G = [], [], []
+    for d_i, d in enumerate(dirs):
+        for f in sorted((d / "decisions").glob("episode_*.npz")):
+            z = np.load(f, allow_pickle=False)
+            for k in range(len(z["time"])):
+                tr = z["traffic"][k]
+                ok = np.isfinite(tr[:, 0])
+                size = z["traffic_size"][k][ok]
+                scene = Scene(time=float(z["time"][k]), ego=z["ego"][k], traffic=tr[ok], lane_map=lane_map,
+                              ego_control=z["ego_control"][k], traffic_size=None if np.isnan(size).all() else size)
+                X.append(features(scene, planner_config))
+                p = z["progress_m"][k]
+                greedy = p[0] if np.isfinite(p[0]) else -1e9
+                A.append(np.maximum(np.where(np.isfinite(p[1:]), p[1:] - greedy, -np.inf), WORST_ADVANTAGE_M))
+                G.append(d_i * 10_000 + int(f.stem.split("_")[1]))
+    return np.array(X, np.float32), np.array(A, np.float32), np.array(G)
+
+
+def train_net(X: np.ndarray, A: np.ndarray, seed: int = 0, iterations: int = 2000) -> dict[str, np.ndarray]:
+    import torch
+
+    torch.manual_seed(seed)
+    mean, std = X.mean(0), X.std(0) + 1e-6
+    net = torch.nn.Sequential(torch.nn.Linear(X.shape[1], HIDDEN), torch.nn.ReLU(), torch.nn.Linear(HIDDEN, HIDDEN),
+                              torch.nn.ReLU(), torch.nn.Linear(HIDDEN, A.shape[1]))
+    opt = torch.optim.Adam(net.parameters(), 1e-3, weight_decay=1e-4)
+    xt, yt = torch.tensor((X - mean) / std), torch.tensor(A)
+    g = torch.Generator().manual_seed(seed)
+    for _ in range(iterations):
+        idx = torch.randint(0, len(xt), (256,), generator=g)
+        loss = torch.nn.functional.huber_loss(net(xt[idx]), yt[idx], delta=5.0)
+        opt.zero_grad()
+        loss.backward()
+        opt.step()
+    w = {f"w{i}": layer.weight.detach().numpy().T.copy() for i, layer in enumerate(net[::2])}
+    w.update({f"b{i}": layer.bias.detach().numpy().copy() for i, layer in enumerate(net[::2])})
+    return {**w, "mean": mean, "std": std}
+
+
+def predict(w: dict[str, np.ndarray], X: np.ndarray) -> np.ndarray:
+    h = (np.atleast_2d(X) - w["mean"]) / w["std"]
+    h = np.maximum(h @ w["w0"] + w["b0"], 0.0)
+    h = np.maximum(h @ w["w1"] + w["b1"], 0.0)
+    return h @ w["w2"] + w["b2"]
+
+
+def gained(pred: np.ndarray, A: np.ndarray, tau: float) -> np.ndarray:
+    """[m] per decision, what overriding where the predicted advantage exceeds ``tau`` gained (0: the rule)."""
+    j = pred.argmax(1)
+    return np.where(pred.max(1) > tau, A[np.arange(len(A)), j], 0.0)
+
+
+def fit(args) -> int:
+    recipe = AgentRecipe(flags=AgentFlags(agent="tendency", tendency="greedy"), scenario=args.scenario,
+                         variant=args.variant)
+    agent, env = recipe.build()
+    env.reset(seed=0)
+    X, A, G = read_decisions(args.decisions, env.unwrapped.scene.lane_map, agent.planner.config)
+    teacher = np.where(A.max(1) > 1.0, A.max(1), 0.0)
+    episodes = np.unique(G)
+    rng = np.random.default_rng(args.seed)
+    rng.shuffle(episodes)
+    pred = np.zeros_like(A)
+    for fold in np.array_split(episodes, 5):
+        held = np.isin(G, fold)
+        pred[held] = predict(train_net(X[~held], A[~held], args.seed), X[held])
+    cv = {tau: gained(pred, A, tau) for tau in (*TAUS, math.inf)}  # inf: never override, the rule itself
+    for tau, g in cv.items():
+        share = f"{g.mean() / teacher.mean():+.0%}" if teacher.mean() > 0 else "-"
+        print(f"threshold {tau:4.1f} m: overrides {np.mean(pred.max(1) > tau):.3f} of decisions, held-out gain "
+              f"{g.mean():+.2f} m per decision ({share} of the teacher's), {int(np.sum(g < 0))} worse than the rule")
+    tau = max(cv, key=lambda t: (round(float(cv[t].mean()), 6), t))  # ties: the more cautious threshold
+    w = train_net(X, A, args.seed)
+    args.out.mkdir(parents=True, exist_ok=True)
+    np.savez(args.out / "student.npz", **w)
+    meta = {"threshold_m": tau if math.isfinite(tau) else None, "every_s": args.every, "hold_s": args.hold, "decisions": int(len(X)),
+            "episodes": int(len(episodes)), "teacher_gain_m_per_decision": float(teacher.mean()),
+            "cv_gain_m_per_decision": float(cv[tau].mean()), "scenario": args.scenario, "variant": args.variant,
+            "decisions_dirs": [str(d) for d in args.decisions]}
+    (args.out / "student.json").write_text(json.dumps(meta, indent=2))
+    print(f"threshold {tau} m; wrote {args.out}")
+    return 0
+
+
+class StudentAgent:
+    """The rule, with the student's lane held for ``hold_s`` where it predicts more than ``threshold_m``."""
+
+    name = "student"
+
+    def __init__(self, inner: TendencyAgent, weights: dict[str, np.ndarray], threshold_m: float, every_s: float,
+                 hold_s: float):
+        self.inner, self.w = inner, weights
+        self.threshold_m, self.every_s, self.hold_s = threshold_m, every_s, hold_s
+        self.overrides = self.decisions = 0
+        self.reset()
+
+    def reset(self) -> None:
+        self.inner.reset()
+        self._option, self._until, self._next = GREEDY, -math.inf, -math.inf
+
+    def act(self, scene: Scene):
+        t = float(scene.time)
+        if t >= self._next - 1e-9:
+            self._next = t + self.every_s
+            self.decisions += 1
+            advantage = predict(self.w, features(scene, self.inner.planner.config))[0]
+            j = int(np.argmax(advantage))
+            if advantage[j] > self.threshold_m:
+                self.overrides += 1
+                self._option, self._until = lane_tendency(j, scene.lane_map.n_lanes), t + self.hold_s
+        option = self._option if t < self._until - 1e-9 else GREEDY
+        return self.inner.act(scene, tendency=option)
+
+
+def evaluate(args) -> int:
+    meta = json.loads((args.student / "student.json").read_text())
+    with np.load(args.student / "student.npz", allow_pickle=False) as z:
+        w = {k: z[k] for k in z.files}
+    recipe = AgentRecipe(flags=AgentFlags(agent="tendency", tendency="greedy"), scenario=args.scenario,
+                         variant=args.variant, duration_s=args.duration)
+    greedy, env = recipe.build()
+    threshold = math.inf if meta["threshold_m"] is None else meta["threshold_m"]
+    student = StudentAgent(recipe.build()[0], w, threshold, meta["every_s"], meta["hold_s"])
+    k, n = (int(x) for x in args.shard.split("/"))
+    args.out.mkdir(parents=True, exist_ok=True)
+    log = args.out / "episodes.jsonl"
+    done = {(r["agent"], r["episode"]) for r in map(json.loads, log.read_text().splitlines())} if log.exists() else set()
+    seeds = episode_seeds(args.seed, args.episodes)
+    for i in range(k, args.episodes, n):
+        for name, agent in (("greedy", greedy), ("student", student)):
+            if (name, i) in done:
+                continue
+            t0 = time.perf_counter()
+            student.overrides = student.decisions = 0
+            s = run_episode(env, agent, seeds[i], keep_traffic=False).summary()
+            row = {"agent": name, "episode": i, "seed": seeds[i], "mean_speed_mps": s["mean_speed_mps"],
+                   "collided": s["collided"], "off_road": s["off_road"], "wall_s": time.perf_counter() - t0}
+            if name == "student":
+                row.update(decisions=student.decisions, overrides=student.overrides)
+            with log.open("a") as f:
+                f.write(json.dumps(row) + "\n")
+            print(json.dumps(row), flush=True)
+    rows = [json.loads(r) for r in log.read_text().splitlines()]
+    by = {(r["agent"], r["episode"]): r for r in rows}
+    both = sorted(e for a, e in by if a == "student" and ("greedy", e) in by)
+    g = np.array([by["greedy", e]["mean_speed_mps"] for e in both])
+    st = np.array([by["student", e]["mean_speed_mps"] for e in both])
+    summary = {"scenario": args.scenario, "variant": args.variant, "seed": args.seed, "episodes": len(both),
+               "student": meta, "greedy_mps": float(g.mean()), "student_mps": float(st.mean()),
+               "student_minus_greedy": paired_difference(st - g),
+               "collisions": {a: sum(by[a, e]["collided"] for e in both) for a in ("greedy", "student")}}
+    (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
+    print(f"{len(both)} episodes: greedy {g.mean():.2f} m/s, student {st.mean():.2f} m/s; "
+          f"student - greedy {summary['student_minus_greedy']}")
+    return 0
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    sub = ap.add_subparsers(dest="command", required=True)
+    f = sub.add_parser("fit")
+    f.add_argument("--decisions", type=pathlib.Path, nargs="+", required=True)
+    f.add_argument("--scenario", default="dense-highway")
+    f.add_argument("--variant", default="paper")
+    f.add_argument("--every", type=float, default=2.0)
+    f.add_argument("--hold", type=float, default=4.0)
+    f.add_argument("--seed", type=int, default=0)
+    f.add_argument("--out", type=pathlib.Path, required=True)
+    e = sub.add_parser("evaluate")
+    e.add_argument("--student", type=pathlib.Path, required=True)
+    e.add_argument("--scenario", default="dense-highway")
+    e.add_argument("--variant", default="paper")
+    e.add_argument("--episodes", type=int, default=30)
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--duration", type=float, default=None, help="[s] per episode (default: the scenario's)")
+    e.add_argument("--shard", default="0/1")
+    e.add_argument("--out", type=pathlib.Path, required=True)
+    args = ap.parse_args(argv)
+    return fit(args) if args.command == "fit" else evaluate(args)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
