@@ -2,8 +2,8 @@
 
 The look-ahead (:mod:`tendency.evaluation.lookahead`, ``scripts/lookahead_headroom.py``) sees the simulator's
 future; its decisions files hold, per decision, the scene and how far every option got in the next 12 s. The
-student ("learning by cheating": a privileged teacher, a student that sees only what the car sees) is a small
-network from the scene's features (the tendency learner's, :func:`tendency.learning.features.scene_features`,
+student ("learning by cheating": a privileged teacher, a student that sees only what the car sees) is a ridge
+regression from the scene's features (the tendency learner's, :func:`tendency.learning.features.scene_features`,
 with the longer forecasts, the gaps behind and the lane flows) to each lane's advantage over the rule [m]. It
 drives as the teacher does, without the copies: every ``every_s`` it holds the lane of the largest predicted
 advantage for ``hold_s`` if that advantage exceeds ``threshold_m``, else the rule drives.
@@ -12,8 +12,8 @@ advantage for ``hold_s`` if that advantage exceeds ``threshold_m``, else the rul
     python scripts/lookahead_student.py evaluate --student STUDENT_DIR --scenario dense-highway --variant paper \\
         --episodes 30 --seed 0 [--shard K/N] --out DIR
 
-``fit`` picks the threshold by 5-fold cross-validation over the teacher's episodes (the predicted-advantage
-threshold whose held-out decisions gained most) and writes ``student.npz`` (weights, no pickle) and
+``fit`` picks the regularisation and the threshold by 5-fold cross-validation over the teacher's episodes (the
+pair whose held-out decisions gained most; never overriding, the rule itself, is one of the choices) and writes ``student.npz`` (weights, no pickle) and
 ``student.json``; ``evaluate`` writes ``episodes.jsonl`` (the rule and the student on the same episodes,
 resumable) and ``summary.json``.
 """
@@ -43,8 +43,9 @@ from tendency.planning.weights import lane_tendency
 
 FEATURES = FeatureConfig(progress_horizons_s=(16.0,), rear=True, lane_flow=True, residual=True)
 WORST_ADVANTAGE_M = -20.0  # an option that collided or left the road counts as this far behind the rule
-HIDDEN = 64
-TAUS = (1.0, 2.0, 3.0, 4.0, 6.0, 8.0, 12.0, 16.0)  # [m] the thresholds cross-validation chooses from
+CLIP_M = 40.0  # [m] advantages above this count as this in the fit
+RIDGES = (1.0, 10.0, 100.0, 1000.0, 10000.0)  # the regularisations cross-validation chooses from
+TAUS = (0.5, 1.0, 2.0, 4.0, 8.0)  # [m] the thresholds cross-validation chooses from
 
 
 def features(scene: Scene, planner_config) -> np.ndarray:
@@ -75,32 +76,19 @@ def read_decisions(dirs: list[pathlib.Path], lane_map, planner_config) -> tuple[
     return np.array(X, np.float32), np.array(A, np.float32), np.array(G)
 
 
-def train_net(X: np.ndarray, A: np.ndarray, seed: int = 0, iterations: int = 2000) -> dict[str, np.ndarray]:
-    import torch
-
-    torch.manual_seed(seed)
+def train_ridge(X: np.ndarray, A: np.ndarray, ridge: float) -> dict[str, np.ndarray]:
+    """Ridge regression of each lane's advantage [m] on the standardised features (the targets clipped at
+    ``CLIP_M``: a rare large gain must not decide the fit)."""
     mean, std = X.mean(0), X.std(0) + 1e-6
-    net = torch.nn.Sequential(torch.nn.Linear(X.shape[1], HIDDEN), torch.nn.ReLU(), torch.nn.Linear(HIDDEN, HIDDEN),
-                              torch.nn.ReLU(), torch.nn.Linear(HIDDEN, A.shape[1]))
-    opt = torch.optim.Adam(net.parameters(), 1e-3, weight_decay=1e-4)
-    xt, yt = torch.tensor((X - mean) / std), torch.tensor(A)
-    g = torch.Generator().manual_seed(seed)
-    for _ in range(iterations):
-        idx = torch.randint(0, len(xt), (256,), generator=g)
-        loss = torch.nn.functional.huber_loss(net(xt[idx]), yt[idx], delta=5.0)
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-    w = {f"w{i}": layer.weight.detach().numpy().T.copy() for i, layer in enumerate(net[::2])}
-    w.update({f"b{i}": layer.bias.detach().numpy().copy() for i, layer in enumerate(net[::2])})
-    return {**w, "mean": mean, "std": std}
+    Z = np.c_[(X - mean) / std, np.ones(len(X))]
+    penalty = ridge * np.eye(Z.shape[1])
+    penalty[-1, -1] = 0.0  # the intercept is not shrunk
+    W = np.linalg.solve(Z.T @ Z + penalty, Z.T @ np.clip(A, WORST_ADVANTAGE_M, CLIP_M))
+    return {"w": W[:-1], "b": W[-1], "mean": mean, "std": std}
 
 
 def predict(w: dict[str, np.ndarray], X: np.ndarray) -> np.ndarray:
-    h = (np.atleast_2d(X) - w["mean"]) / w["std"]
-    h = np.maximum(h @ w["w0"] + w["b0"], 0.0)
-    h = np.maximum(h @ w["w1"] + w["b1"], 0.0)
-    return h @ w["w2"] + w["b2"]
+    return ((np.atleast_2d(X) - w["mean"]) / w["std"]) @ w["w"] + w["b"]
 
 
 def gained(pred: np.ndarray, A: np.ndarray, tau: float) -> np.ndarray:
@@ -119,25 +107,31 @@ def fit(args) -> int:
     episodes = np.unique(G)
     rng = np.random.default_rng(args.seed)
     rng.shuffle(episodes)
-    pred = np.zeros_like(A)
-    for fold in np.array_split(episodes, 5):
-        held = np.isin(G, fold)
-        pred[held] = predict(train_net(X[~held], A[~held], args.seed), X[held])
-    cv = {tau: gained(pred, A, tau) for tau in (*TAUS, math.inf)}  # inf: never override, the rule itself
-    for tau, g in cv.items():
-        share = f"{g.mean() / teacher.mean():+.0%}" if teacher.mean() > 0 else "-"
-        print(f"threshold {tau:4.1f} m: overrides {np.mean(pred.max(1) > tau):.3f} of decisions, held-out gain "
-              f"{g.mean():+.2f} m per decision ({share} of the teacher's), {int(np.sum(g < 0))} worse than the rule")
-    tau = max(cv, key=lambda t: (round(float(cv[t].mean()), 6), t))  # ties: the more cautious threshold
-    w = train_net(X, A, args.seed)
+    folds = np.array_split(episodes, 5)
+    cv: dict[tuple[float, float], np.ndarray] = {}
+    for ridge in RIDGES:
+        pred = np.zeros_like(A)
+        for fold in folds:
+            held = np.isin(G, fold)
+            if held.any() and (~held).any():
+                pred[held] = predict(train_ridge(X[~held], A[~held], ridge), X[held])
+        for tau in (*TAUS, math.inf):  # inf: never override, the rule itself
+            cv[ridge, tau] = gained(pred, A, tau)
+            share = f"{cv[ridge, tau].mean() / teacher.mean():+.0%}" if teacher.mean() > 0 else "-"
+            print(f"ridge {ridge:7.0f}, threshold {tau:4.1f} m: overrides {np.mean(pred.max(1) > tau):.3f} of "
+                  f"decisions, held-out gain {cv[ridge, tau].mean():+.3f} m per decision ({share} of the "
+                  f"teacher's), {int(np.sum(cv[ridge, tau] < 0))} worse than the rule")
+    # the best held-out gain; ties: the more cautious threshold, then the stronger regularisation
+    ridge, tau = max(cv, key=lambda k: (round(float(cv[k].mean()), 6), k[1], k[0]))
+    w = train_ridge(X, A, ridge)
     args.out.mkdir(parents=True, exist_ok=True)
     np.savez(args.out / "student.npz", **w)
-    meta = {"threshold_m": tau if math.isfinite(tau) else None, "every_s": args.every, "hold_s": args.hold, "decisions": int(len(X)),
+    meta = {"threshold_m": tau if math.isfinite(tau) else None, "ridge": ridge, "every_s": args.every, "hold_s": args.hold, "decisions": int(len(X)),
             "episodes": int(len(episodes)), "teacher_gain_m_per_decision": float(teacher.mean()),
-            "cv_gain_m_per_decision": float(cv[tau].mean()), "scenario": args.scenario, "variant": args.variant,
+            "cv_gain_m_per_decision": float(cv[ridge, tau].mean()), "scenario": args.scenario, "variant": args.variant,
             "decisions_dirs": [str(d) for d in args.decisions]}
     (args.out / "student.json").write_text(json.dumps(meta, indent=2))
-    print(f"threshold {tau} m; wrote {args.out}")
+    print(f"ridge {ridge:g}, threshold {tau} m; wrote {args.out}")
     return 0
 
 
