@@ -3,7 +3,7 @@
 The production planner (hot start from the shifted plan / interaction model; IPOPT on multiple shooting with a
 dual warm start, or ``--solver sqp``; ``--codegen`` picks whether the solver evaluates CasADi's virtual machine or
 generated, compiled code) drives the ego, and every step's scene and objective are kept. Then, with any option,
-today's configuration is handed the same steps (with its own warm start from its own previous plans), and on
+today's configuration is handed the same steps after each episode (with its own warm start from its own previous plans), and on
 every ``--reference-every``-th step the naive reference (the same NLP in single shooting, cold start, no
 generated code): all are timed on identical problems on the same machine in the same run, each configuration
 running alone, as it would in the vehicle (interleaved step by step, each evicts the other's code and data
@@ -136,14 +136,16 @@ def main(argv: list[str] | None = None) -> int:
         dataclasses.replace(cfg, transcription="single", hot_start=False, codegen="none", solver="ipopt")))
     prod_paired: list[float] = []
 
-    # 1. the production planner drives; every step's inputs are kept. 2. today's configuration and 3. the naive
-    # reference are handed the same steps afterwards. Each configuration runs alone, as it would in the vehicle:
-    # interleaved on every step, each evicts the other's code and data from the caches (measured: the SQP's median
-    # 3.1 ms interleaved with IPOPT against 2.1 ms alone, on the same steps)
-    episodes: list[list[tuple]] = []
+    # Episode by episode: 1. the production planner drives, every step's inputs kept; 2. today's configuration and
+    # 3. the naive reference are handed the same steps right after. Each configuration runs alone, as it would in
+    # the vehicle: interleaved on every step, each evicts the other's code and data from the caches (measured: the
+    # SQP's median 3.1 ms interleaved with IPOPT against 2.1 ms alone, on the same steps). Block by block, not
+    # phase after phase, so that the machine's speed drifting over the run (it does, on shared machines) enters
+    # the same-run ratios as little as possible.
     for ep_seed in episode_seeds(args.seed, args.episodes):
         env.reset(seed=ep_seed)
         prod.planner.reset()
+        offset = len(prod.ms)
         steps: list[tuple] = []
         with collector_off():  # as in every closed-loop episode: no garbage-collector pause inside the loop
             for k in range(args.steps):
@@ -157,22 +159,17 @@ def main(argv: list[str] | None = None) -> int:
                 _, _, terminated, truncated, _ = env.step(result.control.astype(np.float32))
                 if terminated or truncated:
                     break
-        episodes.append(steps)
-    if today is not None:
-        for steps in episodes:
+        if today is not None:
             today.planner.reset()  # its own warm start from its own previous plans, on the same scenes
             with collector_off():
                 for step in steps:
                     today.plan(*step)
-    offset = 0
-    for steps in episodes:
         with collector_off():
             for k, step in enumerate(steps):
                 if k % args.reference_every == 0:
                     naive.planner.reset()
                     naive.plan(*step)
                     prod_paired.append(prod.ms[offset + k])
-        offset += len(steps)
 
     f, fp, n = stats(prod.ms), stats(prod_paired), stats(naive.ms)
     speedup = n["median_ms"] / fp["median_ms"] if fp["n"] else float("nan")
