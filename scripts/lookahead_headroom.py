@@ -19,16 +19,15 @@ import argparse
 import json
 import pathlib
 import sys
-import time
 
 import numpy as np
 
 from tendency.episodes import episode_seeds
+from tendency.errors import ConfigError
 from tendency.evaluation.agents import AgentFlags
-from tendency.evaluation.evolve import paired_difference
-from tendency.evaluation.lookahead import LookaheadAgent
-from tendency.evaluation.rollout import run_episode
+from tendency.evaluation.lookahead import LookaheadAgent, drive_paired, paired_summary
 from tendency.evaluation.runner import AgentRecipe
+from tendency.sweep import parse_shard
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -46,60 +45,41 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=pathlib.Path, required=True)
     args = ap.parse_args(argv)
     try:
-        k, n = (int(x) for x in args.shard.split("/"))
-        if not 0 <= k < n:
-            raise ValueError
-    except ValueError:
-        print(f"--shard: '{args.shard}'; allowed: K/N with 0 <= K < N", file=sys.stderr)
+        k, n = parse_shard(args.shard)
+    except ConfigError as exc:
+        print(f"lookahead_headroom: {exc}", file=sys.stderr)
         return 2
 
     args.out.mkdir(parents=True, exist_ok=True)
     log = args.out / "episodes.jsonl"
-    done = set()
-    if log.exists():
-        done = {(r["agent"], r["episode"]) for r in map(json.loads, log.read_text().splitlines())}
     recipe = AgentRecipe(flags=AgentFlags(agent="tendency", tendency="greedy"), scenario=args.scenario,
                          variant=args.variant, duration_s=args.duration)
     greedy, env = recipe.build()
     lookahead = LookaheadAgent(recipe.build()[0], every_s=args.every, horizon_s=args.horizon, hold_s=args.hold,
                                margin_m=args.margin).bind(env)
-    seeds = episode_seeds(args.seed, args.episodes)
-    for i in range(k, args.episodes, n):
-        for name, agent in (("greedy", greedy), ("lookahead", lookahead)):
-            if (name, i) in done:
-                continue
-            t0 = time.perf_counter()
-            s = run_episode(env, agent, seeds[i], keep_traffic=False).summary()
-            row = {"agent": name, "episode": i, "seed": seeds[i], "mean_speed_mps": s["mean_speed_mps"],
-                   "collided": s["collided"], "off_road": s["off_road"], "wall_s": time.perf_counter() - t0}
-            if name == "lookahead":
-                st = agent.stats
-                row.update(decisions=st.decisions, overrides=st.overrides,
-                           mean_gain_m=float(np.mean(st.gains_m)) if st.gains_m else 0.0)
-                (args.out / "decisions").mkdir(exist_ok=True)
-                np.savez_compressed(args.out / "decisions" / f"episode_{i:03d}.npz", **st.arrays())
-            with log.open("a") as f:
-                f.write(json.dumps(row) + "\n")
-            print(json.dumps(row), flush=True)
 
-    rows = [json.loads(r) for r in log.read_text().splitlines()]
-    by = {(r["agent"], r["episode"]): r for r in rows}
-    both = sorted(e for a, e in by if a == "lookahead" and ("greedy", e) in by)
-    if not both:
+    def extra(name: str, agent, i: int) -> dict:
+        if name != "lookahead":
+            return {}
+        st = agent.stats
+        (args.out / "decisions").mkdir(exist_ok=True)
+        np.savez_compressed(args.out / "decisions" / f"episode_{i:03d}.npz", **st.arrays())
+        return {"decisions": st.decisions, "overrides": st.overrides,
+                "mean_gain_m": float(np.mean(st.gains_m)) if st.gains_m else 0.0}
+
+    drive_paired(env, {"greedy": greedy, "lookahead": lookahead}, episode_seeds(args.seed, args.episodes),
+                 range(k, args.episodes, n), log, extra)
+    paired = paired_summary(log, "lookahead")
+    if paired is None:
         return 0
-    g = np.array([by["greedy", e]["mean_speed_mps"] for e in both])
-    la = np.array([by["lookahead", e]["mean_speed_mps"] for e in both])
-    summary = {"scenario": args.scenario, "variant": args.variant, "seed": args.seed, "episodes": len(both),
+    rows = paired.pop("rows")
+    summary = {"scenario": args.scenario, "variant": args.variant, "seed": args.seed, "episodes": paired["episodes"],
                "every_s": args.every, "horizon_s": args.horizon, "hold_s": args.hold, "margin_m": args.margin,
-               "greedy_mps": float(g.mean()), "lookahead_mps": float(la.mean()),
-               "lookahead_minus_greedy": paired_difference(la - g),
-               "collisions": {a: sum(by[a, e]["collided"] for e in both) for a in ("greedy", "lookahead")},
-               "overrides_per_decision": (sum(by["lookahead", e]["overrides"] for e in both)
-                                          / max(1, sum(by["lookahead", e]["decisions"] for e in both)))}
+               **paired,
+               "overrides_per_decision": sum(r["overrides"] for r in rows) / max(1, sum(r["decisions"] for r in rows))}
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
-    d = summary["lookahead_minus_greedy"]
-    print(f"{len(both)} episodes: greedy {g.mean():.2f} m/s, look-ahead {la.mean():.2f} m/s; "
-          f"look-ahead - greedy {d}")
+    print(f"{paired['episodes']} episodes: greedy {paired['greedy_mps']:.2f} m/s, look-ahead "
+          f"{paired['lookahead_mps']:.2f} m/s; look-ahead - greedy {paired['lookahead_minus_greedy']}")
     return 0
 
 

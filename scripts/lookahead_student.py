@@ -24,22 +24,21 @@ import json
 import math
 import pathlib
 import sys
-import time
 
 import numpy as np
 
 from tendency.agents.planner_agents import TendencyAgent
 from tendency.episodes import episode_seeds
+from tendency.errors import ConfigError
 from tendency.evaluation.agents import AgentFlags
-from tendency.evaluation.evolve import paired_difference
-from tendency.evaluation.lookahead import GREEDY
-from tendency.evaluation.rollout import run_episode
+from tendency.evaluation.lookahead import LaneOverride, drive_paired, paired_summary
 from tendency.evaluation.runner import AgentRecipe
 from tendency.learning.config import FeatureConfig
 from tendency.learning.features import scene_features
 from tendency.perception.scene import Scene
 from tendency.perception.selection import select_potential_impact
 from tendency.planning.weights import lane_tendency
+from tendency.sweep import parse_shard
 
 FEATURES = FeatureConfig(progress_horizons_s=(16.0,), rear=True, lane_flow=True, residual=True)
 WORST_ADVANTAGE_M = -20.0  # an option that collided or left the road counts as this far behind the rule
@@ -135,76 +134,54 @@ def fit(args) -> int:
     return 0
 
 
-class StudentAgent:
+class StudentAgent(LaneOverride):
     """The rule, with the student's lane held for ``hold_s`` where it predicts more than ``threshold_m``."""
 
     name = "student"
 
     def __init__(self, inner: TendencyAgent, weights: dict[str, np.ndarray], threshold_m: float, every_s: float,
                  hold_s: float):
-        self.inner, self.w = inner, weights
-        self.threshold_m, self.every_s, self.hold_s = threshold_m, every_s, hold_s
-        self.overrides = self.decisions = 0
-        self.reset()
+        super().__init__(inner, every_s=every_s, hold_s=hold_s)
+        self.w, self.threshold_m = weights, threshold_m
 
-    def reset(self) -> None:
-        self.inner.reset()
-        self._option, self._until, self._next = GREEDY, -math.inf, -math.inf
-
-    def act(self, scene: Scene):
-        t = float(scene.time)
-        if t >= self._next - 1e-9:
-            self._next = t + self.every_s
-            self.decisions += 1
-            advantage = predict(self.w, features(scene, self.inner.planner.config))[0]
-            j = int(np.argmax(advantage))
-            if advantage[j] > self.threshold_m:
-                self.overrides += 1
-                self._option, self._until = lane_tendency(j, scene.lane_map.n_lanes), t + self.hold_s
-        option = self._option if t < self._until - 1e-9 else GREEDY
-        return self.inner.act(scene, tendency=option)
+    def _decide(self, scene: Scene) -> None:
+        advantage = predict(self.w, features(scene, self.inner.planner.config))[0]
+        j = int(np.argmax(advantage))
+        if advantage[j] > self.threshold_m:  # else a lane held earlier stays held to its end
+            self.hold(lane_tendency(j, scene.lane_map.n_lanes), scene)
 
 
 def evaluate(args) -> int:
+    try:
+        k, n = parse_shard(args.shard)
+    except ConfigError as exc:
+        print(f"lookahead_student: {exc}", file=sys.stderr)
+        return 2
     meta = json.loads((args.student / "student.json").read_text())
     with np.load(args.student / "student.npz", allow_pickle=False) as z:
-        w = {k: z[k] for k in z.files}
+        w = {key: z[key] for key in z.files}
     recipe = AgentRecipe(flags=AgentFlags(agent="tendency", tendency="greedy"), scenario=args.scenario,
                          variant=args.variant, duration_s=args.duration)
     greedy, env = recipe.build()
     threshold = math.inf if meta["threshold_m"] is None else meta["threshold_m"]
     student = StudentAgent(recipe.build()[0], w, threshold, meta["every_s"], meta["hold_s"])
-    k, n = (int(x) for x in args.shard.split("/"))
     args.out.mkdir(parents=True, exist_ok=True)
     log = args.out / "episodes.jsonl"
-    done = {(r["agent"], r["episode"]) for r in map(json.loads, log.read_text().splitlines())} if log.exists() else set()
-    seeds = episode_seeds(args.seed, args.episodes)
-    for i in range(k, args.episodes, n):
-        for name, agent in (("greedy", greedy), ("student", student)):
-            if (name, i) in done:
-                continue
-            t0 = time.perf_counter()
-            student.overrides = student.decisions = 0
-            s = run_episode(env, agent, seeds[i], keep_traffic=False).summary()
-            row = {"agent": name, "episode": i, "seed": seeds[i], "mean_speed_mps": s["mean_speed_mps"],
-                   "collided": s["collided"], "off_road": s["off_road"], "wall_s": time.perf_counter() - t0}
-            if name == "student":
-                row.update(decisions=student.decisions, overrides=student.overrides)
-            with log.open("a") as f:
-                f.write(json.dumps(row) + "\n")
-            print(json.dumps(row), flush=True)
-    rows = [json.loads(r) for r in log.read_text().splitlines()]
-    by = {(r["agent"], r["episode"]): r for r in rows}
-    both = sorted(e for a, e in by if a == "student" and ("greedy", e) in by)
-    g = np.array([by["greedy", e]["mean_speed_mps"] for e in both])
-    st = np.array([by["student", e]["mean_speed_mps"] for e in both])
-    summary = {"scenario": args.scenario, "variant": args.variant, "seed": args.seed, "episodes": len(both),
-               "student": meta, "greedy_mps": float(g.mean()), "student_mps": float(st.mean()),
-               "student_minus_greedy": paired_difference(st - g),
-               "collisions": {a: sum(by[a, e]["collided"] for e in both) for a in ("greedy", "student")}}
+
+    def extra(name: str, agent, i: int) -> dict:
+        return {"decisions": agent.stats.decisions, "overrides": agent.stats.overrides} if name == "student" else {}
+
+    drive_paired(env, {"greedy": greedy, "student": student}, episode_seeds(args.seed, args.episodes),
+                 range(k, args.episodes, n), log, extra)
+    paired = paired_summary(log, "student")
+    if paired is None:
+        return 0
+    paired.pop("rows")
+    summary = {"scenario": args.scenario, "variant": args.variant, "seed": args.seed, "episodes": paired["episodes"],
+               "student": meta, **paired}
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2))
-    print(f"{len(both)} episodes: greedy {g.mean():.2f} m/s, student {st.mean():.2f} m/s; "
-          f"student - greedy {summary['student_minus_greedy']}")
+    print(f"{paired['episodes']} episodes: greedy {paired['greedy_mps']:.2f} m/s, student "
+          f"{paired['student_mps']:.2f} m/s; student - greedy {paired['student_minus_greedy']}")
     return 0
 
 
