@@ -74,7 +74,7 @@ def main(argv: list[str] | None = None) -> int:
         return 0
     rows = paired.pop("rows")
     summary = {"scenario": args.scenario, "variant": args.variant, "seed": args.seed, "episodes": paired["episodes"],
-               "every_s": args.every, "horizon_s": args.horizon, "hold_s": args.hold, "margin_m": args.margin,
+               "duration_s": args.duration, "every_s": args.every, "horizon_s": args.horizon, "hold_s": args.hold, "margin_m": args.margin,
                **paired,
                "overrides_per_decision": sum(r["overrides"] for r in rows) / max(1, sum(r["decisions"] for r in rows))}
     (args.out / "summary.json").write_text(json.dumps(summary, indent=2))

@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 
+import numpy as np
 import yaml
 from conftest import load_script
 
@@ -90,3 +91,24 @@ def test_lookahead_headroom_and_its_student__pair_every_episode_and_keep_the_tea
                          "--out", str(ev)]) == 0
     result = json.loads((ev / "summary.json").read_text())
     assert result["episodes"] == 1 and result["collisions"] == {"greedy": 0, "student": 0}
+
+    # the teacher's episodes again, with what the scene does not hold; a student that reads the history drives
+    replayed = tmp_path / "replayed"
+    assert student.main(["replay", "--decisions", str(out), "--out", str(replayed)]) == 0
+    with np.load(out / "decisions" / "episode_001.npz") as z, np.load(replayed / "decisions" / "episode_001.npz") as r:
+        assert all(np.array_equal(z[key], r[key], equal_nan=True) for key in z.files)
+        history, desired, traffic = r["traffic_history"], r["traffic_desired_speed"], r["traffic"]
+    assert np.array_equal(np.isfinite(history[..., 0]), np.isfinite(traffic[..., 0]))
+    seen = np.isfinite(traffic[..., 0])
+    assert (history[..., 0][seen] >= traffic[..., 3][seen] - 1e-9).all() and (desired[seen] > 0).all()
+    assert student.main(["fit", "--decisions", str(out), "--extra", "history", "--out", str(tmp_path / "x")]) == 2
+    assert "replay" in capsys.readouterr().err
+    for extra in ("history", "desired"):
+        assert student.main(["fit", "--decisions", str(replayed), "--extra", extra, "--out",
+                             str(tmp_path / extra)]) == 0
+    assert student.main(["evaluate", "--student", str(tmp_path / "desired"), "--episodes", "1", "--duration", "4",
+                         "--out", str(tmp_path / "ev-desired")]) == 2
+    assert "allowed for evaluate: none, history" in capsys.readouterr().err
+    assert student.main(["evaluate", "--student", str(tmp_path / "history"), "--episodes", "1", "--duration", "4",
+                         "--out", str(tmp_path / "ev-history")]) == 0
+    assert json.loads((tmp_path / "ev-history" / "summary.json").read_text())["collisions"]["student"] == 0
