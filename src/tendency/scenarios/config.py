@@ -241,8 +241,9 @@ def _validate_road(c: ScenarioConfig, bad) -> None:
             raise bad("road_curvature", "the breakpoints' s must increase")
         if any(not abs(k) <= MAX_CURVATURE for _, k in knots):
             raise bad("road_curvature", f"each curvature must be within +-{MAX_CURVATURE:g} 1/m (a 50 m radius)")
-        if c.simulator != "highway":
-            raise bad("road_curvature", "curved roads run on the highway simulator (simulator: highway)")
+        if c.simulator not in ("highway", "sumo"):
+            raise bad("road_curvature", "curved roads run on the highway and sumo simulators (simulator: highway, "
+                                        "sumo)")
     outer = {0, c.n_lanes - 1}
     for name in ("lane_starts", "lane_ends"):
         rows = getattr(c, name)

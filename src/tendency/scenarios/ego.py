@@ -44,12 +44,33 @@ def _wrap(angle: float) -> float:
     return float((angle + np.pi) % (2.0 * np.pi) - np.pi)
 
 
+def curve_step(vehicle: Vehicle, x_before: float, y_before: float, kappa: float, *, turn: bool) -> None:
+    """Put a road's curvature ``kappa`` [1/m] into the step ``vehicle`` just took in road coordinates (``x = s``,
+    ``y = -d``), from ``(x_before, y_before)``.
+
+    The highway-env step moved the vehicle as on a straight road; on a curve of curvature kappa at distance ``d``
+    from the reference line a world distance ``ds (1 - kappa d)`` is covered per ``ds`` of road, so ``ds`` is
+    the straight step over ``1 - kappa d``. ``turn``: the road also turns under the vehicle (the heading relative
+    to the road falls by ``kappa ds``): the ego, whose planner steers into the bend; traffic is modelled as
+    following its lane exactly, its lateral controller holding the lane's heading.
+    """
+    if kappa == 0.0:
+        return
+    ds = (float(vehicle.position[0]) - x_before) / (1.0 + kappa * y_before)  # 1 - kappa d with d = -y
+    vehicle.position[0] = x_before + ds
+    if turn:
+        vehicle.heading += kappa * ds  # our heading is highway-env's negated
+    vehicle.on_state_update()
+
+
 class EgoPlant:
     """The ego vehicle in Frenet coordinates, stepped ``config.substeps`` times per policy step."""
 
-    def __init__(self, config: ScenarioConfig, state: np.ndarray) -> None:
-        """``state``: the initial ``[s, d, heading, speed]``."""
+    def __init__(self, config: ScenarioConfig, state: np.ndarray, curvature_at=None) -> None:
+        """``state``: the initial ``[s, d, heading, speed]``; ``curvature_at``: s -> the road's curvature [1/m] on a
+        curved road (``LaneMap.curvature_at``; the plant's steps follow it, :func:`curve_step`), None: straight."""
         self.config = config
+        self.curvature_at = curvature_at
         s, d, heading, speed = (float(x) for x in state)
         self.vehicle = Vehicle(None, np.array([s, 0.0 - d]), heading=-heading, speed=speed)
         self.vehicle.LENGTH, self.vehicle.WIDTH = config.vehicle.length, config.vehicle.width
@@ -66,7 +87,10 @@ class EgoPlant:
         """One policy step: ``substeps`` integration steps of ``1 / sim_frequency``."""
         dt = 1.0 / self.config.sim_frequency
         for _ in range(self.config.substeps):
+            x, y = float(self.vehicle.position[0]), float(self.vehicle.position[1])
             self.vehicle.step(dt)
+            if self.curvature_at is not None:
+                curve_step(self.vehicle, x, y, float(self.curvature_at(x)), turn=True)
 
     def state(self) -> np.ndarray:
         """(4,) ``[s, d, heading, speed]``."""

@@ -140,6 +140,7 @@ SCENARIOS: dict[str, ScenarioSpec] = {
             settings={**{name: {**_PAPER_TRAFFIC, "road_curvature": s_bends(radius)}
                          for name, radius in CURVE_RADII_M.items()},
                       "straight": dict(_PAPER_TRAFFIC)},
+            simulators=("highway", "sumo"),
         ),
         ScenarioSpec(
             name="on-ramp",

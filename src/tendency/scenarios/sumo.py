@@ -14,7 +14,11 @@ backend's, and each step moves the SUMO ego to the plant's pose (``vehicle.moveT
 own (``--collision.action warn``; collisions among traffic count in ``traffic_crashes``).
 
 Frames: the edge runs along SUMO's +x from ``x_start`` (coordinates not normalised), so ``s = x`` of a
-vehicle's centre; SUMO's ``y`` points left of the driving direction, ``d = y - y(lane 0's centre)``. SUMO
+vehicle's centre; SUMO's ``y`` points left of the driving direction, ``d = y - y(lane 0's centre)``. A curved road
+(``road_curvature``) is one edge whose shape follows the road's curvilinear frame
+(:class:`~tendency.curvilinear.CurvilinearFrame`: lane 0's centre line is its reference line, the edge's shape the
+road's middle, sampled every ``CURVE_SHAPE_STEP_M``); SUMO's world poses go through that frame both ways, and
+the ego's plant follows the curvature as on the highway-env backend. SUMO
 reports a vehicle's front bumper and its angle in degrees clockwise from north: ``heading = radians(90 -
 angle)``. Lane changes take ``LANE_CHANGE_DURATION_S`` (SUMO's ``--lanechange.duration``, continuous lateral
 motion), the scripted cut-in's too. libsumo runs one simulation per process: a second SUMO env in the same
@@ -42,6 +46,7 @@ EDGE = "road"
 EGO = "ego"
 LANE_CHANGE_DURATION_S = 2.0  # [s] SUMO --lanechange.duration: a lane change moves sideways over this time
 _SPEED_LIMIT = 40.0  # [m/s] the edge's speed limit: above every desired speed
+CURVE_SHAPE_STEP_M = 2.0  # [m] between a curved edge's shape points (a chord's sagitta on a 250 m arc: 2 mm)
 _owner: SumoSession | None = None  # the session whose simulation libsumo runs now
 
 
@@ -126,6 +131,11 @@ class SumoSimulator(SumoSession):
         self.traffic_static = np.zeros(0, dtype=bool)
         self.traffic_crashes = 0
         super().__init__("tendency-sumo-")
+        self._frame = None  # a curved road's world <-> road frame
+        if self.lane_map.curved:
+            from tendency.curvilinear import CurvilinearFrame
+
+            self._frame = CurvilinearFrame(self.lane_map, self.x_start, self.x_end)
         self._net = self._write_network()
         self._ego: EgoPlant | None = None
         self._rng: np.random.Generator | None = None
@@ -140,12 +150,21 @@ class SumoSimulator(SumoSession):
     def _write_network(self) -> str:
         c = self.config
         nodes, edges, net = (os.path.join(self._dir, f) for f in ("road.nod.xml", "road.edg.xml", "road.net.xml"))
+        shape = ""
+        if self._frame is None:
+            (x0, y0), (x1, y1) = (self.x_start, 0.0), (self.x_end, 0.0)
+        else:  # the road's middle (lanes spread either side of it), lane 0's centre on the frame's reference line
+            # the frame's ends are not projected (the library's domain stops short of its polyline's end points)
+            first, last = self.x_start + CURVE_SHAPE_STEP_M, self.x_end - CURVE_SHAPE_STEP_M
+            s = np.linspace(first, last, int(np.ceil((last - first) / CURVE_SHAPE_STEP_M)) + 1)
+            middle = self._frame.to_world(s, np.full(len(s), 0.5 * (c.n_lanes - 1) * c.lane_width))
+            (x0, y0), (x1, y1) = middle[0], middle[-1]
+            shape = ' spreadType="center" shape="' + " ".join(f"{x:.4f},{y:.4f}" for x, y in middle) + '"'
         with open(nodes, "w") as fh:
-            fh.write(f'<nodes><node id="start" x="{self.x_start}" y="0"/><node id="end" x="{self.x_end}" y="0"/>'
-                     "</nodes>\n")
+            fh.write(f'<nodes><node id="start" x="{x0}" y="{y0}"/><node id="end" x="{x1}" y="{y1}"/></nodes>\n')
         with open(edges, "w") as fh:
             fh.write(f'<edges><edge id="{EDGE}" from="start" to="end" numLanes="{c.n_lanes}" width="{c.lane_width}" '
-                     f'speed="{_SPEED_LIMIT}"/></edges>\n')
+                     f'speed="{_SPEED_LIMIT}"{shape}/></edges>\n')
         done = subprocess.run([_binary("netconvert"), "--node-files", nodes, "--edge-files", edges, "-o", net,
                                "--offset.disable-normalization", "true", "--no-turnarounds", "true",
                                "--no-warnings", "true"], capture_output=True, text=True)
@@ -165,7 +184,7 @@ class SumoSimulator(SumoSession):
                      "--collision.check-junctions", "false", "--time-to-teleport", "-1",
                      "--lanechange.duration", f"{LANE_CHANGE_DURATION_S}", "--default.speeddev", "0",
                      "--random", "false"])
-        self._lane0_y = float(np.mean([p[1] for p in traci.lane.getShape(f"{EDGE}_0")]))
+        self._lane0_y = 0.0 if self._frame is not None else float(np.mean([p[1] for p in traci.lane.getShape(f"{EDGE}_0")]))
         traci.route.add("route", [EDGE])
         length, width = c.vehicle.length, c.vehicle.width
         for type_id in ("traffic", "ego"):
@@ -195,7 +214,8 @@ class SumoSimulator(SumoSession):
         self._insert(EGO, "ego", c.ego_start_lane, 0.0, c.ego_initial_speed)
         traci.vehicle.setSpeedMode(EGO, 0)
         traci.vehicle.setLaneChangeMode(EGO, 0)
-        self._ego = EgoPlant(c, np.array([0.0, c.ego_start_lane * c.lane_width, 0.0, c.ego_initial_speed]))
+        self._ego = EgoPlant(c, np.array([0.0, c.ego_start_lane * c.lane_width, 0.0, c.ego_initial_speed]),
+                             self.lane_map.curvature_at if self._frame is not None else None)
         traci.simulationStep()  # insert everyone where placed (moveTo below pins them)
         missing = set(f"t{u}" for u in ids) - set(traci.vehicle.getIDList())
         if missing:
@@ -207,9 +227,22 @@ class SumoSimulator(SumoSession):
 
     def _insert(self, vid: str, type_id: str, lane: int, s: float, speed: float) -> None:
         """Insert a vehicle with its centre at ``s`` in ``lane`` (SUMO positions the front bumper)."""
-        front = s + 0.5 * self.config.vehicle.length - self.x_start
         self._sumo.vehicle.add(vid, "route", typeID=type_id, depart="now", departLane=str(lane),
-                               departPos=f"{front:.6f}", departSpeed=f"{speed:.6f}")
+                               departPos=f"{self._lane_position(lane, s):.6f}", departSpeed=f"{speed:.6f}")
+
+    def _lane_position(self, lane: int, s: float) -> float:
+        """SUMO's position along ``lane`` [m] of the front bumper of a car centred at road ``s`` on its centre."""
+        half = 0.5 * self.config.vehicle.length
+        if self._frame is None:
+            return s + half - self.x_start
+        centre = float(self.lane_map.centres[lane])
+        theta = self._frame.theta_at(s)
+        x, y = self._frame.to_world(np.array([s]), np.array([centre]))[0] + half * np.array([np.cos(theta),
+                                                                                             np.sin(theta)])
+        edge, position, on_lane = self._sumo.simulation.convertRoad(float(x), float(y), False, "passenger")
+        if edge != EDGE or on_lane != lane:
+            raise RuntimeError(f"SUMO places road s = {s:.1f} m of lane {lane} on {edge} lane {on_lane}")
+        return float(position)
 
     @property
     def time(self) -> float:
@@ -229,9 +262,14 @@ class SumoSimulator(SumoSession):
         self._ego.advance()
         s, d, heading, speed = self._ego.state()
         half = 0.5 * c.vehicle.length
-        x, y = s + half * math.cos(heading), self._lane0_y + d + half * math.sin(heading)
+        if self._frame is None:
+            x, y = s + half * math.cos(heading), self._lane0_y + d + half * math.sin(heading)
+        else:  # the world pose of the front bumper
+            heading = heading + self._frame.theta_at(s)
+            x, y = self._frame.to_world(np.array([s]), np.array([d]))[0] + half * np.array([math.cos(heading),
+                                                                                            math.sin(heading)])
         lane = int(self.lane_map.lane_of(d))
-        traci.vehicle.moveToXY(EGO, EDGE, lane, x, y, 90.0 - math.degrees(heading), keepRoute=2)
+        traci.vehicle.moveToXY(EGO, EDGE, lane, float(x), float(y), 90.0 - math.degrees(heading), keepRoute=2)
         traci.vehicle.setPreviousSpeed(EGO, max(float(speed), 0.0))
         if self._cut_in is not None and not self._cut_in_done:
             self._script_cut_in(s, speed)
@@ -267,6 +305,11 @@ class SumoSimulator(SumoSession):
         heading = math.radians(90.0 - veh.getAngle(vid))
         half = 0.5 * veh.getLength(vid)
         heading = (heading + math.pi) % (2.0 * math.pi) - math.pi
+        if self._frame is not None:  # the centre in road coordinates, the heading relative to the road's
+            s, d = self._frame.to_road(np.array([[x - half * math.cos(heading), y - half * math.sin(heading)]]))[0]
+            heading = heading - self._frame.theta_at(s)
+            heading = (heading + math.pi) % (2.0 * math.pi) - math.pi
+            return [float(s), float(d), heading, veh.getSpeed(vid)]
         return [x - half * math.cos(heading), y - self._lane0_y - half * math.sin(heading), heading, veh.getSpeed(vid)]
 
     # --- internals ---------------------------------------------------------------------------------
@@ -319,7 +362,7 @@ class SumoSimulator(SumoSession):
             if slot is None:  # it waits and tries again next step, with a new speed
                 continue
             lane, s = slot
-            veh.moveTo(vid, f"{EDGE}_{lane}", s + 0.5 * c.vehicle.length - self.x_start)
+            veh.moveTo(vid, f"{EDGE}_{lane}", self._lane_position(lane, s))
             veh.setPreviousSpeed(vid, v)
             veh.setMaxSpeed(vid, v)
             if vid == self._cut_in:  # once recycled it is ordinary traffic

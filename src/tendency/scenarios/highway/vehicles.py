@@ -10,6 +10,7 @@ from highway_env.vehicle.objects import Obstacle, RoadObject
 
 from tendency.scenarios import cut_in
 from tendency.scenarios.config import ScenarioConfig
+from tendency.scenarios.ego import curve_step
 from tendency.scenarios.highway.road import ROAD_END, ROAD_START
 from tendency.scenarios.placement import SPAWN_JAM_GAP
 
@@ -24,25 +25,10 @@ LANE_CHANGE_ROOM_S, LANE_CHANGE_ROOM_M = 3.0, 20.0  # ... up to where a change s
 
 
 def follow_curvature(vehicle: RoadObject, x_before: float, y_before: float, *, turn: bool) -> None:
-    """Put the road's curvature into the step ``vehicle`` just took in road coordinates (``x = s``, ``y = -d``).
-
-    The highway-env step moved the vehicle as on a straight road; on a curve of curvature kappa at distance ``d``
-    from the reference line a world distance ``ds (1 - kappa d)`` is covered per ``ds`` of road, so ``ds`` is
-    the straight step over ``1 - kappa d``. ``turn``: the road also turns under the vehicle (the heading relative
-    to the road falls by ``kappa ds``): the ego, whose planner steers into the bend; traffic is modelled as
-    following its lane exactly, its lateral controller holding the lane's heading.
-    """
+    """:func:`~tendency.scenarios.ego.curve_step` with the curvature of ``vehicle``'s road (none: straight)."""
     curvature_at = getattr(vehicle.road, "curvature_at", None)
-    if curvature_at is None:
-        return
-    kappa = curvature_at(x_before)
-    if kappa == 0.0:
-        return
-    ds = (float(vehicle.position[0]) - x_before) / (1.0 + kappa * y_before)  # 1 - kappa d with d = -y
-    vehicle.position[0] = x_before + ds
-    if turn:
-        vehicle.heading += kappa * ds  # our heading is highway-env's negated
-    vehicle.on_state_update()
+    if curvature_at is not None:
+        curve_step(vehicle, x_before, y_before, curvature_at(x_before), turn=turn)
 
 
 def _clear_alongside(vehicle: RoadObject, neighbours) -> bool:
