@@ -130,3 +130,51 @@ def test_placement__spawn_gaps_use_highway_envs_idm_parameters():
     assert placement.SPAWN_TIME_HEADWAY == IDMVehicle.TIME_WANTED
     assert placement.SPAWN_COMFORT_ACCEL == IDMVehicle.COMFORT_ACC_MAX
     assert placement.SPAWN_COMFORT_DECEL == IDMVehicle.COMFORT_ACC_MIN
+
+
+def test_sumo__a_curved_road_s_lanes_lie_on_the_road_frame_and_traffic_starts_as_on_highway_env():
+    sumo = make_scenario("curved-highway", "r250", simulator="sumo", duration_s=2.0)
+    highway = make_scenario("curved-highway", "r250", duration_s=2.0)
+    sumo.reset(seed=3)
+    highway.reset(seed=3)
+    import libsumo
+
+    frame = sumo.unwrapped.simulator._frame
+    for j, centre in enumerate(sumo.unwrapped.lane_map.centres):
+        shape = np.array(libsumo.lane.getShape(f"road_{j}"))
+        road = frame.to_road(shape[2:-2:50])
+        # lane j's centre line within 2 cm (SUMO offsets the edge's polyline into lanes)
+        np.testing.assert_allclose(road[:, 1], centre, atol=0.02)
+    s, h = sumo.unwrapped.scene, highway.unwrapped.scene
+    np.testing.assert_allclose(s.traffic, h.traffic, atol=0.02)
+    np.testing.assert_array_equal(s.traffic_ids, h.traffic_ids)
+    np.testing.assert_allclose(s.ego, h.ego)
+    sumo.close()
+
+
+def test_sumo__the_ego_s_plant_follows_the_curve_as_on_highway_env():
+    sumo = make_scenario("curved-highway", "r250", simulator="sumo", duration_s=20.0, n_traffic=0)
+    highway = make_scenario("curved-highway", "r250", duration_s=20.0, n_traffic=0)
+    for env in (sumo, highway):
+        env.reset(seed=0)
+    for k in range(150):
+        action = np.array([10.0 + 2.0 * np.sin(k / 20), 0.004 * np.sin(k / 15)], dtype=np.float32)
+        sumo.step(action)
+        highway.step(action)
+    s, h = sumo.unwrapped.scene.ego, highway.unwrapped.scene.ego
+    assert s[0] > 150.0  # into the first bend
+    np.testing.assert_allclose(s, h, atol=1e-9)
+    sumo.close()
+
+
+def test_sumo__the_planner_keeps_its_lane_on_a_250_m_bend_in_sumo_traffic():
+    from tendency.agents import MpcAgent
+    from tendency.evaluation.rollout import run_episode
+
+    env = make_scenario("curved-highway", "r250", simulator="sumo", duration_s=40.0)
+    log = run_episode(env, MpcAgent(n_lanes=env.config.n_lanes), 0)
+    summary = log.summary()
+    env.close()
+    assert not log.collided and not log.off_road
+    assert summary["lane_keeping"] == 1.0 and summary["lateral_error_m"] < 0.15
+    assert summary["distance_m"] > 300.0  # through the first left bend
