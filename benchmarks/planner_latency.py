@@ -2,8 +2,8 @@
 
 The production planner (hot start from the shifted plan / interaction model; IPOPT on multiple shooting with a
 dual warm start, or ``--solver sqp``; ``--codegen`` picks whether the solver evaluates CasADi's virtual machine or
-generated, compiled code) drives the ego, and every step's scene and objective are kept. Then, with any option,
-today's configuration is handed the same steps after each episode (with its own warm start from its own previous plans), and on
+generated, compiled code) drives the ego, and every step's scene and objective are kept. Then the IPOPT
+configuration (the planner before the SQP: IPOPT, no budget, no generated code) is handed the same steps after each episode (with its own warm start from its own previous plans), and on
 every ``--reference-every``-th step the naive reference (the same NLP in single shooting, cold start, no
 generated code): all are timed on identical problems on the same machine in the same run, each configuration
 running alone, as it would in the vehicle (interleaved step by step, each evicts the other's code and data
@@ -13,18 +13,18 @@ from the caches, which slowed the SQP's median by half).
                                          [--solver sqp|ipopt] [--codegen none|jit] [--step-budget-ms MS]
                                          [--json FILE]
 
-``--solver sqp`` (the default) drives with the Gauss-Newton SQP (``planner.solver: sqp``), ``--solver ipopt``
-with today's default configuration; ``--step-budget-ms`` gives the
-production planner a worst-case step budget (``planner.step_budget_ms``); with any of these or with ``--codegen jit``,
-today's configuration (IPOPT, no budget, no generated code) is timed beside it on the same steps. Last, the worst-case path: a scene where every NLP rung is infeasible (all of them run out of iterations
+``--solver sqp`` (the default, as ``planner.solver``'s) drives with the Gauss-Newton SQP, ``--solver ipopt`` with
+IPOPT; ``--step-budget-ms`` gives the production planner a worst-case step budget (``planner.step_budget_ms``);
+unless the production planner is the IPOPT configuration itself, that configuration is timed beside it on the
+same steps. Last, the worst-case path: a scene where every NLP rung is infeasible (all of them run out of iterations
 or time before the emergency plan answers), timed ``--worst-repeats`` times for both configurations.
 
 ``--json FILE`` writes ``median_ms, p95_ms, p99_ms, max_ms`` (production configuration, every step),
 ``max_over_median`` (the slowest step against the median, same run), ``step_iterations`` (the step's work budget),
 ``naive_median_ms``, ``speedup_median`` (naive / production, median over the reference steps), ``failures``
 (failed solver attempts, each answered by the next rung) and ``unhandled`` (steps whose control was not finite),
-plus the settings, the worst-case path (``worst_median_ms``, ``worst_max_ms``) and, with any option, today's
-configuration's numbers (``today_*``).
+plus the settings, the worst-case path (``worst_median_ms``, ``worst_max_ms``) and the IPOPT configuration's
+numbers (``today_*``: the keys keep their first name).
 """
 from __future__ import annotations
 
@@ -113,10 +113,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--tendency", type=float, default=0.5)
     ap.add_argument("--reference-every", type=int, default=5)
     ap.add_argument("--codegen", choices=CODEGEN, default="none",
-                    help="production planner: CasADi's virtual machine (none, today's) or compiled code (jit)")
+                    help="production planner: CasADi's virtual machine (none, the default) or compiled code (jit)")
     ap.add_argument("--solver", choices=SOLVERS, default="sqp",
-                    help="production planner: the Gauss-Newton SQP (planner.solver: sqp, the default here) or "
-                         "IPOPT (today's default configuration)")
+                    help="production planner: the Gauss-Newton SQP (planner.solver: sqp, the default) or IPOPT")
     ap.add_argument("--step-budget-ms", type=float, default=None,
                     help="production planner: worst-case wall-clock budget of a step (planner.step_budget_ms)")
     ap.add_argument("--worst-repeats", type=int, default=20, help="timings of the worst-case path")
@@ -129,14 +128,14 @@ def main(argv: list[str] | None = None) -> int:
     budget = "" if args.step_budget_ms is None else f", budget {args.step_budget_ms:g} ms"
     label = "hot-started multiple shooting" if args.solver == "ipopt" else "Gauss-Newton SQP, single shooting"
     prod = Timed(f"{label}, {args.codegen}{budget}", TendencyPlanner(prod_cfg))
-    # today's configuration beside a new one, on the same steps (without options it is the production one)
+    # the IPOPT configuration beside the production one, on the same steps
     today_cfg = dataclasses.replace(prod_cfg, codegen="none", step_budget_ms=None, solver="ipopt")
-    today = Timed("  today's: IPOPT, no budget, no codegen", TendencyPlanner(today_cfg)) if today_cfg != prod_cfg else None
+    today = Timed("  IPOPT configuration: no budget, no codegen", TendencyPlanner(today_cfg)) if today_cfg != prod_cfg else None
     naive = Timed("naive: single shooting, cold", TendencyPlanner(
         dataclasses.replace(cfg, transcription="single", hot_start=False, codegen="none", solver="ipopt")))
     prod_paired: list[float] = []
 
-    # Episode by episode: 1. the production planner drives, every step's inputs kept; 2. today's configuration and
+    # Episode by episode: 1. the production planner drives, every step's inputs kept; 2. the IPOPT configuration and
     # 3. the naive reference are handed the same steps right after. Each configuration runs alone, as it would in
     # the vehicle: interleaved on every step, each evicts the other's code and data from the caches (measured: the
     # SQP's median 3.1 ms interleaved with IPOPT against 2.1 ms alone, on the same steps). Block by block, not
@@ -189,7 +188,7 @@ def main(argv: list[str] | None = None) -> int:
         t = stats(today.ms)
         ratio = t["median_ms"] / f["median_ms"]
         print(row(today.label, t, today))
-        print(f"{'  ratio today / production':38s}{'':6s}{ratio:9.2f}{t['p95_ms'] / f['p95_ms']:9.2f}"
+        print(f"{'  ratio IPOPT / production':38s}{'':6s}{ratio:9.2f}{t['p95_ms'] / f['p95_ms']:9.2f}"
               f"{t['p99_ms'] / f['p99_ms']:9.2f}{t['max_ms'] / f['max_ms']:9.2f}")
         out.update(today_median_ms=t["median_ms"], today_p95_ms=t["p95_ms"], today_p99_ms=t["p99_ms"],
                    today_max_ms=t["max_ms"], today_failures=today.failures, today_unhandled=today.unhandled,
@@ -206,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
     # is solved to its end: the longest a step's NLP rungs can take
     print(f"worst-case path (every NLP rung infeasible), {args.worst_repeats} repeats:")
     for key, timed, solved_label in (("worst", prod, "  the same, terminal rows, every rung solved"),
-                                     ("today_worst", today, "  today's, terminal rows, every rung solved")):
+                                     ("today_worst", today, "  IPOPT, terminal rows, every rung solved")):
         if timed is None:
             continue
         unchecked = TendencyPlanner(dataclasses.replace(timed.planner.config, relaxed_min_stop_gap=None,
