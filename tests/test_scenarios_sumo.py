@@ -178,3 +178,34 @@ def test_sumo__the_planner_keeps_its_lane_on_a_250_m_bend_in_sumo_traffic():
     assert not log.collided and not log.off_road
     assert summary["lane_keeping"] == 1.0 and summary["lateral_error_m"] < 0.15
     assert summary["distance_m"] > 300.0  # through the first left bend
+
+
+@pytest.mark.parametrize("scenario, variant", [("on-ramp", "main-road"), ("lane-drop", "default")])
+def test_sumo__lanes_that_begin_and_end_start_as_on_highway_env_and_traffic_leaves_a_lane_before_its_end(
+        scenario, variant):
+    from tendency.scenarios.registry import DROP_END_M, RAMP_END_M
+
+    end = RAMP_END_M if scenario == "on-ramp" else DROP_END_M
+    sumo = make_scenario(scenario, variant, simulator="sumo", duration_s=40.0)
+    highway = make_scenario(scenario, variant, duration_s=40.0)
+    sumo.reset(seed=2)
+    highway.reset(seed=2)
+    s, h = sumo.unwrapped.scene, highway.unwrapped.scene
+    moving = ~highway.unwrapped.traffic_static  # highway-env's barrier across the lane's end is not a vehicle
+    np.testing.assert_allclose(s.traffic, h.traffic[moving], atol=1e-5)
+    np.testing.assert_allclose(s.ego, h.ego)
+    lanes = sumo.unwrapped.lane_map.lane_of
+    started_in_it = set(s.traffic_ids[lanes(s.traffic[:, 1]) == 0].tolist())
+    assert started_in_it
+    for _ in range(300):  # the ego holds its lane at 8 m/s (no planner: it may be run into, which ends the episode)
+        _, _, terminated, truncated, _ = sumo.step(np.array([8.0, 0.0], dtype=np.float32))
+        scene = sumo.unwrapped.scene
+        in_it = lanes(scene.traffic[:, 1]) == 0
+        assert not np.any(in_it & (scene.traffic[:, 0] > end))  # nobody drives on past the lane's end
+        if terminated or truncated:
+            break
+    scene = sumo.unwrapped.scene
+    assert scene.time >= 20.0
+    still = set(scene.traffic_ids[lanes(scene.traffic[:, 1]) == 0].tolist())
+    assert not started_in_it & still and sumo.unwrapped.simulator.traffic_crashes == 0  # all of them changed lanes
+    sumo.close()

@@ -250,9 +250,9 @@ def _validate_road(c: ScenarioConfig, bad) -> None:
         lanes = [j for j, _ in rows]
         if any(j not in outer for j in lanes) or len(set(lanes)) != len(lanes):
             raise bad(name, f"each entry is (lane, s) for a different outer lane: 0 or {c.n_lanes - 1}")
-        if rows and c.simulator not in ("highway", "highway-env"):
-            raise bad(name, "lanes that begin or end run on the highway simulator (simulator: highway; a stock "
-                            "highway-env environment brings its own)")
+        if rows and c.simulator not in ("highway", "sumo", "highway-env"):
+            raise bad(name, "lanes that begin or end run on the highway and sumo simulators (simulator: highway, "
+                            "sumo; a stock highway-env environment brings its own)")
         if rows and c.n_lanes < 2:
             raise bad(name, "a road of one lane cannot lose it")
         if rows and c.recycle:

@@ -151,6 +151,7 @@ SCENARIOS: dict[str, ScenarioSpec] = {
             env_id="tendency/OnRamp-v0",
             settings={"merge": {**_ON_RAMP, "ego_start_lane": 0},
                       "main-road": {**_ON_RAMP, "ego_start_lane": 1}},
+            simulators=("highway", "sumo"),
         ),
         ScenarioSpec(
             name="lane-drop",
@@ -159,6 +160,7 @@ SCENARIOS: dict[str, ScenarioSpec] = {
             variants=("default",),
             env_id="tendency/LaneDrop-v0",
             settings={"default": {**_PAPER_TRAFFIC, "ego_start_lane": 0, "lane_ends": ((0, DROP_END_M),)}},
+            simulators=("highway", "sumo"),
         ),
         ScenarioSpec(
             name="commonroad",

@@ -148,26 +148,61 @@ class SumoSimulator(SumoSession):
 
     # --- the road ----------------------------------------------------------------------------------
     def _write_network(self) -> str:
+        """The road as SUMO's network: one edge (``EDGE``) for a road of whole lanes, else one edge per stretch
+        between the points where a lane begins or ends (``EDGE``\\_k, each with the lanes that are there, joined
+        lane to lane; a lane that ends has no successor, so SUMO's drivers leave it before its end)."""
         c = self.config
-        nodes, edges, net = (os.path.join(self._dir, f) for f in ("road.nod.xml", "road.edg.xml", "road.net.xml"))
-        shape = ""
-        if self._frame is None:
-            (x0, y0), (x1, y1) = (self.x_start, 0.0), (self.x_end, 0.0)
-        else:  # the road's middle (lanes spread either side of it), lane 0's centre on the frame's reference line
-            # the frame's ends are not projected (the library's domain stops short of its polyline's end points)
-            first, last = self.x_start + CURVE_SHAPE_STEP_M, self.x_end - CURVE_SHAPE_STEP_M
-            s = np.linspace(first, last, int(np.ceil((last - first) / CURVE_SHAPE_STEP_M)) + 1)
-            middle = self._frame.to_world(s, np.full(len(s), 0.5 * (c.n_lanes - 1) * c.lane_width))
-            (x0, y0), (x1, y1) = middle[0], middle[-1]
-            shape = ' spreadType="center" shape="' + " ".join(f"{x:.4f},{y:.4f}" for x, y in middle) + '"'
+        nodes, edges, connections, net = (os.path.join(self._dir, f) for f in
+                                          ("road.nod.xml", "road.edg.xml", "road.con.xml", "road.net.xml"))
+        first, last = self.x_start, self.x_end
+        if self._frame is not None:  # the frame's ends are not projected (its domain stops short of them)
+            first, last = first + CURVE_SHAPE_STEP_M, last - CURVE_SHAPE_STEP_M
+        cuts = sorted({float(s) for s in (*dict(c.lane_starts).values(), *dict(c.lane_ends).values())
+                       if first < s < last})
+        bounds = [first, *cuts, last]
+        self._segments = []
+        for k, (a, b) in enumerate(zip(bounds, bounds[1:])):
+            mid = 0.5 * (a + b)
+            lanes = [j for j in range(c.n_lanes) if self.lane_map.lane_exists(j, mid)]
+            self._segments.append((EDGE if len(bounds) == 2 else f"{EDGE}_{k}", a, b, lanes[0], lanes[-1]))
+        node_rows, edge_rows, connection_rows = [], [], []
+        for k, (edge, a, b, lo, hi) in enumerate(self._segments):
+            shape = ""
+            middle_d = 0.5 * (lo + hi) * c.lane_width
+            if self._frame is not None or len(self._segments) > 1:  # lanes spread either side of the road's middle
+                if self._frame is None:
+                    middle = np.array([[a, middle_d], [b, middle_d]])
+                else:  # lane 0's centre on the frame's reference line
+                    s = np.linspace(a, b, int(np.ceil((b - a) / CURVE_SHAPE_STEP_M)) + 1)
+                    middle = self._frame.to_world(s, np.full(len(s), middle_d))
+                shape = ' spreadType="center" shape="' + " ".join(f"{x:.4f},{y:.4f}" for x, y in middle) + '"'
+                (x0, y0), (x1, y1) = middle[0], middle[-1]
+            else:
+                (x0, y0), (x1, y1) = (a, 0.0), (b, 0.0)
+            if k == 0:
+                node_rows.append(f'<node id="n0" x="{x0}" y="{y0}"/>')
+            node_rows.append(f'<node id="n{k + 1}" x="{x1}" y="{y1}" radius="0"/>')
+            edge_rows.append(f'<edge id="{edge}" from="n{k}" to="n{k + 1}" numLanes="{hi - lo + 1}" '
+                             f'width="{c.lane_width}" speed="{_SPEED_LIMIT}"{shape}/>')
+            if k:
+                before, _, _, lo_before, hi_before = self._segments[k - 1]
+                connection_rows += [f'<connection from="{before}" to="{edge}" fromLane="{j - lo_before}" '
+                                    f'toLane="{j - lo}"/>' for j in range(max(lo, lo_before), min(hi, hi_before) + 1)]
+        if len(self._segments) == 1:  # the first network's node names, so that a straight road's is unchanged
+            node_rows = [row.replace('id="n0"', 'id="start"').replace('id="n1" ', 'id="end" ').replace(' radius="0"', '')
+                         for row in node_rows]
+            edge_rows = [row.replace('from="n0" to="n1"', 'from="start" to="end"') for row in edge_rows]
         with open(nodes, "w") as fh:
-            fh.write(f'<nodes><node id="start" x="{x0}" y="{y0}"/><node id="end" x="{x1}" y="{y1}"/></nodes>\n')
+            fh.write("<nodes>" + "".join(node_rows) + "</nodes>\n")
         with open(edges, "w") as fh:
-            fh.write(f'<edges><edge id="{EDGE}" from="start" to="end" numLanes="{c.n_lanes}" width="{c.lane_width}" '
-                     f'speed="{_SPEED_LIMIT}"{shape}/></edges>\n')
-        done = subprocess.run([_binary("netconvert"), "--node-files", nodes, "--edge-files", edges, "-o", net,
-                               "--offset.disable-normalization", "true", "--no-turnarounds", "true",
-                               "--no-warnings", "true"], capture_output=True, text=True)
+            fh.write("<edges>" + "".join(edge_rows) + "</edges>\n")
+        args = [_binary("netconvert"), "--node-files", nodes, "--edge-files", edges, "-o", net,
+                "--offset.disable-normalization", "true", "--no-turnarounds", "true", "--no-warnings", "true"]
+        if connection_rows:
+            with open(connections, "w") as fh:
+                fh.write("<connections>" + "".join(connection_rows) + "</connections>\n")
+            args[5:5] = ["--connection-files", connections]
+        done = subprocess.run(args, capture_output=True, text=True)
         if done.returncode != 0:
             raise ConfigError(f"--simulator sumo: netconvert failed ({done.stderr.strip().splitlines()[-1:]})")
         return net
@@ -184,8 +219,13 @@ class SumoSimulator(SumoSession):
                      "--collision.check-junctions", "false", "--time-to-teleport", "-1",
                      "--lanechange.duration", f"{LANE_CHANGE_DURATION_S}", "--default.speeddev", "0",
                      "--random", "false"])
-        self._lane0_y = 0.0 if self._frame is not None else float(np.mean([p[1] for p in traci.lane.getShape(f"{EDGE}_0")]))
-        traci.route.add("route", [EDGE])
+        edges = [segment[0] for segment in self._segments]
+        if len(edges) == 1 and self._frame is None:
+            self._lane0_y = float(np.mean([p[1] for p in traci.lane.getShape(f"{EDGE}_0")]))
+        else:  # the network was drawn with lane 0's centre at y = 0 (or on the curved frame's reference line)
+            self._lane0_y = 0.0
+        for k in range(len(edges)):  # a vehicle's route: from the stretch it starts on to the road's end
+            traci.route.add(f"route{k}", edges[k:])
         length, width = c.vehicle.length, c.vehicle.width
         for type_id in ("traffic", "ego"):
             traci.vehicletype.copy("DEFAULT_VEHTYPE", type_id)
@@ -195,6 +235,8 @@ class SumoSimulator(SumoSession):
         fixed = [FixedVehicle(c.ego_start_lane, 0.0, c.ego_initial_speed, c.ego_free_gap_m)]
         if c.cut_in_time_s is not None:
             fixed.append(FixedVehicle(c.cut_in_lane, length + c.cut_in_gap_m, c.ego_initial_speed, CUT_IN_FREE_GAP))
+        if c.n_traffic:  # nothing is placed across a lane's end (as on highway-env, where a barrier stands there)
+            fixed += [FixedVehicle(lane, s_end, 0.0, 0.0) for lane, s_end in c.lane_ends]
         placed: list[Spawned] = []
         self._cut_in, self._cut_in_done = None, False
         self._cut_in_event: dict[str, float] | None = None
@@ -227,22 +269,31 @@ class SumoSimulator(SumoSession):
 
     def _insert(self, vid: str, type_id: str, lane: int, s: float, speed: float) -> None:
         """Insert a vehicle with its centre at ``s`` in ``lane`` (SUMO positions the front bumper)."""
-        self._sumo.vehicle.add(vid, "route", typeID=type_id, depart="now", departLane=str(lane),
-                               departPos=f"{self._lane_position(lane, s):.6f}", departSpeed=f"{speed:.6f}")
+        k, sumo_lane, position = self._lane_position(lane, s)
+        self._sumo.vehicle.add(vid, f"route{k}", typeID=type_id, depart="now", departLane=str(sumo_lane),
+                               departPos=f"{position:.6f}", departSpeed=f"{speed:.6f}")
 
-    def _lane_position(self, lane: int, s: float) -> float:
-        """SUMO's position along ``lane`` [m] of the front bumper of a car centred at road ``s`` on its centre."""
+    def _segment(self, s: float) -> int:
+        """The stretch of road (``_segments``) that holds road ``s``."""
+        return min(max(int(np.searchsorted([seg[2] for seg in self._segments], s, side="right")), 0),
+                   len(self._segments) - 1)
+
+    def _lane_position(self, lane: int, s: float) -> tuple[int, int, float]:
+        """``(stretch, SUMO lane index, position along that lane [m])`` of the front bumper of a car centred at
+        road ``s`` on ``lane``'s centre."""
         half = 0.5 * self.config.vehicle.length
+        k = self._segment(s + half)
+        edge, a, _, lo, _ = self._segments[k]
         if self._frame is None:
-            return s + half - self.x_start
+            return k, lane - lo, s + half - a
         centre = float(self.lane_map.centres[lane])
         theta = self._frame.theta_at(s)
         x, y = self._frame.to_world(np.array([s]), np.array([centre]))[0] + half * np.array([np.cos(theta),
                                                                                              np.sin(theta)])
-        edge, position, on_lane = self._sumo.simulation.convertRoad(float(x), float(y), False, "passenger")
-        if edge != EDGE or on_lane != lane:
-            raise RuntimeError(f"SUMO places road s = {s:.1f} m of lane {lane} on {edge} lane {on_lane}")
-        return float(position)
+        on_edge, position, on_lane = self._sumo.simulation.convertRoad(float(x), float(y), False, "passenger")
+        if on_edge != edge or on_lane != lane - lo:
+            raise RuntimeError(f"SUMO places road s = {s:.1f} m of lane {lane} on {on_edge} lane {on_lane}")
+        return k, on_lane, float(position)
 
     @property
     def time(self) -> float:
@@ -268,8 +319,9 @@ class SumoSimulator(SumoSession):
             heading = heading + self._frame.theta_at(s)
             x, y = self._frame.to_world(np.array([s]), np.array([d]))[0] + half * np.array([math.cos(heading),
                                                                                             math.sin(heading)])
-        lane = int(self.lane_map.lane_of(d))
-        traci.vehicle.moveToXY(EGO, EDGE, lane, float(x), float(y), 90.0 - math.degrees(heading), keepRoute=2)
+        edge, _, _, lo, hi = self._segments[self._segment(s + half)]
+        lane = min(max(int(self.lane_map.lane_of(d)), lo), hi) - lo  # a hint: keepRoute 2 puts it where it is
+        traci.vehicle.moveToXY(EGO, edge, lane, float(x), float(y), 90.0 - math.degrees(heading), keepRoute=2)
         traci.vehicle.setPreviousSpeed(EGO, max(float(speed), 0.0))
         if self._cut_in is not None and not self._cut_in_done:
             self._script_cut_in(s, speed)
@@ -362,7 +414,8 @@ class SumoSimulator(SumoSession):
             if slot is None:  # it waits and tries again next step, with a new speed
                 continue
             lane, s = slot
-            veh.moveTo(vid, f"{EDGE}_{lane}", self._lane_position(lane, s))
+            k, sumo_lane, position = self._lane_position(lane, s)  # one stretch: recycling needs whole lanes
+            veh.moveTo(vid, f"{self._segments[k][0]}_{sumo_lane}", position)
             veh.setPreviousSpeed(vid, v)
             veh.setMaxSpeed(vid, v)
             if vid == self._cut_in:  # once recycled it is ordinary traffic
