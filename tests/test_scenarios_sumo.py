@@ -191,21 +191,24 @@ def test_sumo__lanes_that_begin_and_end_start_as_on_highway_env_and_traffic_leav
     sumo.reset(seed=2)
     highway.reset(seed=2)
     s, h = sumo.unwrapped.scene, highway.unwrapped.scene
-    moving = ~highway.unwrapped.traffic_static  # highway-env's barrier across the lane's end is not a vehicle
-    np.testing.assert_allclose(s.traffic, h.traffic[moving], atol=1e-5)
+    np.testing.assert_allclose(s.traffic, h.traffic, atol=1e-5)  # the barrier across the lane's end included
+    np.testing.assert_array_equal(s.traffic_ids, h.traffic_ids)
+    np.testing.assert_array_equal(sumo.unwrapped.traffic_static, highway.unwrapped.traffic_static)
+    np.testing.assert_allclose(sumo.unwrapped.simulator.traffic_sizes(), highway.unwrapped.simulator.traffic_sizes())
     np.testing.assert_allclose(s.ego, h.ego)
     lanes = sumo.unwrapped.lane_map.lane_of
-    started_in_it = set(s.traffic_ids[lanes(s.traffic[:, 1]) == 0].tolist())
+    moving = ~sumo.unwrapped.traffic_static
+    started_in_it = set(s.traffic_ids[moving & (lanes(s.traffic[:, 1]) == 0)].tolist())
     assert started_in_it
     for _ in range(300):  # the ego holds its lane at 8 m/s (no planner: it may be run into, which ends the episode)
         _, _, terminated, truncated, _ = sumo.step(np.array([8.0, 0.0], dtype=np.float32))
         scene = sumo.unwrapped.scene
-        in_it = lanes(scene.traffic[:, 1]) == 0
+        in_it = moving & (lanes(scene.traffic[:, 1]) == 0)
         assert not np.any(in_it & (scene.traffic[:, 0] > end))  # nobody drives on past the lane's end
         if terminated or truncated:
             break
     scene = sumo.unwrapped.scene
     assert scene.time >= 20.0
-    still = set(scene.traffic_ids[lanes(scene.traffic[:, 1]) == 0].tolist())
+    still = set(scene.traffic_ids[moving & (lanes(scene.traffic[:, 1]) == 0)].tolist())
     assert not started_in_it & still and sumo.unwrapped.simulator.traffic_crashes == 0  # all of them changed lanes
     sumo.close()

@@ -20,6 +20,8 @@ SPAWN_JAM_GAP = 5.0  # [m] IDM's jam distance s0, bumper to bumper (highway-env:
 SPAWN_TIME_HEADWAY = 1.5  # [s] IDM's T (highway-env IDMVehicle.TIME_WANTED)
 SPAWN_COMFORT_ACCEL = 3.0  # [m/s^2] (highway-env IDMVehicle.COMFORT_ACC_MAX)
 SPAWN_COMFORT_DECEL = -5.0  # [m/s^2] (highway-env IDMVehicle.COMFORT_ACC_MIN, negative)
+BARRIER_LENGTH_M = 1.0  # [m] the barrier closing a lane where it ends (ScenarioConfig.lane_ends)
+BARRIER_CLEARANCE_M = 0.1  # [m] it spans its lane but this much either side
 CUT_IN_FREE_GAP = 80.0  # [m] bumper gap kept free ahead of the scripted cut-in vehicle at spawn (room to
 # shadow an ego that speeds up to ~15 m/s before the cut-in)
 
@@ -203,3 +205,10 @@ def free_slot(rng: np.random.Generator, config: ScenarioConfig, occupants: list[
         int(rng.integers(len(stretches)))
     lane, lo, hi = stretches[pick]
     return lane, float(rng.uniform(lo, hi)) if hi > lo else lo
+
+
+def lane_end_barriers(config: ScenarioConfig) -> list[tuple[int, float, float, float]]:
+    """``(lane, s, length, width)`` of the barrier across each lane where it ends (``config.lane_ends``): a
+    stationary obstacle just past the end, spanning the lane but ``BARRIER_CLEARANCE_M`` either side."""
+    return [(lane, s_end + 0.5 * BARRIER_LENGTH_M, BARRIER_LENGTH_M, config.lane_width - 2.0 * BARRIER_CLEARANCE_M)
+            for lane, s_end in config.lane_ends]

@@ -39,7 +39,8 @@ from tendency.errors import ConfigError
 from tendency.scenarios import cut_in
 from tendency.scenarios.config import ScenarioConfig
 from tendency.scenarios.ego import EgoPlant
-from tendency.scenarios.placement import CUT_IN_FREE_GAP, FixedVehicle, Spawned, free_slot, spawn_traffic
+from tendency.scenarios.placement import (CUT_IN_FREE_GAP, FixedVehicle, Spawned, free_slot, lane_end_barriers,
+                                          spawn_traffic)
 from tendency.scenarios.simulator import uniform_lane_map
 
 EDGE = "road"
@@ -144,7 +145,14 @@ class SumoSimulator(SumoSession):
         self._cut_in: str | None = None  # SUMO id of the scripted vehicle
         self._cut_in_done = False
         self._crashed: set[str] = set()
-        self._sumo_ids: list[str] = []  # SUMO ids of the traffic rows, aligned with traffic_ids
+        self._sumo_ids: list[str] = []  # SUMO ids of the moving traffic rows, the first rows of traffic_ids
+        # the barrier across each lane where it ends, a stationary obstacle as on highway-env (SUMO's own drivers
+        # see the lane's end itself): rows [s, d, heading, speed] and sizes, after the moving traffic's
+        barriers = lane_end_barriers(config)
+        self._barrier_states = np.array([[s, self.lane_map.centres[lane], 0.0, 0.0] for lane, s, _, _ in barriers],
+                                        dtype=float).reshape(-1, 4)
+        self._barrier_sizes = np.array([[length, width] for _, _, length, width in barriers],
+                                       dtype=float).reshape(-1, 2)
 
     # --- the road ----------------------------------------------------------------------------------
     def _write_network(self) -> str:
@@ -262,8 +270,9 @@ class SumoSimulator(SumoSession):
         missing = set(f"t{u}" for u in ids) - set(traci.vehicle.getIDList())
         if missing:
             raise RuntimeError(f"SUMO did not insert {sorted(missing)}")
-        self.traffic_ids = np.array(ids, dtype=int)
-        self.traffic_static = np.zeros(len(ids), dtype=bool)
+        n_barriers = len(self._barrier_states)
+        self.traffic_ids = np.array(ids + list(range(len(ids), len(ids) + n_barriers)), dtype=int)
+        self.traffic_static = np.r_[np.zeros(len(ids), dtype=bool), np.ones(n_barriers, dtype=bool)]
         self._sumo_ids = [f"t{u}" for u in ids]
         self.traffic_crashes, self._crashed, self._steps = 0, set(), 0
 
@@ -341,15 +350,14 @@ class SumoSimulator(SumoSession):
         return self._ego.state()
 
     def traffic_states(self) -> np.ndarray:
-        if not self._sumo_ids:
-            return np.zeros((0, 4))
-        return np.array([self._state(vid) for vid in self._sumo_ids])
+        moving = np.array([self._state(vid) for vid in self._sumo_ids], dtype=float).reshape(-1, 4)
+        return np.concatenate([moving, self._barrier_states]) if len(self._barrier_states) else moving
 
     def traffic_sizes(self) -> np.ndarray:
-        if not self._sumo_ids:
-            return np.zeros((0, 2))
         veh = self._sumo.vehicle
-        return np.array([[veh.getLength(vid), veh.getWidth(vid)] for vid in self._sumo_ids], dtype=float)
+        moving = np.array([[veh.getLength(vid), veh.getWidth(vid)] for vid in self._sumo_ids],
+                          dtype=float).reshape(-1, 2)
+        return np.concatenate([moving, self._barrier_sizes]) if len(self._barrier_sizes) else moving
 
     def _state(self, vid: str) -> list[float]:
         veh = self._sumo.vehicle

@@ -9,12 +9,8 @@ from tendency.scenarios.config import ScenarioConfig
 from tendency.scenarios.ego import act_on_command, act_on_plant_input
 from tendency.scenarios.highway.road import StraightRoad, StraightRoadNetwork, wrap_angle
 from tendency.scenarios.highway.vehicles import CutInVehicle, EgoVehicle, ScriptedLeader, StaticObstacle, TrafficVehicle
-from tendency.scenarios.placement import CUT_IN_FREE_GAP, FixedVehicle, free_slot, spawn_traffic
+from tendency.scenarios.placement import CUT_IN_FREE_GAP, FixedVehicle, free_slot, lane_end_barriers, spawn_traffic
 from tendency.scenarios.simulator import uniform_lane_map
-
-
-BARRIER_LENGTH_M = 1.0  # [m] the barrier closing a lane where it ends (ScenarioConfig.lane_ends)
-BARRIER_CLEARANCE_M = 0.1  # [m] it spans its lane but this much either side
 
 
 class HighwaySimulator:
@@ -95,9 +91,8 @@ class HighwaySimulator:
             for lane in lanes:
                 obstacles.append(StaticObstacle(road, self._xy(s_row + shift, lane), uid, length, width))
                 uid += 1
-        for lane, s_end in c.lane_ends:  # a barrier across the lane where it ends
-            obstacles.append(StaticObstacle(road, self._xy(s_end + 0.5 * BARRIER_LENGTH_M, lane), uid,
-                                            BARRIER_LENGTH_M, c.lane_width - 2.0 * BARRIER_CLEARANCE_M))
+        for lane, s, length, width in lane_end_barriers(c):  # a barrier across the lane where it ends
+            obstacles.append(StaticObstacle(road, self._xy(s, lane), uid, length, width))
             uid += 1
         road.objects.extend(obstacles)
         self.traffic = traffic + obstacles
