@@ -1,8 +1,11 @@
 """The failure ladder's last rung: a fixed manoeuvre, pure numpy, cannot fail.
 
 Three longitudinal laws — brake at ``emergency_decel`` (the default), hold the speed, or speed up at
-``accel_rate`` — each with two lateral laws: steer back to the current lane's centre (the default), or keep
-the lateral position the ego has now (straighten up where it is). Braking is right for a threat ahead and wrong
+``accel_rate`` — each with three lateral laws: steer back to the current lane's centre (the default), keep
+the lateral position the ego has now (straighten up where it is), or, in the middle of a lane change (more
+than ``MID_CHANGE_FRACTION`` of a lane width off its lane's centre), steer to the centre of the lane on the
+other side of the line it is crossing: the lane it came from, or the one it was going to (a car changing into
+the same lane from the far side leaves only that way open). Braking is right for a threat ahead and wrong
 for one closing in from behind or the side (a car cutting in diagonally alongside the ego); steering back to
 the lane centre is right unless the car closing in comes from the side the centre lies on (a car merging in
 from the neighbouring lane while the ego sits off-centre toward the other edge). So when the predicted traffic
@@ -27,6 +30,7 @@ from tendency.planning.step import StepData
 EMERGENCY_SWITCH_STEPS = 3  # [steps] how much later another emergency candidate must meet the traffic to replace braking
 IN_FLIGHT_TOLERANCE = 0.05  # [m/s] see start_speed
 EMERGENCY_SWITCH_GAIN_M = 0.3  # [m] ... or, when no candidate meets it, how much more clearance it must keep
+MID_CHANGE_FRACTION = 0.25  # of a lane width off the lane's centre: the ego is crossing into a neighbour lane
 
 
 def emergency_plan(cfg: PlannerConfig, scene: Scene, step: StepData | None, speed_command: float | None = None
@@ -65,7 +69,25 @@ def emergency_candidates(cfg: PlannerConfig) -> list[tuple[str, float, str]]:
     """``(name, acceleration [m/s^2], lateral law)`` of every candidate, braking to the lane centre first."""
     longitudinal = [("brake", -cfg.emergency_decel), ("hold", 0.0), ("accelerate", cfg.accel_rate)]
     return ([(name, accel, "centre") for name, accel in longitudinal]
-            + [(f"{name}, keep offset", accel, "keep") for name, accel in longitudinal])
+            + [(f"{name}, keep offset", accel, "keep") for name, accel in longitudinal]
+            + [(f"{name}, to the next lane", accel, "next") for name, accel in longitudinal])
+
+
+def next_lane_centre(scene: Scene) -> float:
+    """d of the centre of the lane across the line the ego is crossing, when it is more than
+    ``MID_CHANGE_FRACTION`` of a lane width off its own lane's centre and that lane is there; else its own lane's
+    centre (the law is then the lane-centre law, and never replaces it: the same rollout, found first)."""
+    lanes = scene.lane_map
+    own = scene.ego_lane
+    centre = float(lanes.centres[own])
+    d = float(np.nan_to_num(scene.ego[D]))
+    widths = lanes.lane_widths or (lanes.lane_width,) * lanes.n_lanes
+    if abs(d - centre) <= MID_CHANGE_FRACTION * widths[own]:
+        return centre
+    other = own + (1 if d > centre else -1)
+    if not 0 <= other < lanes.n_lanes or not lanes.lane_exists(other, float(np.nan_to_num(scene.ego[S]))):
+        return centre
+    return float(lanes.centres[other])
 
 
 def start_speed(scene: Scene, speed_command: float | None) -> float:
@@ -83,7 +105,8 @@ def emergency_rollout(cfg: PlannerConfig, scene: Scene, accel: float, v0: float,
                       ) -> tuple[np.ndarray, np.ndarray]:
     """Controls and states of one emergency candidate: speed changing at ``accel`` [m/s^2] (within
     ``[0, max_speed]``) from ``v0`` (:func:`start_speed`), steering heading first toward the lane centre
-    (``lateral="centre"``) or toward the ego's present lateral position (``"keep"``).
+    (``lateral="centre"``), toward the ego's present lateral position (``"keep"``) or toward the centre of the
+    lane across the line it is crossing (``"next"``, :func:`next_lane_centre`).
 
     Heading first: a car that brakes hard while still pointing out of its lane drifts sideways, so the
     lateral loop asks for at most 0.08 rad toward the centre and the heading loop closes in about 0.5 s,
@@ -100,7 +123,10 @@ def emergency_rollouts(cfg: PlannerConfig, scene: Scene, laws: list[tuple[float,
     n, dt, wheelbase = cfg.horizon, cfg.dt, cfg.geometry.wheelbase
     ego = np.nan_to_num(np.asarray(scene.ego, dtype=float))
     centre = float(scene.lane_map.centres[scene.ego_lane])
-    lane_d = [centre if lateral == "centre" else float(ego[D]) for _, lateral in laws]
+    targets = {"centre": centre, "keep": float(ego[D])}
+    if any(lateral == "next" for _, lateral in laws):
+        targets["next"] = next_lane_centre(scene)
+    lane_d = [targets[lateral] for _, lateral in laws]
     accels = [accel for accel, _ in laws]
     start = (float(ego[S]), float(ego[D]), float(ego[HEADING]))
     k = len(laws)

@@ -32,7 +32,7 @@ class PlanResult:
     states: np.ndarray  # (N_p + 1, 3) planned [s, d, heading], absolute s
     controls: np.ndarray  # (N_p, 2) planned [v, delta_f]
     rung: Rung  # which rung of the failure ladder produced the plan
-    status: str  # solver return status of the rung used (or "emergency (brake|hold|accelerate[, keep offset])")
+    status: str  # solver return status of the rung used (or "emergency (brake|hold|accelerate[, keep offset|, to the next lane])")
     solve_ms: float  # wall time of the whole step, all rungs [ms]
     iterations: int  # solver iterations, summed over rungs
     cost: float  # objective of the accepted plan (nan for emergency)
