@@ -247,6 +247,17 @@ def test_emergency_plan__keeps_its_offset_from_a_car_merging_in_from_the_lane_ce
     assert result.controls[0, 0] < 16.5
 
 
+def test_emergency_plan__backs_out_of_a_lane_change_into_a_lane_a_car_enters_from_the_far_side(planner):
+    """The ego is crossing from lane 0 into lane 1 (0.2 m past the line); a car in lane 2 alongside-ahead is
+    changing into lane 1 too (SUMO's lane changer, on the on-ramp): lane 1's centre is toward it and holding the
+    offset leaves the ego's side in its path; braking back into lane 0 clears it."""
+    scene = make_scene([0, 1.95, 0.05, 13.4], [[2.3, 6.7, -0.11, 9.0]])
+    result = _emergency_for(planner, scene)
+    assert result.status == "emergency (brake, to the next lane)"
+    assert np.all(result.states[:, 1] < 2.05) and result.states[-1, 1] < 1.75  # back over the line, never toward it
+    assert result.controls[0, 0] < 13.4
+
+
 def test_emergency_plan__brakes_for_a_threat_ahead(planner):
     scene = make_scene([0, 3.5, 0, 10], [[9.0, 3.5, 0.0, 0.0]])  # stopped car 4 m ahead (bumper gap)
     result = _emergency_for(planner, scene)
