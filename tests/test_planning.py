@@ -248,10 +248,10 @@ def test_emergency_plan__keeps_its_offset_from_a_car_merging_in_from_the_lane_ce
 
 
 def test_emergency_plan__backs_out_of_a_lane_change_into_a_lane_a_car_enters_from_the_far_side(planner):
-    """The ego is crossing from lane 0 into lane 1 (0.2 m past the line); a car in lane 2 alongside-ahead is
-    changing into lane 1 too (SUMO's lane changer, on the on-ramp): lane 1's centre is toward it and holding the
-    offset leaves the ego's side in its path; braking back into lane 0 clears it."""
-    scene = make_scene([0, 1.95, 0.05, 13.4], [[2.3, 6.7, -0.11, 9.0]])
+    """The ego is crossing from lane 0 into lane 1 (0.2 m past the line); a car of lane 2 alongside-ahead is
+    cutting into lane 1 too (SUMO's lane changer, on the on-ramp): braking to lane 1's centre or where the ego is
+    meets it; braking back into lane 0 clears it."""
+    scene = make_scene([0, 1.95, 0.05, 13.4], [[2.3, 5.5, -0.2, 9.0]])
     result = _emergency_for(planner, scene)
     assert result.status == "emergency (brake, to the next lane)"
     assert np.all(result.states[:, 1] < 2.05) and result.states[-1, 1] < 1.75  # back over the line, never toward it

@@ -5,7 +5,8 @@ Three longitudinal laws — brake at ``emergency_decel`` (the default), hold the
 the lateral position the ego has now (straighten up where it is), or, in the middle of a lane change (more
 than ``MID_CHANGE_FRACTION`` of a lane width off its lane's centre), steer to the centre of the lane on the
 other side of the line it is crossing: the lane it came from, or the one it was going to (a car changing into
-the same lane from the far side leaves only that way open). Braking is right for a threat ahead and wrong
+the same lane from the far side leaves only that way open); those replace braking to the lane centre only to
+meet the traffic later, never for clearance alone. Braking is right for a threat ahead and wrong
 for one closing in from behind or the side (a car cutting in diagonally alongside the ego); steering back to
 the lane centre is right unless the car closing in comes from the side the centre lies on (a car merging in
 from the neighbouring lane while the ego sits off-centre toward the other edge). So when the predicted traffic
@@ -54,10 +55,13 @@ def emergency_plan(cfg: PlannerConfig, scene: Scene, step: StepData | None, spee
         # (or at all, where that one keeps the road margin) never replaces it: a "keep offset" law holds a drift
         # toward the edge while it straightens up
         out = [road_excursion(cfg, states, step) for _, states in rollouts]
+        # the next lane's laws only evade: they replace braking to the lane centre where that meets the traffic
+        # (later), never for clearance alone
         better = [k for k in range(1, len(candidates))
                   if out[k] <= max(out[0], 0.0)
                   and (contact[k] >= contact[0] + EMERGENCY_SWITCH_STEPS
-                       or ((candidates[k][1] < 0 or not close) and contact[k] == contact[0] == len(clearances[0])
+                       or (candidates[k][2] != "next" and (candidates[k][1] < 0 or not close)
+                           and contact[k] == contact[0] == len(clearances[0])
                            and lowest[k] > lowest[0] + EMERGENCY_SWITCH_GAIN_M))]
         if better:
             choice = max(better, key=lambda k: (contact[k], lowest[k]))
