@@ -85,8 +85,7 @@ def next_lane_centre(scene: Scene) -> float:
     own = scene.ego_lane
     centre = float(lanes.centres[own])
     d = float(np.nan_to_num(scene.ego[D]))
-    widths = lanes.lane_widths or (lanes.lane_width,) * lanes.n_lanes
-    if abs(d - centre) <= MID_CHANGE_FRACTION * widths[own]:
+    if abs(d - centre) <= MID_CHANGE_FRACTION * float(lanes.widths[own]):
         return centre
     other = own + (1 if d > centre else -1)
     if not 0 <= other < lanes.n_lanes or not lanes.lane_exists(other, float(np.nan_to_num(scene.ego[S]))):

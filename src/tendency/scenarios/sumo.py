@@ -189,17 +189,14 @@ class SumoSimulator(SumoSession):
                 (x0, y0), (x1, y1) = (a, 0.0), (b, 0.0)
             if k == 0:
                 node_rows.append(f'<node id="n0" x="{x0}" y="{y0}"/>')
-            node_rows.append(f'<node id="n{k + 1}" x="{x1}" y="{y1}" radius="0"/>')
+            inner = ' radius="0"' if k + 1 < len(self._segments) else ""  # a junction of 0.1 m between stretches
+            node_rows.append(f'<node id="n{k + 1}" x="{x1}" y="{y1}"{inner}/>')
             edge_rows.append(f'<edge id="{edge}" from="n{k}" to="n{k + 1}" numLanes="{hi - lo + 1}" '
                              f'width="{c.lane_width}" speed="{_SPEED_LIMIT}"{shape}/>')
             if k:
                 before, _, _, lo_before, hi_before = self._segments[k - 1]
                 connection_rows += [f'<connection from="{before}" to="{edge}" fromLane="{j - lo_before}" '
                                     f'toLane="{j - lo}"/>' for j in range(max(lo, lo_before), min(hi, hi_before) + 1)]
-        if len(self._segments) == 1:  # the first network's node names, so that a straight road's is unchanged
-            node_rows = [row.replace('id="n0"', 'id="start"').replace('id="n1" ', 'id="end" ').replace(' radius="0"', '')
-                         for row in node_rows]
-            edge_rows = [row.replace('from="n0" to="n1"', 'from="start" to="end"') for row in edge_rows]
         with open(nodes, "w") as fh:
             fh.write("<nodes>" + "".join(node_rows) + "</nodes>\n")
         with open(edges, "w") as fh:
@@ -350,7 +347,7 @@ class SumoSimulator(SumoSession):
         return self._ego.state()
 
     def traffic_states(self) -> np.ndarray:
-        moving = np.array([self._state(vid) for vid in self._sumo_ids], dtype=float).reshape(-1, 4)
+        moving = self._states(self._sumo_ids)
         return np.concatenate([moving, self._barrier_states]) if len(self._barrier_states) else moving
 
     def traffic_sizes(self) -> np.ndarray:
@@ -360,17 +357,25 @@ class SumoSimulator(SumoSession):
         return np.concatenate([moving, self._barrier_sizes]) if len(self._barrier_sizes) else moving
 
     def _state(self, vid: str) -> list[float]:
+        return self._states([vid])[0].tolist()
+
+    def _states(self, vids: list[str]) -> np.ndarray:
+        """(n, 4) ``[s, d, heading, speed]`` of SUMO vehicles ``vids`` (their centres; on a curved road through the
+        frame, all in one call)."""
         veh = self._sumo.vehicle
-        x, y = veh.getPosition(vid)
-        heading = math.radians(90.0 - veh.getAngle(vid))
-        half = 0.5 * veh.getLength(vid)
-        heading = (heading + math.pi) % (2.0 * math.pi) - math.pi
-        if self._frame is not None:  # the centre in road coordinates, the heading relative to the road's
-            s, d = self._frame.to_road(np.array([[x - half * math.cos(heading), y - half * math.sin(heading)]]))[0]
-            heading = heading - self._frame.theta_at(s)
+        rows = []
+        for vid in vids:
+            x, y = veh.getPosition(vid)
+            heading = math.radians(90.0 - veh.getAngle(vid))
+            half = 0.5 * veh.getLength(vid)
             heading = (heading + math.pi) % (2.0 * math.pi) - math.pi
-            return [float(s), float(d), heading, veh.getSpeed(vid)]
-        return [x - half * math.cos(heading), y - self._lane0_y - half * math.sin(heading), heading, veh.getSpeed(vid)]
+            rows.append([x - half * math.cos(heading), y - self._lane0_y - half * math.sin(heading), heading,
+                         veh.getSpeed(vid)])
+        states = np.array(rows, dtype=float).reshape(-1, 4)
+        if self._frame is not None and len(states):  # the centres in road coordinates, headings relative to the road
+            states[:, :2] = self._frame.to_road(states[:, :2])
+            states[:, 2] = (states[:, 2] - self._frame.theta_at(states[:, 0]) + math.pi) % (2.0 * math.pi) - math.pi
+        return states
 
     # --- internals ---------------------------------------------------------------------------------
     def _script_cut_in(self, ego_s: float, ego_speed: float) -> None:
@@ -436,7 +441,7 @@ class SumoSimulator(SumoSession):
         """Per lane, ``(s, speed)`` of every vehicle overlapping it (ego included), sorted by s."""
         c = self.config
         reach = (c.lane_width + c.vehicle.width) / 2.0
-        rows = [self._state(vid) for vid in self._sumo_ids if vid != exclude] + [list(self._ego.state())]
+        rows = self._states([vid for vid in self._sumo_ids if vid != exclude]).tolist() + [list(self._ego.state())]
         centres = self.lane_map.centres
         return [sorted((float(r[0]), float(r[3])) for r in rows if abs(r[1] - centres[j]) < reach)
                 for j in range(c.n_lanes)]
