@@ -42,7 +42,7 @@ from tendency.agents.planner_agents import TendencyAgent
 from tendency.episodes import episode_seeds
 from tendency.errors import ConfigError
 from tendency.evaluation.agents import AgentFlags
-from tendency.evaluation.lookahead import LaneOverride, drive_paired, paired_summary
+from tendency.evaluation.lookahead import LaneOverride, chosen_option, drive_paired, paired_summary
 from tendency.evaluation.runner import AgentRecipe
 from tendency.learning.config import FeatureConfig
 from tendency.learning.features import scene_features
@@ -319,9 +319,8 @@ class TeacherReplay(LaneOverride):
         desired = {o.uid: float(getattr(o, "target_speed", 0.0)) for o in self.env.unwrapped.simulator.traffic}
         self.recorded.append((self.history.summary(scene),
                               np.array([desired.get(i, 0.0) for i in np.asarray(scene.traffic_ids).tolist()])))
-        p = z["progress_m"][k]
-        best = int(np.argmax(p))
-        if np.isfinite(p[best]) and best != 0 and p[best] > p[0] + self.margin_m:
+        best = chosen_option(z["progress_m"][k], self.margin_m)
+        if best:
             self.hold(lane_tendency(best - 1, scene.lane_map.n_lanes), scene)
         else:
             self.release()

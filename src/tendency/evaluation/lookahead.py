@@ -122,6 +122,13 @@ class LaneOverride:
         raise NotImplementedError
 
 
+def chosen_option(progress, margin_m: float) -> int:
+    """The look-ahead's choice among options ``[greedy, lane 0, lane 1, ...]`` by their ``progress`` [m]: the
+    furthest, if it got anywhere (finite) and more than ``margin_m`` further than the rule; else 0, the rule."""
+    best = int(np.argmax(progress))
+    return best if np.isfinite(progress[best]) and best != 0 and progress[best] > progress[0] + margin_m else 0
+
+
 class LookaheadAgent(LaneOverride):
     """The greedy tendency agent ``inner`` with its lane chosen by look-ahead in copies of ``env``
     (:meth:`bind` it to the env it drives before each run)."""
@@ -145,10 +152,10 @@ class LookaheadAgent(LaneOverride):
         m = scene.lane_map.n_lanes
         options: list[float | None] = [GREEDY] + [lane_tendency(j, m) for j in range(m)]
         progress = [self._rollout(option) for option in options]
-        best = int(np.argmax(progress))
+        best = chosen_option(progress, self.margin_m)
         self.stats.scenes.append(scene)
         self.stats.progress_m.append(progress)
-        if np.isfinite(progress[best]) and best != 0 and progress[best] > progress[0] + self.margin_m:
+        if best:
             self.stats.gains_m.append(float(progress[best] - (progress[0] if np.isfinite(progress[0]) else 0.0)))
             self.hold(options[best], scene)
         else:
