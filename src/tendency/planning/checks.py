@@ -158,6 +158,17 @@ def terminal_conflict(step: StepData, states: np.ndarray, v_n: float, cfg: Plann
     return None
 
 
+def crosses_lane_line(step: StepData, states: np.ndarray, cfg: PlannerConfig) -> bool:
+    """Whether a plan (``states`` (N_p + 1, 3), relative s) ends with the ego's box over its lane's line toward
+    the target lane: what a plan past a lane's waiting line (:func:`~tendency.planning.step.waiting_line`) must
+    do, or wait at the line."""
+    side = np.sign(step.target_lane - step.ego_lane)
+    d_n, heading_n = float(states[-1, 1]), float(states[-1, 2])
+    toward = side * (d_n - float(step.lane_centres[step.ego_lane]))
+    return bool(side != 0 and toward + float(lateral_half_extent(heading_n, cfg.geometry))
+                > 0.5 * float(step.lane_widths[step.ego_lane]))
+
+
 def follower_conflict(step: StepData, states: np.ndarray, speeds: np.ndarray, cfg: PlannerConfig) -> int | None:
     """The lane a plan moves into in front of a follower that could not stay behind it, or None.
 

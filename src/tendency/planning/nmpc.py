@@ -341,6 +341,9 @@ class TendencyPlanner:
         conflict = checks.terminal_conflict(step, states, float(speeds[-1]), cfg)
         if conflict is not None:
             return attempt.rejected(f"ends in lane {conflict} unable to stop behind its leader", conflict)
+        if step.waiting_lifted and not checks.crosses_lane_line(step, states, cfg):
+            # past the waiting line of a lane that ends only to leave it: a plan that stays waits at the line
+            return attempt.rejected("passes the lane end's waiting line without leaving the lane", step.ego_lane)
         conflict = None if cfg.follower_brake_decel is None else checks.follower_conflict(step, states, speeds, cfg)
         if conflict is not None:
             return attempt.rejected(f"enters lane {conflict} too close ahead of its follower", conflict)

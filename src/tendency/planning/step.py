@@ -20,6 +20,16 @@ from tendency.prediction.motion import predict_lateral
 
 FAR_AWAY = 300.0  # [m] behind the ego: where unused obstacle slots are parked
 NO_LEADER = 1e4  # [m] ahead of the ego: where the rows of a lane without a leader are parked
+# [m] In a lane that ends, the ego waits this much short of where the following distance behind the lane's end
+# would let it stop (:func:`waiting_line`). The following rows hold every planned position behind the lane's
+# leader whatever the plan's lateral position, so from a standstill at the following distance itself no plan
+# that moves could leave the lane; a lane change out of it must fit in this run-up the part that takes the ego's
+# box clear of the lane (at a crawl: about 3 m sideways).
+LANE_END_RUN_UP_M = 20.0
+# [m/s] at or below this speed a lane change out of a lane that ends may use the run-up (the waiting line is
+# lifted for it); faster, the ego first slows at the line unless its box is already over the lane line
+LANE_END_CRAWL_MPS = 2.0
+WAIT_TOLERANCE_M = 0.5  # [m] how far the ego's stopping point may lie past the waiting line that still holds it
 
 
 @dataclass(frozen=True)
@@ -36,6 +46,18 @@ class StepData:
     # (N_p,) the hard-stop point ``s + v^2 / (2 lead_brake_decel)`` of the nearest leader at steps 1..N_p: the
     # lane's own, or a car cutting in from a neighbouring lane once it is predicted in the lane (NO_LEADER: none)
     lead_stop: np.ndarray
+    # ``lead_s`` and ``lead_stop`` as the traffic has them; the two above add the waiting line of a lane that ends
+    # when the objective keeps the ego's lane (:meth:`with_objective`)
+    traffic_lead_s: np.ndarray
+    traffic_lead_stop: np.ndarray
+    # [m, relative] the centre of a car of the ego's length standing at the waiting line before the end of the
+    # ego's lane (:func:`waiting_line`); NO_LEADER where the lane does not end ahead
+    wait_s: float
+    # the lanes toward which a lane change may pass the waiting line: both ways at a crawl, else the side whose
+    # lane line the ego's box is already over (empty: none)
+    wait_lifted_toward: tuple[int, ...]
+    # this objective's lane change may pass the waiting line (its plan must then take the ego over the lane line)
+    waiting_lifted: bool
     objective: Objective  # the step's objective (absolute s)
     targets: np.ndarray  # (m, 3) its lane targets, relative s
     edges: tuple[float, float]  # [m] right and left road edge
@@ -172,6 +194,8 @@ class StepData:
             follower_ellipses(circles, slots, slot_size, L.m, ego_lane, x0, float(u_prev[0]), lanes, cfg)
         step = cls(s0=s0, x0=x0, u_prev=u_prev, obstacles=obst, obstacle_size=slot_size,
                    circles=circles, lead_s=lead_s, lead_stop=lead_stop,
+                   traffic_lead_s=lead_s, traffic_lead_stop=lead_stop, wait_s=waiting_line(scene, cfg),
+                   wait_lifted_toward=waiting_line_lifted(scene, cfg), waiting_lifted=False,
                    objective=objective,
                    targets=np.empty((0, 3)), edges=road_edges(scene, cfg),
                    lane_d=centres[ego_lane], ego_lane=ego_lane, lane_centres=centres,
@@ -187,10 +211,16 @@ class StepData:
         targets[:, 0] -= self.s0
         target = int(np.argmax(objective.weights))
         target_stop, target_lead_s, target_lead_stop = self.entered_limits(cfg, target)
+        lead_s, lead_stop = self.traffic_lead_s, self.traffic_lead_stop
+        side = int(np.sign(target - self.ego_lane))
+        lifted = self.wait_s < NO_LEADER and side in self.wait_lifted_toward
+        if self.wait_s < NO_LEADER and not lifted:  # in a lane that ends: wait short of its end
+            lead_s, lead_stop = np.minimum(lead_s, self.wait_s), np.minimum(lead_stop, self.wait_s)
         p = np.concatenate([self.x0, self.u_prev, self.obstacles.ravel(), self.circles.ravel(),
-                            self.lead_s, self.lead_stop, targets.ravel(), objective.weights,
+                            lead_s, lead_stop, targets.ravel(), objective.weights,
                             list(self.edges), [self.lane_d], [target_stop], target_lead_s, target_lead_stop])
-        return dataclasses.replace(self, objective=objective, targets=targets, target_lane=target, p=p)
+        return dataclasses.replace(self, objective=objective, targets=targets, target_lane=target, p=p,
+                                   lead_s=lead_s, lead_stop=lead_stop, waiting_lifted=lifted)
 
     def entered_leaders(self, target: int | None = None) -> list[int]:
         """The lanes whose leaders the lane change toward ``target_lane`` (or ``target``) must stay behind: every
@@ -233,6 +263,40 @@ class StepData:
         if ends_at >= lead_s + cfg.geometry.length:
             return NO_LEADER
         return hard_stop(lead_s, self.leader_v[lane], cfg) - (cfg.safety_distance + cfg.geometry.length)
+
+def waiting_line(scene: Scene, cfg: PlannerConfig) -> float:
+    """[m, relative] where the ego waits in a lane that ends ahead: the following rows' leader (a standing car of
+    the ego's length, its centre) whose rear is ``LANE_END_RUN_UP_M`` short of the lane's end. NO_LEADER where the
+    ego's lane does not end ahead, or where braking at the rate limit (the NLP's terminal stopping row) would not
+    stop it the following distance short of the line (it is past it, or was let go faster; the lane's end is still
+    closed by its barrier). The line is fixed on the road: one that moved on with the ego would never be reached."""
+    lanes = scene.lane_map
+    if not lanes.has_extents:
+        return NO_LEADER
+    end = lanes.lane_extent(scene.ego_lane)[1] - float(scene.ego[S])
+    if not np.isfinite(end) or end <= 0.0:
+        return NO_LEADER
+    geo = cfg.geometry
+    speed = max(float(scene.ego[SPEED]), 0.0)
+    stops_at = 0.5 * geo.length + speed**2 / (2.0 * cfg.accel_rate) + cfg.safety_distance
+    rear = end - LANE_END_RUN_UP_M
+    return NO_LEADER if rear < stops_at - WAIT_TOLERANCE_M else rear + 0.5 * geo.length
+
+
+def waiting_line_lifted(scene: Scene, cfg: PlannerConfig) -> tuple[int, ...]:
+    """The directions (-1 right, +1 left) in which a lane change may pass the :func:`waiting_line`: both once
+    the ego is at the line (its front within the following distance of it, or beyond) or at
+    ``LANE_END_CRAWL_MPS`` or slower, else the side whose lane line the ego's box is over (none: it slows
+    for the line first, so that a change it cannot make in time leaves it waiting with room to leave)."""
+    lanes, lane, geo = scene.lane_map, scene.ego_lane, cfg.geometry
+    end = lanes.lane_extent(lane)[1] - float(scene.ego[S])
+    at_line = 0.5 * geo.length + cfg.safety_distance >= end - LANE_END_RUN_UP_M - 1.0
+    if at_line or max(float(scene.ego[SPEED]), 0.0) <= LANE_END_CRAWL_MPS:
+        return (-1, 1)
+    offset = float(scene.ego[D]) - float(lanes.centres[lane])
+    over = abs(offset) + float(lateral_half_extent(float(scene.ego[HEADING]), geo)) > 0.5 * float(lanes.widths[lane])
+    return (int(np.sign(offset)),) if over and offset != 0.0 else ()
+
 
 def hard_stop(s, speed: float, cfg: PlannerConfig):
     """[m] where a leader at ``s`` (scalar or per step) moving at ``speed`` stops if it brakes at
