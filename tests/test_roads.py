@@ -127,6 +127,88 @@ def test_lane_drop__greedy_tendency_leaves_the_lane_before_it_ends():
     assert log.summary()["merge_success"]
 
 
+def _drive_to_a_lane_end(queue_leaves_at: int, steps: int) -> np.ndarray:
+    """The MPC in lane 0, which ends at 300 m (its barrier in the scene), beside a queue standing in lane 1 that
+    drives off at step ``queue_leaves_at``; the ego moves along its plan's first step. (steps, 5) [s, d, heading,
+    speed, rung]."""
+    from conftest import make_scene
+
+    end = 300.0
+    lanes = LaneMap(n_lanes=3, extents=((-math.inf, end), (-math.inf, math.inf), (-math.inf, math.inf)))
+    queue = np.array([[s, 3.5, 0.0, 0.0] for s in np.arange(230.0, 340.0, 8.0)])  # 3 m gaps: no way in
+    traffic = np.vstack([[end + 0.5, 0.0, 0.0, 0.0], queue])
+    sizes = [[1.0, 3.3]] + [[5.0, 2.0]] * len(queue)
+    agent = MpcAgent(n_lanes=3)
+    agent.reset()
+    ego, control = np.array([262.0, 0.0, 0.0, 5.0]), np.array([5.0, 0.0])
+    rows = []
+    for k in range(steps):
+        if k == queue_leaves_at:
+            traffic[1:, 3] = 6.0
+        decision = agent.act(make_scene(ego, traffic, control=control, time=0.1 * k, lane_map=lanes, sizes=sizes))
+        states, controls = decision.plan.states, decision.plan.controls
+        rows.append([*ego, int(decision.plan.rung)])
+        ego, control = np.array([*states[1], controls[0, 0]]), np.array(controls[0])
+        traffic[1:, 0] += 0.1 * traffic[1:, 3]
+    return np.array(rows)
+
+
+def test_lane_end__the_ego_waits_short_of_it_with_room_to_leave_and_leaves_once_the_next_lane_clears():
+    """Beside standing traffic the ego stops at the waiting line, 20 m short of the following distance behind the
+    lane's end (step.LANE_END_RUN_UP_M), not at the following distance itself: from there every plan that moves
+    breaks that distance, and it never left (SUMO's queues on lane-drop and on-ramp)."""
+    from tendency.planning.step import LANE_END_RUN_UP_M
+
+    rows = _drive_to_a_lane_end(queue_leaves_at=80, steps=300)
+    line = 300.0 - 5.0 - LANE_END_RUN_UP_M  # where the ego's front waits
+    standing = rows[rows[:, 3] < 0.1]
+    assert np.all(standing[:, 0] + 2.5 <= line + 0.5) and np.all(standing[:, 1] < 0.5)
+    # once the queue moves, until its last cars have passed behind the ego, it waits at the line
+    assert np.sum(np.abs(standing[:, 0] + 2.5 - line) < 0.5) >= 10
+    in_lane = rows[:, 1] < 1.75
+    assert rows[in_lane, 0].max() + 2.5 < 300.0 - 5.0  # left before it came within the following distance
+    assert rows[-1, 1] > 3.0 and rows[-1, 0] > 300.0  # in lane 1, past the end
+    assert np.all(rows[:, 4] == 0)  # every step a nominal plan
+
+
+def test_lane_end__a_standing_ego_beside_the_barrier_a_little_off_its_lane_centre_drives_on():
+    """The barrier's circle rows reach 0.7 m past its box: stopped 0.19 m right of lane 1's centre beside it,
+    every plan broke them at its first step and the ego stood there (SUMO on-ramp). Clear of the lane that ends,
+    the road's edge keeps the ego from the barrier, which takes no obstacle slot (step.beyond_edges)."""
+    from conftest import make_scene
+
+    lanes = LaneMap(n_lanes=4, extents=((-60.0, 220.0),) + ((-math.inf, math.inf),) * 3)
+    barrier, size = np.array([[220.5, 0.0, 0.0, 0.0]]), [[1.0, 3.3]]
+    agent = MpcAgent(n_lanes=4)
+    agent.reset()
+    ego, control = np.array([222.33, 3.31, -0.039, 0.0]), np.array([0.0, 0.0])
+    for k in range(20):
+        decision = agent.act(make_scene(ego, barrier, control=control, time=0.1 * k, lane_map=lanes, sizes=size))
+        assert decision.plan.rung == 0
+        states, controls = decision.plan.states, decision.plan.controls
+        ego, control = np.array([*states[1], controls[0, 0]]), np.array(controls[0])
+    assert ego[3] > 3.0 and abs(ego[1] - 3.5) < 0.2
+
+
+def test_waiting_line__is_fixed_on_the_road_and_lifted_only_for_a_change_it_can_make():
+    from conftest import make_scene
+
+    from tendency.planning.config import PlannerConfig
+    from tendency.planning.step import LANE_END_RUN_UP_M, NO_LEADER, waiting_line, waiting_line_lifted
+
+    cfg = PlannerConfig()
+    lanes = LaneMap(n_lanes=3, extents=((-math.inf, 300.0), (-math.inf, math.inf), (-math.inf, math.inf)))
+    rear = 300.0 - LANE_END_RUN_UP_M
+    for s, v in ((150.0, 10.0), (200.0, 8.0)):  # the same line, wherever the ego is that can stop behind it
+        assert s + waiting_line(make_scene([s, 0.0, 0.0, v], lane_map=lanes), cfg) == pytest.approx(rear + 2.5)
+    assert waiting_line(make_scene([260.0, 0.0, 0.0, 10.0], lane_map=lanes), cfg) == NO_LEADER  # too fast to stop
+    assert waiting_line(make_scene([200.0, 3.5, 0.0, 8.0], lane_map=lanes), cfg) == NO_LEADER  # lane 1 goes on
+    assert waiting_line(make_scene([200.0, 0.0, 0.0, 8.0]), cfg) == NO_LEADER  # no lane ends
+    assert waiting_line_lifted(make_scene([200.0, 0.0, 0.0, 8.0], lane_map=lanes), cfg) == ()
+    assert waiting_line_lifted(make_scene([270.0, 0.0, 0.0, 1.0], lane_map=lanes), cfg) == (-1, 1)  # a crawl
+    assert waiting_line_lifted(make_scene([200.0, 1.2, 0.1, 8.0], lane_map=lanes), cfg) == (1,)  # over the line
+
+
 def test_off_road__past_a_lane_s_end_is_off_the_road():
     env = make_scenario("lane-drop", "default", n_traffic=0)
     env.reset(seed=0)

@@ -96,6 +96,7 @@ class StepData:
         slot_vehicles: list[int] = []  # the traffic index of each filled slot, in slot order
         seen: set[int] = set()
         own_state, own_size = None, np.array([geo.length, geo.width])
+        edges = road_edges(scene, cfg)
         for kind, index, states in (("front", np.asarray(impact.front_index).tolist(), impact.front_states),
                                     ("rear", np.asarray(impact.rear_index).tolist(), impact.rear_states)):
             for j in range(L.m):
@@ -107,7 +108,8 @@ class StepData:
                 own_follower = kind == "rear" and j == ego_lane and idx >= 0 and lanes.lane_of(states[j][D]) == ego_lane
                 if own_follower:
                     own_state, own_size = states[j], sizes[idx]
-                if idx < 0 or idx in seen or own_follower:
+                if idx < 0 or idx in seen or own_follower or (lanes.has_extents
+                                                              and beyond_edges(states[j], sizes[idx], edges)):
                     slots.append(None)
                     continue
                 seen.add(idx)
@@ -197,7 +199,7 @@ class StepData:
                    traffic_lead_s=lead_s, traffic_lead_stop=lead_stop, wait_s=waiting_line(scene, cfg),
                    wait_lifted_toward=waiting_line_lifted(scene, cfg), waiting_lifted=False,
                    objective=objective,
-                   targets=np.empty((0, 3)), edges=road_edges(scene, cfg),
+                   targets=np.empty((0, 3)), edges=edges,
                    lane_d=centres[ego_lane], ego_lane=ego_lane, lane_centres=centres,
                    lane_width=lanes.lane_width, lane_widths=np.asarray(widths, dtype=float), leader_index=leader_index, leader_v=leader_v, leader_s=leader_s,
                    own_follower=None if own_state is None else predict(own_state[None])[0], own_follower_size=own_size,
@@ -296,6 +298,22 @@ def waiting_line_lifted(scene: Scene, cfg: PlannerConfig) -> tuple[int, ...]:
     offset = float(scene.ego[D]) - float(lanes.centres[lane])
     over = abs(offset) + float(lateral_half_extent(float(scene.ego[HEADING]), geo)) > 0.5 * float(lanes.widths[lane])
     return (int(np.sign(offset)),) if over and offset != 0.0 else ()
+
+
+STANDING_MPS = 0.1  # [m/s] an obstacle this slow is a standing one
+
+
+def beyond_edges(state: np.ndarray, size: np.ndarray, edges: tuple[float, float]) -> bool:
+    """A standing obstacle wholly outside the plan's road edges (the barrier across a lane that ends, once the
+    ego is clear of that lane: :func:`road_edges` leaves the lane out; asked only on such roads): the edge rows
+    keep the ego's box from it, so it takes no obstacle slot. Its circle rows would only add a conservative margin (the circles reach 0.7 m
+    past the boxes beside a barrier) that a standing ego a little off its lane's centre can break with no plan
+    to mend it: the ego stood beside the barrier to the end of the episode."""
+    if abs(float(state[SPEED])) > STANDING_MPS:
+        return False
+    half = float(box_half_extent(float(state[HEADING]), float(size[0]), float(size[1])))
+    d = float(state[D])
+    return d + half <= edges[0] or d - half >= edges[1]
 
 
 def hard_stop(s, speed: float, cfg: PlannerConfig):
