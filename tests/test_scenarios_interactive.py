@@ -146,11 +146,13 @@ def test_goal_reference__ends_the_plan_at_the_goal_on_time():
 
 
 def _tiny_folder(root: pathlib.Path, *, goal_at: tuple[float, float] = (40.0, 3.5), steps: tuple[int, int] = (15, 25),
-                 speeds: tuple[float, float] = (5.0, 15.0), simulation_steps: int = 40) -> pathlib.Path:
+                 speeds: tuple[float, float] = (5.0, 15.0), simulation_steps: int = 40,
+                 start_at: tuple[float, float, float] = (20.0, 3.5, 0.0)) -> pathlib.Path:
     """A folder of the interactive format written here: a straight 3-lane road (CommonRoad lanelets and the same
     road as a SUMO net built by netconvert), two SUMO cars, an ego starting in lane 1 at 10 m/s and a goal
     rectangle (4 m x 2 m) at ``goal_at`` (road x, y; lane 1's centre is y = 3.5), by default 20 m ahead of the ego
-    in its lane, in the time steps ``steps`` and the speed interval ``speeds``."""
+    in its lane, in the time steps ``steps`` and the speed interval ``speeds``; ``start_at``: the ego's road x, y
+    and heading to the road."""
     import subprocess
 
     from commonroad_files import Road, scenario_xml
@@ -161,9 +163,9 @@ def _tiny_folder(root: pathlib.Path, *, goal_at: tuple[float, float] = (40.0, 3.
     folder = root / name
     folder.mkdir()
     road = Road(widths=(3.5, 3.5, 3.5), angle=0.5)
-    start, goal = road.world(20.0, 3.5), road.world(*goal_at)
+    start, goal = road.world(*start_at[:2]), road.world(*goal_at)
     problem = (f'<planningProblem id="1"><initialState><position><point><x>{start[0]:.6f}</x><y>{start[1]:.6f}</y>'
-               f'</point></position><orientation><exact>{road.angle}</exact></orientation><time><exact>0</exact>'
+               f'</point></position><orientation><exact>{road.angle + start_at[2]}</exact></orientation><time><exact>0</exact>'
                '</time><velocity><exact>10.0</exact></velocity><yawRate><exact>0.0</exact></yawRate><slipAngle>'
                '<exact>0.0</exact></slipAngle></initialState><goalState><position><rectangle><length>4.0</length>'
                f'<width>2.0</width><orientation>{road.angle}</orientation><center><x>{goal[0]:.6f}</x>'
@@ -219,6 +221,36 @@ def test_tiny_folder__bad_settings_are_one_line(tmp_path):
     (folder / "simulation_config.json").write_text(json.dumps({"dt": 0.1, "presimulation_steps": -1}))
     with pytest.raises(ConfigError, match=r"'presimulation_steps' = -1; allowed: an integer in \[0, 100000\]"):
         load_interactive(folder)
+
+
+def test_tiny_folder__an_ego_starting_on_a_lanelet_that_joins_at_an_angle_is_refused_in_one_line(tmp_path):
+    """ZAM_Merge's ego starts on a ramp that joins at an angle, which the lane map leaves out: it was moved 30 m
+    sideways onto the road and off it at once; it is refused (the tiny folder's ramp lanelet, 900)."""
+    _needs_backends()
+    from tendency.scenarios.interactive import load_interactive
+
+    folder = _tiny_folder(tmp_path, start_at=(60.0, -1.75 - 3.5 - 12.5 + 1.75, 0.2))  # on the ramp, half-way
+    with pytest.raises(ConfigError, match=r"starts off the road's lanes .* joins the road at an angle"):
+        load_interactive(folder)
+
+
+def test_lane_map__a_lanelet_running_the_other_way_is_no_lane_of_the_road():
+    """DEU_B471: the far carriageway's lanelet beside the ego's runs the other way (its left and right bounds
+    swapped in the road's frame): it made the lanes overlap and the folder was refused."""
+    from commonroad.scenario.lanelet import Lanelet
+    from commonroad_files import Road
+
+    from tendency.scenarios.commonroad import FrenetFrame, _lane_map
+
+    road = Road(widths=(3.5, 3.5), angle=0.3)
+    s = np.linspace(0.0, road.length, 7)
+    bounds = road.boundaries()
+    own = Lanelet(road.world(s, bounds[1]), road.world(s, 0.0), road.world(s, bounds[0]), 1)
+    # the oncoming lane left of it, its vertices in its own driving direction (s decreasing)
+    oncoming = Lanelet(road.world(s[::-1], bounds[1]), road.world(s[::-1], 3.5), road.world(s[::-1], bounds[2]), 2)
+    frame = FrenetFrame(own.center_vertices)
+    lanes = _lane_map([own, oncoming], frame)
+    assert lanes.n_lanes == 1 and lanes.widths[0] == pytest.approx(3.5)
 
 
 def test_tiny_folder__settings_left_out_take_the_benchmark_interfaces_defaults(tmp_path):

@@ -334,15 +334,18 @@ def _reference_frame(network) -> FrenetFrame:
     return best
 
 
-def _lane_map(lanelets: list, frame: FrenetFrame) -> LaneMap:
-    """Lanes from lanelets at the same lateral offset (module doc), in the frame's (unshifted) ``d``."""
-    centre = [frame.to_frenet(l.center_vertices)[1] for l in lanelets]
+def _lane_map(lanelets: list, frame: FrenetFrame, flag: str = "--scenario-file") -> LaneMap:
+    """Lanes from lanelets at the same lateral offset (module doc), in the frame's (unshifted) ``d``. ``flag``: the
+    option an error names."""
+    projected = [frame.to_frenet(l.center_vertices) for l in lanelets]
     # A lanelet whose centre line is not parallel to the reference (an on-ramp joining at an angle) is no lane
-    # of the straight road; its parallel successor is.
-    lanelets = [l for l, d in zip(lanelets, centre) if np.ptp(d) < SAME_LANE_M]
+    # of the straight road; its parallel successor is. Nor is one that runs the other way (the far carriageway
+    # of a two-way road: its left and right bounds are the other way round).
+    keep = [np.ptp(d) < SAME_LANE_M and float(s[-1] - s[0]) > 0.0 for s, d, _ in projected]
+    lanelets = [l for l, k in zip(lanelets, keep) if k]
     if not lanelets:
-        raise ConfigError("--scenario-file: no lanelet runs parallel to the road's reference line")
-    centre_d = np.array([np.median(d) for d in centre if np.ptp(d) < SAME_LANE_M])
+        raise ConfigError(f"{flag}: no lanelet runs parallel to the road's reference line")
+    centre_d = np.array([np.median(d) for (_, d, _), k in zip(projected, keep) if k])
     order = np.argsort(centre_d, kind="stable")
     groups: list[list[int]] = []
     for i in order:
@@ -355,9 +358,9 @@ def _lane_map(lanelets: list, frame: FrenetFrame) -> LaneMap:
     bounds = [right[0]] + [0.5 * (left[j] + right[j + 1]) for j in range(len(groups) - 1)] + [left[-1]]
     widths = np.diff(bounds)
     if not np.all(widths > 0):
-        raise ConfigError("--scenario-file: overlapping lanes (the road is not a set of parallel lanes)")
+        raise ConfigError(f"{flag}: overlapping lanes (the road is not a set of parallel lanes)")
     ends = [frame.to_frenet(l.center_vertices[[0, -1]])[0] for l in lanelets]
     route_length = max(float(e.max()) for e in ends)
     if not math.isfinite(route_length):
-        raise ConfigError("--scenario-file: cannot measure the road's length")
+        raise ConfigError(f"{flag}: cannot measure the road's length")
     return LaneMap.from_widths(widths, right_edge=float(bounds[0]), route_length=route_length)

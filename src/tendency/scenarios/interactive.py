@@ -50,6 +50,11 @@ SIMULATOR = "interactive"
 SETTINGS_FILE = "simulation_config.json"
 EGO = "ego"
 MAX_STEPS = 100_000  # presimulation or simulation steps of a scenario (a benchmark scenario has some hundred)
+# An ego that starts further outside the road's lanes than this, or at more than this angle to the road, starts on
+# a lanelet the lane map leaves out; within them it is moved inside the edge lines (a replay's start). Every
+# US-101 and motorway start of the benchmark moves less than 0.3 m and is within 0.2 rad of the road.
+MAX_START_SHIFT_M = 1.0
+MAX_START_HEADING_RAD = math.radians(30.0)
 _S_MARGIN_M = 500.0  # [m] the observation's s bounds beyond the road
 GOAL_SPEED_MARGIN = 0.1  # [-] the desired speed keeps this share of the goal's speed interval from its ends
 MIN_DESIRED_SPEED = 1.0  # [m/s] the planner needs a desired speed > 0
@@ -192,7 +197,7 @@ def _load(folder: str, stamp: tuple) -> InteractiveScenario:
     if not list(network.lanelets):
         raise ConfigError(f"--scenario-dir: '{path}' has no lanelets (no road to drive on)")
     frame = _reference_frame(network)
-    lanes = _lane_map(list(network.lanelets), frame)
+    lanes = _lane_map(list(network.lanelets), frame, flag="--scenario-dir")
     offset = float(lanes.centres[0])
     lanes = LaneMap.from_widths(lanes.widths, right_edge=lanes.right_edge - offset, route_length=lanes.route_length)
     initial = problem.initial_state
@@ -211,7 +216,13 @@ def _load(folder: str, stamp: tuple) -> InteractiveScenario:
     # ego's box starts inside the road (else it would count as off the road at its first step).
     corners = box_corners(start[:2], start[2], length, width)[:, 1]
     low, high = lanes.right_edge + START_EDGE_CLEARANCE_M, lanes.left_edge - START_EDGE_CLEARANCE_M
-    start[1] += max(low - corners.min(), 0.0) - max(corners.max() - high, 0.0)
+    shift = max(low - corners.min(), 0.0) - max(corners.max() - high, 0.0)
+    if abs(shift) > MAX_START_SHIFT_M or abs(start[2]) > MAX_START_HEADING_RAD:
+        # the ego's lanelet is none of the lane map's: one that joins the road at an angle (ZAM_Merge's ramp)
+        raise ConfigError(f"--scenario-dir: the ego of '{name}' starts off the road's lanes ({abs(shift):.1f} m "
+                          f"to the side, {math.degrees(abs(start[2])):.0f} deg to the road): its lanelet joins "
+                          f"the road at an angle, which the lane map leaves out")
+    start[1] += shift
     goal = problem.goal
     goal_s, goal_ds, goal_steps, goal_speed = _goal_extent(goal, frame, offset, name)
     # of several goal shapes (goal lanelets side by side), the one nearest the ego's start lane
