@@ -119,6 +119,31 @@ def test_plot__redraws_figures_from_a_run(tmp_path):
     assert p.returncode == 2 and "not a run directory" in p.stderr
 
 
+def test_plot__a_commonroad_replay_is_drawn_on_its_real_road(tmp_path):
+    """The road figure of a replay puts the episode on the scenario's own lanelets, in its own frame (a road at
+    0.5 rad with a ramp joining at an angle), not on uniform straight lanes."""
+    import numpy as np
+    from commonroad_files import Road, constant_speed, write_scenario
+
+    from tendency.scenarios.commonroad import road_geometry
+
+    road = Road(angle=0.5)
+    vehicles = [constant_speed(1, 30.0, 3.4, 12.0, 40), constant_speed(2, 60.0, 0.0, 10.0, 40),
+                constant_speed(3, 50.0, 7.2, 11.0, 40)]
+    path = write_scenario(tmp_path / "DEU_Test-1_1_T-1.xml", road, vehicles)
+    run = tmp_path / "run"
+    assert main(["evaluate", "--agent", "mpc", "--scenario", "commonroad", "--scenario-file", str(path),
+                 "--episodes", "1", "--seed", "0", "--out", str(run)]) == 0
+    assert main(["plot", str(run)]) == 0
+    assert (run / "figures" / "episode_000_road.png").is_file()
+    # the logged road coordinates map back onto the recorded world positions (to the centimetre)
+    geometry = road_geometry(path)
+    s = np.array([30.0, 60.0, 50.0])
+    xy, yaw = geometry.to_world(s, [3.4, 0.0, 7.2], 0.0)
+    assert np.allclose(xy, road.world(s, [3.4, 0.0, 7.2]), atol=0.01) and np.allclose(yaw, road.angle)
+    assert len(geometry.bounds) == 2 * (2 * len(road.widths) + 1)  # both bounds of every lanelet, the ramp's too
+
+
 @pytest.mark.parametrize("path", sorted((pathlib.Path(__file__).resolve().parents[1] / "configs").glob("*.yaml")),
                          ids=lambda p: p.name)
 def test_shipped_config_files__resolve(path):

@@ -150,6 +150,66 @@ def road_lane_map(run_dir: pathlib.Path):
         return None
 
 
+def commonroad_road(run_dir: pathlib.Path):
+    """The real road of a CommonRoad run (a replay's ``scenario_file``, an interactive folder's ``NAME.cr.xml``;
+    :func:`~tendency.scenarios.commonroad.road_geometry`) from its ``config.yaml``, or None (another scenario, or
+    the file is no longer there)."""
+    import yaml
+
+    from tendency.scenarios.commonroad import road_geometry
+
+    path = run_dir / "config.yaml"
+    if not path.is_file():
+        return None
+    try:
+        settings = (yaml.safe_load(path.read_text()) or {}).get("scenario_config") or {}
+        if settings.get("scenario_file"):
+            source = pathlib.Path(settings["scenario_file"])
+        elif settings.get("scenario_dir"):
+            folder = pathlib.Path(settings["scenario_dir"])
+            source = folder / f"{folder.name}.cr.xml"
+        else:
+            return None
+        return road_geometry(source) if source.is_file() else None
+    except (yaml.YAMLError, ConfigError, TypeError, ValueError, OSError):
+        return None
+
+
+def real_road(ep: dict, geometry, ax=None, *, box_every: int = 20, length: float = 5.0, width: float = 2.0,
+              margin_m: float = 40.0):
+    """The episode on the CommonRoad road it was driven on, in the scenario's own frame: every lanelet's bounds
+    as recorded (curves, ramps and lanes that begin or end as they are), the ego's path with its boxes every
+    ``box_every`` steps coloured by time, the traffic's boxes at the same instants, within ``margin_m`` of the
+    ego's path."""
+    ego, time = ep["ego"], ep["time"]
+    ax = ax or plt.subplots(figsize=(10, 6))[1]
+    path, _ = geometry.to_world(ego[:, 0], ego[:, 1])
+    lo, hi = path.min(axis=0) - margin_m, path.max(axis=0) + margin_m
+    for bound in geometry.bounds:  # whole (the axes clip it), where it comes into view
+        if np.all(bound.max(axis=0) >= lo) and np.all(bound.min(axis=0) <= hi):
+            ax.plot(bound[:, 0], bound[:, 1], "-", color="0.5", lw=0.6)
+    cmap = plt.get_cmap("viridis")
+    colour_at = lambda k: cmap(k / max(len(time) - 1, 1))  # noqa: E731
+
+    def boxes(states, **style):
+        xy, yaw = geometry.to_world(states[:, 0], states[:, 1], states[:, 2])
+        for centre, heading in zip(xy, yaw):
+            if np.all(centre >= lo) and np.all(centre <= hi):
+                ax.add_patch(Polygon(box_corners(centre, heading, length, width), closed=True, **style))
+
+    for k in np.arange(0, len(time), box_every):
+        boxes(ego[k:k + 1], fc=colour_at(k), ec="k", lw=0.3, alpha=0.8)
+        traffic = ep["traffic"][k] if "traffic" in ep and len(ep["traffic"]) else np.zeros((0, 4))
+        boxes(traffic[np.isfinite(traffic[:, 0])], fc="none", ec=colour_at(k), lw=0.4, alpha=0.5)
+    ax.plot(path[:, 0], path[:, 1], color="tab:orange", lw=1.0)
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
+    ax.set_aspect("equal")
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    return ax
+
+
 def road(ep: dict, lane_map, ax=None, *, box_every: int = 20, length: float = 5.0, width: float = 2.0):
     """The episode in the world frame: the lane boundaries of ``lane_map`` (curved through its curvilinear frame,
     :mod:`tendency.curvilinear`; a lane drawn only where it is), the ego's path with its boxes every ``box_every``
@@ -210,7 +270,8 @@ def chosen_logs(run_dir: pathlib.Path, episodes: list[int] | None = None) -> lis
 
 def figure_paths(run_dir: pathlib.Path, out_dir: pathlib.Path, episodes: list[int] | None = None) -> list[pathlib.Path]:
     """The files :func:`draw_run` would write (to check them before drawing)."""
-    names = FIGURES + (("road",) if road_lane_map(run_dir) is not None else ())
+    has_road = road_lane_map(run_dir) is not None or commonroad_road(run_dir) is not None
+    names = FIGURES + (("road",) if has_road else ())
     return [out_dir / f"{path.stem}_{name}.png" for path in chosen_logs(run_dir, episodes) for name in names]
 
 
@@ -219,13 +280,17 @@ def draw_run(run_dir: pathlib.Path, out_dir: pathlib.Path, episodes: list[int] |
     chosen = chosen_logs(run_dir, episodes)
     out_dir.mkdir(parents=True, exist_ok=True)
     lane_map = road_lane_map(run_dir)
+    geometry = commonroad_road(run_dir) if lane_map is None else None
     written = []
     for path in chosen:
         ep = load_episode(path)
         stem = path.stem
-        if lane_map is not None:
+        if lane_map is not None or geometry is not None:
             fig, ax = plt.subplots(figsize=(10, 6))
-            road(ep, lane_map, ax)
+            if lane_map is not None:
+                road(ep, lane_map, ax)
+            else:
+                real_road(ep, geometry, ax)
             ax.set_title(f"{run_dir.name} {stem}: road")
             fig.tight_layout()
             written.append(out_dir / f"{stem}_road.png")

@@ -171,6 +171,38 @@ def _load(path: str, mtime_ns: int) -> Recording:
                      ids=np.array([o.obstacle_id for o in obstacles], dtype=int), sizes=sizes, states=states)
 
 
+@dataclass(frozen=True)
+class RoadGeometry:
+    """A CommonRoad road as it lies in its own (world) frame, for drawing an episode on it: every lanelet's left
+    and right bound, and the reference frame whose ``s, d`` the episode logs hold (``d`` from lane 0's centre,
+    ``d_offset`` in the frame's own ``d``)."""
+
+    frame: FrenetFrame
+    d_offset: float  # [m]
+    bounds: tuple[np.ndarray, ...]  # (k, 2) world polylines [m]
+
+    def to_world(self, s, d, heading=0.0) -> tuple[np.ndarray, np.ndarray]:
+        """World positions (n, 2) and yaw angles (n,) [rad] of road states ``s, d, heading`` (relative to the
+        road)."""
+        return self.frame.to_world(np.asarray(s, dtype=float), np.asarray(d, dtype=float) + self.d_offset,
+                                   np.asarray(heading, dtype=float))
+
+
+def road_geometry(path: str | pathlib.Path) -> RoadGeometry:
+    """The road of a CommonRoad file (a replay's ``--scenario-file`` or an interactive folder's ``NAME.cr.xml``)
+    in the frame its lane map is read in (:func:`load_recording`, :func:`~tendency.scenarios.interactive.
+    load_interactive`); one-line ConfigErrors."""
+    network = _read_scenario(check_scenario_file(path)).lanelet_network
+    lanelets = list(network.lanelets)
+    if not lanelets:
+        raise ConfigError(f"--scenario-file: '{path}' has no lanelets (no road to drive on)")
+    frame = _reference_frame(network)
+    offset = float(_lane_map(lanelets, frame).centres[0])
+    bounds = tuple(np.asarray(b, dtype=float) for lanelet in lanelets
+                   for b in (lanelet.left_vertices, lanelet.right_vertices))
+    return RoadGeometry(frame=frame, d_offset=offset, bounds=bounds)
+
+
 def _read_scenario(path: pathlib.Path):
     scenario, _ = open_commonroad(path, scenario="commonroad", flag="--scenario-file")
     _time_step(scenario, path)  # before anything is built from the file
@@ -283,6 +315,17 @@ class FrenetFrame:
         self._unit = seg / self._length[:, None]
         self._start_s = np.concatenate([[0.0], np.cumsum(self._length)[:-1]])
         self.direction = np.arctan2(self._unit[:, 1], self._unit[:, 0])  # (segments,) [rad]
+
+    def to_world(self, s: np.ndarray, d: np.ndarray, heading: np.ndarray | float = 0.0
+                 ) -> tuple[np.ndarray, np.ndarray]:
+        """The points (n, 2) at arc lengths ``s`` and offsets ``d`` (left > 0) and the yaw (n,) [rad] of a heading
+        ``heading`` relative to the polyline there (the inverse of :meth:`to_frenet` off the polyline's kinks)."""
+        s, d, heading = np.broadcast_arrays(np.atleast_1d(s), np.atleast_1d(d), np.atleast_1d(heading))
+        k = np.clip(np.searchsorted(self._start_s, s, side="right") - 1, 0, len(self._length) - 1)
+        unit = self._unit[k]
+        normal = np.column_stack([-unit[:, 1], unit[:, 0]])
+        xy = self.points[k] + (s - self._start_s[k])[:, None] * unit + d[:, None] * normal
+        return xy, self.direction[k] + heading
 
     def to_frenet(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``(s, d, direction)`` of each point (n, 2): the reference's direction [rad] at its projection."""
