@@ -165,7 +165,8 @@ def _tiny_folder(root: pathlib.Path, *, goal_at: tuple[float, float] = (40.0, 3.
     road = Road(widths=(3.5, 3.5, 3.5), angle=0.5)
     start, goal = road.world(*start_at[:2]), road.world(*goal_at)
     problem = (f'<planningProblem id="1"><initialState><position><point><x>{start[0]:.6f}</x><y>{start[1]:.6f}</y>'
-               f'</point></position><orientation><exact>{road.angle + start_at[2]}</exact></orientation><time><exact>0</exact>'
+               f'</point></position><orientation><exact>{road.angle + start_at[2]}</exact></orientation>'
+               '<time><exact>0</exact>'
                '</time><velocity><exact>10.0</exact></velocity><yawRate><exact>0.0</exact></yawRate><slipAngle>'
                '<exact>0.0</exact></slipAngle></initialState><goalState><position><rectangle><length>4.0</length>'
                f'<width>2.0</width><orientation>{road.angle}</orientation><center><x>{goal[0]:.6f}</x>'

@@ -47,7 +47,7 @@ class StepData:
     # lane's own, or a car cutting in from a neighbouring lane once it is predicted in the lane (NO_LEADER: none)
     lead_stop: np.ndarray
     # ``lead_s`` and ``lead_stop`` as the traffic has them; the two above add the waiting line of a lane that ends
-    # when the objective keeps the ego's lane (:meth:`with_objective`)
+    # unless the objective's lane change may pass it (:meth:`with_objective`)
     traffic_lead_s: np.ndarray
     traffic_lead_stop: np.ndarray
     # [m, relative] the centre of a car of the ego's length standing at the waiting line before the end of the
@@ -266,6 +266,7 @@ class StepData:
             return NO_LEADER
         return hard_stop(lead_s, self.leader_v[lane], cfg) - (cfg.safety_distance + cfg.geometry.length)
 
+
 def waiting_line(scene: Scene, cfg: PlannerConfig) -> float:
     """[m, relative] where the ego waits in a lane that ends ahead: the following rows' leader (a standing car of
     the ego's length, its centre) whose rear is ``LANE_END_RUN_UP_M`` short of the lane's end. NO_LEADER where the
@@ -306,9 +307,9 @@ STANDING_MPS = 0.1  # [m/s] an obstacle this slow is a standing one
 def beyond_edges(state: np.ndarray, size: np.ndarray, edges: tuple[float, float]) -> bool:
     """A standing obstacle wholly outside the plan's road edges (the barrier across a lane that ends, once the
     ego is clear of that lane: :func:`road_edges` leaves the lane out; asked only on such roads): the edge rows
-    keep the ego's box from it, so it takes no obstacle slot. Its circle rows would only add a conservative margin (the circles reach 0.7 m
-    past the boxes beside a barrier) that a standing ego a little off its lane's centre can break with no plan
-    to mend it: the ego stood beside the barrier to the end of the episode."""
+    keep the ego's box from it, so it takes no obstacle slot. Its circle rows would only add a conservative margin
+    (the circles reach 0.7 m past the boxes beside a barrier) that a standing ego a little off its lane's centre
+    can break with no plan to mend it: the ego stood beside the barrier to the end of the episode."""
     if abs(float(state[SPEED])) > STANDING_MPS:
         return False
     half = float(box_half_extent(float(state[HEADING]), float(size[0]), float(size[1])))
