@@ -254,6 +254,21 @@ def test_lane_map__a_lanelet_running_the_other_way_is_no_lane_of_the_road():
     assert lanes.n_lanes == 1 and lanes.widths[0] == pytest.approx(3.5)
 
 
+def test_frenet_frame__to_world_inverts_to_frenet_along_a_bent_polyline():
+    from tendency.scenarios.commonroad import FrenetFrame
+
+    theta = np.linspace(0.0, 0.6, 13)  # a 200 m radius arc as a polyline
+    frame = FrenetFrame(np.column_stack([200.0 * np.sin(theta), 200.0 * (1.0 - np.cos(theta))]))
+    rng = np.random.default_rng(0)
+    s, d = rng.uniform(5.0, 110.0, 50), rng.uniform(-6.0, 6.0, 50)
+    xy, yaw = frame.to_world(s, d, 0.1)
+    s2, d2, direction = frame.to_frenet(xy)
+    # off the kinks (every 10 m) the projection is the segment's own: exact; near one, within the kink's wedge
+    err = np.hypot(s2 - s, d2 - d)
+    assert np.mean(err < 1e-6) > 0.9 and err.max() < 0.2
+    assert np.allclose(yaw - direction, 0.1, atol=0.06)
+
+
 def test_tiny_folder__settings_left_out_take_the_benchmark_interfaces_defaults(tmp_path):
     """Some published folders give only the traffic settings (no dt, no step counts): those take sumocr's
     defaults, as the benchmark's own simulation does; a value given but out of range is still refused."""
