@@ -25,11 +25,14 @@ from tendency.sweep import evaluate_each, parse_shard
 from tendency.scenarios.interactive import load_interactive
 
 
-def scenario_folders(data: pathlib.Path, include: str) -> tuple[list[pathlib.Path], dict[str, str]]:
-    """The runnable folders of ``data`` matching ``include`` (sorted), and the others with why not: a folder the
-    reader refuses (files missing, no planning problem, ...) is listed, not driven, and the rest still run."""
+def scenario_folders(data: pathlib.Path, include: str | list[str]) -> tuple[list[pathlib.Path], dict[str, str]]:
+    """The runnable folders of ``data`` matching ``include`` (a glob, or several: any of them; sorted), and the
+    others with why not: a folder the reader refuses (files missing, no planning problem, ...) is listed, not
+    driven, and the rest still run."""
+    globs = [include] if isinstance(include, str) else list(include)
     runnable, skipped = [], {}
-    for folder in sorted(p for p in data.iterdir() if p.is_dir() and fnmatch.fnmatch(p.name, include)):
+    for folder in sorted(p for p in data.iterdir()
+                         if p.is_dir() and any(fnmatch.fnmatch(p.name, g) for g in globs)):
         try:
             load_interactive(folder)
         except ConfigError as exc:
@@ -72,7 +75,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="as tendency evaluate --tendency")
     ap.add_argument("--checkpoint", default=None, help="as tendency evaluate --checkpoint")
     ap.add_argument("--config", default=None, help="as tendency evaluate --config")
-    ap.add_argument("--include", default="*", metavar="GLOB", help="folder names to run (default: all)")
+    ap.add_argument("--include", action="append", default=None, metavar="GLOB",
+                    help="folder names to run, repeatable: a folder matching any (default: all)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--out", type=pathlib.Path, required=True)
     ap.add_argument("--shard", default=None, metavar="K/N",
@@ -87,10 +91,12 @@ def main(argv: list[str] | None = None) -> int:
     except ConfigError as exc:
         print(f"run_interactive: {exc}", file=sys.stderr)
         return 2
-    folders, skipped = scenario_folders(args.data, args.include)
+    include = args.include or ["*"]
+    folders, skipped = scenario_folders(args.data, include)
     if not folders:
-        print(f"run_interactive: no complete scenario folder matching '{args.include}' in '{args.data}'",
-              file=sys.stderr)
+        reasons = "".join(f"; {name}: {why}" for name, why in skipped.items())
+        print(f"run_interactive: no complete scenario folder matching {' or '.join(map(repr, include))} in "
+              f"'{args.data}'{reasons}", file=sys.stderr)
         return 2
     def evaluate_kwargs(folder: pathlib.Path) -> dict:
         return {"agent": args.agent, "tendency": args.tendency, "checkpoint": args.checkpoint, "config": args.config,

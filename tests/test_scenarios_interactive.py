@@ -113,6 +113,14 @@ def test_run_interactive__goal_reached_success_and_not_run_folders(tmp_path, cap
     assert "success 100.0 %" in capsys.readouterr().out
     # a second call finds the finished folder and only summarises
     assert script.main(["--data", str(data), "--agent", "mpc", "--out", str(tmp_path / "out")]) == 0
+    # --include repeats (any glob); matching refused folders only is one line naming why each was refused
+    assert script.main(["--data", str(data), "--agent", "mpc", "--include", "nothing*", "--include", SHORT.name,
+                        "--out", str(tmp_path / "out")]) == 0
+    capsys.readouterr()
+    assert script.main(["--data", str(data), "--agent", "mpc", "--include", "USA_US101-0_1*",
+                        "--out", str(tmp_path / "out2")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "\n" not in err and f"{unread.name}: --scenario-dir" in err and not (tmp_path / "out2").exists()
 
 
 def test_check_scenario_dir__needs_all_three_files(tmp_path):
