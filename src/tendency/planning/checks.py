@@ -164,7 +164,7 @@ def crosses_lane_line(step: StepData, states: np.ndarray, cfg: PlannerConfig) ->
     do, or wait at the line."""
     side = np.sign(step.target_lane - step.ego_lane)
     d_n, heading_n = float(states[-1, 1]), float(states[-1, 2])
-    toward = side * (d_n - float(step.lane_centres[step.ego_lane]))
+    toward = side * (d_n - float(step.lane_d))
     return bool(side != 0 and toward + float(lateral_half_extent(heading_n, cfg.geometry))
                 > 0.5 * float(step.lane_widths[step.ego_lane]))
 

@@ -194,10 +194,12 @@ class StepData:
         circles = obstacle_circles(slot_size, cfg)
         if cfg.follower_rows and cfg.follower_brake_decel is not None:
             follower_ellipses(circles, slots, slot_size, L.m, ego_lane, x0, float(u_prev[0]), lanes, cfg)
+        wait_s = waiting_line(scene, cfg)
         step = cls(s0=s0, x0=x0, u_prev=u_prev, obstacles=obst, obstacle_size=slot_size,
                    circles=circles, lead_s=lead_s, lead_stop=lead_stop,
-                   traffic_lead_s=lead_s, traffic_lead_stop=lead_stop, wait_s=waiting_line(scene, cfg),
-                   wait_lifted_toward=waiting_line_lifted(scene, cfg), waiting_lifted=False,
+                   traffic_lead_s=lead_s, traffic_lead_stop=lead_stop, wait_s=wait_s,
+                   wait_lifted_toward=waiting_line_lifted(scene, cfg) if wait_s < NO_LEADER else (),
+                   waiting_lifted=False,
                    objective=objective,
                    targets=np.empty((0, 3)), edges=edges,
                    lane_d=centres[ego_lane], ego_lane=ego_lane, lane_centres=centres,

@@ -113,14 +113,7 @@ def load_recording(path: str | pathlib.Path) -> Recording:
 @functools.lru_cache(maxsize=8)
 def _load(path: str, mtime_ns: int) -> Recording:
     scenario = _read_scenario(pathlib.Path(path))
-    lanelets = list(scenario.lanelet_network.lanelets)
-    if not lanelets:
-        raise ConfigError(f"--scenario-file: '{path}' has no lanelets (no road to drive on)")
-    reference = _reference_frame(scenario.lanelet_network)
-    lane_map = _lane_map(lanelets, reference)
-    offset = float(lane_map.centres[0])  # shift d so that lane 0's centre is at d = 0
-    lane_map = LaneMap.from_widths(lane_map.widths, right_edge=lane_map.right_edge - offset,
-                                   route_length=lane_map.route_length)
+    reference, offset, lane_map = road_frame(scenario.lanelet_network, path)
     obstacles = sorted(scenario.dynamic_obstacles, key=lambda o: o.obstacle_id)
     if not obstacles:
         raise ConfigError(f"--scenario-file: '{path}' records no vehicles")
@@ -188,17 +181,32 @@ class RoadGeometry:
                                    np.asarray(heading, dtype=float))
 
 
-def road_geometry(path: str | pathlib.Path) -> RoadGeometry:
-    """The road of a CommonRoad file (a replay's ``--scenario-file`` or an interactive folder's ``NAME.cr.xml``)
-    in the frame its lane map is read in (:func:`load_recording`, :func:`~tendency.scenarios.interactive.
-    load_interactive`); one-line ConfigErrors."""
-    network = _read_scenario(check_scenario_file(path)).lanelet_network
+def road_frame(network, where: str | pathlib.Path, flag: str = "--scenario-file") -> tuple[FrenetFrame, float, LaneMap]:
+    """A lanelet network's road as the project reads it (module doc): the reference frame, the frame ``d`` of lane
+    0's centre, and the lane map with lane 0's centre at ``d = 0``. ``where``, ``flag``: what an error names."""
     lanelets = list(network.lanelets)
     if not lanelets:
-        raise ConfigError(f"--scenario-file: '{path}' has no lanelets (no road to drive on)")
+        raise ConfigError(f"{flag}: '{where}' has no lanelets (no road to drive on)")
     frame = _reference_frame(network)
-    offset = float(_lane_map(lanelets, frame).centres[0])
-    bounds = tuple(np.asarray(b, dtype=float) for lanelet in lanelets
+    lane_map = _lane_map(lanelets, frame, flag)
+    offset = float(lane_map.centres[0])  # shift d so that lane 0's centre is at d = 0
+    return frame, offset, LaneMap.from_widths(lane_map.widths, right_edge=lane_map.right_edge - offset,
+                                              route_length=lane_map.route_length)
+
+
+def road_geometry(path: str | pathlib.Path) -> RoadGeometry:
+    """The road of a CommonRoad file (a replay's ``--scenario-file`` or an interactive folder's ``NAME.cr.xml``)
+    in the frame its lane map is read in (:func:`road_frame`); one-line ConfigErrors. Cached per file and
+    modification time (a plot asks twice: which figures, then drawing them)."""
+    path = check_scenario_file(path).resolve()
+    return _road_geometry(str(path), path.stat().st_mtime_ns)
+
+
+@functools.lru_cache(maxsize=8)
+def _road_geometry(path: str, mtime_ns: int) -> RoadGeometry:
+    network = _read_scenario(pathlib.Path(path)).lanelet_network
+    frame, offset, _ = road_frame(network, path)
+    bounds = tuple(np.asarray(b, dtype=float) for lanelet in network.lanelets
                    for b in (lanelet.left_vertices, lanelet.right_vertices))
     return RoadGeometry(frame=frame, d_offset=offset, bounds=bounds)
 

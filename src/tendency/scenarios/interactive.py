@@ -40,8 +40,7 @@ from tendency.collision import box_corners
 from tendency.errors import ConfigError
 from tendency.perception.scene import LaneMap
 from tendency.scenarios import sumo as sumo_backend
-from tendency.scenarios.commonroad import (FrenetFrame, _lane_map, _reference_frame, _wrap, goal_state, open_commonroad,
-                                          read_capped)
+from tendency.scenarios.commonroad import FrenetFrame, _wrap, goal_state, open_commonroad, read_capped, road_frame
 from tendency.scenarios.config import ScenarioConfig
 from tendency.scenarios.ego import EgoPlant
 from tendency.scenarios.replay import START_EDGE_CLEARANCE_M
@@ -123,17 +122,8 @@ class InteractiveScenario:
 
     def to_global(self, state: np.ndarray) -> tuple[np.ndarray, float]:
         """The map position and orientation of an ego state ``[s, d, heading, speed]``."""
-        xy, direction = frenet_to_xy(self.frame, float(state[0]), float(state[1]) + self.d_offset)
-        return xy, float(_wrap(float(state[2]) + direction))
-
-
-def frenet_to_xy(frame: FrenetFrame, s: float, d: float) -> tuple[np.ndarray, float]:
-    """The point at arc length ``s`` and offset ``d`` (left > 0) of ``frame``'s polyline (extended straight
-    beyond both ends), and the polyline's direction there."""
-    k = int(np.clip(np.searchsorted(frame._start_s, s, side="right") - 1, 0, len(frame._length) - 1))
-    unit = frame._unit[k]
-    point = frame.points[k] + (s - frame._start_s[k]) * unit + d * np.array([-unit[1], unit[0]])
-    return point, float(frame.direction[k])
+        xy, yaw = self.frame.to_world(float(state[0]), float(state[1]) + self.d_offset, float(state[2]))
+        return xy[0], float(_wrap(float(yaw[0])))
 
 
 def check_scenario_dir(path: str | pathlib.Path) -> pathlib.Path:
@@ -193,13 +183,7 @@ def _load(folder: str, stamp: tuple) -> InteractiveScenario:
     scenario, problem = _read_problem(path / f"{name}.cr.xml")
     if abs(float(scenario.dt) - dt) > 1e-9:
         raise ConfigError(f"--scenario-dir: {where} has dt {dt}; the scenario's timeStepSize is {scenario.dt}")
-    network = scenario.lanelet_network
-    if not list(network.lanelets):
-        raise ConfigError(f"--scenario-dir: '{path}' has no lanelets (no road to drive on)")
-    frame = _reference_frame(network)
-    lanes = _lane_map(list(network.lanelets), frame, flag="--scenario-dir")
-    offset = float(lanes.centres[0])
-    lanes = LaneMap.from_widths(lanes.widths, right_edge=lanes.right_edge - offset, route_length=lanes.route_length)
+    frame, offset, lanes = road_frame(scenario.lanelet_network, path, flag="--scenario-dir")
     initial = problem.initial_state
     try:
         xy = np.asarray(initial.position, dtype=float).reshape(2)
