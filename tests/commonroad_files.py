@@ -1,6 +1,7 @@
 """Small CommonRoad 2020a scenario files written by the tests themselves (no shared data needed).
 
-A straight road of parallel lanes along a direction ``angle`` from ``origin``; each lane is two lanelets
+A straight road of parallel lanes along a direction ``angle`` from ``origin`` (lanes that may change width along
+it, ``Road.end_widths``); each lane is two lanelets
 (a lanelet and its successor), and an on-ramp lanelet joins at an angle (it is no lane of the road). Vehicles
 are given in the road's own frame (``s`` from the road's start, ``d`` from the centre of lane 0, heading
 relative to the road) and written in world coordinates.
@@ -21,10 +22,21 @@ class Road:
     split_at: float = 120.0  # [m] where each lane's first lanelet ends and its successor begins
     angle: float = 0.5  # [rad] direction of the road in the world frame
     origin: tuple[float, float] = (100.0, -40.0)  # world position of the road's start on lane 0's centre
+    # [m] the lanes' widths at the road's end, each changing linearly along it from ``widths`` (lane 0's right
+    # edge stays where it is); None: the same all along
+    end_widths: tuple[float, ...] | None = None
 
     def boundaries(self) -> np.ndarray:
-        """d of the lane boundaries, lane 0's centre at d = 0."""
+        """d of the lane boundaries at the road's start, lane 0's centre at d = 0."""
         return np.concatenate([[0.0], np.cumsum(self.widths)]) - self.widths[0] / 2.0
+
+    def boundaries_at(self, s) -> np.ndarray:
+        """(k, m + 1) d of the lane boundaries at each ``s``."""
+        s = np.atleast_1d(np.asarray(s, dtype=float))
+        start = np.asarray(self.widths, dtype=float)
+        end = start if self.end_widths is None else np.asarray(self.end_widths, dtype=float)
+        widths = start + np.clip(s / self.length, 0.0, 1.0)[:, None] * (end - start)
+        return self.boundaries()[0] + np.concatenate([np.zeros((s.size, 1)), np.cumsum(widths, axis=1)], axis=1)
 
     def world(self, s, d) -> np.ndarray:
         s, d = np.broadcast_arrays(np.asarray(s, float), np.asarray(d, float))
@@ -86,10 +98,11 @@ def scenario_xml(road: Road, vehicles: list[Vehicle], dt: float = 0.1) -> str:
     segments = ((0.0, road.split_at), (road.split_at, road.length))
     for seg, (s_lo, s_hi) in enumerate(segments):
         s = np.linspace(s_lo, s_hi, 7)
+        along = road.boundaries_at(s)
         for j in range(n):
             lid = 100 * (seg + 1) + j
             lanelets.append(_lanelet(
-                lid, road.world(s, bounds[j + 1]), road.world(s, bounds[j]),
+                lid, road.world(s, along[:, j + 1]), road.world(s, along[:, j]),
                 adj_left=lid + 1 if j + 1 < n else None, adj_right=lid - 1 if j > 0 else None,
                 successor=lid + 100 if seg == 0 else None, predecessor=lid - 100 if seg == 1 else None))
     # an on-ramp joining lane 0 from the right at an angle: not a lane of the straight road

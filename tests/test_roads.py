@@ -50,6 +50,30 @@ def test_lane_map__open_band_and_drivable_edges_leave_out_a_lane_that_ends_ahead
     assert lanes.lane_exists(0, 299.0) and not lanes.lane_exists(0, 301.0)
 
 
+def test_lane_map__boundary_profile_interpolates_and_a_local_map_keeps_to_the_narrowest_edges():
+    # lane 1 narrows from 3.5 m to 3.0 m between s = 100 and s = 200 (the left edge comes in 0.5 m)
+    profile = ((100.0, -1.75, 1.75, 5.25), (200.0, -1.75, 1.75, 4.75))
+    lanes = LaneMap(n_lanes=2, lane_widths=(3.5, 3.25), lane_width=3.375, boundary_profile=profile)
+    assert lanes.varying_width and not LaneMap().varying_width
+    np.testing.assert_allclose(lanes.boundaries_at(150.0), [-1.75, 1.75, 5.0])
+    np.testing.assert_allclose(lanes.boundaries_at(np.array([0.0, 500.0])), [[-1.75, 1.75, 5.25], [-1.75, 1.75, 4.75]])
+    assert lanes.edges_at(175.0) == pytest.approx((-1.75, 4.875))
+    here = lanes.local(120.0)
+    assert not here.varying_width and here.widths == pytest.approx([3.5, 3.4])
+    ahead = lanes.local(120.0, behind=5.0, ahead=60.0)  # the narrowest over 115..180 m: at 180 m
+    assert ahead.left_edge == pytest.approx(4.85) and ahead.right_edge == pytest.approx(-1.75)
+    assert ahead.lane_of(4.9) == 1 and ahead.centres[0] == pytest.approx(0.0)
+    plain = LaneMap()
+    assert plain.local(120.0, 5.0, 60.0) is plain
+    np.testing.assert_allclose(plain.boundaries_at(np.array([1.0, 2.0])), [plain.boundaries, plain.boundaries])
+    with pytest.raises(ValueError, match="boundary_profile"):
+        LaneMap(n_lanes=2, boundary_profile=((0.0, -1.75, 1.75),))  # 2 boundaries for 2 lanes
+    with pytest.raises(ValueError, match="boundary_profile"):
+        LaneMap(n_lanes=1, boundary_profile=((0.0, -1.75, 1.75), (0.0, -1.75, 1.75)))  # s does not increase
+    with pytest.raises(ValueError, match="boundary_profile"):
+        LaneMap(n_lanes=1, boundary_profile=((0.0, 1.75, -1.75),))  # boundaries the wrong way round
+
+
 def test_curvature_feed_forward__steers_the_road_s_curvature_for_a_straight_relative_plan():
     kappa, wheelbase = 1.0 / 250.0, 2.7
     assert math.tan(curvature_feed_forward(0.0, kappa, wheelbase)) == pytest.approx(wheelbase * kappa)

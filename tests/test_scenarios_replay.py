@@ -63,6 +63,85 @@ def test_load__lanes_with_their_widths_in_the_road_frame(scenario_file):
     assert lanes.lane_of(3.4) == 1 and lanes.lane_of(5.39) == 2 and lanes.lane_of(-9.0) == 0
 
 
+# lanes 1 and 2 narrow along the road (3.6 -> 3.0 m, 4.0 -> 2.6 m): the left edge comes 2 m in over 300 m
+TAPER = Road(end_widths=(3.2, 3.0, 2.6))
+
+
+def test_load__lanes_that_change_width_along_the_road(tmp_path):
+    path = write_scenario(tmp_path / "DEU_Taper-1_1_T-1.xml", TAPER, [constant_speed(1, 10.0, 0.0, 10.0, 20)])
+    lanes = load_recording(path).lane_map
+    assert lanes.varying_width
+    # (the reader's reference line is lane 1's centre, the straightest chain, 0.3 m slanted to lane 0's: compare
+    # the widths and the edges' distance, which do not depend on it)
+    for s in (0.0, 60.0, 120.0, 150.0, 240.0, 300.0):
+        np.testing.assert_allclose(np.diff(lanes.boundaries_at(s)), np.diff(TAPER.boundaries_at(s)[0]), atol=0.02)
+    here = lanes.local(150.0)  # the road at one place: its boundaries there, no profile
+    assert not here.varying_width
+    np.testing.assert_allclose(here.boundaries, lanes.boundaries_at(150.0), atol=1e-12)
+    np.testing.assert_allclose(here.widths, [3.2, 3.3, 3.3], atol=0.02)
+    # a scene's map: the boundaries where the ego is, the edges the narrowest over the stretch ahead (the left
+    # edge 95 m on; the right edge runs 0.3 m to the left over the road in the reader's frame: at its start)
+    ahead = lanes.local(150.0, behind=5.0, ahead=95.0)
+    assert ahead.left_edge == pytest.approx(lanes.edges_at(245.0)[1], abs=1e-9)
+    assert ahead.left_edge < here.left_edge - 0.5  # 0.63 m closer 95 m on, less the frame's slant
+    assert ahead.right_edge == pytest.approx(lanes.edges_at(245.0)[0], abs=1e-9)
+    np.testing.assert_allclose(ahead.boundaries[1:-1], here.boundaries[1:-1], atol=1e-12)
+    # lanes of constant width (to the file's 6 decimals) have none
+    plain = write_scenario(tmp_path / "DEU_Plain-1_1_T-1.xml", ROAD, [constant_speed(1, 10.0, 0.0, 10.0, 20)])
+    assert not load_recording(plain).lane_map.varying_width
+
+
+def test_replay__off_the_road_where_the_road_is_narrower(tmp_path):
+    # the ego (replacing a car in lane 2's centre at the start) drives straight on at d = 7.2 while the left edge
+    # comes in from 9.2 m: its 2 m box crosses it where the edge is at 8.2 m, at s = 150 (its front corner)
+    path = write_scenario(tmp_path / "DEU_Taper-1_1_T-1.xml", TAPER, [constant_speed(1, 10.0, 7.2, 10.0, 200)])
+    env = _env(path)
+    env.reset(seed=0, options={"ego_vehicle": 0})
+    s_off = None
+    for _ in range(190):
+        _, _, terminated, _, info = env.step(np.array([10.0, 0.0], dtype=np.float32))
+        if info["off_road"]:
+            s_off = float(env.unwrapped.scene.ego[0])
+            break
+    assert s_off is not None and terminated
+    assert s_off + 2.5 == pytest.approx(150.0, abs=1.5)  # the front corner: within a step (1 m) and the smoothing
+    # the scene's map is the road around the ego, not the typical one: the lane lines where it is, the left edge
+    # where the road is narrowest within the planner's reach
+    road, scene = env.unwrapped.lane_map, env.unwrapped.scene
+    np.testing.assert_allclose(scene.lane_map.boundaries[1:-1], road.boundaries_at(s_off)[1:-1], atol=1e-12)
+    assert scene.lane_map.left_edge == pytest.approx(road.edges_at(s_off + 95.0)[1], abs=1e-9)
+
+
+def test_replay__mpc_keeps_to_a_lane_that_narrows(tmp_path):
+    # The MPC drives lane 2 from 4.0 m down to 2.6 m wide. Judged on the road as drawn (the file's own lines, in
+    # the world), its 2 m box stays inside the road's edges all the way; on the road's typical (median) lanes, the
+    # map before lanes had a profile, it drove 0.28 m over the left edge at the narrow end.
+    from tendency.collision import box_corners
+    from tendency.evaluation.agents import AgentFlags, evaluation_agent
+    from tendency.evaluation.rollout import run_episode
+    from tendency.scenarios.commonroad import road_geometry
+
+    path = write_scenario(tmp_path / "DEU_Taper-1_1_T-1.xml", TAPER, [constant_speed(1, 10.0, 7.2, 11.0, 260)])
+    setup = evaluation_agent(AgentFlags(agent="mpc"), scenario="commonroad",
+                             scenario_settings={"scenario_file": str(path)})
+    env = make_scenario("commonroad", config=setup.scenario_config)
+    log = run_episode(env, setup.agent, 0, options={"ego_vehicle": 0})
+    assert not log.collided and not log.off_road
+    ego = np.array(log.ego)
+    assert ego[-1, 0] > 250.0  # it got to the narrow end
+    xy, yaw = road_geometry(path).to_world(ego[:, 0], ego[:, 1], ego[:, 2])
+    direction = np.array([np.cos(TAPER.angle), np.sin(TAPER.angle)])
+    normal = np.array([-direction[1], direction[0]])
+    worst = np.inf
+    for p, a in zip(xy, yaw):
+        corners = box_corners(p, a, 5.0, 2.0)  # the ego's box in the world
+        s, d = (corners - TAPER.origin) @ direction, (corners - TAPER.origin) @ normal
+        edges = TAPER.boundaries_at(s)
+        worst = min(worst, float(np.min(d - edges[:, 0])), float(np.min(edges[:, -1] - d)))
+    assert worst > 0.0, f"the ego's box was {-worst:.2f} m over an edge"
+    assert log.lane_discipline()["lane_keeping"] > 0.99  # centred on the lane where it is, not the typical one
+
+
 def test_load__vehicle_sizes_states_and_tracked_order(scenario_file):
     rec = load_recording(scenario_file)
     assert rec.ids.tolist() == [10, 11, 12, 13] and rec.n_steps == STEPS and rec.dt == pytest.approx(0.1)

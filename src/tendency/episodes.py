@@ -44,6 +44,8 @@ class EpisodeLog:
     control: list[np.ndarray] = field(default_factory=list)  # [v, delta_f] applied
     tendency: list[float] = field(default_factory=list)
     lane: list[int] = field(default_factory=list)
+    # [m] the centre of the ego's lane in each step's scene: where lanes change width along the road it moves
+    lane_centre: list[float] = field(default_factory=list)
     lane_weights: list[np.ndarray] = field(default_factory=list)
     rung: list[int] = field(default_factory=list)
     solve_ms: list[float] = field(default_factory=list)
@@ -94,6 +96,7 @@ class EpisodeLog:
         self.control.append(np.array(control, dtype=float))
         self.tendency.append(float(decision.tendency))
         self.lane.append(int(scene.ego_lane))
+        self.lane_centre.append(float(scene.lane_map.centres[self.lane[-1]]))
         self.lane_weights.append(np.asarray(plan.lane_weights, dtype=float))
         self.rung.append(int(plan.rung))
         self.solve_ms.append(float(plan.solve_ms))
@@ -204,9 +207,12 @@ class EpisodeLog:
                     "lateral_error_m": float("nan")}
         d = np.array([e[1] for e in self.ego])
         lane = np.array(self.lane)
-        centres = (np.asarray(self.lane_centres) if self.lane_centres is not None
-                   else np.arange(self.n_lanes) * self.lane_width)
-        off = np.abs(d - centres[lane])
+        if len(self.lane_centre) == len(d):  # each step's own lane centre (older logs have none)
+            off = np.abs(d - np.asarray(self.lane_centre))
+        else:
+            centres = (np.asarray(self.lane_centres) if self.lane_centres is not None
+                       else np.arange(self.n_lanes) * self.lane_width)
+            off = np.abs(d - centres[lane])
         crossings = np.flatnonzero(np.diff(lane) != 0) + 1
         dt = float(np.median(np.diff(self.time))) if len(self.time) > 1 else 0.1
         half = int(round(window_s / max(dt, 1e-9)))
@@ -241,6 +247,7 @@ class EpisodeLog:
             **({"time_to_goal_s": self.time_to_goal_s} if self.time_to_goal_s is not None else {}),
             time=np.array(self.time), ego=np.array(self.ego),
             control=np.array(self.control), tendency=np.array(self.tendency), lane=np.array(self.lane),
+            lane_centre=np.array(self.lane_centre),
             lane_weights=np.array(self.lane_weights), rung=np.array(self.rung), solve_ms=np.array(self.solve_ms),
             iterations=np.array(self.iterations), min_gap_m=np.array(self.min_gap_m), plan=np.array(self.plan),
             traffic=traffic, traffic_ids=ids, collided=self.collided, at_fault=self.at_fault,
@@ -287,6 +294,7 @@ class EpisodeLog:
         log.control = list(a["control"])
         log.tendency = [float(x) for x in a["tendency"]]
         log.lane = [int(x) for x in a["lane"]]
+        log.lane_centre = [float(x) for x in a["lane_centre"]] if "lane_centre" in a else []
         log.lane_weights = list(a["lane_weights"])
         log.rung = [int(x) for x in a["rung"]]
         log.solve_ms = [float(x) for x in a["solve_ms"]]

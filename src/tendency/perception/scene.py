@@ -5,6 +5,7 @@ heading [rad] relative to the road direction, positive to the left (counter-cloc
 """
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 from dataclasses import dataclass, field
@@ -30,6 +31,12 @@ class LaneMap:
     are then curvilinear coordinates along that line (:mod:`tendency.curvilinear`). A lane that begins or ends
     (an on-ramp's acceleration lane, a lane drop) has its ``extents``: per lane ``(s_begin, s_end)``, infinite
     where it does not.
+
+    Lanes whose width changes along the road (a recorded map: lanelet bounds are drawn, not generated) have a
+    ``boundary_profile``: rows ``(s, b_0, ..., b_m)``, the lane boundaries' ``d`` at ``s`` (right edge first),
+    linearly interpolated and constant beyond the first and last row. ``right_edge`` and ``lane_widths`` are then
+    the road's typical geometry; :meth:`local` is the road as it is around one place (the map a scene carries),
+    :meth:`edges_at` its edges anywhere (the off-road judgement).
     """
 
     n_lanes: int = 3
@@ -39,12 +46,66 @@ class LaneMap:
     lane_widths: tuple[float, ...] | None = None  # [m] each lane's own width, lane 0 first; None = uniform
     curvature: tuple[tuple[float, float], ...] | None = None  # (s [m], kappa [1/m]) breakpoints; None = straight
     extents: tuple[tuple[float, float], ...] | None = None  # per lane (s_begin, s_end) [m]; None = every lane whole
+    # rows (s [m], b_0, ..., b_m [m]): the lane boundaries along the road; None = the same everywhere
+    boundary_profile: tuple[tuple[float, ...], ...] | None = None
 
     def __post_init__(self) -> None:
         if self.lane_widths is not None and len(self.lane_widths) != self.n_lanes:
             raise ValueError(f"lane_widths has {len(self.lane_widths)} entries for {self.n_lanes} lanes")
         if self.extents is not None and len(self.extents) != self.n_lanes:
             raise ValueError(f"extents has {len(self.extents)} entries for {self.n_lanes} lanes")
+        if self.boundary_profile is not None:
+            rows = np.asarray(self.boundary_profile, dtype=float)
+            if rows.ndim != 2 or rows.shape[1] != self.n_lanes + 2 or rows.shape[0] < 1:
+                raise ValueError(f"boundary_profile rows must be (s, {self.n_lanes + 1} boundaries)")
+            if np.any(np.diff(rows[:, 0]) <= 0) or np.any(np.diff(rows[:, 1:], axis=1) <= 0):
+                raise ValueError("boundary_profile: s must increase down the rows and the boundaries right to left")
+
+    # --- lanes that change width along the road ----------------------------------------------------------
+    @property
+    def varying_width(self) -> bool:
+        """Whether the lanes' boundaries change along the road."""
+        return self.boundary_profile is not None
+
+    @functools.cached_property
+    def _profile(self) -> tuple[np.ndarray, np.ndarray]:
+        rows = np.asarray(self.boundary_profile, dtype=float)
+        return rows[:, 0].copy(), rows[:, 1:].copy()
+
+    def boundaries_at(self, s: float | np.ndarray) -> np.ndarray:
+        """The lane boundaries' ``d`` [m] at ``s``: (m + 1,) for one ``s``, (k, m + 1) for k of them."""
+        if self.boundary_profile is None:
+            b = self.boundaries
+            return b.copy() if np.ndim(s) == 0 else np.tile(b, (np.size(s), 1))
+        knots, bounds = self._profile
+        s_arr = np.atleast_1d(np.asarray(s, dtype=float))
+        out = np.stack([np.interp(s_arr, knots, bounds[:, i]) for i in range(bounds.shape[1])], axis=1)
+        return out[0] if np.ndim(s) == 0 else out
+
+    def edges_at(self, s: float | np.ndarray) -> tuple[np.ndarray | float, np.ndarray | float]:
+        """Right and left road edge [m] at ``s`` (scalars for one ``s``)."""
+        if self.boundary_profile is None:
+            return (self.right_edge, self.left_edge) if np.ndim(s) == 0 else (
+                np.full(np.shape(s), self.right_edge), np.full(np.shape(s), self.left_edge))
+        b = self.boundaries_at(s)
+        return (float(b[0]), float(b[-1])) if np.ndim(s) == 0 else (b[:, 0], b[:, -1])
+
+    def local(self, s: float, behind: float = 0.0, ahead: float = 0.0) -> LaneMap:
+        """The road as it is at ``s``, with no profile: the lanes' boundaries there, and the road's edges the
+        narrowest they are from ``s - behind`` to ``s + ahead``, so that a plan over that stretch that keeps to
+        the map keeps to the road. A map without a profile is itself."""
+        if self.boundary_profile is None:
+            return self
+        b = self.boundaries_at(float(s))
+        lo, hi = float(s) - behind, float(s) + ahead
+        if hi > lo:
+            knots, bounds = self._profile
+            stretch = np.vstack([bounds[(knots > lo) & (knots < hi)], self.boundaries_at(np.array([lo, hi]))])
+            b[0], b[-1] = stretch[:, 0].max(), stretch[:, -1].min()
+            b[1:-1] = np.clip(b[1:-1], b[0] + 1e-3, b[-1] - 1e-3)
+        widths = tuple(float(w) for w in np.diff(b))
+        return dataclasses.replace(self, lane_widths=widths, lane_width=float(np.mean(widths)),
+                                   right_edge=float(b[0]), boundary_profile=None)
 
     # --- curvature and lane topology -------------------------------------------------------------------
     @property
@@ -118,11 +179,12 @@ class LaneMap:
         return right, left
 
     @classmethod
-    def from_widths(cls, widths: tuple[float, ...] | list[float], right_edge: float, route_length: float) -> LaneMap:
+    def from_widths(cls, widths: tuple[float, ...] | list[float], right_edge: float, route_length: float,
+                    boundary_profile: tuple[tuple[float, ...], ...] | None = None) -> LaneMap:
         """A map of lanes with their own widths (right to left); ``lane_width`` is their mean."""
         widths = tuple(float(w) for w in widths)
         return cls(n_lanes=len(widths), lane_width=float(np.mean(widths)), right_edge=float(right_edge),
-                   route_length=float(route_length), lane_widths=widths)
+                   route_length=float(route_length), lane_widths=widths, boundary_profile=boundary_profile)
 
     @property
     def widths(self) -> np.ndarray:

@@ -15,9 +15,11 @@ The Frenet frame (a highway road, nearly straight: the NGSIM US-101 windows turn
 - **Lanes**: lanelets whose centre lines run parallel to the reference (``d`` changes by less than
   ``SAME_LANE_M`` along them; a ramp joining at an angle does not count) and lie at the same ``d`` are one lane,
   whatever their predecessor/successor links; lane 0 is the rightmost. A lane's boundaries are the medians of the ``d``
-  of its lanelets' bound vertices, the boundary between neighbours the mean of the two, so the lane map
-  has constant widths along the road (the NGSIM lanes vary by a few centimetres along a window). ``d`` is
-  shifted so that lane 0's centre line is at ``d = 0``, as on the generated roads.
+  of its lanelets' bound vertices, the boundary between neighbours the mean of the two: the road's typical
+  geometry. Along the road the boundaries follow the lanelets' bounds (``LaneMap.boundary_profile``: every
+  ``PROFILE_STEP_M``, the mean ``d`` of the bound vertices within ``PROFILE_STEP_M`` either side, which smooths a
+  recording's digitising jitter; the US-101 lanes change width by 0.3-0.6 m along a window). ``d`` is shifted so
+  that lane 0's centre line is at ``d = 0``, as on the generated roads.
 - **Road length**: ``route_length`` is where the furthest lanelet ends; the road counts as having all its
   lanes over its whole length (an on-ramp lane that joins part-way is a lane from the start).
 
@@ -40,6 +42,9 @@ from tendency.perception.scene import D, HEADING, S, SPEED, LaneMap
 
 SUFFIXES = (".xml", ".xml.gz")
 SAME_LANE_M = 1.0  # [m] lanelet centre lines closer than this in d belong to one lane (lanes are >= 3 m wide)
+PROFILE_STEP_M = 5.0  # [m] spacing of the lane boundaries' profile along the road, and its smoothing half-window
+PROFILE_TOLERANCE_M = 0.01  # [m] a road whose boundaries stay this close to the typical ones has no profile
+MIN_PROFILE_WIDTH_M = 1.0  # [m] a lane narrower than this somewhere in the profile: the profile is not used
 DESIRED_SPEED_PERCENTILE = 85.0  # [%] the ego's desired speed: the recorded traffic's 85th-percentile speed
 # Bounds checked before the file is parsed or arrays are allocated (a recorded highway window is a few MB,
 # some hundred vehicles and some hundred time steps):
@@ -190,8 +195,10 @@ def road_frame(network, where: str | pathlib.Path, flag: str = "--scenario-file"
     frame = _reference_frame(network)
     lane_map = _lane_map(lanelets, frame, flag)
     offset = float(lane_map.centres[0])  # shift d so that lane 0's centre is at d = 0
+    profile = None if lane_map.boundary_profile is None else tuple(
+        (row[0], *(b - offset for b in row[1:])) for row in lane_map.boundary_profile)
     return frame, offset, LaneMap.from_widths(lane_map.widths, right_edge=lane_map.right_edge - offset,
-                                              route_length=lane_map.route_length)
+                                              route_length=lane_map.route_length, boundary_profile=profile)
 
 
 def road_geometry(path: str | pathlib.Path) -> RoadGeometry:
@@ -414,4 +421,35 @@ def _lane_map(lanelets: list, frame: FrenetFrame, flag: str = "--scenario-file")
     route_length = max(float(e.max()) for e in ends)
     if not math.isfinite(route_length):
         raise ConfigError(f"{flag}: cannot measure the road's length")
-    return LaneMap.from_widths(widths, right_edge=float(bounds[0]), route_length=route_length)
+    start = min(float(e.min()) for e in ends)
+    profile = _boundary_profile(lanelets, groups, frame, np.asarray(bounds, dtype=float), start, route_length)
+    return LaneMap.from_widths(widths, right_edge=float(bounds[0]), route_length=route_length,
+                               boundary_profile=profile)
+
+
+def _boundary_profile(lanelets: list, groups: list[list[int]], frame: FrenetFrame, typical: np.ndarray,
+                      s_from: float, s_to: float) -> tuple[tuple[float, ...], ...] | None:
+    """The lane boundaries along the road (module doc), as ``LaneMap.boundary_profile`` rows; None where they
+    stay within ``PROFILE_TOLERANCE_M`` of the typical ``bounds`` everywhere, or where a lane would be narrower
+    than ``MIN_PROFILE_WIDTH_M`` somewhere (lanelets that do not make a set of parallel lanes there)."""
+    grid = np.arange(s_from, s_to + PROFILE_STEP_M, PROFILE_STEP_M)
+
+    def along(side: str, group: list[int]) -> np.ndarray:
+        s, d = np.concatenate([np.stack(frame.to_frenet(getattr(lanelets[i], side))[:2]) for i in group], axis=1)
+        order = np.argsort(s, kind="stable")
+        s, d = s[order], d[order]
+        # the mean of the vertices within a step either side; where there are none, interpolated between them
+        lo = np.searchsorted(s, grid - PROFILE_STEP_M, side="left")
+        hi = np.searchsorted(s, grid + PROFILE_STEP_M, side="right")
+        sums = np.concatenate([[0.0], np.cumsum(d)])
+        count = hi - lo
+        mean = np.where(count > 0, (sums[hi] - sums[lo]) / np.maximum(count, 1), np.nan)
+        return np.where(count > 0, mean, np.interp(grid, s, d))
+
+    right = [along("right_vertices", g) for g in groups]
+    left = [along("left_vertices", g) for g in groups]
+    bounds = np.stack([right[0]] + [0.5 * (left[j] + right[j + 1]) for j in range(len(groups) - 1)] + [left[-1]],
+                      axis=1)
+    if np.max(np.abs(bounds - typical)) <= PROFILE_TOLERANCE_M or np.min(np.diff(bounds, axis=1)) < MIN_PROFILE_WIDTH_M:
+        return None
+    return tuple(tuple(float(v) for v in (s, *b)) for s, b in zip(grid, bounds))

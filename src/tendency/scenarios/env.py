@@ -15,7 +15,7 @@ import numpy as np
 from gymnasium import spaces
 
 from tendency.errors import ConfigError
-from tendency.perception.scene import D, HEADING, SPEED, LaneMap, Scene
+from tendency.perception.scene import D, HEADING, S, SPEED, LaneMap, Scene
 from tendency.collision import box_corners, boxes_overlap, min_box_distance
 from tendency.scenarios.control import bicycle_steering_for_plant
 from tendency.scenarios.config import SIMULATORS, ScenarioConfig
@@ -24,6 +24,9 @@ from tendency.scenarios.simulator import Simulator
 OBS_FEATURES = ("present", "s", "d", "heading", "speed")  # columns of each observation row
 _OBS_SPEED_BOUND = 50.0  # [m/s]
 _OBS_LATERAL_MARGIN = 50.0  # [m] beyond the road edges
+# [m] On a road whose lanes change width along it, a scene's lane map has the road's edges the narrowest they are
+# from a car length behind the ego to this far ahead: a planner's reach (3 s at 30 m/s plus a car length)
+LOCAL_ROAD_AHEAD_M = 95.0
 # A contact is not the ego's fault when it is rear-ended in its own lane after holding that lane this long
 # (it did not cut in in front of the other car): see DrivingEnv.at_fault.
 REAR_END_LANE_HOLD_S = 2.0
@@ -257,8 +260,12 @@ class DrivingEnv(gym.Env):
 
     # --- internals ---------------------------------------------------------------------------------
     def _build_scene(self, control: np.ndarray) -> Scene:
-        return Scene(time=self._sim.time, ego=self._sim.ego_state(), traffic=self._sim.traffic_states(),
-                     lane_map=self.lane_map, traffic_ids=self._sim.traffic_ids.copy(),
+        ego = self._sim.ego_state()
+        lanes = self.lane_map
+        if lanes.varying_width:  # lanes that change width along the road: the scene's map is the road around the ego
+            lanes = lanes.local(float(ego[S]), behind=self.config.vehicle.length, ahead=LOCAL_ROAD_AHEAD_M)
+        return Scene(time=self._sim.time, ego=ego, traffic=self._sim.traffic_states(),
+                     lane_map=lanes, traffic_ids=self._sim.traffic_ids.copy(),
                      ego_control=np.asarray(control, dtype=float).copy(), traffic_size=self._sim.traffic_sizes())
 
     def _boxes(self, scene: Scene) -> tuple[np.ndarray, np.ndarray]:
@@ -303,7 +310,7 @@ class DrivingEnv(gym.Env):
         others = scene.traffic[hit]
         if others.shape[0] == 0:
             return False
-        half_lane = 0.5 * self.lane_map.widths[scene.ego_lane]
+        half_lane = 0.5 * scene.lane_map.widths[scene.ego_lane]
         offset = others[:, D] - scene.ego[D]
         in_lane = np.abs(offset) < half_lane
         toward = -np.sign(offset) * others[:, SPEED] * np.sin(others[:, HEADING]) > MERGING_LATERAL_SPEED
@@ -361,7 +368,11 @@ class DrivingEnv(gym.Env):
         geo, lanes = self.config.vehicle, self.lane_map
         corners = box_corners(scene.ego[:2], scene.ego[HEADING], geo.length, geo.width)
         d = corners[:, 1]
-        if d.min() < lanes.right_edge or d.max() > lanes.left_edge:
+        if lanes.varying_width:  # the road's edges where each corner is
+            right, left = lanes.edges_at(corners[:, 0])
+            if np.any(d < right) or np.any(d > left):
+                return True
+        elif d.min() < lanes.right_edge or d.max() > lanes.left_edge:
             return True
         # a corner in a lane before it begins or past its end
         return bool(lanes.has_extents and not np.all(lanes.lane_exists(lanes.lane_of(d), corners[:, 0])))

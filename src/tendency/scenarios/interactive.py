@@ -199,7 +199,8 @@ def _load(folder: str, stamp: tuple) -> InteractiveScenario:
     # As a replay's start: a planning problem whose ego hugs an edge line is moved sideways just enough that the
     # ego's box starts inside the road (else it would count as off the road at its first step).
     corners = box_corners(start[:2], start[2], length, width)[:, 1]
-    low, high = lanes.right_edge + START_EDGE_CLEARANCE_M, lanes.left_edge - START_EDGE_CLEARANCE_M
+    right, left = lanes.edges_at(float(start[0]))
+    low, high = right + START_EDGE_CLEARANCE_M, left - START_EDGE_CLEARANCE_M
     shift = max(low - corners.min(), 0.0) - max(corners.max() - high, 0.0)
     if abs(shift) > MAX_START_SHIFT_M or abs(start[2]) > MAX_START_HEADING_RAD:
         # the ego's lanelet is none of the lane map's: one that joins the road at an angle (ZAM_Merge's ramp)

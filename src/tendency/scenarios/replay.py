@@ -110,7 +110,8 @@ class ReplaySimulator:
         state = self.recording.states[row, 0].copy()
         geo, lanes = self.config.vehicle, self.lane_map
         d = box_corners(state[:2], state[HEADING], geo.length, geo.width)[:, 1]
-        low, high = lanes.right_edge + START_EDGE_CLEARANCE_M, lanes.left_edge - START_EDGE_CLEARANCE_M
+        right, left = lanes.edges_at(float(state[S]))
+        low, high = right + START_EDGE_CLEARANCE_M, left - START_EDGE_CLEARANCE_M
         if d.min() < low:
             state[D] += low - d.min()
         elif d.max() > high:
