@@ -10,7 +10,7 @@ import numpy as np
 
 from tendency.collision import paired_box_distance
 from tendency.planning.config import PlannerConfig
-from tendency.planning.step import NO_LEADER, StepData, lateral_half_extent
+from tendency.planning.step import NO_LEADER, StepData, lateral_half_extent, past_lane_line
 
 # A lane change is attempted only if braking at this fraction of the rate limit would satisfy the target-lane
 # rows: one that needs the full rate leaves the NLP at the edge of feasibility (IPOPT then runs out of
@@ -163,10 +163,9 @@ def crosses_lane_line(step: StepData, states: np.ndarray, cfg: PlannerConfig) ->
     the target lane: what a plan past a lane's waiting line (:func:`~tendency.planning.step.waiting_line`) must
     do, or wait at the line."""
     side = np.sign(step.target_lane - step.ego_lane)
-    d_n, heading_n = float(states[-1, 1]), float(states[-1, 2])
-    toward = side * (d_n - float(step.lane_d))
-    return bool(side != 0 and toward + float(lateral_half_extent(heading_n, cfg.geometry))
-                > 0.5 * float(step.lane_widths[step.ego_lane]))
+    toward = side * (float(states[-1, 1]) - float(step.lane_d))
+    return bool(side != 0 and past_lane_line(toward, float(states[-1, 2]), float(step.lane_widths[step.ego_lane]),
+                                             cfg.geometry) > 0.0)
 
 
 def follower_conflict(step: StepData, states: np.ndarray, speeds: np.ndarray, cfg: PlannerConfig) -> int | None:

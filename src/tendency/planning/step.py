@@ -299,7 +299,7 @@ def waiting_line_lifted(scene: Scene, cfg: PlannerConfig) -> tuple[int, ...]:
     if at_line or max(float(scene.ego[SPEED]), 0.0) <= LANE_END_CRAWL_MPS:
         return (-1, 1)
     offset = float(scene.ego[D]) - float(lanes.centres[lane])
-    over = abs(offset) + float(lateral_half_extent(float(scene.ego[HEADING]), geo)) > 0.5 * float(lanes.widths[lane])
+    over = past_lane_line(abs(offset), float(scene.ego[HEADING]), float(lanes.widths[lane]), geo) > 0.0
     return (int(np.sign(offset)),) if over and offset != 0.0 else ()
 
 
@@ -334,6 +334,12 @@ def box_half_extent(heading, length: float, width: float) -> np.ndarray:
 def lateral_half_extent(heading, geo) -> np.ndarray:
     """[m] half the sideways extent of the ego's box at ``heading`` [rad] (scalar or array) relative to the road."""
     return box_half_extent(heading, geo.length, geo.width)
+
+
+def past_lane_line(toward: float, heading: float, lane_width: float, geo) -> float:
+    """[m] how far the ego's box, its centre ``toward`` [m] off its lane's centre toward one side, at ``heading``,
+    reaches past that side's lane line (> 0: the box is over the line)."""
+    return toward + float(lateral_half_extent(heading, geo)) - 0.5 * lane_width
 
 
 def road_edges(scene: Scene, cfg: PlannerConfig) -> tuple[float, float]:
