@@ -106,10 +106,10 @@ def test_replay__off_the_road_where_the_road_is_narrower(tmp_path):
     assert s_off is not None and terminated
     assert s_off + 2.5 == pytest.approx(150.0, abs=1.5)  # the front corner: within a step (1 m) and the smoothing
     # the scene's map is the road around the ego, not the typical one: the lane lines where it is, the left edge
-    # where the road is narrowest within the planner's reach
+    # where the road is narrowest along the ego's box (a car length either side)
     road, scene = env.unwrapped.lane_map, env.unwrapped.scene
     np.testing.assert_allclose(scene.lane_map.boundaries[1:-1], road.boundaries_at(s_off)[1:-1], atol=1e-12)
-    assert scene.lane_map.left_edge == pytest.approx(road.edges_at(s_off + 95.0)[1], abs=1e-9)
+    assert scene.lane_map.left_edge == pytest.approx(road.edges_at(s_off + 5.0)[1], abs=1e-9)
 
 
 def test_replay__mpc_keeps_to_a_lane_that_narrows(tmp_path):

@@ -233,6 +233,16 @@ class LaneMap:
         return int(j) if j.ndim == 0 else j
 
 
+def local_road(lanes: LaneMap, s: float, length: float) -> LaneMap:
+    """The lane map a scene carries where lanes change width along the road: the lane lines at the ego's ``s``, the
+    road's edges the narrowest they are within a car ``length`` either side, so that a box on the road anywhere
+    along its own length is inside them (the NLP holds the edges over its horizon; re-planned every step, the
+    plan follows edges that move by centimetres per metre). Narrowed over the planner's whole reach instead, an
+    ego beside an edge line where the road narrows ahead would already be outside its plan's edges: no NLP
+    solution."""
+    return lanes.local(s, behind=length, ahead=length)
+
+
 @dataclass(frozen=True)
 class Scene:
     """A snapshot ``s^f``: ego and traffic states, plus the lane map.

@@ -15,7 +15,7 @@ import numpy as np
 from gymnasium import spaces
 
 from tendency.errors import ConfigError
-from tendency.perception.scene import D, HEADING, S, SPEED, LaneMap, Scene
+from tendency.perception.scene import D, HEADING, S, SPEED, LaneMap, Scene, local_road
 from tendency.collision import box_corners, boxes_overlap, min_box_distance
 from tendency.scenarios.control import bicycle_steering_for_plant
 from tendency.scenarios.config import SIMULATORS, ScenarioConfig
@@ -24,9 +24,6 @@ from tendency.scenarios.simulator import Simulator
 OBS_FEATURES = ("present", "s", "d", "heading", "speed")  # columns of each observation row
 _OBS_SPEED_BOUND = 50.0  # [m/s]
 _OBS_LATERAL_MARGIN = 50.0  # [m] beyond the road edges
-# [m] On a road whose lanes change width along it, a scene's lane map has the road's edges the narrowest they are
-# from a car length behind the ego to this far ahead: a planner's reach (3 s at 30 m/s plus a car length)
-LOCAL_ROAD_AHEAD_M = 95.0
 # A contact is not the ego's fault when it is rear-ended in its own lane after holding that lane this long
 # (it did not cut in in front of the other car): see DrivingEnv.at_fault.
 REAR_END_LANE_HOLD_S = 2.0
@@ -263,7 +260,7 @@ class DrivingEnv(gym.Env):
         ego = self._sim.ego_state()
         lanes = self.lane_map
         if lanes.varying_width:  # lanes that change width along the road: the scene's map is the road around the ego
-            lanes = lanes.local(float(ego[S]), behind=self.config.vehicle.length, ahead=LOCAL_ROAD_AHEAD_M)
+            lanes = local_road(lanes, float(ego[S]), self.config.vehicle.length)
         return Scene(time=self._sim.time, ego=ego, traffic=self._sim.traffic_states(),
                      lane_map=lanes, traffic_ids=self._sim.traffic_ids.copy(),
                      ego_control=np.asarray(control, dtype=float).copy(), traffic_size=self._sim.traffic_sizes())

@@ -31,7 +31,7 @@ import numpy as np
 
 from tendency.collision import box_corners, boxes_overlap, min_box_distance
 from tendency.errors import ConfigError
-from tendency.perception.scene import D, HEADING, S, SPEED
+from tendency.perception.scene import D, HEADING, S, SPEED, local_road
 from tendency.prediction.idm import IdmParams, idm_acceleration
 from tendency.scenarios.commonroad import Recording, load_recording
 from tendency.scenarios.config import ScenarioConfig
@@ -110,7 +110,8 @@ class ReplaySimulator:
         state = self.recording.states[row, 0].copy()
         geo, lanes = self.config.vehicle, self.lane_map
         d = box_corners(state[:2], state[HEADING], geo.length, geo.width)[:, 1]
-        right, left = lanes.edges_at(float(state[S]))
+        road = local_road(lanes, float(state[S]), geo.length)  # the edges the env's first scene has
+        right, left = road.right_edge, road.left_edge
         low, high = right + START_EDGE_CLEARANCE_M, left - START_EDGE_CLEARANCE_M
         if d.min() < low:
             state[D] += low - d.min()
