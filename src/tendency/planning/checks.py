@@ -168,6 +168,11 @@ def crosses_lane_line(step: StepData, states: np.ndarray, cfg: PlannerConfig) ->
                                              cfg.geometry) > 0.0)
 
 
+# [m] how far the ego's box must reach into a lane to have entered it, for the follower check (the rear corner of a
+# box 5 m long yawing 0.08 rad swings 0.2 m sideways)
+LANE_ENTRY_SLIVER_M = 0.2
+
+
 def follower_conflict(step: StepData, states: np.ndarray, speeds: np.ndarray, cfg: PlannerConfig) -> int | None:
     """The lane a plan moves into in front of a follower that could not stay behind it, or None.
 
@@ -182,7 +187,9 @@ def follower_conflict(step: StepData, states: np.ndarray, speeds: np.ndarray, cf
     ``front_f + v_f^2 / (2 b_f) + gap <= rear + v^2 / (2 a)`` — MOBIL's safety criterion in stopping
     distances. Every car behind in that lane, not only the nearest the NLP's circles know. Lanes the ego
     already overlaps are left to the circles: rejecting every plan there would leave the ego on the lane
-    line.
+    line. A box that reaches less than ``LANE_ENTRY_SLIVER_M`` into a lane has not entered it: an ego whose box
+    ends just short of a lane line (a recorded driver's place, the ego started there) swings a rear corner over
+    the line when it steers back toward its lane's centre, and every such plan was turned down.
     """
     geo = cfg.geometry
     s, d, heading = states[1:, 0], states[1:, 1], states[1:, 2]
@@ -195,7 +202,7 @@ def follower_conflict(step: StepData, states: np.ndarray, speeds: np.ndarray, cf
         half_lane, centre = 0.5 * step.lane_widths[j], step.lane_centres[j]
         if abs(float(step.x0[1]) - centre) < half_lane + half_now:
             continue
-        inside = np.abs(d - centre) < half_lane + half_extent  # (N_p,) steps the box overlaps the lane
+        inside = np.abs(d - centre) < half_lane + half_extent - LANE_ENTRY_SLIVER_M  # (N_p,) steps the box is in it
         if not inside.any():
             continue
         stop = front + (v_f**2 / (2 * cfg.follower_brake_decel) + cfg.follower_gap)[:, None]  # (n_j, N_p)
