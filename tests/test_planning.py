@@ -430,6 +430,16 @@ def test_step_data__a_plan_may_not_move_slow_in_front_of_another_lanes_faster_fo
     assert hidden_impact.rear_index[0] == 0
     hidden_step = planner.step_data(hidden, Objective(targets, np.array([1.0, 0.0, 0.0])), hidden_impact)
     assert checks.follower_conflict(hidden_step, *plan(8.0, 0.0, s_start=6.0), cfg) == 0
+    # the ego's box ending 1.5 cm short of the right lane's line: steering back toward its lane's centre swings the
+    # rear corner over the line by less than LANE_ENTRY_SLIVER_M (not an entry); a plan into the lane is one
+    half_width = 0.5 * cfg.geometry.width
+    d_near = 1.75 + half_width + 0.015
+    near = make_scene([0, d_near, 0, 8], [[-15.0, 0.0, 0, 14.0]])
+    near_step = planner.step_data(near, Objective(targets, np.array([0.0, 1.0, 0.0])), planner.select(near))
+    back, speeds = plan(8.0, 3.5, d_start=d_near)
+    back[1:, 2] = 0.06  # yawed toward the lane's centre: the rear corner 0.15 m to the right of the box's side
+    assert checks.follower_conflict(near_step, back, speeds, cfg) is None
+    assert checks.follower_conflict(near_step, *plan(8.0, 0.0, d_start=d_near), cfg) == 0
     # the same car as the ego's own follower is left to the circles and the follower's braking
     own = make_scene([0, 3.5, 0, 8], [[-15.0, 3.5, 0, 14.0]])
     own_step = planner.step_data(own, Objective(targets, np.array([0.0, 1.0, 0.0])), planner.select(own))
