@@ -159,7 +159,7 @@ def test_provenance_check__catches_a_silent_default_change_but_not_the_safety_en
 # --- where each model came from ---------------------------------------------------------------------
 # models whose training revision is not a commit of this repository (models/README.md, "Provenance"): each is
 # replaced by a model trained here, and its entry removed, when one is
-TRAINED_OUTSIDE_THIS_HISTORY = {"tendency-dense-highway-congested": "1569cf8"}
+TRAINED_OUTSIDE_THIS_HISTORY: dict[str, str] = {}
 
 
 def _git(*args: str) -> subprocess.CompletedProcess:
