@@ -441,10 +441,8 @@ def _boundary_profile(lanelets: list, groups: list[list[int]], frame: FrenetFram
         # the mean of the vertices within a step either side; where there are none, interpolated between them
         lo = np.searchsorted(s, grid - PROFILE_STEP_M, side="left")
         hi = np.searchsorted(s, grid + PROFILE_STEP_M, side="right")
-        sums = np.concatenate([[0.0], np.cumsum(d)])
-        count = hi - lo
-        mean = np.where(count > 0, (sums[hi] - sums[lo]) / np.maximum(count, 1), np.nan)
-        return np.where(count > 0, mean, np.interp(grid, s, d))
+        sums, count = np.concatenate([[0.0], np.cumsum(d)]), hi - lo
+        return np.where(count > 0, (sums[hi] - sums[lo]) / np.maximum(count, 1), np.interp(grid, s, d))
 
     right = [along("right_vertices", g) for g in groups]
     left = [along("left_vertices", g) for g in groups]

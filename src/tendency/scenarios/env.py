@@ -365,11 +365,9 @@ class DrivingEnv(gym.Env):
         geo, lanes = self.config.vehicle, self.lane_map
         corners = box_corners(scene.ego[:2], scene.ego[HEADING], geo.length, geo.width)
         d = corners[:, 1]
-        if lanes.varying_width:  # the road's edges where each corner is
-            right, left = lanes.edges_at(corners[:, 0])
-            if np.any(d < right) or np.any(d > left):
-                return True
-        elif d.min() < lanes.right_edge or d.max() > lanes.left_edge:
+        # the road's edges where each corner is (one pair where lanes keep their width)
+        right, left = lanes.edges_at(corners[:, 0]) if lanes.varying_width else (lanes.right_edge, lanes.left_edge)
+        if np.any(d < right) or np.any(d > left):
             return True
         # a corner in a lane before it begins or past its end
         return bool(lanes.has_extents and not np.all(lanes.lane_exists(lanes.lane_of(d), corners[:, 0])))

@@ -38,12 +38,12 @@ import numpy as np
 
 from tendency.collision import box_corners
 from tendency.errors import ConfigError
-from tendency.perception.scene import LaneMap, local_road
+from tendency.perception.scene import LaneMap
 from tendency.scenarios import sumo as sumo_backend
 from tendency.scenarios.commonroad import FrenetFrame, _wrap, goal_state, open_commonroad, read_capped, road_frame
 from tendency.scenarios.config import ScenarioConfig
 from tendency.scenarios.ego import EgoPlant
-from tendency.scenarios.replay import START_EDGE_CLEARANCE_M
+from tendency.scenarios.replay import start_band
 
 SIMULATOR = "interactive"
 SETTINGS_FILE = "simulation_config.json"
@@ -199,9 +199,7 @@ def _load(folder: str, stamp: tuple) -> InteractiveScenario:
     # As a replay's start: a planning problem whose ego hugs an edge line is moved sideways just enough that the
     # ego's box starts inside the road (else it would count as off the road at its first step).
     corners = box_corners(start[:2], start[2], length, width)[:, 1]
-    road = local_road(lanes, float(start[0]), length)  # the edges the env's first scene has
-    right, left = road.right_edge, road.left_edge
-    low, high = right + START_EDGE_CLEARANCE_M, left - START_EDGE_CLEARANCE_M
+    low, high = start_band(lanes, float(start[0]), length)
     shift = max(low - corners.min(), 0.0) - max(corners.max() - high, 0.0)
     if abs(shift) > MAX_START_SHIFT_M or abs(start[2]) > MAX_START_HEADING_RAD:
         # the ego's lanelet is none of the lane map's: one that joins the road at an angle (ZAM_Merge's ramp)

@@ -31,7 +31,7 @@ import numpy as np
 
 from tendency.collision import box_corners, boxes_overlap, min_box_distance
 from tendency.errors import ConfigError
-from tendency.perception.scene import D, HEADING, S, SPEED, local_road
+from tendency.perception.scene import D, HEADING, S, SPEED, LaneMap, local_road
 from tendency.prediction.idm import IdmParams, idm_acceleration
 from tendency.scenarios.commonroad import Recording, load_recording
 from tendency.scenarios.config import ScenarioConfig
@@ -46,6 +46,14 @@ REACTIVE_IDM = IdmParams(time_headway=1.5, max_accel=3.0, exponent=4.0, comfort_
 REACTIVE_MAX_DECEL = 9.0  # [m/s^2] a handed-over car's hardest braking (the planner's assumed leader braking)
 LATERAL_MARGIN_M = 0.3  # [m] two vehicles share a lane corridor when their lateral extents, each widened by this,
 # overlap
+
+
+def start_band(lanes: LaneMap, s: float, length: float) -> tuple[float, float]:
+    """``(low, high)`` [m]: where the ego's box may start across the road at ``s``, ``START_EDGE_CLEARANCE_M`` inside
+    the edges its first scene has (:func:`~tendency.perception.scene.local_road`): a replay's and an interactive
+    folder's start."""
+    road = local_road(lanes, s, length)
+    return road.right_edge + START_EDGE_CLEARANCE_M, road.left_edge - START_EDGE_CLEARANCE_M
 
 
 class ReplaySimulator:
@@ -110,9 +118,7 @@ class ReplaySimulator:
         state = self.recording.states[row, 0].copy()
         geo, lanes = self.config.vehicle, self.lane_map
         d = box_corners(state[:2], state[HEADING], geo.length, geo.width)[:, 1]
-        road = local_road(lanes, float(state[S]), geo.length)  # the edges the env's first scene has
-        right, left = road.right_edge, road.left_edge
-        low, high = right + START_EDGE_CLEARANCE_M, left - START_EDGE_CLEARANCE_M
+        low, high = start_band(lanes, float(state[S]), geo.length)
         if d.min() < low:
             state[D] += low - d.min()
         elif d.max() > high:
