@@ -258,6 +258,37 @@ def test_emergency_plan__backs_out_of_a_lane_change_into_a_lane_a_car_enters_fro
     assert result.controls[0, 0] < 13.4
 
 
+def test_emergency_plan__does_not_evade_into_the_lane_a_car_cutting_across_is_entering():
+    """highway-fast-v0 (seed 1883971893, 0.8 s in): the ego, 27 m/s, is crossing from lane 0 toward lane 1 while a
+    car of lane 2, 16.6 m ahead at 17 m/s, cuts into lane 1. At constant velocity that car drives on across lane 1
+    into lane 0, so lane 1 looked free and the emergency plan steered on into it; the car stopped at lane 1's
+    centre and the ego's braking closed the gap to 1.4 cm. Judged against both predictions, the plan stays in lane
+    0 and keeps clear of the car's settling path."""
+    from tendency.collision import paired_box_distance
+    from tendency.perception.scene import LaneMap
+    from tendency.prediction.motion import lane_change_lateral
+
+    from tendency.planning.config import PlannerConfig
+    from tendency.planning.nmpc import TendencyPlanner
+
+    car_size = VehicleGeometry(length=5.0, width=2.0, wheelbase=2.7)  # highway-env's vehicle, the ego's too
+    planner = TendencyPlanner(PlannerConfig(geometry=car_size, emergency_decel=5.0, max_speed=30.0,
+                                            desired_speed=30.0))
+    lanes = LaneMap(n_lanes=3, lane_width=4.0, right_edge=-2.0)
+    car = np.array([16.62, 7.0, -0.2685, 16.91])
+    scene = make_scene([0, 1.025, 0.0913, 27.4], [car, [40.6, 7.51, -0.012, 18.3]], control=[27.4, 0.0351],
+                       lane_map=lanes, sizes=[[5.0, 2.0]] * 2)
+    result = _emergency_for(planner, scene)
+    assert result.status != "emergency (brake, to the next lane)"
+    assert result.controls[0, 0] < 27.4
+    assert np.max(result.states[:, 1]) < 1.75 and result.states[-1, 1] < 1.25  # turns back short of the line at 2 m
+    t = planner.config.dt * np.arange(1, planner.config.horizon + 1)
+    d, heading = lane_change_lateral(car, t, lanes)
+    settling = np.stack([car[0] + car[3] * np.cos(car[2]) * t, d, heading], axis=1)
+    gaps = paired_box_distance(result.states[1:], settling, [5.0, 2.0], [5.0, 2.0])
+    assert np.min(gaps) > 0.5
+
+
 def test_emergency_plan__brakes_for_a_threat_ahead(planner):
     scene = make_scene([0, 3.5, 0, 10], [[9.0, 3.5, 0.0, 0.0]])  # stopped car 4 m ahead (bumper gap)
     result = _emergency_for(planner, scene)

@@ -12,13 +12,19 @@ the lane centre is right unless the car closing in comes from the side the centr
 from the neighbouring lane while the ego sits off-centre toward the other edge). So when the predicted traffic
 of this step is at hand, each candidate is rolled out against it, and another one replaces braking to the
 lane centre only if it meets the predicted traffic at least ``EMERGENCY_SWITCH_STEPS`` steps later (a
-predicted contact is pessimistic: traffic brakes too, and the next step plans again), or, when none meets it,
-keeps ``EMERGENCY_SWITCH_GAIN_M`` more exact box clearance (a candidate that does not brake, not while the ego is
-closer behind its leader than the stopping rule allows: that clearance is measured against traffic at constant
-speed, blind to the leader braking); among those, the latest contact and then the most
-clearance wins, the lane-centre variants first on a tie.
+predicted contact is pessimistic: traffic brakes too, and the next step plans again). A car moving sideways is
+predicted both ways, at constant velocity and settling on the centre of the lane it moves into
+(prediction/motion.py), and "later" is later at the nearer of the two, or later by one and sooner by neither: a
+car cutting across the lane the ego is changing into, at constant velocity, drives on into the ego's lane and
+leaves the one it enters free, where it stops. When no candidate meets the traffic, another one replaces braking
+if it keeps ``EMERGENCY_SWITCH_GAIN_M`` more exact box clearance at the nearer prediction (a candidate that does
+not brake, not while the ego is closer behind its leader than the stopping rule allows: that clearance is
+measured against traffic at constant speed, blind to the leader braking); among those, the latest contact at the
+nearer prediction, then at the step's own, then the most clearance wins, the lane-centre variants first on a tie.
 """
 from __future__ import annotations
+
+import dataclasses
 
 import numpy as np
 
@@ -43,10 +49,13 @@ def emergency_plan(cfg: PlannerConfig, scene: Scene, step: StepData | None, spee
     candidates = emergency_candidates(cfg)
     rollouts = emergency_rollouts(cfg, scene, [(accel, lateral) for _, accel, lateral in candidates], v0)
     choice = 0
-    clearances = emergency_clearances(cfg, scene, rollouts, step)
-    if clearances is not None:
-        contact = [first_contact(c) for c in clearances]
-        lowest = [float(np.min(c)) for c in clearances]
+    profiles = emergency_clearances(cfg, scene, rollouts, step)
+    if profiles is not None:
+        # per prediction of the traffic (see emergency_clearances), each candidate's first contact
+        contacts = [[first_contact(c) for c in clearances] for clearances in profiles]
+        nearer = np.min(profiles, axis=0)
+        worst = [first_contact(c) for c in nearer]
+        lowest = [float(np.min(c)) for c in nearer]
         # Closer behind the leader than the stopping rule allows, more clearance to the traffic predicted at
         # constant speed is no reason not to brake: that prediction leaves out the leader's braking, the one
         # threat the rule is about (holding 18 m/s 1-5 m behind a leader, the ego met it when it braked)
@@ -56,15 +65,21 @@ def emergency_plan(cfg: PlannerConfig, scene: Scene, step: StepData | None, spee
         # toward the edge while it straightens up
         out = [road_excursion(cfg, states, step) for _, states in rollouts]
         # the next lane's laws only evade: they replace braking to the lane centre where that meets the traffic
-        # (later), never for clearance alone
+        # (later), never for clearance alone; later by the step's prediction, never sooner by the other one
+        # later: at the nearer prediction, or by one prediction and by none sooner (a car cutting across is met
+        # later in the lane it enters if it drives on, sooner if it stops there: no reason to leave the ego's lane)
+        later = [worst[k] >= worst[0] + EMERGENCY_SWITCH_STEPS
+                 or (all(c[k] >= c[0] for c in contacts)
+                     and any(c[k] >= c[0] + EMERGENCY_SWITCH_STEPS for c in contacts))
+                 for k in range(len(candidates))]
         better = [k for k in range(1, len(candidates))
                   if out[k] <= max(out[0], 0.0)
-                  and (contact[k] >= contact[0] + EMERGENCY_SWITCH_STEPS
+                  and (later[k]
                        or (candidates[k][2] != "next" and (candidates[k][1] < 0 or not close)
-                           and contact[k] == contact[0] == len(clearances[0])
+                           and worst[k] == worst[0] == len(nearer[0])
                            and lowest[k] > lowest[0] + EMERGENCY_SWITCH_GAIN_M))]
         if better:
-            choice = max(better, key=lambda k: (contact[k], lowest[k]))
+            choice = max(better, key=lambda k: (worst[k], contacts[0][k], lowest[k]))
     controls, states = rollouts[choice]
     return controls, states, candidates[choice][0]
 
@@ -157,16 +172,26 @@ def emergency_rollouts(cfg: PlannerConfig, scene: Scene, laws: list[tuple[float,
     return [(np.array(u), np.array(x)) for u, x in zip(controls, states)]
 
 
-def emergency_clearances(cfg: PlannerConfig, scene: Scene, rollouts, step: StepData | None) -> np.ndarray | None:
-    """Per candidate, the exact box clearance [m] at every horizon step against this step's predicted
-    selected vehicles, or ``None`` when there is no usable prediction (then the emergency plan brakes)."""
+def emergency_clearances(cfg: PlannerConfig, scene: Scene, rollouts, step: StepData | None
+                         ) -> list[np.ndarray] | None:
+    """Per prediction of the traffic, per candidate, the exact box clearance [m] at every horizon step: against
+    this step's predicted selected vehicles, and, where a selected car moves sideways, against the other lateral
+    prediction of them (``step.obstacles_other``); ``None`` when there is no usable prediction (then the emergency
+    plan brakes).
+
+    One prediction alone misleads: a car cutting across at constant velocity leaves free the lane it is entering,
+    where it stops, and an evasion into that lane ends behind it with a gap braking cannot close in time; one
+    settling on that lane's centre misses the car that drives on."""
     if step is None or not step.finite():
         return None
     try:
         rel = np.stack([states for _, states in rollouts])  # (candidates, N_p + 1, 3)
         rel[:, :, 0] -= scene.ego[S]
-        clear = checks.clearance_profile(step, rel, cfg)  # every candidate in one call
-        return clear if np.all(np.isfinite(clear)) else None
+        profiles = [checks.clearance_profile(step, rel, cfg)]  # every candidate in one call
+        if step.obstacles_other is not None:
+            profiles.append(checks.clearance_profile(dataclasses.replace(step, obstacles=step.obstacles_other),
+                                                     rel, cfg))
+        return profiles if all(np.all(np.isfinite(c)) for c in profiles) else None
     except Exception:  # noqa: BLE001 - choosing a candidate must never stop the emergency plan
         return None
 

@@ -11,12 +11,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from tendency.perception.scene import D, HEADING, S, SPEED, Scene
+from tendency.perception.scene import D, HEADING, S, SPEED, LaneMap, Scene
 from tendency.perception.selection import ImpactSet, lane_membership
 from tendency.planning.config import PlannerConfig
 from tendency.planning.layout import Layout
 from tendency.planning.results import Objective
-from tendency.prediction.motion import predict_lateral
+from tendency.prediction.motion import LANE_CHANGE_MIN_LATERAL_SPEED, predict_lateral
 
 FAR_AWAY = 300.0  # [m] behind the ego: where unused obstacle slots are parked
 NO_LEADER = 1e4  # [m] ahead of the ego: where the rows of a lane without a leader are parked
@@ -79,6 +79,10 @@ class StepData:
     follower_front: tuple[np.ndarray, ...]  # per lane (n_j, N_p) their front bumpers' predicted s, steps 1..N_p
     target_lane: int  # the objective's heaviest lane
     p: np.ndarray  # the NLP's flat parameter vector (see :class:`~tendency.planning.layout.Layout`)
+    # ``obstacles`` under the other lateral prediction (prediction/motion.py): a car moving sideways either keeps
+    # its velocity or settles on the lane it moves into, and the two part where it stops; None where no selected
+    # car moves sideways (both are the same). The emergency plan judges its candidates against both.
+    obstacles_other: np.ndarray | None = None
 
     # ------------------------------------------------------------------ build
     @classmethod
@@ -137,9 +141,12 @@ class StepData:
         obst = np.empty((L.K, L.N, 3))
         obst[:] = (-FAR_AWAY, scene.ego[D], 0.0)  # unused slots parked behind
         filled = [q for q, st in enumerate(slots) if st is not None]
+        obst_other = None
         if filled:
-            obst[filled] = predict(np.array([slots[q] for q in filled]))
+            rows = np.array([slots[q] for q in filled])
+            obst[filled] = predict(rows)
             slot_size[filled] = sizes[slot_vehicles]
+            obst_other = other_lateral_prediction(obst, filled, rows, t, lanes, cfg)
         # The following rows and checks measure centre to centre with a gap for two default-length cars: a
         # leader of another length enters them at the centre a default car with the same rear bumper would have.
         rear_shift = 0.5 * (sizes[:, 0] - geo.length)
@@ -206,7 +213,7 @@ class StepData:
                    lane_width=lanes.lane_width, lane_widths=np.asarray(widths, dtype=float), leader_index=leader_index, leader_v=leader_v, leader_s=leader_s,
                    own_follower=None if own_state is None else predict(own_state[None])[0], own_follower_size=own_size,
                    follower_v=follower_v, follower_front=follower_front,
-                   target_lane=ego_lane, p=np.empty(0))
+                   target_lane=ego_lane, p=np.empty(0), obstacles_other=obst_other)
         return step.with_objective(objective, cfg)
 
     def with_objective(self, objective: Objective, cfg: PlannerConfig) -> StepData:
@@ -438,3 +445,20 @@ def two_circle_clearance(ego: np.ndarray, other: np.ndarray, offset: float, radi
 
     dists = [np.hypot(es - os_, ed - od) for es, ed in circles(ego) for os_, od in circles(other)]
     return np.min(np.stack(dists), axis=0) - 2.0 * radius
+
+
+def other_lateral_prediction(obstacles: np.ndarray, filled: list[int], rows: np.ndarray, t: np.ndarray,
+                             lanes: LaneMap, cfg: PlannerConfig) -> np.ndarray | None:
+    """``obstacles`` (K, N_p, 3) with the slots ``filled`` (their cars ``rows`` (k, 4) now) whose cars move sideways
+    (at least ``LANE_CHANGE_MIN_LATERAL_SPEED``) predicted by the lateral model that ``cfg.lateral_prediction`` is
+    not; None where no car moves sideways (the two models agree)."""
+    moving = np.flatnonzero(np.abs(rows[:, SPEED] * np.sin(rows[:, HEADING])) >= LANE_CHANGE_MIN_LATERAL_SPEED)
+    if not moving.size:
+        return None
+    other = "lane-change" if cfg.lateral_prediction == "constant-velocity" else "constant-velocity"
+    out = obstacles.copy()
+    for q in moving.tolist():
+        d, heading = predict_lateral(rows[q], t, lanes, other, time_constant_s=cfg.lane_change_time_constant_s)
+        out[filled[q], :, 1] = np.clip(d, lanes.right_edge, lanes.left_edge)
+        out[filled[q], :, 2] = heading
+    return out
