@@ -75,6 +75,42 @@ def test_sumo__traffic_follows_a_braking_ego_without_running_into_it():
     env.close()
 
 
+def test_sumo__recycling_waits_until_a_vehicle_has_finished_its_lane_change():
+    """SUMO's continuous lane change keeps a vehicle on both lanes until it is done; moving it then (moveTo) left
+    the other lane's shadow behind and SUMO's next step crashed the process (a congested episode at 70.7 s). Every
+    recycled vehicle is moved with no lateral offset on its lane; one far behind in the middle of a change waits."""
+    env = make_scenario("dense-highway", "congested", simulator="sumo", duration_s=30.0, recycle_behind_m=15.0)
+    env.reset(seed=3)
+    simulator = env.unwrapped.simulator
+    veh = simulator._sumo.vehicle
+    moved, held = [], set()
+    move_to, recycle = veh.moveTo, simulator._recycle
+
+    def record_move(vid, lane_id, position, *args):
+        moved.append(veh.getLateralLanePosition(vid))
+        return move_to(vid, lane_id, position, *args)
+
+    def record_recycle():
+        ego_s = float(simulator.ego_state()[0])
+        states = simulator.traffic_states()
+        held.update(vid for i, vid in enumerate(simulator._sumo_ids)
+                    if states[i, 0] - ego_s < -simulator.config.recycle_behind_m
+                    and abs(veh.getLateralLanePosition(vid)) > 1e-6)
+        recycle()
+
+    veh.moveTo, simulator._recycle = record_move, record_recycle
+    try:
+        for _ in range(300):
+            *_, terminated, truncated, _ = env.step(np.array([8.0, 0.0], dtype=np.float32))
+            if terminated or truncated:
+                break
+    finally:
+        veh.moveTo = move_to
+    assert moved and held  # traffic was recycled, and some of it far behind in the middle of a lane change
+    assert np.all(np.abs(moved) <= 1e-6)
+    env.close()
+
+
 def test_sumo__cut_in_shadows_then_cuts_into_the_ego_lane():
     env = make_scenario("cut-in", simulator="sumo", duration_s=10.0)
     env.reset(seed=1)

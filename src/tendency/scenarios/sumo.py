@@ -46,6 +46,7 @@ from tendency.scenarios.simulator import uniform_lane_map
 EDGE = "road"
 EGO = "ego"
 LANE_CHANGE_DURATION_S = 2.0  # [s] SUMO --lanechange.duration: a lane change moves sideways over this time
+MID_LANE_CHANGE_M = 1e-6  # [m] a lateral offset on its lane beyond this: a vehicle is in the middle of a lane change
 _SPEED_LIMIT = 40.0  # [m/s] the edge's speed limit: above every desired speed
 CURVE_SHAPE_STEP_M = 2.0  # [m] between a curved edge's shape points (a chord's sagitta on a 250 m arc: 2 mm)
 _owner: SumoSession | None = None  # the session whose simulation libsumo runs now
@@ -420,6 +421,11 @@ class SumoSimulator(SumoSession):
         for i, vid in enumerate(self._sumo_ids):
             rel = float(states[i, 0]) - ego_s
             if -c.recycle_behind_m <= rel <= c.recycle_ahead_m:
+                continue
+            # In the middle of a lane change (SUMO's continuous lane change, lanechange.duration) a vehicle also
+            # occupies the lane it is moving into; moveTo leaves that shadow behind and SUMO's next step
+            # dereferences it (a segmentation fault of the whole process). It waits, as for a free slot.
+            if abs(veh.getLateralLanePosition(vid)) > MID_LANE_CHANGE_M:
                 continue
             v = float(self._rng.uniform(*c.traffic_speed_range))
             occupants = self._occupants(exclude=vid)
