@@ -75,39 +75,34 @@ def test_sumo__traffic_follows_a_braking_ego_without_running_into_it():
     env.close()
 
 
-def test_sumo__recycling_waits_until_a_vehicle_has_finished_its_lane_change():
-    """SUMO's continuous lane change keeps a vehicle on both lanes until it is done; moving it then (moveTo) left
-    the other lane's shadow behind and SUMO's next step crashed the process (a congested episode at 70.7 s). Every
-    recycled vehicle is moved with no lateral offset on its lane; one far behind in the middle of a change waits."""
+def test_sumo__a_recycled_vehicle_drives_on_behind_its_new_leader():
+    """Recycling moved a vehicle along its lane past the vehicles ahead (``moveTo``): SUMO kept its old leader,
+    now 200 m behind it, and braked it at 9 m/s^2 to a standstill in the middle of the road for good (the ego of a
+    congested episode met it), and one moved in the middle of a lane change crashed the process. Re-inserted at
+    its slot, every recycled vehicle drives on at its speed and no vehicle's leader is ever far behind it (SUMO's
+    own lane changes may overlap two cars by up to a car length)."""
     env = make_scenario("dense-highway", "congested", simulator="sumo", duration_s=30.0, recycle_behind_m=15.0)
     env.reset(seed=3)
     simulator = env.unwrapped.simulator
-    veh = simulator._sumo.vehicle
-    moved, held = [], set()
-    move_to, recycle = veh.moveTo, simulator._recycle
-
-    def record_move(vid, lane_id, position, *args):
-        moved.append(veh.getLateralLanePosition(vid))
-        return move_to(vid, lane_id, position, *args)
-
-    def record_recycle():
-        ego_s = float(simulator.ego_state()[0])
-        states = simulator.traffic_states()
-        held.update(vid for i, vid in enumerate(simulator._sumo_ids)
-                    if states[i, 0] - ego_s < -simulator.config.recycle_behind_m
-                    and abs(veh.getLateralLanePosition(vid)) > 1e-6)
-        recycle()
-
-    veh.moveTo, simulator._recycle = record_move, record_recycle
-    try:
-        for _ in range(300):
-            *_, terminated, truncated, _ = env.step(np.array([8.0, 0.0], dtype=np.float32))
-            if terminated or truncated:
-                break
-    finally:
-        veh.moveTo = move_to
-    assert moved and held  # traffic was recycled, and some of it far behind in the middle of a lane change
-    assert np.all(np.abs(moved) <= 1e-6)
+    traci, veh = simulator._sumo, simulator._sumo.vehicle
+    stale, recycled_speeds = [], []
+    before = simulator.traffic_states()
+    for _ in range(300):
+        *_, terminated, truncated, _ = env.step(np.array([8.0, 0.0], dtype=np.float32))
+        assert set(simulator._sumo_ids) <= set(traci.vehicle.getIDList())  # none left pending
+        after = simulator.traffic_states()
+        recycled_speeds += after[after[:, 0] - before[:, 0] > 50.0, 3].tolist()  # jumped ahead this step
+        before = after
+        for vid in simulator._sumo_ids:
+            leader = veh.getLeader(vid, 300.0)
+            if leader and leader[1] < -2.0 * simulator.config.vehicle.length:
+                stale.append((vid, leader))
+        if terminated or truncated:
+            break
+    assert len(recycled_speeds) >= 3, "the test drove no recycling"
+    assert not stale
+    # each was recycled at a speed of traffic_speed_range and, a step later, still drives at about it
+    assert min(recycled_speeds) > 0.8 * simulator.config.traffic_speed_range[0]
     env.close()
 
 

@@ -46,7 +46,6 @@ from tendency.scenarios.simulator import uniform_lane_map
 EDGE = "road"
 EGO = "ego"
 LANE_CHANGE_DURATION_S = 2.0  # [s] SUMO --lanechange.duration: a lane change moves sideways over this time
-MID_LANE_CHANGE_M = 1e-6  # [m] a lateral offset on its lane beyond this: a vehicle is in the middle of a lane change
 _SPEED_LIMIT = 40.0  # [m/s] the edge's speed limit: above every desired speed
 CURVE_SHAPE_STEP_M = 2.0  # [m] between a curved edge's shape points (a chord's sagitta on a 250 m arc: 2 mm)
 _owner: SumoSession | None = None  # the session whose simulation libsumo runs now
@@ -224,7 +223,9 @@ class SumoSimulator(SumoSession):
                      "--no-step-log", "true", "--no-warnings", "true", "--collision.action", "warn",
                      "--collision.check-junctions", "false", "--time-to-teleport", "-1",
                      "--lanechange.duration", f"{LANE_CHANGE_DURATION_S}", "--default.speeddev", "0",
-                     "--random", "false"])
+                     # every vehicle enters where placement put it, at once (placement keeps the gaps IDM-safe):
+                     # a recycled vehicle is re-inserted by the next step, never left pending
+                     "--insertion-checks", "none", "--random", "false"])
         edges = [segment[0] for segment in self._segments]
         if len(edges) == 1 and self._frame is None:
             self._lane0_y = float(np.mean([p[1] for p in traci.lane.getShape(f"{EDGE}_0")]))
@@ -332,6 +333,8 @@ class SumoSimulator(SumoSession):
         traci.vehicle.setPreviousSpeed(EGO, max(float(speed), 0.0))
         if self._cut_in is not None and not self._cut_in_done:
             self._script_cut_in(s, speed)
+        if c.recycle:  # before SUMO's steps: they insert the recycled vehicles
+            self._recycle()
         for _ in range(c.substeps):
             traci.simulationStep()
             self._steps += 1
@@ -340,8 +343,6 @@ class SumoSimulator(SumoSession):
                     if vid != EGO and EGO not in (collision.collider, collision.victim) and vid not in self._crashed:
                         self._crashed.add(vid)
                         self.traffic_crashes += 1
-        if c.recycle:
-            self._recycle()
 
     # --- states ------------------------------------------------------------------------------------
     def ego_state(self) -> np.ndarray:
@@ -414,40 +415,39 @@ class SumoSimulator(SumoSession):
         return self._cut_in_event
 
     def _recycle(self) -> None:
-        """Move traffic far behind (or far ahead) of the ego to a free slot ahead of it (placement.free_slot)."""
+        """Move traffic far behind (or far ahead) of the ego to a free slot ahead of it (placement.free_slot).
+
+        A recycled vehicle is removed and added anew at its slot (SUMO inserts it in the next step): ``moveTo``
+        along its lane past the vehicles ahead of it kept its old leader, now behind it, and SUMO braked it to a
+        standstill in the middle of the road (at 9 m/s^2, for good); in the middle of a lane change it also left
+        the other lane's shadow behind, and SUMO's next step crashed the process."""
         c, veh = self.config, self._sumo.vehicle
-        ego_s = float(self._ego.state()[0])
-        states = self.traffic_states()
+        ego = self._ego.state()
+        states = self._states(self._sumo_ids)
         for i, vid in enumerate(self._sumo_ids):
-            rel = float(states[i, 0]) - ego_s
+            rel = float(states[i, 0]) - float(ego[0])
             if -c.recycle_behind_m <= rel <= c.recycle_ahead_m:
                 continue
-            # In the middle of a lane change (SUMO's continuous lane change, lanechange.duration) a vehicle also
-            # occupies the lane it is moving into; moveTo leaves that shadow behind and SUMO's next step
-            # dereferences it (a segmentation fault of the whole process). It waits, as for a free slot.
-            if abs(veh.getLateralLanePosition(vid)) > MID_LANE_CHANGE_M:
-                continue
             v = float(self._rng.uniform(*c.traffic_speed_range))
-            occupants = self._occupants(exclude=vid)
-            slot = free_slot(self._rng, c, occupants, v, ego_s + c.recycle_slot_m[0], ego_s + c.recycle_slot_m[1])
+            occupants = self._occupants(np.delete(states, i, axis=0), ego)
+            slot = free_slot(self._rng, c, occupants, v, ego[0] + c.recycle_slot_m[0], ego[0] + c.recycle_slot_m[1])
             if slot is None:  # it waits and tries again next step, with a new speed
                 continue
             lane, s = slot
-            k, sumo_lane, position = self._lane_position(lane, s)  # one stretch: recycling needs whole lanes
-            veh.moveTo(vid, f"{self._segments[k][0]}_{sumo_lane}", position)
-            veh.setPreviousSpeed(vid, v)
+            veh.remove(vid)
+            self._insert(vid, "traffic", lane, s, v)  # one stretch: recycling needs whole lanes
             veh.setMaxSpeed(vid, v)
-            if vid == self._cut_in:  # once recycled it is ordinary traffic
-                veh.setLaneChangeMode(vid, 0b011001010101)
+            if vid == self._cut_in:  # once recycled it is ordinary traffic (SUMO's default lane changes)
                 self._cut_in_done = True
             self._crashed.discard(vid)
-            states = self.traffic_states()
+            states[i] = (s, self.lane_map.centres[lane], 0.0, v)
 
-    def _occupants(self, exclude: str) -> list[list[tuple[float, float]]]:
-        """Per lane, ``(s, speed)`` of every vehicle overlapping it (ego included), sorted by s."""
+    def _occupants(self, states: np.ndarray, ego: np.ndarray) -> list[list[tuple[float, float]]]:
+        """Per lane, ``(s, speed)`` of every vehicle of ``states`` (rows ``[s, d, heading, speed]``) and of the ego
+        that overlaps it, sorted by s."""
         c = self.config
         reach = (c.lane_width + c.vehicle.width) / 2.0
-        rows = self._states([vid for vid in self._sumo_ids if vid != exclude]).tolist() + [list(self._ego.state())]
+        rows = np.asarray(states, dtype=float).tolist() + [list(ego)]
         centres = self.lane_map.centres
         return [sorted((float(r[0]), float(r[3])) for r in rows if abs(r[1] - centres[j]) < reach)
                 for j in range(c.n_lanes)]
