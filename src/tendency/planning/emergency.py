@@ -176,8 +176,8 @@ def emergency_clearances(cfg: PlannerConfig, scene: Scene, rollouts, step: StepD
                          ) -> list[np.ndarray] | None:
     """Per prediction of the traffic, per candidate, the exact box clearance [m] at every horizon step: against
     this step's predicted selected vehicles, and, where a selected car moves sideways, against the other lateral
-    prediction of them (``step.obstacles_other``); ``None`` when there is no usable prediction (then the emergency
-    plan brakes).
+    prediction of them (:meth:`StepData.obstacles_predicted_otherwise`); ``None`` when there is no usable
+    prediction (then the emergency plan brakes).
 
     One prediction alone misleads: a car cutting across at constant velocity leaves free the lane it is entering,
     where it stops, and an evasion into that lane ends behind it with a gap braking cannot close in time; one
@@ -188,9 +188,9 @@ def emergency_clearances(cfg: PlannerConfig, scene: Scene, rollouts, step: StepD
         rel = np.stack([states for _, states in rollouts])  # (candidates, N_p + 1, 3)
         rel[:, :, 0] -= scene.ego[S]
         profiles = [checks.clearance_profile(step, rel, cfg)]  # every candidate in one call
-        if step.obstacles_other is not None:
-            profiles.append(checks.clearance_profile(dataclasses.replace(step, obstacles=step.obstacles_other),
-                                                     rel, cfg))
+        otherwise = step.obstacles_predicted_otherwise(scene.lane_map, cfg)
+        if otherwise is not None:
+            profiles.append(checks.clearance_profile(dataclasses.replace(step, obstacles=otherwise), rel, cfg))
         return profiles if all(np.all(np.isfinite(c)) for c in profiles) else None
     except Exception:  # noqa: BLE001 - choosing a candidate must never stop the emergency plan
         return None

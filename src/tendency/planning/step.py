@@ -79,10 +79,9 @@ class StepData:
     follower_front: tuple[np.ndarray, ...]  # per lane (n_j, N_p) their front bumpers' predicted s, steps 1..N_p
     target_lane: int  # the objective's heaviest lane
     p: np.ndarray  # the NLP's flat parameter vector (see :class:`~tendency.planning.layout.Layout`)
-    # ``obstacles`` under the other lateral prediction (prediction/motion.py): a car moving sideways either keeps
-    # its velocity or settles on the lane it moves into, and the two part where it stops; None where no selected
-    # car moves sideways (both are the same). The emergency plan judges its candidates against both.
-    obstacles_other: np.ndarray | None = None
+    # (K, 4) [s, d, heading, speed] now of each slot's vehicle (nan: unused slot), for predictions other than the
+    # NLP's (:meth:`obstacles_predicted_otherwise`)
+    slot_states: np.ndarray | None = None
 
     # ------------------------------------------------------------------ build
     @classmethod
@@ -141,12 +140,11 @@ class StepData:
         obst = np.empty((L.K, L.N, 3))
         obst[:] = (-FAR_AWAY, scene.ego[D], 0.0)  # unused slots parked behind
         filled = [q for q, st in enumerate(slots) if st is not None]
-        obst_other = None
+        slot_states = np.full((L.K, 4), np.nan)
         if filled:
-            rows = np.array([slots[q] for q in filled])
-            obst[filled] = predict(rows)
+            slot_states[filled] = [slots[q][:4] for q in filled]
+            obst[filled] = predict(slot_states[filled])
             slot_size[filled] = sizes[slot_vehicles]
-            obst_other = other_lateral_prediction(obst, filled, rows, t, lanes, cfg)
         # The following rows and checks measure centre to centre with a gap for two default-length cars: a
         # leader of another length enters them at the centre a default car with the same rear bumper would have.
         rear_shift = 0.5 * (sizes[:, 0] - geo.length)
@@ -213,7 +211,7 @@ class StepData:
                    lane_width=lanes.lane_width, lane_widths=np.asarray(widths, dtype=float), leader_index=leader_index, leader_v=leader_v, leader_s=leader_s,
                    own_follower=None if own_state is None else predict(own_state[None])[0], own_follower_size=own_size,
                    follower_v=follower_v, follower_front=follower_front,
-                   target_lane=ego_lane, p=np.empty(0), obstacles_other=obst_other)
+                   target_lane=ego_lane, p=np.empty(0), slot_states=slot_states)
         return step.with_objective(objective, cfg)
 
     def with_objective(self, objective: Objective, cfg: PlannerConfig) -> StepData:
@@ -263,6 +261,27 @@ class StepData:
 
     def finite(self) -> bool:
         return bool(np.all(np.isfinite(self.p)))
+
+    def obstacles_predicted_otherwise(self, lanes: LaneMap, cfg: PlannerConfig) -> np.ndarray | None:
+        """``obstacles`` (K, N_p, 3) with every slot whose car moves sideways (at least
+        ``LANE_CHANGE_MIN_LATERAL_SPEED``) predicted by the lateral model ``cfg.lateral_prediction`` is not: a car
+        cutting across either keeps its velocity or settles on the lane it moves into, and the two part where it
+        stops. None where no selected car moves sideways (the two agree) or the slots' states are not kept."""
+        if self.slot_states is None:
+            return None
+        rows = self.slot_states
+        with np.errstate(invalid="ignore"):
+            moving = np.flatnonzero(np.abs(rows[:, SPEED] * np.sin(rows[:, HEADING])) >= LANE_CHANGE_MIN_LATERAL_SPEED)
+        if not moving.size:
+            return None
+        other = "lane-change" if cfg.lateral_prediction == "constant-velocity" else "constant-velocity"
+        t = cfg.dt * np.arange(1, self.obstacles.shape[1] + 1)
+        out = self.obstacles.copy()
+        for q in moving.tolist():
+            d, heading = predict_lateral(rows[q], t, lanes, other, time_constant_s=cfg.lane_change_time_constant_s)
+            out[q, :, 1] = np.clip(d, lanes.right_edge, lanes.left_edge)
+            out[q, :, 2] = heading
+        return out
 
     def stop_limit(self, lane: int, cfg: PlannerConfig, ends_at: float = -np.inf) -> float:
         """[m, relative] how far the ego's stopping point ``s_N + v_N^2 / (2 a)`` may lie at the horizon's end
@@ -446,19 +465,3 @@ def two_circle_clearance(ego: np.ndarray, other: np.ndarray, offset: float, radi
     dists = [np.hypot(es - os_, ed - od) for es, ed in circles(ego) for os_, od in circles(other)]
     return np.min(np.stack(dists), axis=0) - 2.0 * radius
 
-
-def other_lateral_prediction(obstacles: np.ndarray, filled: list[int], rows: np.ndarray, t: np.ndarray,
-                             lanes: LaneMap, cfg: PlannerConfig) -> np.ndarray | None:
-    """``obstacles`` (K, N_p, 3) with the slots ``filled`` (their cars ``rows`` (k, 4) now) whose cars move sideways
-    (at least ``LANE_CHANGE_MIN_LATERAL_SPEED``) predicted by the lateral model that ``cfg.lateral_prediction`` is
-    not; None where no car moves sideways (the two models agree)."""
-    moving = np.flatnonzero(np.abs(rows[:, SPEED] * np.sin(rows[:, HEADING])) >= LANE_CHANGE_MIN_LATERAL_SPEED)
-    if not moving.size:
-        return None
-    other = "lane-change" if cfg.lateral_prediction == "constant-velocity" else "constant-velocity"
-    out = obstacles.copy()
-    for q in moving.tolist():
-        d, heading = predict_lateral(rows[q], t, lanes, other, time_constant_s=cfg.lane_change_time_constant_s)
-        out[filled[q], :, 1] = np.clip(d, lanes.right_edge, lanes.left_edge)
-        out[filled[q], :, 2] = heading
-    return out
