@@ -64,10 +64,10 @@ def emergency_plan(cfg: PlannerConfig, scene: Scene, step: StepData | None, spee
         # (or at all, where that one keeps the road margin) never replaces it: a "keep offset" law holds a drift
         # toward the edge while it straightens up
         out = [road_excursion(cfg, states, step) for _, states in rollouts]
-        # the next lane's laws only evade: they replace braking to the lane centre where that meets the traffic
-        # (later), never for clearance alone; later by the step's prediction, never sooner by the other one
         # later: at the nearer prediction, or by one prediction and by none sooner (a car cutting across is met
-        # later in the lane it enters if it drives on, sooner if it stops there: no reason to leave the ego's lane)
+        # later in the lane it enters if it drives on, sooner if it stops there: no reason to leave the ego's lane);
+        # the next lane's laws only evade: they replace braking to the lane centre where that meets the traffic
+        # later, never for clearance alone
         later = [worst[k] >= worst[0] + EMERGENCY_SWITCH_STEPS
                  or (all(c[k] >= c[0] for c in contacts)
                      and any(c[k] >= c[0] + EMERGENCY_SWITCH_STEPS for c in contacts))

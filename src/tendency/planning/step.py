@@ -464,4 +464,3 @@ def two_circle_clearance(ego: np.ndarray, other: np.ndarray, offset: float, radi
 
     dists = [np.hypot(es - os_, ed - od) for es, ed in circles(ego) for os_, od in circles(other)]
     return np.min(np.stack(dists), axis=0) - 2.0 * radius
-
