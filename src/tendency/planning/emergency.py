@@ -62,7 +62,9 @@ def emergency_plan(cfg: PlannerConfig, scene: Scene, step: StepData | None, spee
         close = leader_too_close(cfg, step)
         # a candidate that would take the ego's box further toward a road edge than the lane-centre braking does
         # (or at all, where that one keeps the road margin) never replaces it: a "keep offset" law holds a drift
-        # toward the edge while it straightens up
+        # toward the edge while it straightens up; for clearance alone, none that comes inside the road margin at
+        # all: held for several steps where the road narrows ahead (the scene's edges are those of the next car
+        # length), it leaves the road, where braking toward the lane centre steers away from the edge
         out = [road_excursion(cfg, states, step) for _, states in rollouts]
         # later: at the nearer prediction, or by one prediction and by none sooner (a car cutting across is met
         # later in the lane it enters if it drives on, sooner if it stops there: no reason to leave the ego's lane);
@@ -76,7 +78,7 @@ def emergency_plan(cfg: PlannerConfig, scene: Scene, step: StepData | None, spee
                   if out[k] <= max(out[0], 0.0)
                   and (later[k]
                        or (candidates[k][2] != "next" and (candidates[k][1] < 0 or not close)
-                           and worst[k] == worst[0] == len(nearer[0])
+                           and worst[k] == worst[0] == len(nearer[0]) and out[k] <= 0.0
                            and lowest[k] > lowest[0] + EMERGENCY_SWITCH_GAIN_M))]
         if better:
             choice = max(better, key=lambda k: (worst[k], contacts[0][k], lowest[k]))
