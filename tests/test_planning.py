@@ -289,6 +289,17 @@ def test_emergency_plan__does_not_evade_into_the_lane_a_car_cutting_across_is_en
     assert np.min(gaps) > 0.5
 
 
+def test_emergency_plan__does_not_hold_an_offset_inside_the_road_margin_for_clearance_alone(planner):
+    """The ego sits 0.7 m right of its lane centre, its box inside the road margin of the right edge, a car alongside
+    in the next lane, no contact predicted either way. Keeping the offset keeps more clearance to that car, but held
+    for several steps where the road narrows ahead (the scene knows its edges for a car length; NGSIM 11_1, vehicle
+    9) it left the road: braking toward the lane centre steers away from the edge."""
+    scene = make_scene([0, -0.7, 0.0, 15.0], [[0.5, 3.0, 0.0, 15.0]])
+    result = _emergency_for(planner, scene)
+    assert result.status == "emergency (brake)"
+    assert result.states[-1, 1] > -0.2 and result.controls[0, 0] < 15.0
+
+
 def test_emergency_plan__brakes_for_a_threat_ahead(planner):
     scene = make_scene([0, 3.5, 0, 10], [[9.0, 3.5, 0.0, 0.0]])  # stopped car 4 m ahead (bumper gap)
     result = _emergency_for(planner, scene)
