@@ -16,11 +16,12 @@ predicted contact is pessimistic: traffic brakes too, and the next step plans ag
 predicted both ways, at constant velocity and settling on the centre of the lane it moves into
 (prediction/motion.py), and "later" is later at the nearer of the two, or later by one and sooner by neither: a
 car cutting across the lane the ego is changing into, at constant velocity, drives on into the ego's lane and
-leaves the one it enters free, where it stops. When no candidate meets the traffic, another one replaces braking
-if it keeps ``EMERGENCY_SWITCH_GAIN_M`` more exact box clearance at the nearer prediction (a candidate that does
-not brake, not while the ego is closer behind its leader than the stopping rule allows: that clearance is
-measured against traffic at constant speed, blind to the leader braking); among those, the latest contact at the
-nearer prediction, then at the step's own, then the most clearance wins, the lane-centre variants first on a tie.
+leaves the one it enters free, where it stops. When no candidate meets the step's predicted traffic, another one
+replaces braking if it keeps ``EMERGENCY_SWITCH_GAIN_M`` more exact box clearance to it, meets the other
+prediction no sooner and keeps out of the road margin (a candidate that does not brake, not while the ego is
+closer behind its leader than the stopping rule allows: that clearance is measured against traffic at constant
+speed, blind to the leader braking); among those, the latest contact at the nearer prediction, then at the step's
+own, then the most clearance wins, the lane-centre variants first on a tie.
 """
 from __future__ import annotations
 
@@ -53,9 +54,8 @@ def emergency_plan(cfg: PlannerConfig, scene: Scene, step: StepData | None, spee
     if profiles is not None:
         # per prediction of the traffic (see emergency_clearances), each candidate's first contact
         contacts = [[first_contact(c) for c in clearances] for clearances in profiles]
-        nearer = np.min(profiles, axis=0)
-        worst = [first_contact(c) for c in nearer]
-        lowest = [float(np.min(c)) for c in nearer]
+        worst = [first_contact(c) for c in np.min(profiles, axis=0)]  # at the nearer prediction, step by step
+        lowest = [float(np.min(c)) for c in profiles[0]]
         # Closer behind the leader than the stopping rule allows, more clearance to the traffic predicted at
         # constant speed is no reason not to brake: that prediction leaves out the leader's braking, the one
         # threat the rule is about (holding 18 m/s 1-5 m behind a leader, the ego met it when it braked)
@@ -78,7 +78,8 @@ def emergency_plan(cfg: PlannerConfig, scene: Scene, step: StepData | None, spee
                   if out[k] <= max(out[0], 0.0)
                   and (later[k]
                        or (candidates[k][2] != "next" and (candidates[k][1] < 0 or not close)
-                           and worst[k] == worst[0] == len(nearer[0]) and out[k] <= 0.0
+                           and contacts[0][k] == contacts[0][0] == len(profiles[0][0]) and out[k] <= 0.0
+                           and all(c[k] >= c[0] for c in contacts)
                            and lowest[k] > lowest[0] + EMERGENCY_SWITCH_GAIN_M))]
         if better:
             choice = max(better, key=lambda k: (worst[k], contacts[0][k], lowest[k]))
