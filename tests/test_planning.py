@@ -300,6 +300,17 @@ def test_emergency_plan__does_not_hold_an_offset_inside_the_road_margin_for_clea
     assert result.states[-1, 1] > -0.2 and result.controls[0, 0] < 15.0
 
 
+def test_emergency_plan__keeps_its_offset_from_a_car_alongside_that_drifts_toward_its_lane(planner):
+    """Reactive NGSIM replay (window 18_1, vehicle 7): a slower car ahead-left in the next lane drifts toward the
+    ego's lane at 0.23 m/s. Settling on the ego's lane (the other lateral prediction) it meets every candidate, so
+    that prediction does not tell them apart; at constant velocity none meets it and keeping the offset keeps more
+    clearance. Judged at the nearer of the two, braking to the lane centre steered toward the car (4.6 cm)."""
+    scene = make_scene([0, 3.1, -0.035, 10.66], [[4.75, 6.2, -0.05, 4.56]])
+    result = _emergency_for(planner, scene)
+    assert result.status == "emergency (brake, keep offset)"
+    assert np.all(result.states[:, 1] < 3.15)  # never toward the car
+
+
 def test_emergency_plan__brakes_for_a_threat_ahead(planner):
     scene = make_scene([0, 3.5, 0, 10], [[9.0, 3.5, 0.0, 0.0]])  # stopped car 4 m ahead (bumper gap)
     result = _emergency_for(planner, scene)
