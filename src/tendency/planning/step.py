@@ -126,15 +126,7 @@ class StepData:
             out = np.empty((rows.shape[0], L.N, 3))
             speed, heading = rows[:, SPEED], rows[:, HEADING]
             out[:, :, 0] = (rows[:, S] - s0)[:, None] + (speed * np.cos(heading))[:, None] * t
-            if cfg.lateral_prediction == "constant-velocity":  # predict_lateral's, for every row at once
-                d = rows[:, D, None] + (speed * np.sin(heading))[:, None] * t
-                out[:, :, 2] = heading[:, None]
-            else:
-                d = np.empty((rows.shape[0], L.N))
-                for q, st in enumerate(rows):
-                    d[q], out[q, :, 2] = predict_lateral(st, t, lanes, cfg.lateral_prediction,
-                                                         time_constant_s=cfg.lane_change_time_constant_s)
-            out[:, :, 1] = np.clip(d, lanes.right_edge, lanes.left_edge)
+            out[:, :, 1], out[:, :, 2] = lateral_paths(rows, t, lanes, cfg.lateral_prediction, cfg)
             return out
 
         obst = np.empty((L.K, L.N, 3))
@@ -277,10 +269,7 @@ class StepData:
         other = "lane-change" if cfg.lateral_prediction == "constant-velocity" else "constant-velocity"
         t = cfg.dt * np.arange(1, self.obstacles.shape[1] + 1)
         out = self.obstacles.copy()
-        for q in moving.tolist():
-            d, heading = predict_lateral(rows[q], t, lanes, other, time_constant_s=cfg.lane_change_time_constant_s)
-            out[q, :, 1] = np.clip(d, lanes.right_edge, lanes.left_edge)
-            out[q, :, 2] = heading
+        out[moving, :, 1], out[moving, :, 2] = lateral_paths(rows[moving], t, lanes, other, cfg)
         return out
 
     def stop_limit(self, lane: int, cfg: PlannerConfig, ends_at: float = -np.inf) -> float:
@@ -294,6 +283,21 @@ class StepData:
             return NO_LEADER
         return hard_stop(lead_s, self.leader_v[lane], cfg) - (cfg.safety_distance + cfg.geometry.length)
 
+
+
+def lateral_paths(rows: np.ndarray, t: np.ndarray, lanes: LaneMap, model: str, cfg: PlannerConfig
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """(k, N_p) ``d`` (clipped to the road's edges) and heading at times ``t`` of the cars ``rows`` (k, 4) under the
+    lateral prediction ``model`` (prediction/motion.py); constant velocity for every row at once (the elementwise
+    arithmetic of :func:`~tendency.prediction.motion.constant_velocity_lateral`)."""
+    if model == "constant-velocity":
+        d = rows[:, D, None] + (rows[:, SPEED] * np.sin(rows[:, HEADING]))[:, None] * t
+        heading = np.broadcast_to(rows[:, HEADING, None], d.shape)
+    else:
+        d, heading = np.empty((rows.shape[0], t.size)), np.empty((rows.shape[0], t.size))
+        for q, st in enumerate(rows):
+            d[q], heading[q] = predict_lateral(st, t, lanes, model, time_constant_s=cfg.lane_change_time_constant_s)
+    return np.clip(d, lanes.right_edge, lanes.left_edge), heading
 
 def waiting_line(scene: Scene, cfg: PlannerConfig) -> float:
     """[m, relative] where the ego waits in a lane that ends ahead: the following rows' leader (a standing car of
