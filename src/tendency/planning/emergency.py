@@ -70,17 +70,16 @@ def emergency_plan(cfg: PlannerConfig, scene: Scene, step: StepData | None, spee
         # later in the lane it enters if it drives on, sooner if it stops there: no reason to leave the ego's lane);
         # the next lane's laws only evade: they replace braking to the lane centre where that meets the traffic
         # later, never for clearance alone
+        ks = range(len(candidates))
+        none_sooner = [all(c[k] >= c[0] for c in contacts) for k in ks]
         later = [worst[k] >= worst[0] + EMERGENCY_SWITCH_STEPS
-                 or (all(c[k] >= c[0] for c in contacts)
-                     and any(c[k] >= c[0] + EMERGENCY_SWITCH_STEPS for c in contacts))
-                 for k in range(len(candidates))]
-        better = [k for k in range(1, len(candidates))
-                  if out[k] <= max(out[0], 0.0)
-                  and (later[k]
-                       or (candidates[k][2] != "next" and (candidates[k][1] < 0 or not close)
-                           and contacts[0][k] == contacts[0][0] == len(profiles[0][0]) and out[k] <= 0.0
-                           and all(c[k] >= c[0] for c in contacts)
-                           and lowest[k] > lowest[0] + EMERGENCY_SWITCH_GAIN_M))]
+                 or (none_sooner[k] and any(c[k] >= c[0] + EMERGENCY_SWITCH_STEPS for c in contacts)) for k in ks]
+        # for clearance alone: neither meets the step's own prediction (the other met no sooner), and this one
+        # keeps the margin and more clearance
+        clearer = [candidates[k][2] != "next" and (candidates[k][1] < 0 or not close)
+                   and contacts[0][k] == contacts[0][0] == len(profiles[0][0]) and none_sooner[k] and out[k] <= 0.0
+                   and lowest[k] > lowest[0] + EMERGENCY_SWITCH_GAIN_M for k in ks]
+        better = [k for k in ks[1:] if out[k] <= max(out[0], 0.0) and (later[k] or clearer[k])]
         if better:
             choice = max(better, key=lambda k: (worst[k], contacts[0][k], lowest[k]))
     controls, states = rollouts[choice]
